@@ -1,0 +1,267 @@
+"""The ``coopfg`` command line (DESIGN section 7). Thin: parse, validate, call the library.
+
+Every scenario and filter setting is an option generated from its field in
+:mod:`coopfg.config` (``range_std`` -> ``--range-std``), so help texts, allowed ranges and
+error messages come from one place. Bad input ends in one line on stderr naming the
+option and its allowed values, and exit status 2; never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from .config import ConfigError, FilterConfig, ScenarioConfig, describe_allowed
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A one-line message for the user; printed without a traceback."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse would print the usage block first
+        raise UsageError(f"{self.prog}: error: {message}")
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _bounded_int(lo: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"must be a whole number >= {lo} (got {text!r})"
+            ) from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"must be >= {lo} (got {v})")
+        return v
+
+    return parse
+
+
+def _estimator_list(text: str) -> list[str]:
+    from .estimator import available_estimators
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    known = available_estimators()
+    bad = [n for n in names if n not in known]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"must be a comma-separated list of {', '.join(known)} (got {text!r})"
+        )
+    return list(dict.fromkeys(names))
+
+
+def _estimator_name(text: str) -> str:
+    from .estimator import available_estimators
+
+    known = available_estimators()
+    if text not in known:
+        raise argparse.ArgumentTypeError(f"must be one of {', '.join(known)} (got {text!r})")
+    return text
+
+
+def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) -> None:
+    group = parser.add_argument_group(title)
+    for f in dataclasses.fields(cls):
+        meta = f.metadata
+        helptext = f"{meta['help']} ({describe_allowed(meta)}; default: {f.default})"
+        if f.type == "bool":
+            group.add_argument(
+                _flag(f.name),
+                dest=f"cfg_{f.name}",
+                action="store_true",
+                default=argparse.SUPPRESS,
+                help=meta["help"],
+            )
+            continue
+        kind = {"int": int, "float": float}.get(f.type, str)
+        group.add_argument(
+            _flag(f.name),
+            dest=f"cfg_{f.name}",
+            type=kind,
+            default=argparse.SUPPRESS,
+            metavar=f.name.upper(),
+            help=helptext,
+        )
+
+
+def _configs(args: argparse.Namespace) -> tuple[ScenarioConfig, FilterConfig]:
+    given = {k[4:]: v for k, v in vars(args).items() if k.startswith("cfg_")}
+    out = []
+    for cls in (ScenarioConfig, FilterConfig):
+        names = {f.name for f in dataclasses.fields(cls)}
+        try:
+            out.append(cls(**{k: v for k, v in given.items() if k in names}))
+        except ConfigError as err:
+            raise UsageError(f"{args.prog}: error: {err.with_name(_flag(err.name))}") from None
+    return out[0], out[1]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .estimator import available_estimators
+
+    names = ", ".join(available_estimators())
+    p = _Parser(
+        prog="coopfg", description="Cooperative localization with only inter-vehicle ranging."
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="one run of one estimator: metrics.json and trajectory.png")
+    run.add_argument("--estimator", default="ut-sci", type=_estimator_name, help=f"one of {names}")
+    run.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
+    run.add_argument(
+        "--run-index", type=_bounded_int(0), default=0, help="run index within the seed (>= 0)"
+    )
+    run.add_argument("--out", type=Path, default=Path("out/run"), help="output directory")
+    _add_config_options(run, ScenarioConfig, "scenario")
+    _add_config_options(run, FilterConfig, "filters")
+
+    cmp = sub.add_parser(
+        "compare", help="every estimator on the same runs: summary.csv/.md, nees.png"
+    )
+    cmp.add_argument("--runs", type=_bounded_int(1), default=500, help="number of runs (>= 1)")
+    cmp.add_argument(
+        "--estimators",
+        type=_estimator_list,
+        default=available_estimators(),
+        help=f"comma-separated subset of {names} (default: all)",
+    )
+    cmp.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
+    cmp.add_argument(
+        "--workers", type=_bounded_int(1), default=1, help="local worker processes (>= 1)"
+    )
+    cmp.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDR",
+        help="address of a running dask.distributed scheduler (instead of --workers)",
+    )
+    cmp.add_argument("--chunk-size", type=_bounded_int(1), default=50, help="runs per task (>= 1)")
+    cmp.add_argument("--out", type=Path, default=Path("out/compare"), help="output directory")
+    cmp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_config_options(cmp, ScenarioConfig, "scenario")
+    _add_config_options(cmp, FilterConfig, "filters")
+    return p
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .estimator import make_estimator
+    from .metrics import evaluate
+    from .plotting import plot_trajectory
+    from .provenance import run_info, write_json_atomic
+    from .scenario import generate
+
+    scenario_cfg, filter_cfg = _configs(args)
+    sc = generate(scenario_cfg, args.seed, [args.run_index])
+    t0 = time.perf_counter()
+    est = make_estimator(args.estimator, filter_cfg).estimate(sc)
+    seconds = time.perf_counter() - t0
+    m = evaluate(est, sc)
+    K = sc.epochs
+    metrics = {
+        "estimator": args.estimator,
+        "path": str(sc.path_names()[0]),
+        "rmse": float(m.rmse[0]),
+        "mean_error": float(m.mean_error[0]),
+        "median_error": float(m.median_error[0]),
+        "max_error": float(m.max_error[0]),
+        "anees_pos": float(m.nees_pos_sum[1:].sum() / K),
+        "anees_full": float(m.nees_full_sum[1:].sum() / K),
+        "anis_range": float(m.nis_run[0]) if np.isfinite(m.nis_run[0]) else None,
+        "skipped": est.skipped,
+        "seconds": seconds,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    info = run_info(
+        seed=args.seed,
+        run_index=args.run_index,
+        estimator=args.estimator,
+        scenario=scenario_cfg.to_dict(),
+        filters=filter_cfg.to_dict(),
+    )
+    write_json_atomic(args.out / "metrics.json", {"metrics": metrics, "run_info": info})
+    plot_trajectory(
+        sc.truth1[0],
+        sc.truth2[0],
+        est.x[0],
+        est.P[0],
+        sc.fix2[0],
+        args.out / "trajectory.png",
+        f"{args.estimator} on {metrics['path']}: RMSE {metrics['rmse']:.2f} m",
+    )
+    print(json.dumps(metrics, indent=2))
+    print(f"wrote {args.out / 'metrics.json'} and {args.out / 'trajectory.png'}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .montecarlo import run_monte_carlo
+    from .provenance import run_info, write_json_atomic
+    from .reports import display_table, write_comparison
+
+    scenario_cfg, filter_cfg = _configs(args)
+    if args.scheduler and args.workers != 1:
+        raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
+    t0 = time.perf_counter()
+    result = run_monte_carlo(
+        scenario_cfg,
+        filter_cfg,
+        args.estimators,
+        args.runs,
+        seed=args.seed,
+        chunk_size=args.chunk_size,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+    )
+    wall = time.perf_counter() - t0
+    info = run_info(
+        seed=args.seed,
+        runs=args.runs,
+        estimators=list(args.estimators),
+        workers=args.workers,
+        scheduler=args.scheduler,
+        chunk_size=args.chunk_size,
+        wall_seconds=wall,
+        scenario=scenario_cfg.to_dict(),
+        filters=filter_cfg.to_dict(),
+    )
+    summary = write_comparison(result, args.out, info)
+    write_json_atomic(args.out / "run_info.json", info)
+    print(display_table(summary).to_markdown(index=False))
+    print(f"\n{args.runs} runs in {wall:.1f} s; wrote {args.out}/summary.csv, summary.md, nees.png")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "compare": cmd_compare}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        args.prog = f"coopfg {args.command}"
+        return COMMANDS[args.command](args)
+    except UsageError as err:
+        print(str(err), file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("coopfg: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

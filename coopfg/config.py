@@ -1,0 +1,279 @@
+"""Configuration of scenarios and filters, validated in one place.
+
+Every field carries its own documentation and allowed range in ``metadata``; the
+command-line interface is generated from the same metadata, so a bad value gets the
+same one-line message (naming the option and its allowed values) whether it comes from
+Python or from the shell.
+
+The values where the paper (Olawoye, Kilic, Gross) is silent are *choices*; they are
+documented here, in the README's table, and nowhere else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+PATHS = ("circle", "rectangle", "donut")
+PATH_CHOICES = (*PATHS, "random")
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value: names the field, the allowed values and the value."""
+
+    def __init__(self, name: str, allowed: str, value: Any):
+        self.name = name
+        self.allowed = allowed
+        self.value = value
+        super().__init__(f"{name}: {allowed} (got {value!r})")
+
+    def with_name(self, name: str) -> ConfigError:
+        """The same error, reported under another name (e.g. the CLI flag)."""
+        return ConfigError(name, self.allowed, self.value)
+
+
+def _spec(
+    help: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    choices: tuple[str, ...] | None = None,
+) -> dict[str, Any]:
+    return {"help": help, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+
+
+def _num(v: float) -> str:
+    return str(int(v)) if float(v).is_integer() else f"{v:g}"
+
+
+def describe_allowed(meta: dict[str, Any]) -> str:
+    """Human-readable allowed range of a field, e.g. 'must be > 0' or 'one of a, b'."""
+    if meta["choices"] is not None:
+        return "must be one of " + ", ".join(meta["choices"])
+    lo, hi = meta["lo"], meta["hi"]
+    lo_txt = None if lo is None else (f"> {_num(lo)}" if meta["lo_open"] else f">= {_num(lo)}")
+    if lo_txt and hi is not None:
+        return f"must be {lo_txt} and <= {_num(hi)}"
+    if lo_txt:
+        return f"must be {lo_txt}"
+    if hi is not None:
+        return f"must be <= {_num(hi)}"
+    return "any value"
+
+
+def _check_field(f: dataclasses.Field, value: Any) -> None:
+    meta = f.metadata
+    allowed = describe_allowed(meta)
+    if meta["choices"] is not None:
+        if value not in meta["choices"]:
+            raise ConfigError(f.name, allowed, value)
+        return
+    if isinstance(value, bool):
+        return
+    if f.type in ("int",) and (not isinstance(value, int) or isinstance(value, bool)):
+        raise ConfigError(f.name, "must be a whole number; " + allowed, value)
+    if not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f.name, "must be a finite number; " + allowed, value)
+    lo, hi = meta["lo"], meta["hi"]
+    if lo is not None and (value <= lo if meta["lo_open"] else value < lo):
+        raise ConfigError(f.name, allowed, value)
+    if hi is not None and value > hi:
+        raise ConfigError(f.name, allowed, value)
+
+
+class _Validated:
+    """Mixin: validate every field against its metadata after construction."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            _check_field(f, getattr(self, f.name))
+        self._check_relations()
+
+    def _check_relations(self) -> None:  # pragma: no cover - overridden
+        pass
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]):
+        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ConfigError(unknown[0], "is not a setting of " + cls.__name__, values[unknown[0]])
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class ScenarioConfig(_Validated):
+    """The simulated world: geometry, motion, sensors and their noise (DESIGN section 4).
+
+    Paper Table I fixes the area (200 x 200), range noise std (5), positioning noise std (3),
+    initial velocity offset std (1), position offset (0..10), the three A2 paths, 400 epochs.
+    Everything else below is a documented choice.
+    """
+
+    epochs: int = field(default=400, metadata=_spec("filter epochs per run", lo=1, hi=1_000_000))
+    dt: float = field(default=1.0, metadata=_spec("epoch length [s]", lo=0, lo_open=True, hi=60))
+    q: float = field(
+        default=0.1,
+        metadata=_spec(
+            "white-noise-acceleration density of the CV model [m^2/s^3] (filters' model; "
+            "also the truth's when truth_motion=cv)",
+            lo=0,
+            lo_open=True,
+        ),
+    )
+    area: float = field(default=200.0, metadata=_spec("side of the square area [m]", lo=1))
+    path: str = field(
+        default="circle",
+        metadata=_spec("A2's path; 'random' draws one per run", choices=PATH_CHOICES),
+    )
+    truth_motion: str = field(
+        default="path",
+        metadata=_spec(
+            "'path': agents follow their geometric paths; 'cv': truth sampled from the CV model",
+            choices=("path", "cv"),
+        ),
+    )
+    # --- geometry and speeds (paper silent) ---
+    a1_rect_width: float = field(
+        default=120.0, metadata=_spec("A1 rectangle width [m]", lo=0, lo_open=True)
+    )
+    a1_rect_height: float = field(
+        default=80.0, metadata=_spec("A1 rectangle height [m]", lo=0, lo_open=True)
+    )
+    a1_speed: float = field(default=2.0, metadata=_spec("A1 speed [m/s]", lo=0))
+    a2_speed: float = field(default=2.0, metadata=_spec("A2 speed along its path [m/s]", lo=0))
+    circle_radius: float = field(
+        default=40.0, metadata=_spec("A2 circle radius [m]", lo=0, lo_open=True)
+    )
+    a2_rect_width: float = field(
+        default=100.0, metadata=_spec("A2 rectangle width [m]", lo=0, lo_open=True)
+    )
+    a2_rect_height: float = field(
+        default=60.0, metadata=_spec("A2 rectangle height [m]", lo=0, lo_open=True)
+    )
+    donut_radius: float = field(
+        default=40.0, metadata=_spec("donut base-circle radius [m]", lo=0, lo_open=True)
+    )
+    donut_ripple: float = field(default=6.0, metadata=_spec("donut ripple amplitude [m]", lo=0))
+    donut_lobes: int = field(default=5, metadata=_spec("donut ripples per lap", lo=1, hi=100))
+    # --- sensors ---
+    range_std: float = field(default=5.0, metadata=_spec("range noise std [m] (paper: 5)", lo=0))
+    a2_fix_std: float = field(
+        default=3.0, metadata=_spec("A2 positioning noise std [m] (paper: 3)", lo=0)
+    )
+    a1_fix_std: float = field(
+        default=0.5, metadata=_spec("A1 positioning noise std [m]", lo=0, lo_open=True)
+    )
+    a2_fix_interval: int = field(
+        default=10, metadata=_spec("epochs between A2 fixes (mean)", lo=1, hi=1_000_000)
+    )
+    a2_fix_schedule: str = field(
+        default="periodic",
+        metadata=_spec(
+            "'periodic': every a2_fix_interval epochs from a random phase; "
+            "'random': each epoch with probability 1/a2_fix_interval",
+            choices=("periodic", "random"),
+        ),
+    )
+    # --- initial conditions ---
+    vel_offset_std: float = field(
+        default=1.0, metadata=_spec("initial velocity offset std [m/s] (paper: 1)", lo=0)
+    )
+    pos_offset_max: int = field(
+        default=10,
+        metadata=_spec("initial position offset, uniform 0..max [m] (paper: 10)", lo=0, hi=1000),
+    )
+    noise_levels: str = field(
+        default="nominal",
+        metadata=_spec(
+            "'nominal': every run has the stds above; 'pool': each run scales the range and A2 "
+            "positioning stds by |z|, z ~ N(0,1) (the paper's randomized pool)",
+            choices=("nominal", "pool"),
+        ),
+    )
+    model_std_floor: float = field(
+        default=0.05,
+        metadata=_spec(
+            "smallest noise std a filter is told [m] (keeps a 0-sigma pool run well-posed)",
+            lo=0,
+            lo_open=True,
+        ),
+    )
+
+    def _check_relations(self) -> None:
+        for name, extent in self.path_extents().items():
+            if extent[0] > self.area or extent[1] > self.area:
+                raise ConfigError(name, f"must fit in the {self.area:g} m area", extent)
+
+    def path_extents(self) -> dict[str, tuple[float, float]]:
+        """Bounding-box size (width, height) of each path, keyed by its leading field."""
+        d = 2 * (self.donut_radius + self.donut_ripple)
+        c = 2 * self.circle_radius
+        return {
+            "a1_rect_width": (self.a1_rect_width, self.a1_rect_height),
+            "circle_radius": (c, c),
+            "a2_rect_width": (self.a2_rect_width, self.a2_rect_height),
+            "donut_radius": (d, d),
+        }
+
+    @property
+    def init_pos_var(self) -> float:
+        """Per-axis variance of A2's initial position offset.
+
+        The offset has magnitude k ~ U{0..max} in a uniform direction, so
+        E[e e'] = E[k^2]/2 I: the filters start with exactly that covariance.
+        """
+        m = self.pos_offset_max
+        return sum(k * k for k in range(m + 1)) / (m + 1) / 2 if m > 0 else self.model_std_floor**2
+
+    @property
+    def init_vel_var(self) -> float:
+        """Per-axis variance of A2's initial velocity offset (std*|z| in a uniform direction)."""
+        return max(self.vel_offset_std**2 / 2, self.model_std_floor**2)
+
+
+@dataclass(frozen=True)
+class FilterConfig(_Validated):
+    """Tuning of the decentralized filters (DESIGN section 2).
+
+    UT defaults alpha=1, beta=2, kappa=0 give lambda = 0 for the 5-D augmented state:
+    W0m = 0, W0c = 2, Wi = 1/10, all weights non-negative so P* is positive semi-definite
+    by construction, and sigma points at +-sqrt(5) sigma. The textbook alpha=1e-3 would give
+    W0m ~ -1e6 (catastrophic cancellation, P* not guaranteed PSD).
+    """
+
+    ut_alpha: float = field(
+        default=1.0, metadata=_spec("UT spread alpha", lo=0, lo_open=True, hi=1)
+    )
+    ut_beta: float = field(
+        default=2.0, metadata=_spec("UT prior-knowledge beta (2 is optimal for Gaussians)", lo=0)
+    )
+    ut_kappa: float = field(
+        default=0.0,
+        metadata=_spec("UT secondary scaling kappa (n + kappa must be > 0)", lo=-5, lo_open=True),
+    )
+    fuse_range_with_fix: bool = field(
+        default=False,
+        metadata=_spec("also fuse the range in an epoch with an A2 fix (paper: no)"),
+    )
+    omega_iterations: int = field(
+        default=40,
+        metadata=_spec(
+            "golden-section iterations of the omega search (bracket 0.618^n)", lo=5, hi=200
+        ),
+    )
+
+
+def field_help(cls: type) -> dict[str, str]:
+    """Field name -> 'help (allowed)' text, for CLI and docs."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        allowed = describe_allowed(f.metadata)
+        out[f.name] = f"{f.metadata['help']} ({allowed}; default {f.default})"
+    return out

@@ -1,0 +1,68 @@
+"""The one interface every estimator implements, and the registry of estimators by name.
+
+An estimator turns a batch of runs (a :class:`~coopfg.scenario.Scenario`) into A2's state
+estimate and covariance at every epoch. Estimators never see the truth.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from .config import FilterConfig
+from .scenario import Scenario
+
+
+@dataclass
+class Estimates:
+    """A2's estimates of R runs: x (R, K+1, 4), P (R, K+1, 4, 4), epoch 0 the prior.
+
+    ``skipped`` counts, per kind, the reported measurements the estimator refused
+    (NaN, infinite, negative range). ``nis`` / ``nis_dof`` (R, K+1) hold the normalized
+    innovation squared of range updates and its degrees of freedom (NaN / 0 where none).
+    """
+
+    name: str
+    x: np.ndarray
+    P: np.ndarray
+    skipped: dict[str, int] = field(default_factory=dict)
+    nis: np.ndarray | None = None
+    nis_dof: int = 0
+
+
+class Estimator(ABC):
+    """Base of every estimator: a name, a one-line summary and :meth:`estimate`."""
+
+    name: ClassVar[str]
+    summary: ClassVar[str]
+
+    def __init__(self, filter_config: FilterConfig | None = None):
+        self.filter_config = filter_config or FilterConfig()
+
+    @abstractmethod
+    def estimate(self, scenario: Scenario) -> Estimates:
+        """A2's estimates for every run and epoch of ``scenario``."""
+
+
+#: name -> "module:Class"; imported on first use so that the registry costs nothing.
+REGISTRY: dict[str, str] = {
+    "ut-sci": "coopfg.ut_sci:UTSCIFilter",
+    "ut-ci": "baselines.ci:UTCIFilter",
+    "a2-only": "baselines.a2_only:A2OnlyFilter",
+}
+
+
+def available_estimators() -> list[str]:
+    return list(REGISTRY)
+
+
+def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Estimator:
+    """The estimator called ``name``; ValueError naming the known ones otherwise."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown estimator {name!r}; known: {', '.join(REGISTRY)}")
+    module, cls = REGISTRY[name].split(":")
+    return getattr(importlib.import_module(module), cls)(filter_config)

@@ -1,0 +1,224 @@
+"""Monte Carlo over runs: chunks of run indices are independent tasks.
+
+Every estimator sees the same runs of a chunk (common random numbers): the scenario is
+generated once per chunk and handed to each estimator in turn. Results are reduced in
+chunk order, so they do not depend on the number of workers or on completion order.
+
+Execution: in this process (``workers=1``), in local processes (``workers>1``), or on a
+running ``dask.distributed`` scheduler (``scheduler="tcp://host:port"``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from .config import PATHS, FilterConfig, ScenarioConfig
+from .estimator import make_estimator
+from .metrics import RunMetrics, consistency, evaluate, mean_ci
+from .scenario import generate
+
+RUN_COLUMNS = [
+    "rmse",
+    "mean_error",
+    "median_error",
+    "max_error",
+    "anees_pos_run",
+    "nis_run",
+]
+EPOCH_SUMS = ["nees_pos_sum", "nees_full_sum", "sq_error_sum", "nis_sum", "nis_count"]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One chunk of work: which runs, which estimators, under which configuration."""
+
+    scenario: ScenarioConfig
+    filters: FilterConfig
+    seed: int
+    run_indices: tuple[int, ...]
+    estimators: tuple[str, ...]
+
+
+@dataclass
+class ChunkResult:
+    runs: pd.DataFrame  # one row per (estimator, run)
+    epoch_sums: dict[str, dict[str, np.ndarray]]  # estimator -> name -> (K+1,)
+    seconds: dict[str, float]
+    skipped: dict[str, dict[str, int]]
+
+
+def run_chunk(job: Job) -> ChunkResult:
+    """Generate the chunk's runs once and evaluate every estimator on them."""
+    sc = generate(job.scenario, job.seed, job.run_indices)
+    frames, sums, seconds, skipped = [], {}, {}, {}
+    factors = {
+        "run": sc.run_index,
+        "z_range": sc.z_range,
+        "z_pos": sc.z_pos,
+        "z_vel": sc.z_vel,
+        "pos_offset": sc.pos_offset,
+        "path": np.asarray(PATHS)[sc.path],
+    }
+    for name in job.estimators:
+        est_obj = make_estimator(name, job.filters)
+        t0 = time.perf_counter()
+        est = est_obj.estimate(sc)
+        seconds[name] = time.perf_counter() - t0
+        m: RunMetrics = evaluate(est, sc)
+        df = pd.DataFrame({"estimator": name, **factors, **{c: getattr(m, c) for c in RUN_COLUMNS}})
+        frames.append(df)
+        sums[name] = {s: getattr(m, s) for s in EPOCH_SUMS}
+        skipped[name] = est.skipped
+    return ChunkResult(pd.concat(frames, ignore_index=True), sums, seconds, skipped)
+
+
+def chunk_indices(runs: int, chunk_size: int, start: int = 0) -> list[tuple[int, ...]]:
+    return [
+        tuple(range(a, min(a + chunk_size, start + runs)))
+        for a in range(start, start + runs, chunk_size)
+    ]
+
+
+def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int, object]]:
+    if workers <= 1:
+        for i, job in enumerate(jobs):
+            yield i, fn(job)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+        for fut in as_completed(futures):
+            yield futures[fut], fut.result()
+
+
+def _map_dask(fn: Callable, jobs: Sequence, address: str) -> Iterable[tuple[int, object]]:
+    from dask.distributed import Client
+    from dask.distributed import as_completed as dask_completed
+
+    with Client(address) as client:
+        futures = client.map(fn, list(jobs), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        for fut in dask_completed(futures):
+            yield index[fut.key], fut.result()
+
+
+def map_jobs(
+    fn: Callable,
+    jobs: Sequence,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+    desc: str = "runs",
+    weight: Callable[[object], int] = lambda job: 1,
+) -> list:
+    """Apply ``fn`` to every job; results in job order, whatever the completion order."""
+    results: list = [None] * len(jobs)
+    it = _map_dask(fn, jobs, scheduler) if scheduler else _map_local(fn, jobs, workers)
+    total = sum(weight(j) for j in jobs)
+    with tqdm(total=total, desc=desc, unit="run", disable=not progress, leave=False) as bar:
+        for i, res in it:
+            results[i] = res
+            bar.update(weight(jobs[i]))
+    return results
+
+
+@dataclass
+class MonteCarloResult:
+    """Everything a comparison reports: per-run rows, per-epoch sums, timings."""
+
+    estimators: tuple[str, ...]
+    runs: pd.DataFrame
+    epoch_sums: dict[str, dict[str, np.ndarray]]
+    seconds: dict[str, float]
+    skipped: dict[str, dict[str, int]] = field(default_factory=dict)
+
+    @classmethod
+    def merge(cls, estimators: Sequence[str], chunks: Sequence[ChunkResult]) -> MonteCarloResult:
+        runs = pd.concat([c.runs for c in chunks], ignore_index=True)
+        order = {name: i for i, name in enumerate(estimators)}
+        runs = runs.sort_values(
+            ["estimator", "run"], key=lambda col: col.map(order) if col.name == "estimator" else col
+        ).reset_index(drop=True)
+        sums, seconds, skipped = {}, {}, {}
+        for name in estimators:
+            sums[name] = {s: sum(c.epoch_sums[name][s] for c in chunks) for s in EPOCH_SUMS}
+            seconds[name] = float(sum(c.seconds[name] for c in chunks))
+            skipped[name] = {
+                k: int(sum(c.skipped[name].get(k, 0) for c in chunks))
+                for k in chunks[0].skipped[name]
+            }
+        return cls(tuple(estimators), runs, sums, seconds, skipped)
+
+    def n_runs(self, name: str) -> int:
+        return int((self.runs["estimator"] == name).sum())
+
+    def per_run(self, name: str) -> pd.DataFrame:
+        return self.runs[self.runs["estimator"] == name].set_index("run").sort_index()
+
+    def anees_over_time(self, name: str, which: str = "nees_pos_sum") -> np.ndarray:
+        return self.epoch_sums[name][which] / self.n_runs(name)
+
+    def summary(self) -> pd.DataFrame:
+        """One row per estimator, the ``summary.csv`` contract of DESIGN section 7."""
+        rows = []
+        for name in self.estimators:
+            d = self.per_run(name)
+            N = len(d)
+            mean, half = mean_ci(d["rmse"].to_numpy())
+            pos = consistency(self.epoch_sums[name]["nees_pos_sum"], N, 2)
+            full = consistency(self.epoch_sums[name]["nees_full_sum"], N, 4)
+            nis_c = self.epoch_sums[name]["nis_count"].sum()
+            rows.append(
+                {
+                    "estimator": name,
+                    "runs": N,
+                    "rmse_mean": mean,
+                    "rmse_ci95": half,
+                    "rmse_median": float(d["rmse"].median()),
+                    "anees_pos": pos["anees"],
+                    "anees_pos_lo": pos["lo"],
+                    "anees_pos_hi": pos["hi"],
+                    "consistent": pos["consistent"],
+                    "seconds": self.seconds[name],
+                    "epochs_in_bounds_pos": pos["epochs_in_bounds"],
+                    "anees_full": full["anees"],
+                    "anees_full_lo": full["lo"],
+                    "anees_full_hi": full["hi"],
+                    "anis_range": (
+                        float(self.epoch_sums[name]["nis_sum"].sum() / nis_c) if nis_c else np.nan
+                    ),
+                    "skipped_ranges": self.skipped[name].get("ranges", 0),
+                    "seconds_per_run": self.seconds[name] / N,
+                }
+            )
+        return pd.DataFrame(rows)
+
+
+def run_monte_carlo(
+    scenario: ScenarioConfig,
+    filters: FilterConfig,
+    estimators: Sequence[str],
+    runs: int,
+    seed: int = 0,
+    chunk_size: int = 50,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> MonteCarloResult:
+    """Runs 0..runs-1 of ``seed`` through every estimator, in chunks of ``chunk_size``."""
+    if runs < 1:
+        raise ValueError("runs must be >= 1")
+    jobs = [
+        Job(scenario, filters, seed, idx, tuple(estimators))
+        for idx in chunk_indices(runs, chunk_size)
+    ]
+    chunks = map_jobs(
+        run_chunk, jobs, workers, scheduler, progress, weight=lambda j: len(j.run_indices)
+    )
+    return MonteCarloResult.merge(estimators, chunks)

@@ -1,0 +1,76 @@
+"""Figures: a run's trajectories with 2-sigma ellipses, ANEES over time with its bounds."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Ellipse  # noqa: E402
+
+from .metrics import anees_bounds  # noqa: E402
+
+
+def _ellipse(mean: np.ndarray, cov: np.ndarray, nsigma: float = 2.0, **kw) -> Ellipse:
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    vals = np.clip(vals, 0.0, None)
+    angle = np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1]))
+    w, h = 2 * nsigma * np.sqrt(vals[1]), 2 * nsigma * np.sqrt(vals[0])
+    return Ellipse(mean, w, h, angle=angle, fill=False, **kw)
+
+
+def plot_trajectory(
+    truth1: np.ndarray,
+    truth2: np.ndarray,
+    x2: np.ndarray,
+    P2: np.ndarray,
+    fixes: np.ndarray | None,
+    path: Path,
+    title: str,
+    ellipse_every: int = 20,
+) -> None:
+    """Truth of both agents, A2's estimate and its 2-sigma position ellipses."""
+    fig, ax = plt.subplots(figsize=(7, 7))
+    ax.plot(truth1[:, 0], truth1[:, 1], color="tab:blue", lw=1, label="A1 truth")
+    ax.plot(truth2[:, 0], truth2[:, 1], color="tab:red", lw=1.5, label="A2 truth")
+    ax.plot(x2[:, 0], x2[:, 1], color="k", lw=1, label="A2 estimate")
+    if fixes is not None and np.isfinite(fixes).any():
+        ax.plot(fixes[:, 0], fixes[:, 1], "x", color="tab:green", ms=5, label="A2 fixes")
+    for k in range(0, len(x2), ellipse_every):
+        ax.add_patch(_ellipse(x2[k, :2], P2[k, :2, :2], color="tab:red", lw=0.8, alpha=0.7))
+    ax.plot([], [], color="tab:red", lw=0.8, label="2-sigma ellipse")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_anees(
+    curves: Mapping[str, np.ndarray], runs: int, dof: int, path: Path, title: str, t=None
+) -> None:
+    """Per-epoch ANEES of each estimator (log scale) with the 95% chi-square band."""
+    lo, hi = anees_bounds(dof, runs)
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for name, curve in curves.items():
+        x = np.arange(1, len(curve)) if t is None else t[1:]
+        ax.plot(x, curve[1:], lw=1, label=name)
+    ax.axhspan(lo, hi, color="0.8", alpha=0.6, label=f"95% bounds ({runs} runs)")
+    ax.axhline(dof, color="0.3", lw=0.8, ls="--")
+    ax.set_yscale("log")
+    ax.set_xlabel("epoch" if t is None else "time [s]")
+    ax.set_ylabel(f"ANEES (position, n = {dof})")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8, ncol=2)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

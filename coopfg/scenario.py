@@ -1,0 +1,290 @@
+"""The one scenario generator shared by every estimator and experiment (DESIGN section 4).
+
+Runs are batched: every array has the run index first. Epochs are indexed k = 0..K, with
+k = 0 the initial time (no measurement) and k = 1..K the filter epochs, so
+``truth2[:, k]`` and ``ranges[:, k]`` belong together.
+
+Common random numbers: run ``i`` of seed ``s`` draws all its random numbers, in a fixed
+order, from ``numpy.random.SeedSequence(s, spawn_key=(i,))``. A run's data therefore depends
+only on ``(config, seed, i)``: not on how many other runs are generated with it, their
+order, chunking, worker count or which estimators are run. Every draw is made whatever the
+configuration (a continuous uniform is turned into a discrete choice, never
+``Generator.integers``, whose consumption depends on its bounds), so switching, say, the
+fix schedule changes only what it must.
+
+The paper's randomized pool (``noise_levels="pool"``, ``path="random"``): per run a
+range-noise factor z_r, a positioning-noise factor z_p and a velocity-offset factor z_v,
+all N(0, 1); the run's range and A2 positioning stds are the nominal ones times |z_r| and
+|z_p|, its velocity offset has magnitude vel_offset_std * |z_v|; the position offset is a
+whole number of metres uniform in 0..pos_offset_max; the path is uniform over the three.
+The factors are recorded for every run so that tables can bin by them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from . import paths
+from .config import PATHS, ScenarioConfig
+from .models import ConstantVelocity
+
+# Order of the per-run uniforms; append only, never reorder (it would change every run).
+_U_A1_CX, _U_A1_CY, _U_A1_PHASE, _U_A2_CX, _U_A2_CY, _U_A2_PHASE = range(6)
+_U_OFFSET, _U_OFFSET_DIR, _U_VEL_DIR, _U_PATH, _U_FIX_PHASE = range(6, 11)
+_N_UNIFORMS = 11
+
+
+@dataclass
+class Scenario:
+    """Truth and measurements of R runs of K epochs (arrays indexed [run, epoch, ...]).
+
+    ``range_mask``, ``fix1_mask`` and ``fix2_mask`` say where a measurement was reported;
+    ``ranges`` and ``fix*`` hold NaN elsewhere. A reported value that is NaN, infinite or
+    (for a range) negative is unusable: ``usable_*`` leave it out, ``skipped_counts`` counts
+    it. The ``*_std`` arrays are the true noise stds of each run; the filters are told
+    ``model_*_std`` (floored at ``config.model_std_floor``).
+    """
+
+    config: ScenarioConfig
+    seed: int
+    run_index: np.ndarray  # (R,)
+    t: np.ndarray  # (K+1,)
+    truth1: np.ndarray  # (R, K+1, 4)
+    truth2: np.ndarray  # (R, K+1, 4)
+    ranges: np.ndarray  # (R, K+1)
+    range_mask: np.ndarray  # (R, K+1) bool: a range was reported
+    range_std: np.ndarray  # (R,)
+    fix1: np.ndarray  # (R, K+1, 2)
+    fix1_mask: np.ndarray  # (R, K+1) bool
+    fix1_std: np.ndarray  # (R,)
+    fix2: np.ndarray  # (R, K+1, 2)
+    fix2_mask: np.ndarray  # (R, K+1) bool
+    fix2_std: np.ndarray  # (R,)
+    x1_0: np.ndarray  # (R, 4) A1's initial estimate
+    P1_0: np.ndarray  # (R, 4, 4)
+    x2_0: np.ndarray  # (R, 4) A2's initial estimate
+    P2_0: np.ndarray  # (R, 4, 4)
+    z_range: np.ndarray  # (R,) range-noise factor
+    z_pos: np.ndarray  # (R,) positioning-noise factor
+    z_vel: np.ndarray  # (R,) velocity-offset factor
+    pos_offset: np.ndarray  # (R,) initial position offset [m]
+    path: np.ndarray  # (R,) index into config.PATHS
+
+    @property
+    def runs(self) -> int:
+        return self.truth2.shape[0]
+
+    @property
+    def epochs(self) -> int:
+        return self.truth2.shape[1] - 1
+
+    @property
+    def model_range_std(self) -> np.ndarray:
+        return np.maximum(self.range_std, self.config.model_std_floor)
+
+    @property
+    def model_fix2_std(self) -> np.ndarray:
+        return np.maximum(self.fix2_std, self.config.model_std_floor)
+
+    @property
+    def model_fix1_std(self) -> np.ndarray:
+        return np.maximum(self.fix1_std, self.config.model_std_floor)
+
+    def usable_ranges(self) -> np.ndarray:
+        r = self.ranges
+        with np.errstate(invalid="ignore"):
+            return self.range_mask & np.isfinite(r) & (r >= 0)
+
+    def usable_fix1(self) -> np.ndarray:
+        return self.fix1_mask & np.isfinite(self.fix1).all(axis=-1)
+
+    def usable_fix2(self) -> np.ndarray:
+        return self.fix2_mask & np.isfinite(self.fix2).all(axis=-1)
+
+    def skipped_counts(self) -> dict[str, int]:
+        """Reported measurements that no estimator may fuse (NaN, infinite, negative range)."""
+        return {
+            "ranges": int((self.range_mask & ~self.usable_ranges()).sum()),
+            "fix1": int((self.fix1_mask & ~self.usable_fix1()).sum()),
+            "fix2": int((self.fix2_mask & ~self.usable_fix2()).sum()),
+        }
+
+    def motion_model(self) -> ConstantVelocity:
+        return ConstantVelocity(self.config.dt, self.config.q)
+
+    def path_names(self) -> np.ndarray:
+        return np.asarray(PATHS)[self.path]
+
+    def subset(self, idx) -> Scenario:
+        """The runs ``idx`` (an index array or slice) as a scenario of their own."""
+        values = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.ndarray) and f.name != "t":
+                v = v[idx]
+            values[f.name] = v
+        return Scenario(**values)
+
+
+def run_rng(seed: int, run_index: int) -> np.random.Generator:
+    """The generator of one run: independent of every other run and of batching."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run_index),)))
+
+
+def _box_centres(u: np.ndarray, extent: tuple[float, float], area: float) -> np.ndarray:
+    """Map uniforms (R, 2) to centres that keep a path of size ``extent`` inside the area."""
+    half = np.asarray(extent) / 2
+    return half + u * (area - 2 * half)
+
+
+def _a2_path(cfg: ScenarioConfig, name: str, u: np.ndarray, t: np.ndarray):
+    ext = cfg.path_extents()
+    if name == "circle":
+        c = _box_centres(u[:, [_U_A2_CX, _U_A2_CY]], ext["circle_radius"], cfg.area)
+        return paths.circle(c, u[:, _U_A2_PHASE], t, cfg.circle_radius, cfg.a2_speed)
+    if name == "rectangle":
+        c = _box_centres(u[:, [_U_A2_CX, _U_A2_CY]], ext["a2_rect_width"], cfg.area)
+        return paths.rectangle(
+            c, u[:, _U_A2_PHASE], t, cfg.a2_rect_width, cfg.a2_rect_height, cfg.a2_speed
+        )
+    c = _box_centres(u[:, [_U_A2_CX, _U_A2_CY]], ext["donut_radius"], cfg.area)
+    return paths.donut(
+        c, u[:, _U_A2_PHASE], t, cfg.donut_radius, cfg.donut_ripple, cfg.donut_lobes, cfg.a2_speed
+    )
+
+
+def _cv_truth(x0: np.ndarray, noise: np.ndarray, model: ConstantVelocity) -> np.ndarray:
+    """x_{k+1} = F x_k + w_k with w_k = chol(Q) n_k; x0 (R, 4), noise (R, K, 4)."""
+    L = np.linalg.cholesky(model.Q)
+    out = np.empty((x0.shape[0], noise.shape[1] + 1, 4))
+    out[:, 0] = x0
+    for k in range(noise.shape[1]):
+        out[:, k + 1] = out[:, k] @ model.F.T + noise[:, k] @ L.T
+    return out
+
+
+def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
+    """Generate the runs ``run_indices`` of ``seed`` (any order, any subset)."""
+    cfg = config
+    idx = np.asarray(run_indices, dtype=np.int64).reshape(-1)
+    if idx.size == 0:
+        raise ValueError("generate: run_indices is empty")
+    if np.any(idx < 0):
+        raise ValueError("generate: run indices must be >= 0")
+    R, K = idx.size, cfg.epochs
+    z = np.empty((R, 3))
+    u = np.empty((R, _N_UNIFORMS))
+    n_range = np.empty((R, K + 1))
+    n_fix1 = np.empty((R, K + 1, 2))
+    n_fix2 = np.empty((R, K + 1, 2))
+    n_init1 = np.empty((R, 4))
+    n_proc1 = np.empty((R, K, 4))
+    n_proc2 = np.empty((R, K, 4))
+    u_sched = np.empty((R, K + 1))
+    for j, i in enumerate(idx):
+        rng = run_rng(seed, i)
+        z[j] = rng.standard_normal(3)
+        u[j] = rng.random(_N_UNIFORMS)
+        n_range[j] = rng.standard_normal(K + 1)
+        n_fix1[j] = rng.standard_normal((K + 1, 2))
+        n_fix2[j] = rng.standard_normal((K + 1, 2))
+        n_init1[j] = rng.standard_normal(4)
+        n_proc1[j] = rng.standard_normal((K, 4))
+        n_proc2[j] = rng.standard_normal((K, 4))
+        u_sched[j] = rng.random(K + 1)
+
+    t = np.arange(K + 1) * cfg.dt
+    model = ConstantVelocity(cfg.dt, cfg.q)
+    # --- truth ---
+    c1 = _box_centres(u[:, [_U_A1_CX, _U_A1_CY]], (cfg.a1_rect_width, cfg.a1_rect_height), cfg.area)
+    p1, v1 = paths.rectangle(
+        c1, u[:, _U_A1_PHASE], t, cfg.a1_rect_width, cfg.a1_rect_height, cfg.a1_speed
+    )
+    path_idx = np.minimum((u[:, _U_PATH] * len(PATHS)).astype(np.int64), len(PATHS) - 1)
+    if cfg.path != "random":
+        path_idx[:] = PATHS.index(cfg.path)
+    p2 = np.empty((R, K + 1, 2))
+    v2 = np.empty((R, K + 1, 2))
+    for pi, name in enumerate(PATHS):
+        sel = path_idx == pi
+        if sel.any():
+            p2[sel], v2[sel] = _a2_path(cfg, name, u[sel], t)
+    truth1 = np.concatenate([p1, v1], axis=-1)
+    truth2 = np.concatenate([p2, v2], axis=-1)
+    if cfg.truth_motion == "cv":
+        truth1 = _cv_truth(truth1[:, 0], n_proc1, model)
+        truth2 = _cv_truth(truth2[:, 0], n_proc2, model)
+
+    # --- noise levels ---
+    pool = cfg.noise_levels == "pool"
+    range_std = cfg.range_std * (np.abs(z[:, 0]) if pool else np.ones(R))
+    fix2_std = cfg.a2_fix_std * (np.abs(z[:, 1]) if pool else np.ones(R))
+    fix1_std = np.full(R, cfg.a1_fix_std)
+
+    # --- measurements (k = 0 carries none) ---
+    d = np.linalg.norm(truth1[..., :2] - truth2[..., :2], axis=-1)
+    ranges = d + range_std[:, None] * n_range
+    ranges[:, 0] = np.nan
+    range_mask = np.ones((R, K + 1), dtype=bool)
+    range_mask[:, 0] = False
+    fix1 = truth1[..., :2] + fix1_std[:, None, None] * n_fix1
+    fix1[:, 0] = np.nan
+    N = cfg.a2_fix_interval
+    k = np.arange(K + 1)
+    if cfg.a2_fix_schedule == "periodic":
+        phase = np.minimum((u[:, _U_FIX_PHASE] * N).astype(np.int64), N - 1)
+        fix2_mask = (k[None, :] + phase[:, None]) % N == 0
+    else:
+        fix2_mask = u_sched < 1.0 / N
+    fix2_mask[:, 0] = False
+    fix2 = np.where(
+        fix2_mask[..., None], truth2[..., :2] + fix2_std[:, None, None] * n_fix2, np.nan
+    )
+
+    # --- initial estimates ---
+    pos_offset = np.minimum(
+        np.floor(u[:, _U_OFFSET] * (cfg.pos_offset_max + 1)), cfg.pos_offset_max
+    )
+    off_dir = 2 * np.pi * u[:, _U_OFFSET_DIR]
+    vel_dir = 2 * np.pi * u[:, _U_VEL_DIR]
+    x2_0 = truth2[:, 0].copy()
+    x2_0[:, :2] += pos_offset[:, None] * np.stack([np.cos(off_dir), np.sin(off_dir)], -1)
+    x2_0[:, 2:] += (cfg.vel_offset_std * np.abs(z[:, 2]))[:, None] * np.stack(
+        [np.cos(vel_dir), np.sin(vel_dir)], -1
+    )
+    P2_0 = np.broadcast_to(
+        np.diag([cfg.init_pos_var] * 2 + [cfg.init_vel_var] * 2), (R, 4, 4)
+    ).copy()
+    # A1 starts as if from a first fix: position std a1_fix_std, velocity std a1_speed / 2.
+    a1_sd = np.array([cfg.a1_fix_std] * 2 + [max(cfg.a1_speed / 2, cfg.model_std_floor)] * 2)
+    x1_0 = truth1[:, 0] + a1_sd * n_init1
+    P1_0 = np.broadcast_to(np.diag(a1_sd**2), (R, 4, 4)).copy()
+
+    return Scenario(
+        config=cfg,
+        seed=int(seed),
+        run_index=idx,
+        t=t,
+        truth1=truth1,
+        truth2=truth2,
+        ranges=ranges,
+        range_mask=range_mask,
+        range_std=range_std,
+        fix1=fix1,
+        fix1_mask=range_mask.copy(),
+        fix1_std=fix1_std,
+        fix2=fix2,
+        fix2_mask=fix2_mask,
+        fix2_std=fix2_std,
+        x1_0=x1_0,
+        P1_0=P1_0,
+        x2_0=x2_0,
+        P2_0=P2_0,
+        z_range=z[:, 0].copy(),
+        z_pos=z[:, 1].copy(),
+        z_vel=z[:, 2].copy(),
+        pos_offset=pos_offset,
+        path=path_idx,
+    )

@@ -1,0 +1,128 @@
+"""The command line as a user runs it: outputs, and one-line errors for bad input."""
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+SUMMARY_COLUMNS = [
+    "estimator",
+    "runs",
+    "rmse_mean",
+    "rmse_ci95",
+    "rmse_median",
+    "anees_pos",
+    "anees_pos_lo",
+    "anees_pos_hi",
+    "consistent",
+    "seconds",
+]
+
+
+def coopfg(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "coopfg.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=300,
+    )
+
+
+@pytest.mark.parametrize(
+    "args,option",
+    [
+        (["run", "--path", "hexagon"], "--path"),
+        (["run", "--range-std", "-1"], "--range-std"),
+        (["run", "--a2-fix-std", "-0.5"], "--a2-fix-std"),
+        (["run", "--epochs", "0"], "--epochs"),
+        (["compare", "--runs", "0"], "--runs"),
+        (["run", "--estimator", "kalman"], "--estimator"),
+        (["compare", "--estimators", "ut-sci,nope"], "--estimators"),
+        (["compare", "--workers", "0"], "--workers"),
+        (["run", "--q", "nan"], "--q"),
+    ],
+    ids=lambda v: " ".join(v) if isinstance(v, list) else v,
+)
+def test_bad_input_is_one_line_naming_the_option(args, option, tmp_path):
+    res = coopfg(*args, "--out", str(tmp_path / "o"))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert option in lines[0] and "must" in lines[0]
+    assert "Traceback" not in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_path_error_lists_the_allowed_paths(tmp_path):
+    res = coopfg("run", "--path", "hexagon", "--out", str(tmp_path))
+    for name in ("circle", "rectangle", "donut"):
+        assert name in res.stderr
+
+
+def test_run_writes_metrics_and_trajectory(tmp_path):
+    res = coopfg(
+        "run",
+        "--estimator",
+        "ut-sci",
+        "--path",
+        "donut",
+        "--seed",
+        "3",
+        "--epochs",
+        "80",
+        "--out",
+        str(tmp_path),
+    )
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    assert doc["metrics"]["path"] == "donut" and doc["metrics"]["rmse"] > 0
+    assert doc["run_info"]["seed"] == 3
+    assert doc["run_info"]["scenario"]["epochs"] == 80
+    assert doc["run_info"]["versions"]["numpy"]
+    assert (tmp_path / "trajectory.png").stat().st_size > 10_000
+
+
+def test_compare_writes_the_contract(tmp_path):
+    res = coopfg(
+        "compare",
+        "--runs",
+        "6",
+        "--epochs",
+        "40",
+        "--chunk-size",
+        "4",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+    )
+    assert res.returncode == 0, res.stderr
+    summary = pd.read_csv(tmp_path / "summary.csv")
+    assert list(summary.columns[: len(SUMMARY_COLUMNS)]) == SUMMARY_COLUMNS
+    assert set(summary["estimator"]) == {"ut-sci", "ut-ci", "a2-only"}
+    assert (summary["runs"] == 6).all()
+    assert (tmp_path / "nees.png").exists() and (tmp_path / "summary.md").exists()
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    assert info["seed"] == 0 and info["runs"] == 6 and info["scenario"]["epochs"] == 40
+    assert "ut-sci" in res.stdout
+
+
+def test_compare_results_do_not_depend_on_workers_or_chunks(tmp_path):
+    common = [
+        "compare",
+        "--runs",
+        "6",
+        "--epochs",
+        "30",
+        "--no-progress",
+        "--estimators",
+        "ut-sci,a2-only",
+    ]
+    a = coopfg(*common, "--chunk-size", "6", "--out", str(tmp_path / "a"))
+    b = coopfg(*common, "--chunk-size", "2", "--workers", "2", "--out", str(tmp_path / "b"))
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    ra = pd.read_csv(tmp_path / "a" / "runs.csv")
+    rb = pd.read_csv(tmp_path / "b" / "runs.csv")
+    pd.testing.assert_frame_equal(ra, rb)
