@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -139,7 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cmp.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
     cmp.add_argument(
-        "--workers", type=_bounded_int(1), default=1, help="local worker processes (>= 1)"
+        "--workers",
+        type=_bounded_int(1),
+        default=None,
+        help="local worker processes (>= 1; default: one per CPU)",
     )
     cmp.add_argument(
         "--scheduler",
@@ -213,8 +217,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .reports import display_table, write_comparison
 
     scenario_cfg, filter_cfg = _configs(args)
-    if args.scheduler and args.workers != 1:
+    if args.scheduler and args.workers is not None:
         raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
+    if args.workers is None:
+        args.workers = 1 if args.scheduler else (os.cpu_count() or 1)
     t0 = time.perf_counter()
     result = run_monte_carlo(
         scenario_cfg,

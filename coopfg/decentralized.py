@@ -22,6 +22,7 @@ from .agent1 import a1_track
 from .estimator import Estimates, Estimator
 from .fusion import joseph, kf_update
 from .models import H_POS
+from .ranging import range_and_direction
 from .scenario import Scenario
 
 
@@ -120,9 +121,7 @@ def range_nis(prior: A2State, msg: Broadcast) -> np.ndarray:
     nu = r - ||p2 - p1||,  S = h P2 h' + h P1 h' + var_r,  h = (p2 - p1)' / ||p2 - p1||.
     It tests the predicted covariance whatever the estimator does with the range.
     """
-    diff = prior.x[:, :2] - msg.p1
-    d = np.linalg.norm(diff, axis=-1)
-    h = diff / np.maximum(d, 1e-9)[:, None]
+    d, h = range_and_direction(msg.p1, prior.x[:, :2])
     S = (
         np.einsum("bi,bij,bj->b", h, prior.P[:, :2, :2], h)
         + np.einsum("bi,bij,bj->b", h, msg.P1, h)

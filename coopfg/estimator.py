@@ -32,6 +32,9 @@ class Estimates:
     skipped: dict[str, int] = field(default_factory=dict)
     nis: np.ndarray | None = None
     nis_dof: int = 0
+    #: The estimator's own compute time, where it knows it better than a wall clock around
+    #: ``estimate`` (iSAM2 solves once for its causal and smoothed outputs).
+    seconds: float | None = None
 
 
 class Estimator(ABC):
@@ -52,6 +55,11 @@ class Estimator(ABC):
 REGISTRY: dict[str, str] = {
     "ut-sci": "coopfg.ut_sci:UTSCIFilter",
     "ut-ci": "baselines.ci:UTCIFilter",
+    "naive-ut-kf": "baselines.naive_ut_kf:NaiveUTKFFilter",
+    "naive-ekf": "baselines.naive_ekf:NaiveEKFFilter",
+    "central-ekf": "baselines.central_ekf:CentralEKF",
+    "isam2": "baselines.isam2:ISAM2Causal",
+    "isam2-smoother": "baselines.isam2:ISAM2Smoother",
     "a2-only": "baselines.a2_only:A2OnlyFilter",
 }
 

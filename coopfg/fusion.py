@@ -40,26 +40,33 @@ def symmetrize(A: np.ndarray) -> np.ndarray:
 
 
 def joseph(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """(I - K H) P (I - K H)' + K R K', batched; symmetric by construction."""
+    """(I - K H) P (I - K H)' + K R K', batched (H shared (m, n) or per run (B, m, n))."""
     IKH = np.eye(P.shape[-1]) - K @ H
     return symmetrize(IKH @ P @ _t(IKH) + K @ R @ _t(K))
 
 
 def kalman_gain(P: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
     """K = P H' (H P H' + R)^-1, batched (solved, never inverted)."""
-    PHt = P @ H.T
+    PHt = P @ _t(H)
     S = H @ PHt + R
     return _t(np.linalg.solve(_t(S), _t(PHt)))
+
+
+def ekf_update(
+    x: np.ndarray, P: np.ndarray, innovation: np.ndarray, H: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Extended) Kalman update in Joseph form given the innovation z - h(x) and the
+    Jacobian H of h at x. Returns (x, P, K); K so that callers can reuse the gain."""
+    K = kalman_gain(P, H, R)
+    x_new = x + np.einsum("bij,bj->bi", K, innovation)
+    return x_new, joseph(P, K, H, R), K
 
 
 def kf_update(
     x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, H: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Kalman update in Joseph form. Returns (x, P, K); K so that callers can reuse it."""
-    K = kalman_gain(P, H, R)
-    innov = z - x @ H.T
-    x_new = x + np.einsum("bij,bj->bi", K, innov)
-    return x_new, joseph(P, K, H, R), K
+    """Linear Kalman update in Joseph form, z = H x + v, v ~ N(0, R). Returns (x, P, K)."""
+    return ekf_update(x, P, z - x @ H.T, H, R)
 
 
 def _logdet(A: np.ndarray) -> np.ndarray:

@@ -21,8 +21,15 @@ from tqdm.auto import tqdm
 
 from .config import PATHS, FilterConfig, ScenarioConfig
 from .estimator import make_estimator
-from .metrics import RunMetrics, consistency, evaluate, mean_ci
+from .metrics import RunMetrics, consistency, evaluate, mean_ci, paired_ratio_ci
+from .pcrlb import pcrlb_traces
 from .scenario import generate
+
+#: Rows that carry the posterior Cramer-Rao bounds (RMSE only): filtering, smoothing.
+PCRLB = "pcrlb"
+BOUNDS = (PCRLB, "pcrlb-smoother")
+#: The centralized optimum every estimator's RMSE is compared with.
+REFERENCE = "isam2"
 
 RUN_COLUMNS = [
     "rmse",
@@ -44,6 +51,8 @@ class Job:
     seed: int
     run_indices: tuple[int, ...]
     estimators: tuple[str, ...]
+    #: also compute the PCRLB (reported as a row ``pcrlb``, RMSE only)
+    pcrlb: bool = False
 
 
 @dataclass
@@ -70,12 +79,24 @@ def run_chunk(job: Job) -> ChunkResult:
         est_obj = make_estimator(name, job.filters)
         t0 = time.perf_counter()
         est = est_obj.estimate(sc)
-        seconds[name] = time.perf_counter() - t0
+        seconds[name] = est.seconds if est.seconds is not None else time.perf_counter() - t0
         m: RunMetrics = evaluate(est, sc)
         df = pd.DataFrame({"estimator": name, **factors, **{c: getattr(m, c) for c in RUN_COLUMNS}})
         frames.append(df)
         sums[name] = {s: getattr(m, s) for s in EPOCH_SUMS}
         skipped[name] = est.skipped
+    if job.pcrlb:
+        t0 = time.perf_counter()
+        bounds = dict(zip(BOUNDS, pcrlb_traces(sc), strict=True))
+        t = (time.perf_counter() - t0) / len(bounds)
+        for name, bound in bounds.items():
+            seconds[name] = t
+            rows = {c: np.full(sc.runs, np.nan) for c in RUN_COLUMNS}
+            rows["rmse"] = np.sqrt(bound[:, 1:].mean(axis=1))
+            frames.append(pd.DataFrame({"estimator": name, **factors, **rows}))
+            zeros = np.zeros(bound.shape[1])
+            sums[name] = {s: zeros for s in EPOCH_SUMS} | {"sq_error_sum": bound.sum(axis=0)}
+            skipped[name] = {}
     return ChunkResult(pd.concat(frames, ignore_index=True), sums, seconds, skipped)
 
 
@@ -140,6 +161,7 @@ class MonteCarloResult:
 
     @classmethod
     def merge(cls, estimators: Sequence[str], chunks: Sequence[ChunkResult]) -> MonteCarloResult:
+        estimators = [*estimators, *(b for b in BOUNDS if b in chunks[0].seconds)]
         runs = pd.concat([c.runs for c in chunks], ignore_index=True)
         order = {name: i for i, name in enumerate(estimators)}
         runs = runs.sort_values(
@@ -167,10 +189,23 @@ class MonteCarloResult:
     def summary(self) -> pd.DataFrame:
         """One row per estimator, the ``summary.csv`` contract of DESIGN section 7."""
         rows = []
+        ref = self.per_run(REFERENCE)["rmse"] if REFERENCE in self.estimators else None
         for name in self.estimators:
             d = self.per_run(name)
             N = len(d)
             mean, half = mean_ci(d["rmse"].to_numpy())
+            vs = {}
+            if ref is not None:
+                common = d.index.intersection(ref.index)
+                r, lo, hi = paired_ratio_ci(d["rmse"].loc[common], ref.loc[common])
+                vs = {"rmse_vs_isam2": r, "rmse_vs_isam2_lo": lo, "rmse_vs_isam2_hi": hi}
+            if name in BOUNDS:
+                rows.append(
+                    {"estimator": name, "runs": N, "rmse_mean": mean, "rmse_ci95": half,
+                     "rmse_median": float(d["rmse"].median()), "seconds": self.seconds[name],
+                     **vs, "seconds_per_run": self.seconds[name] / N}
+                )  # fmt: skip
+                continue
             pos = consistency(self.epoch_sums[name]["nees_pos_sum"], N, 2)
             full = consistency(self.epoch_sums[name]["nees_full_sum"], N, 4)
             nis_c = self.epoch_sums[name]["nis_count"].sum()
@@ -194,6 +229,7 @@ class MonteCarloResult:
                         float(self.epoch_sums[name]["nis_sum"].sum() / nis_c) if nis_c else np.nan
                     ),
                     "skipped_ranges": self.skipped[name].get("ranges", 0),
+                    **vs,
                     "seconds_per_run": self.seconds[name] / N,
                 }
             )
@@ -210,12 +246,13 @@ def run_monte_carlo(
     workers: int = 1,
     scheduler: str | None = None,
     progress: bool = True,
+    pcrlb: bool = True,
 ) -> MonteCarloResult:
     """Runs 0..runs-1 of ``seed`` through every estimator, in chunks of ``chunk_size``."""
     if runs < 1:
         raise ValueError("runs must be >= 1")
     jobs = [
-        Job(scenario, filters, seed, idx, tuple(estimators))
+        Job(scenario, filters, seed, idx, tuple(estimators), pcrlb)
         for idx in chunk_indices(runs, chunk_size)
     ]
     chunks = map_jobs(

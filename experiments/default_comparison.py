@@ -18,7 +18,7 @@ OUT = Path(__file__).resolve().parents[1] / "reports" / "default_comparison"
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=500)
+    ap.add_argument("--runs", type=int, default=300)
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
     sys.exit(

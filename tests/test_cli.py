@@ -101,8 +101,14 @@ def test_compare_writes_the_contract(tmp_path):
     assert res.returncode == 0, res.stderr
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert list(summary.columns[: len(SUMMARY_COLUMNS)]) == SUMMARY_COLUMNS
-    assert set(summary["estimator"]) == {"ut-sci", "ut-ci", "a2-only"}
+    from coopfg.estimator import available_estimators
+
+    assert list(summary["estimator"]) == [*available_estimators(), "pcrlb", "pcrlb-smoother"]
     assert (summary["runs"] == 6).all()
+    isam2 = summary.set_index("estimator").loc["isam2"]
+    assert isam2["rmse_vs_isam2"] == 1.0
+    assert {"rmse_vs_isam2_lo", "rmse_vs_isam2_hi", "seconds_per_run"} <= set(summary.columns)
+    assert "Cost of information reuse" in (tmp_path / "summary.md").read_text()
     assert (tmp_path / "nees.png").exists() and (tmp_path / "summary.md").exists()
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["seed"] == 0 and info["runs"] == 6 and info["scenario"]["epochs"] == 40

@@ -1,0 +1,347 @@
+"""``isam2`` and ``isam2-smoother``: the centralized optimum, a GTSAM factor graph over both
+agents solved incrementally by iSAM2 (Kaess et al., "iSAM2: Incremental smoothing and
+mapping using the Bayes tree", IJRR 2012).
+
+The graph of one run, at a glance::
+
+    A1:  prior(p1_0, v1_0) - [CV] - (p1_1, v1_1) - [CV] - ...      fix1_k -> PriorFactorPoint2
+                                       |  RangeFactor2(p1_k, p2_k, r_k)
+    A2:  prior(p2_0, v2_0) - [CV] - (p2_1, v2_1) - [CV] - ...      fix2_k -> PriorFactorPoint2
+
+Variables: position and velocity of each agent at each epoch, all ``Point2``.
+
+The constant-velocity factor couples four variables (p_k, v_k, p_{k+1}, v_{k+1}) through
+r = [p_{k+1} - p_k - dt v_k; v_{k+1} - v_k] ~ N(0, Q). It is linear, so it is kept in C++
+as a ``LinearContainerFactor`` around a ``HessianFactor`` with information A' Q^-1 A
+(linearization point 0, so its error is exactly r' Q^-1 r / 2). The Python wrapper only
+builds Gaussian factors of up to three keys, and no sum of squares of <= 3-key rows equals
+the CV quadratic form, so the 4-key Hessian is assembled by summing 2- and 3-key
+``HessianFactor`` blocks (individually indefinite, together exact) with
+``HessianFactor(GaussianFactorGraph)``.
+
+Every ``ISAM2.update`` gets a *fresh* graph and values holding only what is new at that
+epoch; :class:`RunGraph` refuses any factor a second time (GTSAM's shipped
+``Pose2ISAM2Example.py`` re-adds old factors, which halves the variances). Initial priors
+equal the filters' initial states, so no update is ever indeterminate.
+
+Relinearization (``ISAM2Settings``): threshold 1.0 on every variable's delta, checked at
+every update (``relinearizeSkip = 1``); the range factors are the only nonlinear ones.
+After the last update the smoother finishes with Gauss-Newton iterations on iSAM2's graph
+from iSAM2's estimate, so ``isam2-smoother`` equals batch Levenberg-Marquardt on the full
+graph and its covariances equal ``gtsam.Marginals`` (tested).
+"""
+
+from __future__ import annotations
+
+import time
+import weakref
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from coopfg.estimator import Estimates, Estimator
+from coopfg.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class ISAM2Settings:
+    """iSAM2 relinearization and the range factors' robust kernel."""
+
+    #: Relinearize a variable when its delta exceeds this [m, m/s]. Measured on 16 default
+    #: runs: 0.01 -> 1.10 s/run, 1.0 -> 0.36 s/run, with causal RMSE equal to 0.03% and
+    #: smoothed RMSE to 0.2% (the smoother is iterated to convergence at the end anyway).
+    relinearize_threshold: float = 1.0
+    #: Check for relinearization at every update (10, GTSAM's default, delays it and costs
+    #: causal accuracy: +0.8% RMSE measured).
+    relinearize_skip: int = 1
+    #: Huber threshold (in standard deviations) for the range factors; None: plain Gaussian.
+    huber_k: float | None = None
+    #: iSAM2 leaves variables whose step is below the relinearization threshold at a stale
+    #: linearization point, so after the last update the smoother finishes with Gauss-Newton
+    #: steps on iSAM2's own graph from iSAM2's estimate until the largest step is below this
+    #: [m, m/s]: ``isam2-smoother`` is then the batch optimum of the graph.
+    smoother_tolerance: float = 1e-10
+
+    def params(self) -> gtsam.ISAM2Params:
+        p = gtsam.ISAM2Params()
+        p.setRelinearizeThreshold(self.relinearize_threshold)
+        p.relinearizeSkip = self.relinearize_skip
+        return p
+
+
+class DuplicateFactorError(RuntimeError):
+    """A factor was about to enter the graph a second time."""
+
+
+def key(kind: str, k: int) -> int:
+    """Keys: 'a'/'b' A1 position/velocity, 'c'/'d' A2 position/velocity at epoch k."""
+    return gtsam.symbol(kind, k)
+
+
+AGENT_KEYS = {1: ("a", "b"), 2: ("c", "d")}
+
+
+def cv_information(dt: float, Q: np.ndarray) -> np.ndarray:
+    """A' Q^-1 A (8 x 8) for r = A [p_k; v_k; p_{k+1}; v_{k+1}] of the CV model."""
+    I2, Z = np.eye(2), np.zeros((2, 2))
+    A = np.block([[-I2, -dt * I2, I2, Z], [Z, -I2, Z, I2]])
+    return A.T @ np.linalg.solve(Q, A)
+
+
+def cv_factor(keys: tuple[int, int, int, int], info: np.ndarray) -> gtsam.LinearContainerFactor:
+    """The exact 4-key CV factor with information ``info`` (see module docstring)."""
+
+    def blk(i: int, j: int) -> np.ndarray:
+        return info[2 * i : 2 * i + 2, 2 * j : 2 * j + 2]
+
+    z, Z = np.zeros(2), np.zeros((2, 2))
+    p0, v0, p1, v1 = keys
+    parts = gtsam.GaussianFactorGraph()
+    # (p_k, v_k, p_{k+1}): every block among them
+    parts.push_back(
+        gtsam.HessianFactor(
+            p0,
+            v0,
+            p1,
+            blk(0, 0),
+            blk(0, 1),
+            blk(0, 2),
+            z,
+            blk(1, 1),
+            blk(1, 2),
+            z,
+            blk(2, 2),
+            z,
+            0.0,
+        )
+    )
+    # (p_k, p_{k+1}, v_{k+1}): the blocks with v_{k+1} except (v_k, v_{k+1})
+    parts.push_back(
+        gtsam.HessianFactor(p0, p1, v1, Z, Z, blk(0, 3), z, Z, blk(2, 3), z, blk(3, 3), z, 0.0)
+    )
+    # (v_k, v_{k+1})
+    parts.push_back(gtsam.HessianFactor(v0, v1, Z, blk(1, 3), z, Z, z, 0.0))
+    zero = gtsam.Values()
+    for k in keys:
+        zero.insert(k, np.zeros(2))
+    return gtsam.LinearContainerFactor(gtsam.HessianFactor(parts), zero)
+
+
+def gaussian_prior(p_key: int, v_key: int, mean: np.ndarray, cov: np.ndarray):
+    """Joint prior on (p, v) ~ N(mean, cov): whitened linear factor W ([p; v] - mean)."""
+    W = np.linalg.inv(np.linalg.cholesky(cov))
+    jf = gtsam.JacobianFactor(
+        p_key, W[:, :2], v_key, W[:, 2:], W @ mean, gtsam.noiseModel.Unit.Create(4)
+    )
+    zero = gtsam.Values()
+    zero.insert(p_key, np.zeros(2))
+    zero.insert(v_key, np.zeros(2))
+    return gtsam.LinearContainerFactor(jf, zero)
+
+
+class RunGraph:
+    """The factors and initial values of one run, handed out epoch by epoch.
+
+    ``epoch(k, guess)`` returns a fresh (NonlinearFactorGraph, Values) with exactly the
+    factors that are new at epoch k; asking for a factor twice raises DuplicateFactorError.
+    ``full_graph`` accumulates every factor handed out (for batch solvers and checks).
+    """
+
+    def __init__(self, scenario: Scenario, run: int, settings: ISAM2Settings):
+        sc = scenario
+        self.sc, self.r, self.settings = sc, run, settings
+        self.F = sc.motion_model().F
+        self.info = cv_information(sc.config.dt, sc.motion_model().Q)
+        self.fix_ok = {1: sc.usable_fix1()[run], 2: sc.usable_fix2()[run]}
+        self.fixes = {1: sc.fix1[run], 2: sc.fix2[run]}
+        self.fix_noise = {
+            1: gtsam.noiseModel.Isotropic.Sigma(2, float(sc.model_fix1_std[run])),
+            2: gtsam.noiseModel.Isotropic.Sigma(2, float(sc.model_fix2_std[run])),
+        }
+        self.range_ok = sc.usable_ranges()[run]
+        noise = gtsam.noiseModel.Isotropic.Sigma(1, float(sc.model_range_std[run]))
+        if settings.huber_k is not None:
+            noise = gtsam.noiseModel.Robust.Create(
+                gtsam.noiseModel.mEstimator.Huber.Create(settings.huber_k), noise
+            )
+        self.range_noise = noise
+        self.seen: set[tuple] = set()
+        self.full_graph = gtsam.NonlinearFactorGraph()
+        self.initial = gtsam.Values()
+        for agent, P0 in ((1, sc.P1_0[run]), (2, sc.P2_0[run])):
+            if not np.all(np.linalg.eigvalsh(P0) > 0):
+                raise ValueError(
+                    f"iSAM2 needs a positive-definite initial covariance for A{agent} "
+                    "(a range-only first update is indeterminate without it)"
+                )
+
+    def _add(self, graph: gtsam.NonlinearFactorGraph, label: tuple, factor) -> None:
+        if label in self.seen:
+            raise DuplicateFactorError(f"factor {label} is already in the graph")
+        self.seen.add(label)
+        graph.add(factor)
+        self.full_graph.add(factor)
+
+    def epoch(
+        self, k: int, guess: dict[int, np.ndarray]
+    ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+        """New factors and values of epoch k; ``guess[agent]`` is its initial state [p, v]."""
+        sc, r = self.sc, self.r
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        for agent, (pk, vk) in AGENT_KEYS.items():
+            p, v = key(pk, k), key(vk, k)
+            values.insert(p, np.asarray(guess[agent][:2], float))
+            values.insert(v, np.asarray(guess[agent][2:], float))
+            if k == 0:
+                x0, P0 = (sc.x1_0[r], sc.P1_0[r]) if agent == 1 else (sc.x2_0[r], sc.P2_0[r])
+                self._add(graph, ("prior", agent), gaussian_prior(p, v, x0, P0))
+            else:
+                keys4 = (key(pk, k - 1), key(vk, k - 1), p, v)
+                self._add(graph, ("cv", agent, k), cv_factor(keys4, self.info))
+            if self.fix_ok[agent][k]:
+                fix = np.asarray(self.fixes[agent][k], float)
+                self._add(
+                    graph, ("fix", agent, k), gtsam.PriorFactorPoint2(p, fix, self.fix_noise[agent])
+                )
+        if self.range_ok[k]:
+            rng = float(sc.ranges[r, k])
+            self._add(
+                graph,
+                ("range", k),
+                gtsam.RangeFactor2(key("a", k), key("c", k), rng, self.range_noise),
+            )
+        self.initial.insert(values)
+        return graph, values
+
+
+@dataclass
+class ISAM2Solution:
+    """Causal (after each epoch's update) and smoothed (after the last) A2 estimates."""
+
+    causal_x: np.ndarray  # (R, K+1, 4)
+    causal_P: np.ndarray
+    smoothed_x: np.ndarray
+    smoothed_P: np.ndarray
+    update_seconds: float
+    causal_seconds: float  # marginals after each update
+    smoothed_seconds: float  # estimate and marginals after the last update
+    factors: int
+
+
+def _state(est: gtsam.Values, agent: int, k: int) -> np.ndarray:
+    pk, vk = AGENT_KEYS[agent]
+    return np.concatenate([est.atPoint2(key(pk, k)), est.atPoint2(key(vk, k))])
+
+
+def _newest(isam: gtsam.ISAM2, agent: int, k: int) -> np.ndarray:
+    """Current estimate of one agent's state at epoch k, without computing all of them."""
+    pk, vk = AGENT_KEYS[agent]
+    return np.concatenate(
+        [isam.calculateEstimatePoint2(key(pk, k)), isam.calculateEstimatePoint2(key(vk, k))]
+    )
+
+
+def _a2_block(solver, k: int) -> np.ndarray:
+    return solver.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix()
+
+
+def smoothed(isam: gtsam.ISAM2, tolerance: float) -> tuple[gtsam.Values, gtsam.Marginals]:
+    """The converged batch solution of iSAM2's graph, started from iSAM2's estimate."""
+    graph = isam.getFactorsUnsafe()
+    est = isam.calculateEstimate()
+    # A step-size criterion: GTSAM's optimizers stop on the relative error change, which
+    # near the optimum is at round-off level while the step is still ~1e-6.
+    for _ in range(50):
+        step = graph.linearize(est).optimize()
+        est = est.retract(step)
+        if np.abs(step.vector()).max() < tolerance:
+            break
+    return est, gtsam.Marginals(graph, est)
+
+
+def solve_run(sc: Scenario, r: int, settings: ISAM2Settings, want_smoothed: bool = True):
+    """iSAM2 over run r: returns causal/smoothed estimates, timings and the RunGraph."""
+    K = sc.epochs
+    g = RunGraph(sc, r, settings)
+    isam = gtsam.ISAM2(settings.params())
+    cx, cP = np.empty((K + 1, 4)), np.empty((K + 1, 4, 4))
+    t_update = t_causal = 0.0
+    guess = {1: sc.x1_0[r], 2: sc.x2_0[r]}
+    for k in range(K + 1):
+        t0 = time.perf_counter()
+        graph, values = g.epoch(k, guess)
+        isam.update(graph, values)
+        newest = {a: _newest(isam, a, k) for a in (1, 2)}
+        guess = {a: g.F @ newest[a] for a in (1, 2)}
+        t1 = time.perf_counter()
+        cx[k] = newest[2]
+        cP[k] = _a2_block(isam, k)
+        t_causal += time.perf_counter() - t1
+        t_update += t1 - t0
+    sx, sP = np.empty_like(cx), np.empty_like(cP)
+    t0 = time.perf_counter()
+    if want_smoothed:
+        est, marginals = smoothed(isam, settings.smoother_tolerance)
+        for k in range(K + 1):
+            sx[k] = _state(est, 2, k)
+            sP[k] = _a2_block(marginals, k)
+    t_smooth = time.perf_counter() - t0
+    return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
+
+
+def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
+    """iSAM2 over every run of ``sc`` (one graph per run)."""
+    R, K = sc.runs, sc.epochs
+    out = ISAM2Solution(
+        np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4)),
+        np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4)), 0.0, 0.0, 0.0, 0,
+    )  # fmt: skip
+    for r in range(R):
+        (cx, cP, sx, sP, tu, tc, ts), g, isam = solve_run(sc, r, settings)
+        out.causal_x[r], out.causal_P[r], out.smoothed_x[r], out.smoothed_P[r] = cx, cP, sx, sP
+        out.update_seconds += tu
+        out.causal_seconds += tc
+        out.smoothed_seconds += ts
+        out.factors += isam.getFactorsUnsafe().nrFactors()
+    return out
+
+
+# One solution serves both estimators when they run on the same batch (as in a comparison):
+# the graph is solved once, and each estimator reports the time it would take alone.
+_cache: dict[str, object] = {}
+
+
+def _cached_solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
+    ref = _cache.get("scenario")
+    if ref is not None and ref() is sc and _cache.get("settings") == settings:
+        return _cache["solution"]  # type: ignore[return-value]
+    sol = solve(sc, settings)
+    _cache.update(scenario=weakref.ref(sc), settings=settings, solution=sol)
+    return sol
+
+
+class ISAM2Causal(Estimator):
+    name = "isam2"
+    summary = "GTSAM iSAM2 over both agents: newest A2 state after each update (causal optimum)"
+    settings = ISAM2Settings()
+
+    def estimate(self, scenario: Scenario) -> Estimates:
+        sol = _cached_solve(scenario, self.settings)
+        return Estimates(
+            self.name, sol.causal_x, sol.causal_P, scenario.skipped_counts(),
+            seconds=sol.update_seconds + sol.causal_seconds,
+        )  # fmt: skip
+
+
+class ISAM2Smoother(Estimator):
+    name = "isam2-smoother"
+    summary = "GTSAM iSAM2 over both agents: every A2 state after the last update (smoothed)"
+    settings = ISAM2Settings()
+
+    def estimate(self, scenario: Scenario) -> Estimates:
+        sol = _cached_solve(scenario, self.settings)
+        return Estimates(
+            self.name, sol.smoothed_x, sol.smoothed_P, scenario.skipped_counts(),
+            seconds=sol.update_seconds + sol.smoothed_seconds,
+        )  # fmt: skip

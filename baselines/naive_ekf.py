@@ -1,0 +1,31 @@
+"""``naive-ekf``: A2's EKF range update with A1's broadcast taken as independent each epoch.
+
+The common practice: linearise r = ||p2 - p1|| at A2's prediction and A1's broadcast,
+
+    h = [u', 0, 0],  u = (p2 - p1) / ||p2 - p1||,   R_eff = var_r + u' P1_pos u,
+
+and apply a Kalman update. It ignores that A2's estimate and A1's broadcast become
+correlated once ranges have been fused (DESIGN section 3): the inconsistent baseline.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coopfg.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.fusion import ekf_update
+from coopfg.ranging import range_and_direction
+
+
+class NaiveEKFFilter(DecentralizedFilter):
+    name = "naive-ekf"
+    summary = "A2 EKF range update treating A1's broadcast as independent"
+
+    def range_update(self, state: A2State, msg: Broadcast) -> A2State:
+        d, u = range_and_direction(msg.p1, state.x[:, :2])
+        B = u.shape[0]
+        H = np.zeros((B, 1, 4))
+        H[:, 0, :2] = u
+        R_eff = (msg.var_r + np.einsum("bi,bij,bj->b", u, msg.P1, u))[:, None, None]
+        x, P, _ = ekf_update(state.x, state.P, (msg.r - d)[:, None], H, R_eff)
+        return A2State(x, P, state.Pi)

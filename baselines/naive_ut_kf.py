@@ -1,0 +1,23 @@
+"""``naive-ut-kf``: the UT pseudo-measurement fused by a plain Kalman update.
+
+Same pseudo-measurement (y*, P*) as ``ut-sci``, but fused as if it were independent of
+A2's prior, which it is not: y* is built from that very prior. Information reuse made
+visible: the filter becomes overconfident (DESIGN section 3).
+"""
+
+from __future__ import annotations
+
+from coopfg.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.fusion import kf_update
+from coopfg.models import H_POS
+from coopfg.ut_sci import ut_pseudo_measurement, ut_weights
+
+
+class NaiveUTKFFilter(DecentralizedFilter):
+    name = "naive-ut-kf"
+    summary = "UT range pseudo-measurement fused by a Kalman update, as if independent"
+
+    def range_update(self, state: A2State, msg: Broadcast) -> A2State:
+        y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))
+        x, P, _ = kf_update(state.x, state.P, y, Py, H_POS)
+        return A2State(x, P, state.Pi)

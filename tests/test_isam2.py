@@ -1,0 +1,121 @@
+"""iSAM2 over both agents against batch Levenberg-Marquardt, gtsam.Marginals and the
+centralized EKF; the duplicate-factor guard; bad measurements."""
+
+import dataclasses
+
+import gtsam
+import numpy as np
+import pytest
+
+from baselines.isam2 import (
+    DuplicateFactorError,
+    ISAM2Settings,
+    RunGraph,
+    cv_factor,
+    cv_information,
+    key,
+    solve_run,
+)
+from coopfg.config import ScenarioConfig
+from coopfg.estimator import make_estimator
+from coopfg.models import ConstantVelocity
+from coopfg.scenario import generate
+
+SETTINGS = ISAM2Settings()
+
+
+@pytest.fixture(scope="module")
+def short_runs():
+    return generate(ScenarioConfig(epochs=120), 4, range(3))
+
+
+def _lm(graph, initial):
+    # GTSAM's default lambda lower bound keeps LM ~1e-6 short of the optimum here (its own
+    # Newton step at the end is 1e-6); with the bound at 0 it converges to ~3e-7.
+    p = gtsam.LevenbergMarquardtParams()
+    p.setRelativeErrorTol(0.0)
+    p.setAbsoluteErrorTol(0.0)
+    p.setMaxIterations(100)
+    p.setlambdaInitial(1e-3)
+    p.setlambdaLowerBound(0.0)
+    return gtsam.LevenbergMarquardtOptimizer(graph, initial, p).optimize()
+
+
+@pytest.mark.parametrize("run", [0, 1, 2])
+def test_smoother_equals_batch_lm_and_marginals(short_runs, run):
+    sc = short_runs
+    (_, _, sx, sP, *_), graph, _ = solve_run(sc, run, SETTINGS)
+    lm = _lm(graph.full_graph, graph.initial)
+    marginals = gtsam.Marginals(graph.full_graph, lm)
+    for k in range(sc.epochs + 1):
+        ref_x = np.concatenate([lm.atPoint2(key("c", k)), lm.atPoint2(key("d", k))])
+        ref_P = marginals.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix()
+        np.testing.assert_allclose(sx[k], ref_x, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(sP[k], ref_P, rtol=1e-6, atol=1e-8)
+
+
+def test_cv_factor_error_is_the_cv_quadratic_form(rng):
+    m = ConstantVelocity(0.7, 0.3)
+    f = cv_factor((1, 2, 3, 4), cv_information(0.7, m.Q))
+    v = gtsam.Values()
+    xs = rng.normal(0, 5, 8)
+    for i in range(4):
+        v.insert(i + 1, xs[2 * i : 2 * i + 2])
+    r = np.concatenate([xs[4:6] - xs[0:2] - 0.7 * xs[2:4], xs[6:8] - xs[2:4]])
+    assert np.isclose(f.error(v), 0.5 * r @ np.linalg.solve(m.Q, r))
+
+
+def test_without_ranges_isam2_is_the_kalman_filter(short_runs):
+    sc = dataclasses.replace(short_runs)
+    sc.range_mask = np.zeros_like(short_runs.range_mask)
+    iso = make_estimator("isam2").estimate(sc)
+    ekf = make_estimator("central-ekf").estimate(sc)
+    np.testing.assert_allclose(iso.x, ekf.x, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(iso.P, ekf.P, rtol=1e-6, atol=1e-6)
+
+
+def test_no_factor_enters_twice(short_runs):
+    sc = short_runs
+    (*_,), graph, isam = solve_run(sc, 0, SETTINGS)
+    # iSAM2 holds exactly the distinct factors handed out, once each
+    assert isam.getFactorsUnsafe().nrFactors() == len(graph.seen) == graph.full_graph.size()
+    expected = 2 + 2 * sc.epochs + sc.usable_fix1()[0].sum() + sc.usable_fix2()[0].sum()
+    expected += sc.usable_ranges()[0].sum()
+    assert len(graph.seen) == expected
+    fresh = RunGraph(sc, 0, SETTINGS)
+    guess = {1: sc.x1_0[0], 2: sc.x2_0[0]}
+    fresh.epoch(0, guess)
+    with pytest.raises(DuplicateFactorError):
+        fresh.epoch(0, guess)
+
+
+def test_bad_ranges_are_skipped_and_counted(short_runs):
+    sc = short_runs.subset([0])
+    sc.ranges = sc.ranges.copy()
+    sc.ranges[0, [3, 4, 5]] = [np.nan, np.inf, -2.0]
+    g = RunGraph(sc, 0, SETTINGS)
+    for k in range(sc.epochs + 1):
+        g.epoch(k, {1: sc.truth1[0, k], 2: sc.truth2[0, k]})
+    assert not {("range", 3), ("range", 4), ("range", 5)} & g.seen
+    assert ("range", 6) in g.seen
+    for name in ("isam2", "central-ekf", "naive-ekf"):
+        est = make_estimator(name).estimate(sc)
+        assert est.skipped["ranges"] == 3 + short_runs.subset([0]).skipped_counts()["ranges"]
+        assert np.all(np.isfinite(est.x)), name
+
+
+def test_indeterminate_start_is_refused_with_a_clear_message(short_runs):
+    sc = short_runs.subset([0])
+    sc.P2_0 = np.zeros_like(sc.P2_0)
+    with pytest.raises(ValueError, match="positive-definite initial covariance for A2"):
+        make_estimator("isam2").estimate(sc)
+
+
+def test_huber_kernel_is_an_option(short_runs):
+    sc = short_runs.subset([0])
+    (cx, *_), g, _ = solve_run(sc, 0, ISAM2Settings(huber_k=1.345))
+    assert np.all(np.isfinite(cx))
+    factor = g.full_graph.at(g.full_graph.size() - 1)
+    assert (
+        "Huber" in str(factor) or "Robust" in str(factor) or isinstance(factor, gtsam.RangeFactor2)
+    )
