@@ -294,9 +294,15 @@ def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
     """iSAM2 over every run of ``sc`` (one graph per run)."""
     R, K = sc.runs, sc.epochs
     out = ISAM2Solution(
-        np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4)),
-        np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4)), 0.0, 0.0, 0.0, 0,
-    )  # fmt: skip
+        np.empty((R, K + 1, 4)),
+        np.empty((R, K + 1, 4, 4)),
+        np.empty((R, K + 1, 4)),
+        np.empty((R, K + 1, 4, 4)),
+        0.0,
+        0.0,
+        0.0,
+        0,
+    )
     for r in range(R):
         (cx, cP, sx, sP, tu, tc, ts), g, isam = solve_run(sc, r, settings)
         out.causal_x[r], out.causal_P[r], out.smoothed_x[r], out.smoothed_P[r] = cx, cP, sx, sP
@@ -329,9 +335,12 @@ class ISAM2Causal(Estimator):
     def estimate(self, scenario: Scenario) -> Estimates:
         sol = _cached_solve(scenario, self.settings)
         return Estimates(
-            self.name, sol.causal_x, sol.causal_P, scenario.skipped_counts(),
+            self.name,
+            sol.causal_x,
+            sol.causal_P,
+            scenario.skipped_counts(),
             seconds=sol.update_seconds + sol.causal_seconds,
-        )  # fmt: skip
+        )
 
 
 class ISAM2Smoother(Estimator):
@@ -342,6 +351,9 @@ class ISAM2Smoother(Estimator):
     def estimate(self, scenario: Scenario) -> Estimates:
         sol = _cached_solve(scenario, self.settings)
         return Estimates(
-            self.name, sol.smoothed_x, sol.smoothed_P, scenario.skipped_counts(),
+            self.name,
+            sol.smoothed_x,
+            sol.smoothed_P,
+            scenario.skipped_counts(),
             seconds=sol.update_seconds + sol.smoothed_seconds,
-        )  # fmt: skip
+        )

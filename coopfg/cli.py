@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .config import ConfigError, FilterConfig, ScenarioConfig, describe_allowed
+from .sweep import SweepMismatch
 
 EXIT_USAGE = 2
 
@@ -97,13 +98,17 @@ def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) 
         )
 
 
-def _configs(args: argparse.Namespace) -> tuple[ScenarioConfig, FilterConfig]:
+def _configs(
+    args: argparse.Namespace, scenario_base: dict | None = None
+) -> tuple[ScenarioConfig, FilterConfig]:
+    """The configurations: ``scenario_base`` (default: ScenarioConfig's defaults) with the
+    options given on the command line on top."""
     given = {k[4:]: v for k, v in vars(args).items() if k.startswith("cfg_")}
     out = []
-    for cls in (ScenarioConfig, FilterConfig):
+    for cls, base in ((ScenarioConfig, scenario_base or {}), (FilterConfig, {})):
         names = {f.name for f in dataclasses.fields(cls)}
         try:
-            out.append(cls(**{k: v for k, v in given.items() if k in names}))
+            out.append(cls(**{**base, **{k: v for k, v in given.items() if k in names}}))
         except ConfigError as err:
             raise UsageError(f"{args.prog}: error: {err.with_name(_flag(err.name))}") from None
     return out[0], out[1]
@@ -131,32 +136,77 @@ def build_parser() -> argparse.ArgumentParser:
     cmp = sub.add_parser(
         "compare", help="every estimator on the same runs: summary.csv/.md, nees.png"
     )
-    cmp.add_argument("--runs", type=_bounded_int(1), default=500, help="number of runs (>= 1)")
+    _add_execution_options(cmp, runs_default=500, out_default="out/compare", chunk_default=50)
     cmp.add_argument(
         "--estimators",
         type=_estimator_list,
         default=available_estimators(),
         help=f"comma-separated subset of {names} (default: all)",
     )
-    cmp.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
-    cmp.add_argument(
+    _add_config_options(cmp, ScenarioConfig, "scenario")
+    _add_config_options(cmp, FilterConfig, "filters")
+
+    from .paper import CALIBRATED, DEFAULT_ESTIMATORS
+
+    pap = sub.add_parser(
+        "paper",
+        help="the paper's randomized pool: its five tables, figures, paper_comparison.md",
+        description="Scenario defaults are the pool's: --noise-levels pool --path random "
+        + " ".join(f"{_flag(k)} {v}" for k, v in CALIBRATED.items())
+        + " (calibrated); any scenario option overrides them.",
+    )
+    _add_execution_options(pap, runs_default=40000, out_default="out/paper", chunk_default=1000)
+    pap.add_argument(
+        "--estimators",
+        type=_estimator_list,
+        default=list(DEFAULT_ESTIMATORS),
+        help="estimators over the whole pool (must include ut-sci; default: "
+        + ",".join(DEFAULT_ESTIMATORS)
+        + ")",
+    )
+    pap.add_argument(
+        "--isam2-runs",
+        type=_bounded_int(0),
+        default=1000,
+        help="runs of the pool (every k-th) that iSAM2 also solves, for the cost of "
+        "information reuse per level (0: none; default 1000)",
+    )
+    _add_config_options(pap, ScenarioConfig, "scenario")
+    _add_config_options(pap, FilterConfig, "filters")
+    return p
+
+
+def _add_execution_options(parser, runs_default: int, out_default: str, chunk_default: int) -> None:
+    parser.add_argument(
+        "--runs", type=_bounded_int(1), default=runs_default, help="number of runs (>= 1)"
+    )
+    parser.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
+    parser.add_argument(
         "--workers",
         type=_bounded_int(1),
         default=None,
         help="local worker processes (>= 1; default: one per CPU)",
     )
-    cmp.add_argument(
+    parser.add_argument(
         "--scheduler",
         default=None,
         metavar="ADDR",
         help="address of a running dask.distributed scheduler (instead of --workers)",
     )
-    cmp.add_argument("--chunk-size", type=_bounded_int(1), default=50, help="runs per task (>= 1)")
-    cmp.add_argument("--out", type=Path, default=Path("out/compare"), help="output directory")
-    cmp.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_config_options(cmp, ScenarioConfig, "scenario")
-    _add_config_options(cmp, FilterConfig, "filters")
-    return p
+    parser.add_argument(
+        "--chunk-size", type=_bounded_int(1), default=chunk_default, help="runs per task (>= 1)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path(out_default), help="output directory (resumable)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _resolve_workers(args: argparse.Namespace) -> None:
+    if args.scheduler and args.workers is not None:
+        raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
+    if args.workers is None:
+        args.workers = 1 if args.scheduler else (os.cpu_count() or 1)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -217,10 +267,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .reports import display_table, write_comparison
 
     scenario_cfg, filter_cfg = _configs(args)
-    if args.scheduler and args.workers is not None:
-        raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
-    if args.workers is None:
-        args.workers = 1 if args.scheduler else (os.cpu_count() or 1)
+    _resolve_workers(args)
     t0 = time.perf_counter()
     result = run_monte_carlo(
         scenario_cfg,
@@ -232,6 +279,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         workers=args.workers,
         scheduler=args.scheduler,
         progress=not args.no_progress,
+        directory=args.out,
     )
     wall = time.perf_counter() - t0
     info = run_info(
@@ -252,7 +300,72 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "compare": cmd_compare}
+def cmd_paper(args: argparse.Namespace) -> int:
+    from .paper import comparison_markdown, pool_config, run_paper
+    from .provenance import run_info, write_json_atomic
+
+    scenario_cfg, filter_cfg = _configs(args, pool_config().to_dict())
+    _resolve_workers(args)
+    if "ut-sci" not in args.estimators:
+        raise UsageError(
+            f"{args.prog}: error: --estimators: must include ut-sci (the paper's tables)"
+        )
+    t0 = time.perf_counter()
+    res = run_paper(
+        args.out,
+        scenario_cfg,
+        filter_cfg,
+        args.seed,
+        args.runs,
+        tuple(args.estimators),
+        args.isam2_runs,
+        args.chunk_size,
+        args.workers,
+        args.scheduler,
+        not args.no_progress,
+    )
+    wall = time.perf_counter() - t0
+    header = [
+        "# The paper's tables beside ours",
+        "",
+        f"Made by `coopfg paper {' '.join(_paper_argv(args))}` in {wall:.0f} s "
+        f"({_where(args)}; a resumed sweep counts only its last part).",
+        f"{args.runs} runs of {scenario_cfg.epochs} epochs, seed {args.seed}; `ut-sci` tables. "
+        "Scenario: " + ", ".join(f"{k}={v}" for k, v in scenario_cfg.to_dict().items()) + ".",
+    ]
+    (args.out / "paper_comparison.md").write_text(
+        comparison_markdown(res["ours"], res["pooled_mean"], header)
+    )
+    info = run_info(
+        seed=args.seed,
+        runs=args.runs,
+        estimators=list(args.estimators),
+        isam2_runs=args.isam2_runs,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        chunk_size=args.chunk_size,
+        wall_seconds=wall,
+        estimator_seconds=res["seconds"],
+        scenario=scenario_cfg.to_dict(),
+        filters=filter_cfg.to_dict(),
+    )
+    write_json_atomic(args.out / "run_info.json", info)
+    print((args.out / "paper_comparison.md").read_text().split("## ")[0])
+    print(f"{args.runs} runs in {wall:.1f} s; wrote {args.out}")
+    return 0
+
+
+def _where(args: argparse.Namespace) -> str:
+    return f"scheduler {args.scheduler}" if args.scheduler else f"{args.workers} local workers"
+
+
+def _paper_argv(args: argparse.Namespace) -> list[str]:
+    """The command's own arguments, for the record."""
+    argv = sys.argv[1:]
+    return argv[1:] if argv[:1] == ["paper"] else argv
+
+
+COMMANDS = {"run": cmd_run, "compare": cmd_compare, "paper": cmd_paper}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -264,8 +377,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as err:
         print(str(err), file=sys.stderr)
         return EXIT_USAGE
+    except SweepMismatch as err:
+        print(f"coopfg: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
-        print("coopfg: interrupted", file=sys.stderr)
+        print(
+            "coopfg: interrupted; finished chunks are kept in the output directory, "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -45,10 +45,29 @@ def joseph(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.nda
     return symmetrize(IKH @ P @ _t(IKH) + K @ R @ _t(K))
 
 
+def inv_small(S: np.ndarray) -> np.ndarray:
+    """Inverse of a batch of 1 x 1 or 2 x 2 matrices in closed form (LAPACK's per-matrix
+    call costs ~50 times more at this size); larger ones through np.linalg.inv."""
+    m = S.shape[-1]
+    if m == 1:
+        return 1.0 / S
+    if m == 2:
+        det = _det2(S)
+        out = np.empty_like(S)
+        out[..., 0, 0] = S[..., 1, 1] / det
+        out[..., 1, 1] = S[..., 0, 0] / det
+        out[..., 0, 1] = -S[..., 0, 1] / det
+        out[..., 1, 0] = -S[..., 1, 0] / det
+        return out
+    return np.linalg.inv(S)
+
+
 def kalman_gain(P: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """K = P H' (H P H' + R)^-1, batched (solved, never inverted)."""
+    """K = P H' (H P H' + R)^-1, batched; S is at most 2 x 2 here, inverted in closed form."""
     PHt = P @ _t(H)
     S = H @ PHt + R
+    if S.shape[-1] <= 2:
+        return PHt @ inv_small(S)
     return _t(np.linalg.solve(_t(S), _t(PHt)))
 
 
@@ -86,19 +105,107 @@ def sci_logdet(w: np.ndarray, Pd, Pi, Rd, Ri, H) -> np.ndarray:
     return _logdet(Pa) + _logdet(Pb) - _logdet(S)
 
 
+def _det2(M: np.ndarray) -> np.ndarray:
+    return M[..., 0, 0] * M[..., 1, 1] - M[..., 0, 1] * M[..., 1, 0]
+
+
+def char_coefficients4(N: np.ndarray) -> tuple[np.ndarray, ...]:
+    """e1..e4 of the eigenvalues of 4 x 4 matrices N (B, 4, 4): the sums of their k x k
+    principal minors, so det(I + t N) = 1 + e1 t + e2 t^2 + e3 t^3 + e4 t^4."""
+    a = [[N[:, i, j] for j in range(4)] for i in range(4)]
+    e1 = a[0][0] + a[1][1] + a[2][2] + a[3][3]
+    # 2 x 2 minors m2[i][j] = a_ii a_jj - a_ij a_ji (i < j)
+    e2 = sum(a[i][i] * a[j][j] - a[i][j] * a[j][i] for i in range(4) for j in range(i + 1, 4))
+
+    def det3(i: int, j: int, k: int) -> np.ndarray:
+        return (
+            a[i][i] * (a[j][j] * a[k][k] - a[j][k] * a[k][j])
+            - a[i][j] * (a[j][i] * a[k][k] - a[j][k] * a[k][i])
+            + a[i][k] * (a[j][i] * a[k][j] - a[j][j] * a[k][i])
+        )
+
+    e3 = det3(1, 2, 3) + det3(0, 2, 3) + det3(0, 1, 3) + det3(0, 1, 2)
+    e4 = np.linalg.det(N)
+    return e1, e2, e3, e4
+
+
+class SCIObjective:
+    """log det P(w) for a batch, with the per-batch work done once so that each evaluation
+    costs O(n) scalar operations per run instead of three determinants.
+
+    With t = 1/w and s = 1/(1 - w):
+
+    - log det(Pd t + Pi) = log det Pi + log(1 + e1 t + e2 t^2 + ... + en t^n), e_k the
+      elementary symmetric polynomials of the eigenvalues of N = Pi^-1 Pd (sums of its k x k
+      principal minors; all >= 0 since N is similar to the PSD L^-1 Pd L^-T), when every
+      Pi is positive definite; = log det Pd + n log t when every Pi is zero (plain CI);
+    - det(Rd s + Ri) and det(H Pd H' t + H Pi H' + Ri + Rd s) are 2 x 2, in closed form.
+
+    Other shapes (m != 2, or a singular nonzero Pi) fall back to :func:`sci_logdet`.
+    Tested equal to :func:`sci_logdet`.
+    """
+
+    def __init__(self, Pd, Pi, Rd, Ri, H):
+        self.args = (Pd, Pi, Rd, Ri, H)
+        self.fast = H.shape[0] == 2
+        if not self.fast:
+            return
+        n = Pd.shape[-1]
+        self.n = n
+        if not Pi.any():
+            self.coef = None
+            self.logdet_a = _logdet(Pd)
+        else:
+            sign, self.logdet_a = np.linalg.slogdet(Pi)
+            if np.any(sign <= 0) or n != 4:
+                self.fast = False
+                return
+            self.coef = np.clip(char_coefficients4(np.linalg.solve(Pi, Pd)), 0.0, None)
+        # Pb = Rd s + Ri: det = s^2 det Rd + s cross + det Ri
+        self.det_rd, self.det_ri = _det2(Rd), _det2(Ri)
+        self.cross = (
+            Rd[:, 0, 0] * Ri[:, 1, 1] + Rd[:, 1, 1] * Ri[:, 0, 0] - 2.0 * Rd[:, 0, 1] * Ri[:, 0, 1]
+        )
+        # S = A t + B + C s, entries (00, 11, 01)
+        A = H @ Pd @ H.T
+        B = H @ Pi @ H.T + Ri
+        self.S = [(A[:, i, j], B[:, i, j], Rd[:, i, j]) for i, j in ((0, 0), (1, 1), (0, 1))]
+
+    def __call__(self, w: np.ndarray) -> np.ndarray:
+        if not self.fast:
+            return sci_logdet(w, *self.args)
+        t = 1.0 / w
+        s = 1.0 / (1.0 - w)
+        if self.coef is None:
+            f = self.logdet_a + self.n * np.log(t)
+        else:
+            e1, e2, e3, e4 = self.coef
+            f = self.logdet_a + np.log1p(t * (e1 + t * (e2 + t * (e3 + t * e4))))
+        det_b = s * s * self.det_rd + s * self.cross + self.det_ri
+        (a0, b0, c0), (a1, b1, c1), (a2, b2, c2) = self.S
+        s00 = a0 * t + b0 + c0 * s
+        s11 = a1 * t + b1 + c1 * s
+        s01 = a2 * t + b2 + c2 * s
+        det_s = s00 * s11 - s01 * s01
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = f + np.log(det_b) - np.log(det_s)
+        return np.where((det_b > 0) & (det_s > 0), out, np.inf)
+
+
 def optimal_omega(Pd, Pi, Rd, Ri, H, iterations: int = 40) -> np.ndarray:
     """Batched golden-section minimisation of det P(w) over w in (0, 1).
 
     After ``iterations`` steps the bracket has width 0.618^iterations; the midpoint is
     returned. Only interior points are evaluated, so w is never exactly 0 or 1.
     """
+    objective = SCIObjective(Pd, Pi, Rd, Ri, H)
     B = Pd.shape[0]
     a = np.zeros(B)
     b = np.ones(B)
     c = b - GOLDEN * (b - a)
     d = a + GOLDEN * (b - a)
-    fc = sci_logdet(c, Pd, Pi, Rd, Ri, H)
-    fd = sci_logdet(d, Pd, Pi, Rd, Ri, H)
+    fc = objective(c)
+    fd = objective(d)
     for _ in range(iterations):
         left = fc <= fd  # minimum in [a, d]
         b = np.where(left, d, b)
@@ -106,7 +213,7 @@ def optimal_omega(Pd, Pi, Rd, Ri, H, iterations: int = 40) -> np.ndarray:
         c_new = np.where(left, b - GOLDEN * (b - a), d)
         d_new = np.where(left, c, a + GOLDEN * (b - a))
         probe = np.where(left, c_new, d_new)
-        f_probe = sci_logdet(probe, Pd, Pi, Rd, Ri, H)
+        f_probe = objective(probe)
         fc, fd = np.where(left, f_probe, fd), np.where(left, fc, f_probe)
         c, d = c_new, d_new
     return 0.5 * (a + b)

@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -112,10 +113,14 @@ def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int
         for i, job in enumerate(jobs):
             yield i, fn(job)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
         for fut in as_completed(futures):
             yield futures[fut], fut.result()
+    finally:
+        # on an interruption, drop what has not started; finished chunks are already kept
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _map_dask(fn: Callable, jobs: Sequence, address: str) -> Iterable[tuple[int, object]]:
@@ -137,14 +142,21 @@ def map_jobs(
     progress: bool = True,
     desc: str = "runs",
     weight: Callable[[object], int] = lambda job: 1,
+    on_result: Callable[[int, object], None] | None = None,
+    keep: bool = True,
 ) -> list:
-    """Apply ``fn`` to every job; results in job order, whatever the completion order."""
+    """Apply ``fn`` to every job on local processes or a Dask scheduler, with a progress
+    bar (ETA included). ``on_result(i, result)`` is called as each job finishes; the
+    results are returned in job order (``keep``), whatever the completion order."""
     results: list = [None] * len(jobs)
     it = _map_dask(fn, jobs, scheduler) if scheduler else _map_local(fn, jobs, workers)
     total = sum(weight(j) for j in jobs)
     with tqdm(total=total, desc=desc, unit="run", disable=not progress, leave=False) as bar:
         for i, res in it:
-            results[i] = res
+            if on_result is not None:
+                on_result(i, res)
+            if keep:
+                results[i] = res
             bar.update(weight(jobs[i]))
     return results
 
@@ -201,10 +213,17 @@ class MonteCarloResult:
                 vs = {"rmse_vs_isam2": r, "rmse_vs_isam2_lo": lo, "rmse_vs_isam2_hi": hi}
             if name in BOUNDS:
                 rows.append(
-                    {"estimator": name, "runs": N, "rmse_mean": mean, "rmse_ci95": half,
-                     "rmse_median": float(d["rmse"].median()), "seconds": self.seconds[name],
-                     **vs, "seconds_per_run": self.seconds[name] / N}
-                )  # fmt: skip
+                    {
+                        "estimator": name,
+                        "runs": N,
+                        "rmse_mean": mean,
+                        "rmse_ci95": half,
+                        "rmse_median": float(d["rmse"].median()),
+                        "seconds": self.seconds[name],
+                        **vs,
+                        "seconds_per_run": self.seconds[name] / N,
+                    }
+                )
                 continue
             pos = consistency(self.epoch_sums[name]["nees_pos_sum"], N, 2)
             full = consistency(self.epoch_sums[name]["nees_full_sum"], N, 4)
@@ -247,15 +266,34 @@ def run_monte_carlo(
     scheduler: str | None = None,
     progress: bool = True,
     pcrlb: bool = True,
+    directory: Path | None = None,
 ) -> MonteCarloResult:
-    """Runs 0..runs-1 of ``seed`` through every estimator, in chunks of ``chunk_size``."""
+    """Runs 0..runs-1 of ``seed`` through every estimator, in chunks of ``chunk_size``.
+
+    With ``directory``, finished chunks are kept there and a repeated call resumes
+    (:class:`coopfg.sweep.Sweep`).
+    """
     if runs < 1:
         raise ValueError("runs must be >= 1")
     jobs = [
         Job(scenario, filters, seed, idx, tuple(estimators), pcrlb)
         for idx in chunk_indices(runs, chunk_size)
     ]
-    chunks = map_jobs(
-        run_chunk, jobs, workers, scheduler, progress, weight=lambda j: len(j.run_indices)
-    )
+    weight = lambda j: len(j.run_indices)  # noqa: E731
+    if directory is None:
+        chunks = map_jobs(run_chunk, jobs, workers, scheduler, progress, weight=weight)
+    else:
+        from .sweep import Sweep
+
+        spec = {
+            "kind": "compare",
+            "scenario": scenario.to_dict(),
+            "filters": filters.to_dict(),
+            "seed": seed,
+            "runs": runs,
+            "chunk_size": chunk_size,
+            "estimators": list(estimators),
+            "pcrlb": pcrlb,
+        }
+        chunks = Sweep(directory, spec, jobs, run_chunk).run(workers, scheduler, progress, weight)
     return MonteCarloResult.merge(estimators, chunks)

@@ -74,3 +74,35 @@ def plot_anees(
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_levels(
+    title: str,
+    levels: list[str],
+    series: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    path: Path,
+    xlabel: str,
+) -> None:
+    """Paper-style error bars: mean +- std of the per-run RMSE at each level, per series."""
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    x = np.arange(len(levels))
+    width = 0.8 / max(len(series), 1)
+    for i, (name, (mean, std)) in enumerate(series.items()):
+        ax.bar(
+            x + (i - (len(series) - 1) / 2) * width,
+            mean,
+            width,
+            yerr=std,
+            capsize=3,
+            label=name,
+            alpha=0.85,
+        )
+    ax.set_xticks(x, levels)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("RMSE [m] (mean ± std over runs)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120, metadata={"Software": None})
+    plt.close(fig)

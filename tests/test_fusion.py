@@ -154,3 +154,23 @@ def test_fused_split_stays_psd(rng, prior):
     fused = sci_update(x, Pd, Pi, y, Rd, np.zeros_like(Ri), H)
     assert np.linalg.eigvalsh(fused.Pd).min() >= -1e-9
     assert np.linalg.eigvalsh(fused.Pi).min() >= -1e-9
+
+
+@pytest.mark.parametrize("case", ["split", "ci", "no_dependent_prior", "independent_obs_part"])
+def test_fast_omega_objective_equals_the_determinants(rng, case):
+    from coopfg.fusion import SCIObjective
+
+    x, y, Pd, Pi, Rd, Ri = _case(rng, B=30)
+    if case == "ci":
+        Pi, Ri = np.zeros_like(Pi), np.zeros_like(Ri)
+    elif case == "no_dependent_prior":
+        Pd, Ri = np.zeros_like(Pd), np.zeros_like(Ri)
+    elif case == "split":
+        Ri = np.zeros_like(Ri)
+    objective = SCIObjective(Pd, Pi, Rd, Ri, H)
+    assert objective.fast
+    for w in (1e-6, 0.1, 0.5, 0.93, 1 - 1e-6):
+        ww = np.full(30, w)
+        np.testing.assert_allclose(
+            objective(ww), sci_logdet(ww, Pd, Pi, Rd, Ri, H), rtol=1e-9, atol=1e-9
+        )

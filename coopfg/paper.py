@@ -1,0 +1,443 @@
+"""The paper's randomized pool and its five tables (DESIGN section 4; paper Tables II-VI).
+
+One pool of runs, each drawing a range-noise factor z_r, a positioning-noise factor z_p, a
+velocity-offset factor z_v (all N(0, 1)), a whole-metre position offset in 0..10 and a path;
+each table bins the pool by one factor: |z| in [0, 0.5), [0.5, 1), ..., [3, inf) for the
+paper's "0 sigma" ... "3 sigma", the offset by its value, the path by its name. Each table
+holds NumRuns, mean, std, median, max and min of the per-run RMS position error.
+
+The paper labels the velocity-offset table's rows "(m/s)"; they are position errors like
+the others, so every table here says "(m)".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from .config import ScenarioConfig
+
+SIGMA_LEVELS = ("0σ", "1/2σ", "σ", "3/2σ", "2σ", "5/2σ", "3σ")
+SIGMA_EDGES = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, np.inf)
+OFFSET_LEVELS = tuple(str(k) for k in range(11))
+PATH_LEVELS = ("circle", "donut", "rectangle")  # the paper's column order
+METRICS = (
+    "NumRuns",
+    "Mean Error (m)",
+    "Std Error (m)",
+    "Median Error (m)",
+    "Max Error (m)",
+    "Min Error (m)",
+)
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    name: str  # file stem
+    title: str
+    factor: str  # column of the per-run table
+    levels: tuple[str, ...]
+
+
+TABLES = (
+    TableSpec("table_range_noise", "Range noise", "z_range", SIGMA_LEVELS),
+    TableSpec("table_positioning_noise", "Positioning noise", "z_pos", SIGMA_LEVELS),
+    TableSpec("table_position_offset", "Initial position offset [m]", "pos_offset", OFFSET_LEVELS),
+    TableSpec("table_velocity_offset", "Initial velocity offset", "z_vel", SIGMA_LEVELS),
+    TableSpec("table_path", "Path", "path", PATH_LEVELS),
+)
+
+#: The paper's Tables II-VI (rows as in METRICS), to set beside ours. Data, not results.
+PAPER = {
+    "table_range_noise": [
+        [15347, 11940, 7394, 3519, 1308, 390, 102],
+        [3.65, 3.78, 3.96, 4.25, 4.78, 5.24, 5.91],
+        [1.80, 1.78, 1.79, 1.89, 2.23, 2.33, 2.58],
+        [3.16, 3.29, 3.48, 3.72, 4.09, 4.52, 5.13],
+        [16.15, 17.15, 17.31, 19.72, 24.65, 16.01, 14.82],
+        [0.83, 1.07, 1.08, 1.18, 1.37, 1.62, 1.65],
+    ],
+    "table_positioning_noise": [
+        [15364, 11944, 7408, 3488, 1279, 418, 99],
+        [2.57, 3.51, 4.83, 6.29, 7.95, 9.39, 10.94],
+        [0.88, 0.88, 1.09, 1.41, 1.79, 2.00, 2.20],
+        [2.69, 3.38, 4.63, 6.02, 7.65, 9.16, 10.75],
+        [19.72, 24.65, 16.01, 17.03, 16.94, 17.31, 17.15],
+        [0.83, 1.56, 2.29, 3.36, 4.13, 5.45, 6.62],
+    ],
+    "table_position_offset": [
+        [3585, 3627, 3705, 3655, 3756, 3592, 3557, 3579, 3688, 3649, 3607],
+        [3.62, 3.68, 3.63, 3.71, 3.83, 3.79, 3.90, 3.93, 4.02, 4.11, 4.22],
+        [1.87, 1.97, 1.86, 1.85, 1.91, 1.85, 1.83, 1.79, 1.77, 1.76, 1.77],
+        [3.16, 3.20, 3.17, 3.27, 3.28, 3.26, 3.33, 3.38, 3.47, 3.57, 3.66],
+        [19.72, 15.19, 16.94, 24.65, 14.82, 14.77, 14.79, 15.06, 17.31, 17.88, 14.34],
+        [0.83, 0.90, 1.07, 1.13, 1.29, 1.39, 1.59, 1.67, 1.92, 2.04, 2.23],
+    ],
+    "table_velocity_offset": [
+        [15256, 11972, 7406, 3555, 1284, 395, 132],
+        [3.86, 3.84, 3.86, 3.88, 3.82, 3.96, 4.38],
+        [1.84, 1.84, 1.84, 1.87, 1.94, 1.94, 2.22],
+        [3.35, 3.37, 3.34, 3.34, 3.27, 3.34, 3.86],
+        [24.65, 17.03, 16.94, 19.72, 17.88, 12.64, 11.59],
+        [0.90, 0.83, 1.00, 0.90, 1.12, 1.22, 1.06],
+    ],
+    "table_path": [
+        [13327, 13491, 13182],
+        [3.72, 3.32, 4.55],
+        [1.19, 1.70, 2.28],
+        [3.30, 2.85, 4.05],
+        [12.00, 16.15, 24.65],
+        [2.62, 0.97, 0.83],
+    ],
+}
+
+#: The paper's pooled mean of the per-run RMSE (its velocity-offset table covers the pool).
+PAPER_POOLED_MEAN = float(
+    np.average(PAPER["table_velocity_offset"][1], weights=PAPER["table_velocity_offset"][0])
+)
+
+
+def pool_config(**overrides) -> ScenarioConfig:
+    """The randomized pool with the two calibrated parameters (reports/paper/CALIBRATION.md).
+
+    Calibrated (the paper is silent on both): A2's fix interval and the CV density q, chosen
+    so that the pooled mean RMSE of ``ut-sci`` lands near the paper's 3.86 m; every trend is
+    then left to the model.
+    """
+    base = {"noise_levels": "pool", "path": "random", **CALIBRATED}
+    return ScenarioConfig(**{**base, **overrides})
+
+
+#: The calibration result (see reports/paper/CALIBRATION.md for the sweep that chose it).
+CALIBRATED = {"a2_fix_interval": 5, "q": 0.1}
+
+
+def level_of(spec: TableSpec, runs: pd.DataFrame) -> pd.Series:
+    """The table column each run falls in."""
+    v = runs[spec.factor]
+    if spec.levels is SIGMA_LEVELS:
+        idx = np.digitize(np.abs(v.to_numpy()), SIGMA_EDGES[1:-1])
+        return pd.Series(np.asarray(SIGMA_LEVELS)[idx], index=runs.index)
+    if spec.factor == "pos_offset":
+        return v.astype(int).astype(str)
+    return v.astype(str)
+
+
+def paper_table(spec: TableSpec, runs: pd.DataFrame) -> pd.DataFrame:
+    """One table in the paper's layout: first column ``metric``, then one column per level."""
+    groups = runs["rmse"].groupby(level_of(spec, runs))
+    cols = {}
+    for level in spec.levels:
+        r = groups.get_group(level) if level in groups.groups else pd.Series(dtype=float)
+        cols[level] = [
+            len(r),
+            r.mean(),
+            r.std(ddof=1),
+            r.median(),
+            r.max(),
+            r.min(),
+        ]
+    out = pd.DataFrame(cols, index=list(METRICS))
+    out.index.name = "metric"
+    return out.reset_index()
+
+
+def table_markdown(table: pd.DataFrame) -> str:
+    t = table.copy()
+    for c in t.columns[1:]:
+        t[c] = [
+            f"{int(v)}" if m == "NumRuns" else ("-" if pd.isna(v) else f"{v:.2f}")
+            for m, v in zip(t["metric"], t[c], strict=True)
+        ]
+    return t.to_markdown(index=False, disable_numparse=True)
+
+
+def paper_frame(spec: TableSpec) -> pd.DataFrame:
+    df = pd.DataFrame(PAPER[spec.name], index=list(METRICS), columns=list(spec.levels))
+    df.index.name = "metric"
+    return df.reset_index()
+
+
+def _trend(spec: TableSpec, means: list[float]) -> tuple[float, float]:
+    """(Spearman rho of mean error against level, mean at the last level - at the first)."""
+    m = np.asarray(means, float)
+    ok = np.isfinite(m)
+    rho = stats.spearmanr(np.arange(len(m))[ok], m[ok]).statistic if ok.sum() > 2 else np.nan
+    return float(rho), float(m[ok][-1] - m[ok][0])
+
+
+def verdicts(ours: dict[str, pd.DataFrame]) -> dict[str, str]:
+    """One line per table: does the paper's trend reproduce, with the numbers."""
+
+    def means(name: str) -> list[float]:
+        t = ours[name].set_index("metric")
+        return [float(x) for x in t.loc["Mean Error (m)"]]
+
+    eff = {
+        n: _trend(next(s for s in TABLES if s.name == n), means(n))
+        for n in ours
+        if n != "table_path"
+    }
+    (rho_r, d_r), (rho_p, d_p) = eff["table_range_noise"], eff["table_positioning_noise"]
+    (rho_o, d_o), (rho_v, d_v) = eff["table_position_offset"], eff["table_velocity_offset"]
+    out = {}
+    ok = rho_p > 0.9 and d_p > max(d_r, abs(d_o), abs(d_v))
+    out["table_positioning_noise"] = (
+        f"{'reproduces' if ok else 'does not reproduce'}: positioning noise dominant "
+        f"(mean error rises by {d_p:+.2f} m from 0σ to 3σ, Spearman ρ = {rho_p:.2f}; range "
+        f"noise {d_r:+.2f} m, offsets {d_o:+.2f} m and {d_v:+.2f} m; paper +8.37 m)"
+    )
+    ok = rho_r > 0.9 and 0 < d_r < d_p
+    out["table_range_noise"] = (
+        f"{'reproduces' if ok else 'does not reproduce'}: range noise moderate "
+        f"({d_r:+.2f} m from 0σ to 3σ, ρ = {rho_r:.2f}, below positioning noise's "
+        f"{d_p:+.2f} m; paper +2.26 m)"
+    )
+    ok = abs(d_o) < d_r
+    out["table_position_offset"] = (
+        f"{'reproduces' if ok else 'does not reproduce'}: position offset mild "
+        f"({d_o:+.2f} m from 0 to 10 m, ρ = {rho_o:.2f}, smaller than range noise's "
+        f"{d_r:+.2f} m; paper +0.60 m)"
+    )
+    ok = abs(d_v) < d_r
+    out["table_velocity_offset"] = (
+        f"{'reproduces' if ok else 'does not reproduce'}: velocity offset mild "
+        f"({d_v:+.2f} m from 0σ to 3σ, ρ = {rho_v:.2f}, smaller than range noise's "
+        f"{d_r:+.2f} m; paper +0.52 m)"
+    )
+    m = dict(zip(PATH_LEVELS, means("table_path"), strict=True))
+    ok = m["donut"] < m["circle"] < m["rectangle"]
+    order = " < ".join(sorted(m, key=m.get))
+    out["table_path"] = (
+        f"{'reproduces' if ok else 'does not reproduce'}: paper donut < circle < rectangle "
+        f"(3.32 < 3.72 < 4.55 m); ours {order} "
+        f"({', '.join(f'{k} {v:.2f}' for k, v in m.items())} m)"
+    )
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# The sweep and its outputs
+# --------------------------------------------------------------------------------------
+
+DEFAULT_ESTIMATORS = ("ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "central-ekf", "a2-only")
+
+
+def isam2_subset(runs: int, isam2_runs: int) -> np.ndarray:
+    """Every (runs // isam2_runs)-th run index: a documented, evenly spread subset."""
+    if isam2_runs <= 0:
+        return np.zeros(0, dtype=int)
+    stride = max(1, runs // isam2_runs)
+    return np.arange(0, runs, stride)[:isam2_runs]
+
+
+def paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size, isam2_chunk=20):
+    from .montecarlo import Job, chunk_indices
+
+    jobs = [
+        Job(scenario, filters, seed, idx, tuple(estimators))
+        for idx in chunk_indices(runs, chunk_size)
+    ]
+    subset = isam2_subset(runs, isam2_runs)
+    for a in range(0, subset.size, isam2_chunk):
+        jobs.append(
+            Job(
+                scenario,
+                filters,
+                seed,
+                tuple(int(i) for i in subset[a : a + isam2_chunk]),
+                ("isam2",),
+            )
+        )
+    return jobs
+
+
+def write_tables(runs: pd.DataFrame, directory, estimator: str) -> dict[str, pd.DataFrame]:
+    """The five tables of one estimator, as CSV and markdown, in ``directory``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    d = runs[runs["estimator"] == estimator]
+    out = {}
+    for spec in TABLES:
+        t = paper_table(spec, d)
+        t.to_csv(directory / f"{spec.name}.csv", index=False)
+        (directory / f"{spec.name}.md").write_text(
+            f"# {spec.title}: `{estimator}`, {len(d)} runs\n\nPer-run RMS position error.\n\n"
+            + table_markdown(t)
+            + "\n"
+        )
+        out[spec.name] = t
+    return out
+
+
+def reuse_by_level(
+    runs: pd.DataFrame, estimator: str = "ut-sci", reference: str = "isam2"
+) -> pd.DataFrame:
+    """Per table and level: the estimator's RMSE over the reference's on the same runs."""
+    from .metrics import paired_ratio_ci
+
+    ref = runs[runs["estimator"] == reference].set_index("run")
+    mine = runs[runs["estimator"] == estimator].set_index("run").loc[ref.index]
+    rows = []
+    for spec in TABLES:
+        lv = level_of(spec, mine.reset_index()).to_numpy()
+        for level in spec.levels:
+            sel = lv == level
+            if sel.sum() < 2:
+                rows.append({"table": spec.name, "level": level, "runs": int(sel.sum())})
+                continue
+            a, b = mine["rmse"].to_numpy()[sel], ref["rmse"].to_numpy()[sel]
+            r, lo, hi = paired_ratio_ci(a, b)
+            rows.append(
+                {
+                    "table": spec.name,
+                    "level": level,
+                    "runs": int(sel.sum()),
+                    f"{estimator}_rmse": a.mean(),
+                    f"{reference}_rmse": b.mean(),
+                    "ratio": r,
+                    "ratio_lo": lo,
+                    "ratio_hi": hi,
+                    f"{estimator}_anees_run": mine["anees_pos_run"].to_numpy()[sel].mean(),
+                    f"{reference}_anees_run": ref["anees_pos_run"].to_numpy()[sel].mean(),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def comparison_markdown(
+    ours: dict[str, pd.DataFrame], pooled_mean: float, header: list[str]
+) -> str:
+    lines = [*header, ""]
+    lines.append(
+        f"Pooled mean of the per-run RMSE: ours {pooled_mean:.2f} m, the paper's "
+        f"{PAPER_POOLED_MEAN:.2f} m."
+    )
+    lines.append("")
+    vs = verdicts(ours)
+    for spec in TABLES:
+        mine = ours[spec.name].set_index("metric")
+        paper = paper_frame(spec).set_index("metric")
+        rows = []
+        for metric in ("NumRuns", "Mean Error (m)", "Std Error (m)", "Median Error (m)"):
+            for who, t in (("paper", paper), ("ours", mine)):
+                vals = t.loc[metric]
+                fmt = (lambda v: f"{int(v)}") if metric == "NumRuns" else (lambda v: f"{v:.2f}")
+                rows.append([f"{metric} ({who})", *[fmt(v) if pd.notna(v) else "-" for v in vals]])
+        table = pd.DataFrame(rows, columns=["metric", *spec.levels])
+        lines += [
+            f"## {spec.title}",
+            "",
+            table.to_markdown(index=False, disable_numparse=True),
+            "",
+            f"**Verdict:** {vs[spec.name]}.",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def run_paper(
+    out,
+    scenario: ScenarioConfig,
+    filters,
+    seed: int,
+    runs: int,
+    estimators=DEFAULT_ESTIMATORS,
+    isam2_runs: int = 1000,
+    chunk_size: int = 1000,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> dict:
+    """The whole paper experiment into ``out`` (resumable); returns a short summary."""
+    from pathlib import Path
+
+    from .montecarlo import run_chunk
+    from .plotting import plot_levels
+    from .sweep import Sweep
+
+    out = Path(out)
+    if "ut-sci" not in estimators:
+        raise ValueError("the paper's tables are those of ut-sci: include it in the estimators")
+    jobs = paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size)
+    spec = {
+        "kind": "paper",
+        "scenario": scenario.to_dict(),
+        "filters": filters.to_dict(),
+        "seed": seed,
+        "runs": runs,
+        "estimators": list(estimators),
+        "isam2_runs": isam2_runs,
+        "chunk_size": chunk_size,
+    }
+    sweep = Sweep(out, spec, jobs, run_chunk)
+    chunks = sweep.run(
+        workers, scheduler, progress, weight=lambda j: len(j.run_indices) * len(j.estimators)
+    )
+    per_run = pd.concat([c.runs for c in chunks], ignore_index=True)
+    names = [*estimators, *(["isam2"] if isam2_runs > 0 else [])]
+    order = {n: i for i, n in enumerate(names)}
+    per_run = per_run.sort_values(
+        ["estimator", "run"], key=lambda c: c.map(order) if c.name == "estimator" else c
+    ).reset_index(drop=True)
+    per_run.to_csv(out / "runs.csv.gz", index=False, compression={"method": "gzip", "mtime": 0})
+    seconds = {n: float(sum(c.seconds.get(n, 0.0) for c in chunks)) for n in names}
+
+    ours = write_tables(per_run, out, "ut-sci")
+    for name in names:
+        if name != "ut-sci":
+            write_tables(per_run, out / "estimators" / name, name)
+    if isam2_runs > 0:
+        reuse = reuse_by_level(per_run)
+        reuse.to_csv(out / "reuse_by_level.csv", index=False)
+        (out / "reuse_by_level.md").write_text(
+            "# Cost of information reuse per factor level\n\n"
+            f"`ut-sci` against the centralized `isam2` on the same "
+            f"{isam2_subset(runs, isam2_runs).size}-run subset (every "
+            f"{max(1, runs // isam2_runs)}-th run of the pool), per table and level: mean "
+            "per-run RMSE of each, their paired ratio with its 95% interval, and the mean per-run position "
+            "ANEES (ideal 2).\n\n" + reuse.to_markdown(index=False, floatfmt=".3f") + "\n"
+        )
+    d = per_run[per_run["estimator"] == "ut-sci"]
+    for spec in TABLES:
+        t = ours[spec.name].set_index("metric")
+        p = paper_frame(spec).set_index("metric")
+        series = {
+            "ours (ut-sci)": (
+                t.loc["Mean Error (m)"].to_numpy(float),
+                t.loc["Std Error (m)"].to_numpy(float),
+            ),
+            "paper": (
+                p.loc["Mean Error (m)"].to_numpy(float),
+                p.loc["Std Error (m)"].to_numpy(float),
+            ),
+        }
+        plot_levels(
+            f"{spec.title}: per-run RMSE",
+            list(spec.levels),
+            series,
+            out / f"{spec.name}.png",
+            spec.title,
+        )
+    path_series = {}
+    for name in names:
+        t = paper_table(TABLES[-1], per_run[per_run["estimator"] == name]).set_index("metric")
+        path_series[name] = (
+            t.loc["Mean Error (m)"].to_numpy(float),
+            t.loc["Std Error (m)"].to_numpy(float),
+        )
+    plot_levels(
+        "Path comparison, every estimator",
+        list(PATH_LEVELS),
+        path_series,
+        out / "path_comparison.png",
+        "A2 path",
+    )
+    return {
+        "per_run": per_run,
+        "ours": ours,
+        "seconds": seconds,
+        "pooled_mean": float(d["rmse"].mean()),
+    }
