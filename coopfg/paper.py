@@ -398,7 +398,9 @@ def run_paper(
             f"{isam2_subset(runs, isam2_runs).size}-run subset (every "
             f"{max(1, runs // isam2_runs)}-th run of the pool), per table and level: mean "
             "per-run RMSE of each, their paired ratio with its 95% interval, and the mean "
-            "per-run position ANEES (ideal 2).\n\n" + reuse.to_markdown(index=False, floatfmt=".3f") + "\n"
+            "per-run position ANEES (ideal 2).\n\n"
+            + reuse.to_markdown(index=False, floatfmt=".3f")
+            + "\n"
         )
     d = per_run[per_run["estimator"] == "ut-sci"]
     for spec in TABLES:
