@@ -173,6 +173,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_config_options(pap, ScenarioConfig, "scenario")
     _add_config_options(pap, FilterConfig, "filters")
+
+    ben = sub.add_parser("bench", help="throughput of every estimator, as one JSON object")
+    ben.add_argument("--quick", action="store_true", help="a quarter of the work (noisier)")
+    ben.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
     return p
 
 
@@ -328,10 +332,10 @@ def cmd_paper(args: argparse.Namespace) -> int:
     header = [
         "# The paper's tables beside ours",
         "",
-        f"Made by `coopfg paper {' '.join(_paper_argv(args))}` in {wall:.0f} s "
-        f"({_where(args)}; a resumed sweep counts only its last part).",
-        f"{args.runs} runs of {scenario_cfg.epochs} epochs, seed {args.seed}; `ut-sci` tables. "
-        "Scenario: " + ", ".join(f"{k}={v}" for k, v in scenario_cfg.to_dict().items()) + ".",
+        f"{args.runs} runs of {scenario_cfg.epochs} epochs, seed {args.seed}; the tables are "
+        "`ut-sci`'s (those of the other estimators are in `estimators/`). Scenario: "
+        + ", ".join(f"{k}={v}" for k, v in scenario_cfg.to_dict().items())
+        + ". The command and its run time are in `RUN.md`.",
     ]
     (args.out / "paper_comparison.md").write_text(
         comparison_markdown(res["ours"], res["pooled_mean"], header)
@@ -350,6 +354,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
         filters=filter_cfg.to_dict(),
     )
     write_json_atomic(args.out / "run_info.json", info)
+    per_estimator = ", ".join(f"{k} {v:.1f} s" for k, v in res["seconds"].items())
+    (args.out / "RUN.md").write_text(
+        f"# How this was made\n\n```\ncoopfg paper {' '.join(_paper_argv(args))}\n```\n\n"
+        f"Wall time {wall:.1f} s on {_where(args)} (a resumed sweep counts only its last "
+        f"part). Compute time per estimator, summed over chunks: {per_estimator}. "
+        "Configuration, seed and package versions: `run_info.json`.\n"
+    )
     print((args.out / "paper_comparison.md").read_text().split("## ")[0])
     print(f"{args.runs} runs in {wall:.1f} s; wrote {args.out}")
     return 0
@@ -365,7 +376,18 @@ def _paper_argv(args: argparse.Namespace) -> list[str]:
     return argv[1:] if argv[:1] == ["paper"] else argv
 
 
-COMMANDS = {"run": cmd_run, "compare": cmd_compare, "paper": cmd_paper}
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import run_bench
+    from .provenance import write_json_atomic
+
+    result = run_bench(quick=args.quick)
+    if args.out:
+        write_json_atomic(args.out, result)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "compare": cmd_compare, "paper": cmd_paper, "bench": cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,161 @@
+"""``coopfg bench``: throughput of every estimator, measured side by side in one process.
+
+Machines here are shared and noisy, so what counts are the ratios within one run:
+batched ``ut-sci`` against the per-run filterpy reference loop, the iSAM2 estimator against
+a bare GTSAM loop over the same graphs, two local workers against one on the same sweep.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import gtsam
+import numpy as np
+
+from .config import FilterConfig
+from .estimator import make_estimator
+from .montecarlo import run_monte_carlo
+from .paper import pool_config
+from .reference import ut_sci_reference
+from .scenario import generate
+
+BATCHED = ("ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "central-ekf", "a2-only")
+
+
+def _timed(fn, *args):
+    t0 = time.perf_counter()
+    out = fn(*args)
+    return out, time.perf_counter() - t0
+
+
+def bench_batched(runs: int, epochs: int) -> dict:
+    sc = generate(pool_config(epochs=epochs), 0, range(runs))
+    out = {}
+    for name in BATCHED:
+        est = make_estimator(name)
+        _, dt = _timed(est.estimate, sc)
+        out[name] = {
+            "steps_per_s": runs * epochs / dt,
+            "runs": runs,
+            "epochs": epochs,
+            "seconds": dt,
+        }
+    return out
+
+
+def bench_reference(runs: int, epochs: int) -> dict:
+    sc = generate(pool_config(epochs=epochs), 0, range(runs))
+    t0 = time.perf_counter()
+    for r in range(runs):
+        ut_sci_reference(sc, r)
+    dt = time.perf_counter() - t0
+    return {
+        "filterpy_loop_ut_sci": {"steps_per_s": runs * epochs / dt, "runs": runs, "epochs": epochs}
+    }
+
+
+def bench_isam2(runs: int, epochs: int) -> dict:
+    """The estimator (graph building, updates, causal marginals) against bare GTSAM loops
+    over prebuilt per-epoch graphs: updates and the newest estimate only, and the same plus
+    the per-epoch marginal the estimator needs for NEES."""
+    from baselines.isam2 import ISAM2Settings, RunGraph, key, solve_run
+
+    sc = generate(pool_config(epochs=epochs), 0, range(runs))
+    settings = ISAM2Settings()
+    t_est = 0.0
+    prebuilt = []
+    for r in range(runs):
+        t0 = time.perf_counter()
+        _, used, _ = solve_run(sc, r, settings, want_smoothed=False)
+        t_est += time.perf_counter() - t0
+        # the same factors and the same initial values the estimator used, built beforehand
+        g = RunGraph(sc, r, settings)
+
+        def guess(k: int, v=used.initial) -> dict[int, np.ndarray]:
+            return {
+                a: np.concatenate([v.atPoint2(key(p, k)), v.atPoint2(key(q, k))])
+                for a, (p, q) in ((1, ("a", "b")), (2, ("c", "d")))
+            }
+
+        prebuilt.append([g.epoch(k, guess(k)) for k in range(epochs + 1)])
+    bare = {}
+    for with_marginals in (False, True):
+        t0 = time.perf_counter()
+        for graphs in prebuilt:
+            isam = gtsam.ISAM2(settings.params())
+            for k, (graph, values) in enumerate(graphs):
+                isam.update(graph, values)
+                isam.calculateEstimatePoint2(key("c", k))
+                isam.calculateEstimatePoint2(key("d", k))
+                if with_marginals:
+                    isam.jointMarginalCovariance([key("c", k), key("d", k)])
+        bare[with_marginals] = time.perf_counter() - t0
+    return {
+        "runs_per_s": runs / t_est,
+        "bare_gtsam_loop_runs_per_s": runs / bare[False],
+        "bare_gtsam_loop_with_marginals_runs_per_s": runs / bare[True],
+        "estimator_over_bare": t_est / bare[False],
+        "estimator_over_bare_with_marginals": t_est / bare[True],
+        "runs": runs,
+        "epochs": epochs,
+    }
+
+
+def bench_workers(runs: int, epochs: int, chunk: int) -> dict:
+    """The same sweep (ut-sci on the pool) on one and on two local worker processes."""
+    cfg = pool_config(epochs=epochs)
+    out = {}
+    for workers in (1, 2):
+        _, dt = _timed(
+            lambda w=workers: run_monte_carlo(
+                cfg,
+                FilterConfig(),
+                ["ut-sci"],
+                runs,
+                chunk_size=chunk,
+                workers=w,
+                progress=False,
+                pcrlb=False,
+            )  # fmt: skip
+        )
+        out[f"workers_{workers}_s"] = dt
+    out["speedup_2_over_1"] = out["workers_1_s"] / out["workers_2_s"]
+    out.update(runs=runs, epochs=epochs, chunk_size=chunk)
+    return out
+
+
+def machine() -> dict:
+    return {
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "processor": platform.processor(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "gtsam": getattr(gtsam, "__version__", None),
+    }
+
+
+def run_bench(quick: bool = False) -> dict:
+    scale = 4 if quick else 1
+    batched = bench_batched(1000 // scale, 400)
+    reference = bench_reference(max(1, 4 // scale), 400)
+    isam2 = bench_isam2(max(1, 4 // scale), 400)
+    workers = bench_workers(2000 // scale, 400, 500 // scale)
+    ref = reference["filterpy_loop_ut_sci"]["steps_per_s"]
+    ratios = {
+        "ut_sci_over_filterpy_loop": batched["ut-sci"]["steps_per_s"] / ref,
+        "pool_40000x400_ut_sci_seconds_estimate": 40000
+        * 400
+        / batched["ut-sci"]["steps_per_s"]
+        / workers["speedup_2_over_1"],
+    }
+    return {
+        "estimators": batched,
+        "reference": reference,
+        "isam2": isam2,
+        "sweep": workers,
+        "ratios": ratios,
+        "machine": machine(),
+    }

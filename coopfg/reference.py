@@ -1,0 +1,78 @@
+"""A per-run reference implementation of UT-SCI built on filterpy and scipy.
+
+What a careful user would write without coopfg: a Python loop over epochs for one run,
+filterpy's ``MerweScaledSigmaPoints`` and ``unscented_transform`` for the pseudo-measurement,
+``scipy.optimize.minimize_scalar`` for omega on det(P) computed from the fused covariance
+itself. It is the yardstick of ``coopfg bench`` and an independent check of the batched
+filter (tested equal to within the omega searches' tolerance).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
+from scipy.optimize import minimize_scalar
+
+from .agent1 import a1_track
+from .config import FilterConfig
+from .models import H_POS
+from .scenario import Scenario
+from .unscented import range_to_position
+
+
+def _joseph(P, K, H, R):
+    A = np.eye(P.shape[0]) - K @ H
+    return A @ P @ A.T + K @ R @ K.T
+
+
+def _sci(x, Pd, Pi, y, Rd, w):
+    Pa = Pd / w + Pi
+    Pb = Rd / (1 - w)
+    K = Pa @ H_POS.T @ np.linalg.inv(H_POS @ Pa @ H_POS.T + Pb)
+    return x + K @ (y - H_POS @ x), _joseph(Pa, K, H_POS, Pb), _joseph(Pi, K, H_POS, 0 * Rd)
+
+
+def ut_sci_reference(
+    sc: Scenario, r: int, fc: FilterConfig | None = None, split: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """A2's estimates (K+1, 4) and covariances (K+1, 4, 4) for run ``r``."""
+    fc = fc or FilterConfig()
+    model = sc.motion_model()
+    F, Q = model.F, model.Q
+    x1, P1 = a1_track(sc.subset([r]))
+    x1, P1 = x1[0], P1[0]
+    pts = MerweScaledSigmaPoints(5, alpha=fc.ut_alpha, beta=fc.ut_beta, kappa=fc.ut_kappa)
+    R_fix = sc.model_fix2_std[r] ** 2 * np.eye(2)
+    var_r = sc.model_range_std[r] ** 2
+    fix_ok, range_ok = sc.usable_fix2()[r], sc.usable_ranges()[r]
+    x, P = sc.x2_0[r].copy(), sc.P2_0[r].copy()
+    Pi = P.copy()
+    xs, Ps = [x.copy()], [P.copy()]
+    for k in range(1, sc.epochs + 1):
+        x, P, Pi = F @ x, F @ P @ F.T + Q, F @ Pi @ F.T + Q
+        fix = bool(fix_ok[k])
+        if fix:
+            K = P @ H_POS.T @ np.linalg.inv(H_POS @ P @ H_POS.T + R_fix)
+            x = x + K @ (sc.fix2[r, k] - H_POS @ x)
+            P, Pi = _joseph(P, K, H_POS, R_fix), _joseph(Pi, K, H_POS, R_fix)
+        if range_ok[k] and (not fix or fc.fuse_range_with_fix):
+            m = np.concatenate([x1[k, :2], x[:2], [sc.ranges[r, k]]])
+            C = np.zeros((5, 5))
+            C[:2, :2], C[2:4, 2:4], C[4, 4] = P1[k, :2, :2], P[:2, :2], var_r
+            Y = range_to_position(pts.sigma_points(m, C)[None])[0]
+            y, Py = unscented_transform(Y, pts.Wm, pts.Wc)
+            Pd, Pi_used = (P - Pi, Pi) if split else (P, np.zeros((4, 4)))
+            res = minimize_scalar(
+                lambda w, x=x, Pd=Pd, Pi_used=Pi_used, y=y, Py=Py: np.linalg.det(
+                    _sci(x, Pd, Pi_used, y, Py, w)[1]
+                ),
+                bounds=(0.0, 1.0),
+                method="bounded",
+                options={"xatol": 1e-10},
+            )
+            x, P, Pi = _sci(x, Pd, Pi_used, y, Py, res.x)
+            if not split:
+                Pi = np.zeros((4, 4))
+        xs.append(x.copy())
+        Ps.append(P.copy())
+    return np.array(xs), np.array(Ps)

@@ -1,0 +1,147 @@
+"""Batched estimators against their per-run use, resumable sweeps, worker-count invariance,
+the pool's bin counts, and a sweep on a real dask.distributed cluster."""
+
+import hashlib
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import coopfg.montecarlo as mc
+from coopfg.config import FilterConfig, ScenarioConfig
+from coopfg.estimator import make_estimator
+from coopfg.paper import SIGMA_EDGES, pool_config, run_paper
+from coopfg.scenario import generate
+from coopfg.sweep import Sweep, SweepMismatch
+
+BATCHED = ["ut-sci", "ut-ci", "naive-ekf", "naive-ut-kf", "central-ekf", "a2-only"]
+
+
+@pytest.mark.parametrize("name", BATCHED)
+def test_batched_equals_per_run(name):
+    sc = generate(pool_config(epochs=80), 3, range(12))
+    batch = make_estimator(name).estimate(sc)
+    for r in range(sc.runs):
+        alone = make_estimator(name).estimate(sc.subset([r]))
+        np.testing.assert_allclose(alone.x[0], batch.x[r], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(alone.P[0], batch.P[r], rtol=1e-9, atol=1e-9)
+
+
+SMALL = {"runs": 60, "isam2_runs": 4, "chunk_size": 10}
+
+
+def _paper(out, workers=1):
+    return run_paper(
+        out, pool_config(epochs=30), FilterConfig(), 0, SMALL["runs"],
+        ("ut-sci", "a2-only"), SMALL["isam2_runs"], SMALL["chunk_size"], workers, None, False,
+    )  # fmt: skip
+
+
+def _digests(directory):
+    out = {}
+    for p in sorted(directory.rglob("*")):
+        if p.is_file() and "chunks" not in p.parts and p.name not in ("run_info.json", "RUN.md"):
+            out[str(p.relative_to(directory))] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("whole")
+    _paper(out)
+    return out
+
+
+def test_interrupted_sweep_resumes_to_identical_files(uninterrupted, tmp_path, monkeypatch):
+    real = mc.run_chunk
+    calls = {"n": 0}
+
+    def flaky(job):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(job)
+
+    monkeypatch.setattr(mc, "run_chunk", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        _paper(tmp_path)
+    kept = sorted((tmp_path / "chunks").glob("*.pkl"))
+    assert len(kept) == 2  # what was finished is kept
+    monkeypatch.setattr(mc, "run_chunk", real)
+    computed = {"n": 0}
+
+    def counting(job):
+        computed["n"] += 1
+        return real(job)
+
+    monkeypatch.setattr(mc, "run_chunk", counting)
+    _paper(tmp_path)
+    assert computed["n"] == 6 + 1 - 2  # only the missing chunks (6 pool + 1 iSAM2 chunk)
+    assert _digests(tmp_path) == _digests(uninterrupted)
+    assert len(_digests(tmp_path)) > 20
+
+
+def test_worker_count_does_not_change_results(uninterrupted, tmp_path):
+    _paper(tmp_path, workers=2)
+    assert _digests(tmp_path) == _digests(uninterrupted)
+
+
+def test_a_directory_of_another_sweep_is_refused(uninterrupted):
+    with pytest.raises(SweepMismatch, match="different sweep"):
+        run_paper(
+            uninterrupted,
+            pool_config(epochs=31),
+            FilterConfig(),
+            0,
+            60,
+            ("ut-sci",),
+            0,
+            10,
+            1,
+            None,
+            False,
+        )
+
+
+def test_pool_bins_match_the_half_normal_masses():
+    sc = generate(pool_config(epochs=1), 0, range(40000))
+    masses = np.diff(2 * stats.norm.cdf(SIGMA_EDGES) - 1)
+    for z in (sc.z_range, sc.z_pos, sc.z_vel):
+        counts = np.histogram(np.abs(z), bins=SIGMA_EDGES)[0]
+        assert stats.chisquare(counts, masses * z.size).pvalue > 1e-3
+    # the paper's NumRuns (range-noise table) are a draw from these masses
+    paper = np.array([15347, 11940, 7394, 3519, 1308, 390, 102])
+    assert stats.chisquare(paper, masses * paper.sum()).pvalue > 1e-3
+    offsets = np.bincount(sc.pos_offset.astype(int), minlength=11)
+    assert stats.chisquare(offsets).pvalue > 1e-3
+    assert stats.chisquare(np.bincount(sc.path, minlength=3)).pvalue > 1e-3
+
+
+def test_sweep_on_a_dask_local_cluster(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    cfg = ScenarioConfig(epochs=40)
+    local = mc.run_monte_carlo(
+        cfg, FilterConfig(), ["ut-sci", "a2-only"], 24, chunk_size=6, progress=False
+    )
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        remote = mc.run_monte_carlo(
+            cfg, FilterConfig(), ["ut-sci", "a2-only"], 24, chunk_size=6, progress=False,
+            scheduler=cluster.scheduler_address, directory=tmp_path,
+        )  # fmt: skip
+    assert len(list((tmp_path / "chunks").glob("*.pkl"))) == 4
+    cols = ["estimator", "run", "rmse", "anees_pos_run"]
+    assert local.runs[cols].equals(remote.runs[cols])
+
+
+def test_sweep_skips_finished_chunks(tmp_path):
+    seen = []
+
+    def square(x):
+        seen.append(x)
+        return x * x
+
+    assert Sweep(tmp_path, {"k": 1}, [1, 2, 3], square).run(progress=False) == [1, 4, 9]
+    assert Sweep(tmp_path, {"k": 1}, [1, 2, 3], square).run(progress=False) == [1, 4, 9]
+    assert seen == [1, 2, 3]
