@@ -262,10 +262,20 @@ class FilterConfig(_Validated):
         default=False,
         metadata=_spec("also fuse the range in an epoch with an A2 fix (paper: no)"),
     )
+    engine: str = field(
+        default="auto",
+        metadata=_spec(
+            "how ut-sci/ut-ci run: 'numpy' (the reference, batched), 'numba' (compiled kernel, "
+            "tested equal), 'auto' (numba if it imports)",
+            choices=("auto", "numpy", "numba"),
+        ),
+    )
     omega_iterations: int = field(
         default=40,
         metadata=_spec(
-            "golden-section iterations of the omega search (bracket 0.618^n)", lo=5, hi=200
+            "iterations of the omega search (bisection on the derivative: bracket 2^-n)",
+            lo=5,
+            hi=200,
         ),
     )
 

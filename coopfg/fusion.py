@@ -15,7 +15,7 @@ observation through H):
     Pi <- (I - K H) Pi (I - K H)' + K Ri K'          Pd <- P - Pi
 
 w in (0, 1) minimises det(P) = det(Pa) det(Pb) / det(H Pa H' + Pb), found by a batched
-golden-section search on log det(P) (the objective is unimodal in w).
+bisection on the sign of d log det P / dw (the objective is convex in w).
 CI is SCI with Pi = Ri = 0; the Kalman update is SCI with Pd = Rd = 0 (then w is moot).
 
 The paper prints ``K = P1 (P1 + P2)^-1`` (full-state observation) and, in its
@@ -191,15 +191,53 @@ class SCIObjective:
             out = f + np.log(det_b) - np.log(det_s)
         return np.where((det_b > 0) & (det_s > 0), out, np.inf)
 
+    def derivative(self, w: np.ndarray) -> np.ndarray:
+        """d/dw log det P(w) (fast shapes only), with dt/dw = -t^2, ds/dw = s^2:
+
+        Pa term: -t^2 p'(t)/p(t), p(t) = 1 + e1 t + ... + e4 t^4 (CI: -n t);
+        Pb term: s^2 (2 s det Rd + cross) / det Pb;
+        S term: -(dS00 S11 + S00 dS11 - 2 S01 dS01) / det S, dSij = -a_ij t^2 + c_ij s^2.
+        """
+        t = 1.0 / w
+        s = 1.0 / (1.0 - w)
+        if self.coef is None:
+            d = -self.n * t
+        else:
+            e1, e2, e3, e4 = self.coef
+            p = 1.0 + t * (e1 + t * (e2 + t * (e3 + t * e4)))
+            dp = e1 + t * (2.0 * e2 + t * (3.0 * e3 + t * 4.0 * e4))
+            d = -t * t * dp / p
+        det_b = s * s * self.det_rd + s * self.cross + self.det_ri
+        d = d + s * s * (2.0 * s * self.det_rd + self.cross) / det_b
+        (a0, b0, c0), (a1, b1, c1), (a2, b2, c2) = self.S
+        s00, s11, s01 = a0 * t + b0 + c0 * s, a1 * t + b1 + c1 * s, a2 * t + b2 + c2 * s
+        tt, ss = t * t, s * s
+        d00, d11, d01 = c0 * ss - a0 * tt, c1 * ss - a1 * tt, c2 * ss - a2 * tt
+        return d - (d00 * s11 + s00 * d11 - 2.0 * s01 * d01) / (s00 * s11 - s01 * s01)
+
 
 def optimal_omega(Pd, Pi, Rd, Ri, H, iterations: int = 40) -> np.ndarray:
-    """Batched golden-section minimisation of det P(w) over w in (0, 1).
+    """Batched minimisation of det P(w) over w in (0, 1).
 
-    After ``iterations`` steps the bracket has width 0.618^iterations; the midpoint is
-    returned. Only interior points are evaluated, so w is never exactly 0 or 1.
+    Bisection on the sign of d/dw log det P (log det P is convex in w): after
+    ``iterations`` halvings the bracket is 2^-iterations wide (1e-12 for 40) and its
+    midpoint is returned. The root of the derivative is well conditioned where the
+    minimum of det P, flat to second order, is not: comparing det values pins w only to
+    ~1e-8, enough to move P by ~1e-5, so two implementations that compare values disagree
+    there, while the derivative's sign pins w to rounding. Shapes without the closed-form
+    objective fall back to golden section on :func:`sci_logdet`.
     """
     objective = SCIObjective(Pd, Pi, Rd, Ri, H)
     B = Pd.shape[0]
+    if objective.fast:
+        a = np.zeros(B)
+        b = np.ones(B)
+        for _ in range(iterations):
+            mid = 0.5 * (a + b)
+            rising = objective.derivative(mid) > 0  # the minimum lies to the left
+            b = np.where(rising, mid, b)
+            a = np.where(rising, a, mid)
+        return 0.5 * (a + b)
     a = np.zeros(B)
     b = np.ones(B)
     c = b - GOLDEN * (b - a)

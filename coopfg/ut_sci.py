@@ -21,9 +21,25 @@ from __future__ import annotations
 import numpy as np
 
 from .decentralized import A2State, Broadcast, DecentralizedFilter
+from .estimator import Estimates
 from .fusion import sci_update
 from .models import H_POS
+from .scenario import Scenario
 from .unscented import SigmaWeights, range_pseudo_measurement
+
+
+def use_kernel(engine: str) -> bool:
+    """Whether the compiled kernel runs: 'numba' always (error if missing), 'auto' if the
+    numba package imports, 'numpy' never."""
+    if engine == "numpy":
+        return False
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        if engine == "numba":
+            raise ImportError("FilterConfig.engine='numba' needs the numba package") from None
+        return False
+    return True
 
 
 def ut_weights(filter_config) -> SigmaWeights:
@@ -46,6 +62,53 @@ class UTSCIFilter(DecentralizedFilter):
     summary = "UT range pseudo-measurement fused by split CI (the paper's method)"
     #: True: fuse with the tracked split Pd/Pi (SCI); False: everything dependent (CI).
     split = True
+
+    def estimate(self, scenario: Scenario) -> Estimates:
+        if use_kernel(self.filter_config.engine):
+            return self._estimate_kernel(scenario)
+        return super().estimate(scenario)
+
+    def _estimate_kernel(self, sc: Scenario) -> Estimates:
+        """The same filter through :func:`coopfg.kernels.ut_filter` (compiled)."""
+        from .kernels import a1_filter, ut_filter
+
+        fc = self.filter_config
+        model = sc.motion_model()
+        w = ut_weights(fc)
+        R, K = sc.runs, sc.epochs
+        x1, P1 = np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4))
+        fix1 = np.where(np.isfinite(sc.fix1), sc.fix1, 0.0)
+        a1_filter(
+            sc.x1_0, sc.P1_0, fix1, sc.usable_fix1(), sc.model_fix1_std**2, model.F, model.Q, x1, P1
+        )
+        xs, Ps = np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4))
+        nis = np.full((R, K + 1), np.nan)
+        fix2 = np.where(np.isfinite(sc.fix2), sc.fix2, 0.0)
+        ranges = np.where(np.isfinite(sc.ranges), sc.ranges, 0.0)
+        ut_filter(
+            sc.x2_0,
+            sc.P2_0,
+            x1,
+            P1,
+            fix2,
+            sc.usable_fix2(),
+            ranges,
+            sc.usable_ranges(),
+            sc.model_range_std**2,
+            sc.model_fix2_std**2,
+            model.F,
+            model.Q,
+            w.Wm,
+            w.Wc,
+            w.n + w.lam,
+            self.split,
+            fc.fuse_range_with_fix,
+            fc.omega_iterations,
+            xs,
+            Ps,
+            nis,
+        )
+        return Estimates(self.name, xs, Ps, sc.skipped_counts(), nis, 1)
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))

@@ -66,7 +66,7 @@ def test_fix_update_shrinks_both_parts_with_the_total_gain(rng):
 def test_split_bookkeeping_over_whole_runs(default_runs):
     """Pd and Pi stay PSD through every fusion of whole runs (fixes in between)."""
     sc = default_runs.subset(slice(0, 20))
-    f = make_estimator("ut-sci")
+    f = make_estimator("ut-sci", FilterConfig(engine="numpy"))  # the kernel is tested equal
     trace = []
     original = f.range_update
 
@@ -87,7 +87,7 @@ def test_range_with_fix_is_off_by_default_and_an_option(default_runs):
     sc = default_runs.subset(slice(0, 5))
     calls = {}
     for fuse in (False, True):
-        f = make_estimator("ut-sci", FilterConfig(fuse_range_with_fix=fuse))
+        f = make_estimator("ut-sci", FilterConfig(fuse_range_with_fix=fuse, engine="numpy"))
         n = 0
         original = f.range_update
 

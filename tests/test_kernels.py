@@ -1,0 +1,65 @@
+"""The compiled UT filters against the numpy reference path, to 1e-9."""
+
+import numpy as np
+import pytest
+
+from coopfg.agent1 import a1_track
+from coopfg.config import FilterConfig, ScenarioConfig
+from coopfg.estimator import make_estimator
+from coopfg.paper import pool_config
+from coopfg.scenario import generate
+
+pytest.importorskip("numba")
+
+CASES = {
+    "default": ScenarioConfig(epochs=150),
+    "pool": pool_config(epochs=150),
+    "donut-random-fixes": ScenarioConfig(epochs=150, path="donut", a2_fix_schedule="random"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+@pytest.mark.parametrize("name", ["ut-sci", "ut-ci"])
+@pytest.mark.parametrize("fuse", [False, True], ids=["paper", "fuse-range-with-fix"])
+def test_kernel_equals_numpy_path(case, name, fuse):
+    sc = generate(CASES[case], 8, range(40))
+    sc.ranges = sc.ranges.copy()
+    sc.ranges[0, 5], sc.ranges[1, 7] = np.nan, -1.0  # skipped by both
+    a = make_estimator(name, FilterConfig(engine="numba", fuse_range_with_fix=fuse)).estimate(sc)
+    b = make_estimator(name, FilterConfig(engine="numpy", fuse_range_with_fix=fuse)).estimate(sc)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(a.nis, b.nis, rtol=1e-9, atol=1e-9)
+    assert a.skipped == b.skipped
+
+
+def test_a1_kernel_equals_a1_track():
+    from coopfg.kernels import a1_filter
+
+    sc = generate(ScenarioConfig(epochs=100), 1, range(10))
+    x_ref, P_ref = a1_track(sc)
+    m = sc.motion_model()
+    x, P = np.empty_like(x_ref), np.empty_like(P_ref)
+    a1_filter(
+        sc.x1_0,
+        sc.P1_0,
+        np.nan_to_num(sc.fix1),
+        sc.usable_fix1(),
+        sc.model_fix1_std**2,
+        m.F,
+        m.Q,
+        x,
+        P,
+    )
+    np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-9, atol=1e-12)
+
+
+def test_coincident_agents_in_the_kernel():
+    sc = generate(ScenarioConfig(epochs=20), 0, range(2))
+    sc.x2_0 = sc.x2_0.copy()
+    sc.x2_0[:, :2] = sc.x1_0[:, :2]
+    sc.ranges = sc.ranges.copy()
+    sc.ranges[:, 1] = 0.0
+    est = make_estimator("ut-sci", FilterConfig(engine="numba")).estimate(sc)
+    assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))
