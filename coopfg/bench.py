@@ -118,7 +118,7 @@ def bench_workers(runs: int, epochs: int, chunk: int) -> dict:
                 workers=w,
                 progress=False,
                 pcrlb=False,
-            )  # fmt: skip
+            )
         )
         out[f"workers_{workers}_s"] = dt
     out["speedup_2_over_1"] = out["workers_1_s"] / out["workers_2_s"]
@@ -142,7 +142,8 @@ def run_bench(quick: bool = False) -> dict:
     batched = bench_batched(1000 // scale, 400)
     reference = bench_reference(max(1, 4 // scale), 400)
     isam2 = bench_isam2(max(1, 4 // scale), 400)
-    workers = bench_workers(2000 // scale, 400, 500 // scale)
+    # big enough that process start-up (imports, loading the compiled kernel) is amortised
+    workers = bench_workers(8000 // scale, 400, 1000 // scale)
     ref = reference["filterpy_loop_ut_sci"]["steps_per_s"]
     ratios = {
         "ut_sci_over_filterpy_loop": batched["ut-sci"]["steps_per_s"] / ref,

@@ -206,6 +206,24 @@ def _add_execution_options(parser, runs_default: int, out_default: str, chunk_de
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _sweep_info(args, scenario_cfg, filter_cfg, wall: float, **extra) -> dict:
+    """Provenance of a sweep: its settings, configuration, seed, versions, run time."""
+    from .provenance import run_info
+
+    return run_info(
+        seed=args.seed,
+        runs=args.runs,
+        estimators=list(args.estimators),
+        workers=args.workers,
+        scheduler=args.scheduler,
+        chunk_size=args.chunk_size,
+        wall_seconds=wall,
+        scenario=scenario_cfg.to_dict(),
+        filters=filter_cfg.to_dict(),
+        **extra,
+    )
+
+
 def _resolve_workers(args: argparse.Namespace) -> None:
     if args.scheduler and args.workers is not None:
         raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
@@ -267,7 +285,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from .montecarlo import run_monte_carlo
-    from .provenance import run_info, write_json_atomic
+    from .provenance import write_json_atomic
     from .reports import display_table, write_comparison
 
     scenario_cfg, filter_cfg = _configs(args)
@@ -286,17 +304,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         directory=args.out,
     )
     wall = time.perf_counter() - t0
-    info = run_info(
-        seed=args.seed,
-        runs=args.runs,
-        estimators=list(args.estimators),
-        workers=args.workers,
-        scheduler=args.scheduler,
-        chunk_size=args.chunk_size,
-        wall_seconds=wall,
-        scenario=scenario_cfg.to_dict(),
-        filters=filter_cfg.to_dict(),
-    )
+    info = _sweep_info(args, scenario_cfg, filter_cfg, wall)
     summary = write_comparison(result, args.out, info)
     write_json_atomic(args.out / "run_info.json", info)
     print(display_table(summary).to_markdown(index=False))
@@ -306,7 +314,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from .paper import comparison_markdown, pool_config, run_paper
-    from .provenance import run_info, write_json_atomic
+    from .provenance import write_json_atomic
 
     scenario_cfg, filter_cfg = _configs(args, pool_config().to_dict())
     _resolve_workers(args)
@@ -340,18 +348,13 @@ def cmd_paper(args: argparse.Namespace) -> int:
     (args.out / "paper_comparison.md").write_text(
         comparison_markdown(res["ours"], res["pooled_mean"], header)
     )
-    info = run_info(
-        seed=args.seed,
-        runs=args.runs,
-        estimators=list(args.estimators),
+    info = _sweep_info(
+        args,
+        scenario_cfg,
+        filter_cfg,
+        wall,
         isam2_runs=args.isam2_runs,
-        workers=args.workers,
-        scheduler=args.scheduler,
-        chunk_size=args.chunk_size,
-        wall_seconds=wall,
         estimator_seconds=res["seconds"],
-        scenario=scenario_cfg.to_dict(),
-        filters=filter_cfg.to_dict(),
     )
     write_json_atomic(args.out / "run_info.json", info)
     per_estimator = ", ".join(f"{k} {v:.1f} s" for k, v in res["seconds"].items())

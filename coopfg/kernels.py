@@ -210,10 +210,53 @@ def _det3_cols(a, r0, c0, c1, c2):
 
 
 @njit(cache=True)
+def _predict(x, P, F, Q, xn, tmp):
+    """x <- F x, P <- F P F' + Q in place (xn, tmp scratch)."""
+    for i in range(4):
+        xn[i] = 0.0
+        for j in range(4):
+            xn[i] += F[i, j] * x[j]
+    x[:] = xn
+    _aba_t(F, P, P, tmp)
+    for i in range(4):
+        for j in range(4):
+            P[i, j] += Q[i, j]
+
+
+@njit(cache=True)
+def _fix_update(x, P, zx, zy, Rf, K, W):
+    """Joseph-form position fix in place; leaves the gain in K (for the split)."""
+    _gain_pos(P, Rf, K)
+    i0, i1 = zx - x[0], zy - x[1]
+    for i in range(4):
+        x[i] += K[i, 0] * i0 + K[i, 1] * i1
+    _joseph_pos(P, K, Rf, P, W)
+
+
+@njit(cache=True)
 def ut_filter(
-    x2_0, P2_0, x1, P1, fix2, fix_ok, ranges, range_ok, var_r, var_fix, F, Q,
-    Wm, Wc, gamma2, split, fuse_with_fix, iterations, xs, Ps, nis,
-):  # fmt: skip
+    x2_0,
+    P2_0,
+    x1,
+    P1,
+    fix2,
+    fix_ok,
+    ranges,
+    range_ok,
+    var_r,
+    var_fix,
+    F,
+    Q,
+    Wm,
+    Wc,
+    gamma2,
+    split,
+    fuse_with_fix,
+    iterations,
+    xs,
+    Ps,
+    nis,
+):
     """Run the UT filter over every run; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4), nis."""
     R, K1 = xs.shape[0], xs.shape[1]
     S = Wm.shape[0]
@@ -236,25 +279,15 @@ def ut_filter(
         zero2 = np.zeros((2, 2))
         for k in range(1, K1):
             # predict: x = F x, P = F P F' + Q, Pi = F Pi F' + Q
-            for i in range(4):
-                xn[i] = 0.0
-                for j in range(4):
-                    xn[i] += F[i, j] * x[j]
-            x[:] = xn
-            _aba_t(F, P, P, W[0])
+            _predict(x, P, F, Q, xn, W[0])
             _aba_t(F, Pi, Pi, W[0])
             for i in range(4):
                 for j in range(4):
-                    P[i, j] += Q[i, j]
                     Pi[i, j] += Q[i, j]
             fix = fix_ok[r, k]
             if fix:
-                _gain_pos(P, Rf, K)
-                i0, i1 = fix2[r, k, 0] - x[0], fix2[r, k, 1] - x[1]
-                for i in range(4):
-                    x[i] += K[i, 0] * i0 + K[i, 1] * i1
-                _joseph_pos(Pi, K, Rf, Pi, W)
-                _joseph_pos(P, K, Rf, P, W)
+                _fix_update(x, P, fix2[r, k, 0], fix2[r, k, 1], Rf, K, W)
+                _joseph_pos(Pi, K, Rf, Pi, W)  # the same gain on the independent part
             if range_ok[r, k] and (fuse_with_fix or not fix):
                 p1x, p1y = x1[r, k, 0], x1[r, k, 1]
                 vr = var_r[r]
@@ -266,10 +299,12 @@ def ut_filter(
                 else:
                     hx, hy = 1.0, 0.0
                 s_r = (
-                    hx * (P[0, 0] * hx + P[0, 1] * hy) + hy * (P[1, 0] * hx + P[1, 1] * hy)
+                    hx * (P[0, 0] * hx + P[0, 1] * hy)
+                    + hy * (P[1, 0] * hx + P[1, 1] * hy)
                     + hx * (P1[r, k, 0, 0] * hx + P1[r, k, 0, 1] * hy)
-                    + hy * (P1[r, k, 1, 0] * hx + P1[r, k, 1, 1] * hy) + vr
-                )  # fmt: skip
+                    + hy * (P1[r, k, 1, 0] * hx + P1[r, k, 1, 1] * hy)
+                    + vr
+                )
                 nis[r, k] = (ranges[r, k] - dist) ** 2 / s_r
                 # sigma points of m = [p1, p2, r], C = blockdiag(P1, P2, var_r)
                 m = (p1x, p1y, x[0], x[1], ranges[r, k])
@@ -340,20 +375,8 @@ def a1_filter(x1_0, P1_0, fix1, fix_ok, var_fix, F, Q, xs, Ps):
         xs[r, 0] = x
         Ps[r, 0] = P
         for k in range(1, K1):
-            for i in range(4):
-                xn[i] = 0.0
-                for j in range(4):
-                    xn[i] += F[i, j] * x[j]
-            x[:] = xn
-            _aba_t(F, P, P, W[0])
-            for i in range(4):
-                for j in range(4):
-                    P[i, j] += Q[i, j]
+            _predict(x, P, F, Q, xn, W[0])
             if fix_ok[r, k]:
-                _gain_pos(P, Rf, K)
-                i0, i1 = fix1[r, k, 0] - x[0], fix1[r, k, 1] - x[1]
-                for i in range(4):
-                    x[i] += K[i, 0] * i0 + K[i, 1] * i1
-                _joseph_pos(P, K, Rf, P, W)
+                _fix_update(x, P, fix1[r, k, 0], fix1[r, k, 1], Rf, K, W)
             xs[r, k] = x
             Ps[r, k] = P

@@ -211,48 +211,56 @@ class MonteCarloResult:
                 common = d.index.intersection(ref.index)
                 r, lo, hi = paired_ratio_ci(d["rmse"].loc[common], ref.loc[common])
                 vs = {"rmse_vs_isam2": r, "rmse_vs_isam2_lo": lo, "rmse_vs_isam2_hi": hi}
-            if name in BOUNDS:
-                rows.append(
-                    {
-                        "estimator": name,
-                        "runs": N,
-                        "rmse_mean": mean,
-                        "rmse_ci95": half,
-                        "rmse_median": float(d["rmse"].median()),
-                        "seconds": self.seconds[name],
-                        **vs,
-                        "seconds_per_run": self.seconds[name] / N,
-                    }
-                )
-                continue
-            pos = consistency(self.epoch_sums[name]["nees_pos_sum"], N, 2)
-            full = consistency(self.epoch_sums[name]["nees_full_sum"], N, 4)
-            nis_c = self.epoch_sums[name]["nis_count"].sum()
-            rows.append(
+            row = {
+                "estimator": name,
+                "runs": N,
+                "rmse_mean": mean,
+                "rmse_ci95": half,
+                "rmse_median": float(d["rmse"].median()),
+            }
+            if name not in BOUNDS:
+                row.update(self._consistency_columns(name, N))
+            row.update(
                 {
-                    "estimator": name,
-                    "runs": N,
-                    "rmse_mean": mean,
-                    "rmse_ci95": half,
-                    "rmse_median": float(d["rmse"].median()),
-                    "anees_pos": pos["anees"],
-                    "anees_pos_lo": pos["lo"],
-                    "anees_pos_hi": pos["hi"],
-                    "consistent": pos["consistent"],
                     "seconds": self.seconds[name],
-                    "epochs_in_bounds_pos": pos["epochs_in_bounds"],
-                    "anees_full": full["anees"],
-                    "anees_full_lo": full["lo"],
-                    "anees_full_hi": full["hi"],
-                    "anis_range": (
-                        float(self.epoch_sums[name]["nis_sum"].sum() / nis_c) if nis_c else np.nan
-                    ),
                     "skipped_ranges": self.skipped[name].get("ranges", 0),
                     **vs,
                     "seconds_per_run": self.seconds[name] / N,
                 }
             )
-        return pd.DataFrame(rows)
+            rows.append(row)
+        columns = [
+            "estimator",
+            "runs",
+            "rmse_mean",
+            "rmse_ci95",
+            "rmse_median",
+            "anees_pos",
+            "anees_pos_lo",
+            "anees_pos_hi",
+            "consistent",
+            "seconds",
+        ]
+        df = pd.DataFrame(rows)
+        return df[columns + [c for c in df.columns if c not in columns]]
+
+    def _consistency_columns(self, name: str, N: int) -> dict:
+        pos = consistency(self.epoch_sums[name]["nees_pos_sum"], N, 2)
+        full = consistency(self.epoch_sums[name]["nees_full_sum"], N, 4)
+        nis_c = self.epoch_sums[name]["nis_count"].sum()
+        return {
+            "anees_pos": pos["anees"],
+            "anees_pos_lo": pos["lo"],
+            "anees_pos_hi": pos["hi"],
+            "consistent": pos["consistent"],
+            "epochs_in_bounds_pos": pos["epochs_in_bounds"],
+            "anees_full": full["anees"],
+            "anees_full_lo": full["lo"],
+            "anees_full_hi": full["hi"],
+            "anis_range": float(self.epoch_sums[name]["nis_sum"].sum() / nis_c)
+            if nis_c
+            else np.nan,
+        }
 
 
 def run_monte_carlo(

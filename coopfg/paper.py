@@ -225,6 +225,14 @@ def verdicts(ours: dict[str, pd.DataFrame]) -> dict[str, str]:
 
 DEFAULT_ESTIMATORS = ("ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "central-ekf", "a2-only")
 
+#: Relative cost of one run per estimator (a batched filter is 1), for the progress bar's
+#: ETA only: iSAM2 measured at ~0.45 s/run against ~1.7 ms/run for a batched filter.
+RUN_COST = {"isam2": 250, "isam2-smoother": 250}
+
+
+def _cost(job) -> int:
+    return len(job.run_indices) * sum(RUN_COST.get(e, 1) for e in job.estimators)
+
 
 def isam2_subset(runs: int, isam2_runs: int) -> np.ndarray:
     """Every (runs // isam2_runs)-th run index: a documented, evenly spread subset."""
@@ -373,9 +381,7 @@ def run_paper(
         "chunk_size": chunk_size,
     }
     sweep = Sweep(out, spec, jobs, run_chunk)
-    chunks = sweep.run(
-        workers, scheduler, progress, weight=lambda j: len(j.run_indices) * len(j.estimators)
-    )
+    chunks = sweep.run(workers, scheduler, progress, weight=_cost)
     per_run = pd.concat([c.runs for c in chunks], ignore_index=True)
     names = [*estimators, *(["isam2"] if isam2_runs > 0 else [])]
     order = {n: i for i, n in enumerate(names)}

@@ -43,6 +43,9 @@ def coopfg(*args, cwd=None):
         (["compare", "--estimators", "ut-sci,nope"], "--estimators"),
         (["compare", "--workers", "0"], "--workers"),
         (["run", "--q", "nan"], "--q"),
+        (["paper", "--estimators", "a2-only"], "--estimators"),
+        (["paper", "--runs", "0"], "--runs"),
+        (["compare", "--engine", "fortran"], "--engine"),
     ],
     ids=lambda v: " ".join(v) if isinstance(v, list) else v,
 )
