@@ -93,7 +93,7 @@ def cv_factor(keys: tuple[int, int, int, int], info: np.ndarray) -> gtsam.Linear
     """The exact 4-key CV factor with information ``info`` (see module docstring)."""
 
     def blk(i: int, j: int) -> np.ndarray:
-        return info[2 * i : 2 * i + 2, 2 * j : 2 * j + 2]
+        return info[2 * i : 2 * i + 2, 2 * j : 2 * j + 2]  # a view: no copy
 
     z, Z = np.zeros(2), np.zeros((2, 2))
     p0, v0, p1, v1 = keys
@@ -270,12 +270,19 @@ def solve_run(sc: Scenario, r: int, settings: ISAM2Settings, want_smoothed: bool
     guess = {1: sc.x1_0[r], 2: sc.x2_0[r]}
     for k in range(K + 1):
         t0 = time.perf_counter()
+        if k > 0:
+            # A1's initial values: its fix where it has one, else the prediction. Only the
+            # range factors are nonlinear and they see positions only, so a rough A1
+            # velocity costs nothing, and A1's estimate need not be read back every epoch.
+            guess[1] = g.F @ guess[1]
+            if g.fix_ok[1][k]:
+                guess[1][:2] = g.fixes[1][k]
         graph, values = g.epoch(k, guess)
         isam.update(graph, values)
-        newest = {a: _newest(isam, a, k) for a in (1, 2)}
-        guess = {a: g.F @ newest[a] for a in (1, 2)}
+        newest = _newest(isam, 2, k)
+        guess[2] = g.F @ newest
         t1 = time.perf_counter()
-        cx[k] = newest[2]
+        cx[k] = newest
         cP[k] = _a2_block(isam, k)
         t_causal += time.perf_counter() - t1
         t_update += t1 - t0

@@ -35,6 +35,7 @@ def bench_batched(runs: int, epochs: int) -> dict:
     out = {}
     for name in BATCHED:
         est = make_estimator(name)
+        est.estimate(sc.subset([0]))  # warm up: load the compiled kernel before timing
         _, dt = _timed(est.estimate, sc)
         out[name] = {
             "steps_per_s": runs * epochs / dt,
@@ -56,21 +57,28 @@ def bench_reference(runs: int, epochs: int) -> dict:
     }
 
 
-def bench_isam2(runs: int, epochs: int) -> dict:
+def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
     """The estimator (graph building, updates, causal marginals) against bare GTSAM loops
-    over prebuilt per-epoch graphs: updates and the newest estimate only, and the same plus
-    the per-epoch marginal the estimator needs for NEES."""
+    over the same factors and initial values, prebuilt: updates and the newest A2 estimate
+    only, and the same plus the per-epoch marginal the estimator needs for NEES. Each is
+    timed ``repeats`` times per run, interleaved, and the fastest kept (noise only adds)."""
     from baselines.isam2 import ISAM2Settings, RunGraph, key, solve_run
 
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
     settings = ISAM2Settings()
-    t_est = 0.0
-    prebuilt = []
+    best = {"estimator": 0.0, "bare": 0.0, "bare_marginals": 0.0}
+
+    def bare(graphs, with_marginals: bool) -> None:
+        isam = gtsam.ISAM2(settings.params())
+        for k, (graph, values) in enumerate(graphs):
+            isam.update(graph, values)
+            isam.calculateEstimatePoint2(key("c", k))
+            isam.calculateEstimatePoint2(key("d", k))
+            if with_marginals:
+                isam.jointMarginalCovariance([key("c", k), key("d", k)])
+
     for r in range(runs):
-        t0 = time.perf_counter()
         _, used, _ = solve_run(sc, r, settings, want_smoothed=False)
-        t_est += time.perf_counter() - t0
-        # the same factors and the same initial values the estimator used, built beforehand
         g = RunGraph(sc, r, settings)
 
         def guess(k: int, v=used.initial) -> dict[int, np.ndarray]:
@@ -79,27 +87,23 @@ def bench_isam2(runs: int, epochs: int) -> dict:
                 for a, (p, q) in ((1, ("a", "b")), (2, ("c", "d")))
             }
 
-        prebuilt.append([g.epoch(k, guess(k)) for k in range(epochs + 1)])
-    bare = {}
-    for with_marginals in (False, True):
-        t0 = time.perf_counter()
-        for graphs in prebuilt:
-            isam = gtsam.ISAM2(settings.params())
-            for k, (graph, values) in enumerate(graphs):
-                isam.update(graph, values)
-                isam.calculateEstimatePoint2(key("c", k))
-                isam.calculateEstimatePoint2(key("d", k))
-                if with_marginals:
-                    isam.jointMarginalCovariance([key("c", k), key("d", k)])
-        bare[with_marginals] = time.perf_counter() - t0
+        graphs = [g.epoch(k, guess(k)) for k in range(epochs + 1)]
+        times = {n: [] for n in best}
+        for _ in range(repeats):
+            times["estimator"].append(_timed(solve_run, sc, r, settings, False)[1])
+            times["bare"].append(_timed(bare, graphs, False)[1])
+            times["bare_marginals"].append(_timed(bare, graphs, True)[1])
+        for n in best:
+            best[n] += min(times[n])
     return {
-        "runs_per_s": runs / t_est,
-        "bare_gtsam_loop_runs_per_s": runs / bare[False],
-        "bare_gtsam_loop_with_marginals_runs_per_s": runs / bare[True],
-        "estimator_over_bare": t_est / bare[False],
-        "estimator_over_bare_with_marginals": t_est / bare[True],
+        "runs_per_s": runs / best["estimator"],
+        "bare_gtsam_loop_runs_per_s": runs / best["bare"],
+        "bare_gtsam_loop_with_marginals_runs_per_s": runs / best["bare_marginals"],
+        "estimator_over_bare": best["estimator"] / best["bare"],
+        "estimator_over_bare_with_marginals": best["estimator"] / best["bare_marginals"],
         "runs": runs,
         "epochs": epochs,
+        "repeats": repeats,
     }
 
 
