@@ -10,7 +10,7 @@ The graph of one run, at a glance::
 
 Variables: position and velocity of each agent at each epoch, all ``Point2``.
 
-The constant-velocity factor couples four variables (p_k, v_k, p_{k+1}, v_{k+1}) through
+The constant-velocity factor of an agent couples four variables (p_k, v_k, p_{k+1}, v_{k+1}) through
 r = [p_{k+1} - p_k - dt v_k; v_{k+1} - v_k] ~ N(0, Q). It is linear, so it is kept in C++
 as a ``LinearContainerFactor`` around a ``HessianFactor`` with information A' Q^-1 A
 (linearization point 0, so its error is exactly r' Q^-1 r / 2). The Python wrapper only
@@ -89,42 +89,46 @@ def cv_information(dt: float, Q: np.ndarray) -> np.ndarray:
     return A.T @ np.linalg.solve(Q, A)
 
 
-def cv_factor(keys: tuple[int, int, int, int], info: np.ndarray) -> gtsam.LinearContainerFactor:
-    """The exact 4-key CV factor with information ``info`` (see module docstring)."""
+class CVBlocks:
+    """The 2 x 2 blocks of A' Q^-1 A, contiguous, computed once per epoch length."""
 
-    def blk(i: int, j: int) -> np.ndarray:
-        return info[2 * i : 2 * i + 2, 2 * j : 2 * j + 2]  # a view: no copy
+    def __init__(self, info: np.ndarray):
+        self.b = {
+            (i, j): np.ascontiguousarray(info[2 * i : 2 * i + 2, 2 * j : 2 * j + 2])
+            for i in range(4)
+            for j in range(4)
+        }
 
-    z, Z = np.zeros(2), np.zeros((2, 2))
-    p0, v0, p1, v1 = keys
-    parts = gtsam.GaussianFactorGraph()
-    # (p_k, v_k, p_{k+1}): every block among them
-    parts.push_back(
-        gtsam.HessianFactor(
-            p0,
-            v0,
-            p1,
-            blk(0, 0),
-            blk(0, 1),
-            blk(0, 2),
-            z,
-            blk(1, 1),
-            blk(1, 2),
-            z,
-            blk(2, 2),
-            z,
-            0.0,
+    def add_parts(self, parts: gtsam.GaussianFactorGraph, keys: tuple[int, int, int, int]) -> None:
+        """Three 2-/3-key Hessian blocks that sum to the 4-key CV information on ``keys``."""
+        b = self.b
+        z, Z = np.zeros(2), np.zeros((2, 2))
+        p0, v0, p1, v1 = keys
+        # (p_k, v_k, p_{k+1}): every block among them
+        parts.push_back(gtsam.HessianFactor(
+            p0, v0, p1, b[0, 0], b[0, 1], b[0, 2], z, b[1, 1], b[1, 2], z, b[2, 2], z, 0.0
+        ))  # fmt: skip
+        # (p_k, p_{k+1}, v_{k+1}): the blocks with v_{k+1} except (v_k, v_{k+1})
+        parts.push_back(
+            gtsam.HessianFactor(p0, p1, v1, Z, Z, b[0, 3], z, Z, b[2, 3], z, b[3, 3], z, 0.0)
         )
-    )
-    # (p_k, p_{k+1}, v_{k+1}): the blocks with v_{k+1} except (v_k, v_{k+1})
-    parts.push_back(
-        gtsam.HessianFactor(p0, p1, v1, Z, Z, blk(0, 3), z, Z, blk(2, 3), z, blk(3, 3), z, 0.0)
-    )
-    # (v_k, v_{k+1})
-    parts.push_back(gtsam.HessianFactor(v0, v1, Z, blk(1, 3), z, Z, z, 0.0))
+        # (v_k, v_{k+1})
+        parts.push_back(gtsam.HessianFactor(v0, v1, Z, b[1, 3], z, Z, z, 0.0))
+
+
+def cv_factor(
+    key_quads: list[tuple[int, int, int, int]], info: np.ndarray | CVBlocks
+) -> gtsam.LinearContainerFactor:
+    """The exact CV factor of one or more agents' transitions (p_k, v_k, p_{k+1}, v_{k+1}),
+    information ``info`` each (see module docstring). Both agents' transitions of an epoch
+    go into one factor: a single combine of the Hessian blocks costs less than two."""
+    blocks = info if isinstance(info, CVBlocks) else CVBlocks(info)
+    parts = gtsam.GaussianFactorGraph()
     zero = gtsam.Values()
-    for k in keys:
-        zero.insert(k, np.zeros(2))
+    for keys in key_quads:
+        blocks.add_parts(parts, keys)
+        for k in keys:
+            zero.insert(k, np.zeros(2))
     return gtsam.LinearContainerFactor(gtsam.HessianFactor(parts), zero)
 
 
@@ -145,14 +149,17 @@ class RunGraph:
 
     ``epoch(k, guess)`` returns a fresh (NonlinearFactorGraph, Values) with exactly the
     factors that are new at epoch k; asking for a factor twice raises DuplicateFactorError.
-    ``full_graph`` accumulates every factor handed out (for batch solvers and checks).
+    With ``keep_history``, ``full_graph`` and ``initial`` accumulate every factor and
+    initial value handed out (for batch solvers and checks; the estimator does not need it).
     """
 
-    def __init__(self, scenario: Scenario, run: int, settings: ISAM2Settings):
+    def __init__(
+        self, scenario: Scenario, run: int, settings: ISAM2Settings, keep_history: bool = True
+    ):
         sc = scenario
         self.sc, self.r, self.settings = sc, run, settings
         self.F = sc.motion_model().F
-        self.info = cv_information(sc.config.dt, sc.motion_model().Q)
+        self.cv_blocks = CVBlocks(cv_information(sc.config.dt, sc.motion_model().Q))
         self.fix_ok = {1: sc.usable_fix1()[run], 2: sc.usable_fix2()[run]}
         self.fixes = {1: sc.fix1[run], 2: sc.fix2[run]}
         self.fix_noise = {
@@ -167,6 +174,7 @@ class RunGraph:
             )
         self.range_noise = noise
         self.seen: set[tuple] = set()
+        self.keep_history = keep_history
         self.full_graph = gtsam.NonlinearFactorGraph()
         self.initial = gtsam.Values()
         for agent, P0 in ((1, sc.P1_0[run]), (2, sc.P2_0[run])):
@@ -181,7 +189,8 @@ class RunGraph:
             raise DuplicateFactorError(f"factor {label} is already in the graph")
         self.seen.add(label)
         graph.add(factor)
-        self.full_graph.add(factor)
+        if self.keep_history:
+            self.full_graph.add(factor)
 
     def epoch(
         self, k: int, guess: dict[int, np.ndarray]
@@ -196,14 +205,17 @@ class RunGraph:
             if k == 0:
                 x0, P0 = (sc.x1_0[r], sc.P1_0[r]) if agent == 1 else (sc.x2_0[r], sc.P2_0[r])
                 self._add(graph, ("prior", agent), gaussian_prior(p, v, x0, P0))
-            else:
-                keys4 = (key(pk, k - 1), key(vk, k - 1), p, v)
-                self._add(graph, ("cv", agent, k), cv_factor(keys4, self.info))
             if self.fix_ok[agent][k]:
                 fix = np.asarray(self.fixes[agent][k], float)
                 self._add(
                     graph, ("fix", agent, k), gtsam.PriorFactorPoint2(p, fix, self.fix_noise[agent])
                 )
+        if k > 0:
+            quads = [
+                (key(pk, k - 1), key(vk, k - 1), key(pk, k), key(vk, k))
+                for pk, vk in AGENT_KEYS.values()
+            ]
+            self._add(graph, ("cv", k), cv_factor(quads, self.cv_blocks))
         if self.range_ok[k]:
             rng = float(sc.ranges[r, k])
             self._add(
@@ -211,7 +223,8 @@ class RunGraph:
                 ("range", k),
                 gtsam.RangeFactor2(key("a", k), key("c", k), rng, self.range_noise),
             )
-        self.initial.insert(values)
+        if self.keep_history:
+            self.initial.insert(values)
         return graph, values
 
 
@@ -260,10 +273,17 @@ def smoothed(isam: gtsam.ISAM2, tolerance: float) -> tuple[gtsam.Values, gtsam.M
     return est, gtsam.Marginals(graph, est)
 
 
-def solve_run(sc: Scenario, r: int, settings: ISAM2Settings, want_smoothed: bool = True):
-    """iSAM2 over run r: returns causal/smoothed estimates, timings and the RunGraph."""
+def solve_run(
+    sc: Scenario,
+    r: int,
+    settings: ISAM2Settings,
+    want_smoothed: bool = True,
+    keep_history: bool = True,
+):
+    """iSAM2 over run r: returns causal/smoothed estimates, timings and the RunGraph
+    (whose ``full_graph``/``initial`` are filled only with ``keep_history``)."""
     K = sc.epochs
-    g = RunGraph(sc, r, settings)
+    g = RunGraph(sc, r, settings, keep_history)
     isam = gtsam.ISAM2(settings.params())
     cx, cP = np.empty((K + 1, 4)), np.empty((K + 1, 4, 4))
     t_update = t_causal = 0.0
@@ -311,7 +331,7 @@ def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
         0,
     )
     for r in range(R):
-        (cx, cP, sx, sP, tu, tc, ts), g, isam = solve_run(sc, r, settings)
+        (cx, cP, sx, sP, tu, tc, ts), g, isam = solve_run(sc, r, settings, keep_history=False)
         out.causal_x[r], out.causal_P[r], out.smoothed_x[r], out.smoothed_P[r] = cx, cP, sx, sP
         out.update_seconds += tu
         out.causal_seconds += tc

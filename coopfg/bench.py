@@ -90,7 +90,7 @@ def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
         graphs = [g.epoch(k, guess(k)) for k in range(epochs + 1)]
         times = {n: [] for n in best}
         for _ in range(repeats):
-            times["estimator"].append(_timed(solve_run, sc, r, settings, False)[1])
+            times["estimator"].append(_timed(solve_run, sc, r, settings, False, False)[1])
             times["bare"].append(_timed(bare, graphs, False)[1])
             times["bare_marginals"].append(_timed(bare, graphs, True)[1])
         for n in best:

@@ -56,7 +56,7 @@ def test_smoother_equals_batch_lm_and_marginals(short_runs, run):
 
 def test_cv_factor_error_is_the_cv_quadratic_form(rng):
     m = ConstantVelocity(0.7, 0.3)
-    f = cv_factor((1, 2, 3, 4), cv_information(0.7, m.Q))
+    f = cv_factor([(1, 2, 3, 4)], cv_information(0.7, m.Q))
     v = gtsam.Values()
     xs = rng.normal(0, 5, 8)
     for i in range(4):
@@ -79,7 +79,8 @@ def test_no_factor_enters_twice(short_runs):
     (*_,), graph, isam = solve_run(sc, 0, SETTINGS)
     # iSAM2 holds exactly the distinct factors handed out, once each
     assert isam.getFactorsUnsafe().nrFactors() == len(graph.seen) == graph.full_graph.size()
-    expected = 2 + 2 * sc.epochs + sc.usable_fix1()[0].sum() + sc.usable_fix2()[0].sum()
+    # two priors, one CV factor per epoch (both agents), every fix and range
+    expected = 2 + sc.epochs + sc.usable_fix1()[0].sum() + sc.usable_fix2()[0].sum()
     expected += sc.usable_ranges()[0].sum()
     assert len(graph.seen) == expected
     fresh = RunGraph(sc, 0, SETTINGS)
