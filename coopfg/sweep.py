@@ -27,6 +27,12 @@ from .montecarlo import map_jobs
 MANIFEST = "sweep.json"
 
 
+def _coopfg_version() -> str:
+    from . import __version__
+
+    return __version__
+
+
 class SweepMismatch(ValueError):
     """The output directory already holds chunks of a different sweep."""
 
@@ -58,12 +64,17 @@ class Sweep:
         self.spec = spec
         self.jobs = list(jobs)
         self.fn = fn
-        self.fingerprint = fingerprint({"spec": spec, "jobs": len(self.jobs)})
+        # the package version is part of what the chunks are a sweep of: results of an
+        # older coopfg are not silently mixed with (or taken for) a newer one's
+        self.fingerprint = fingerprint(
+            {"spec": spec, "jobs": len(self.jobs), "coopfg": _coopfg_version()}
+        )
         self._check_manifest()
 
     def _check_manifest(self) -> None:
         path = self.dir / MANIFEST
-        if path.exists():
+        has_chunks = any((self.dir / "chunks").glob("*.pkl"))
+        if path.exists() and has_chunks:
             try:
                 old = json.loads(path.read_text())
             except (OSError, ValueError) as err:
@@ -71,7 +82,7 @@ class Sweep:
             if old.get("fingerprint") != self.fingerprint:
                 raise SweepMismatch(
                     f"{self.dir} holds chunks of a different sweep (other configuration, seed, "
-                    "runs or estimators); choose another --out or delete it"
+                    "runs, estimators or coopfg version); choose another --out or delete it"
                 )
         else:
             payload = {"fingerprint": self.fingerprint, "jobs": len(self.jobs), "spec": self.spec}

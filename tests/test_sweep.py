@@ -145,3 +145,11 @@ def test_sweep_skips_finished_chunks(tmp_path):
     assert Sweep(tmp_path, {"k": 1}, [1, 2, 3], square).run(progress=False) == [1, 4, 9]
     assert Sweep(tmp_path, {"k": 1}, [1, 2, 3], square).run(progress=False) == [1, 4, 9]
     assert seen == [1, 2, 3]
+
+
+def test_a_manifest_without_chunks_is_replaced(tmp_path):
+    # the manifest travels with the chunks: alone (say, committed without them) it binds nothing
+    Sweep(tmp_path, {"k": 1}, [1, 2], lambda x: x)
+    assert Sweep(tmp_path, {"k": 2}, [1, 2], lambda x: -x).run(progress=False) == [-1, -2]
+    with pytest.raises(SweepMismatch):
+        Sweep(tmp_path, {"k": 3}, [1, 2], lambda x: x)
