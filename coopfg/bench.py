@@ -131,13 +131,16 @@ def bench_workers(runs: int, epochs: int, chunk: int) -> dict:
 
 
 def machine() -> dict:
+    """The machine and the software that made the figures (versions, git commit)."""
+    from .provenance import git_commit, package_versions
+
     return {
         "cpus": os.cpu_count(),
         "platform": platform.platform(),
         "processor": platform.processor(),
         "python": platform.python_version(),
-        "numpy": np.__version__,
-        "gtsam": getattr(gtsam, "__version__", None),
+        "versions": package_versions(),
+        "git_commit": git_commit(),
     }
 
 
