@@ -13,7 +13,7 @@ import numpy as np
 
 from coopfg.estimator import Estimates, Estimator
 from coopfg.fusion import ekf_update, kf_update
-from coopfg.models import H_A1_JOINT, H_A2_JOINT, joint_cv
+from coopfg.models import H_A1_JOINT, H_A2_JOINT, joint_transitions
 from coopfg.ranging import joint_range_jacobian
 from coopfg.scenario import Scenario
 
@@ -24,7 +24,7 @@ class CentralEKF(Estimator):
 
     def estimate(self, scenario: Scenario) -> Estimates:
         sc = scenario
-        F8, Q8 = joint_cv(sc.config.dt, sc.config.q)
+        F8, Q8 = joint_transitions(*sc.transitions())
         R1 = (sc.model_fix1_std**2)[:, None, None] * np.eye(2)
         R2 = (sc.model_fix2_std**2)[:, None, None] * np.eye(2)
         var_r = sc.model_range_std**2
@@ -38,8 +38,8 @@ class CentralEKF(Estimator):
         nis = np.full((R, K + 1), np.nan)
         xs[:, 0], Ps[:, 0] = X[:, 4:], P[:, 4:, 4:]
         for k in range(1, K + 1):
-            X = X @ F8.T
-            P = F8 @ P @ F8.T + Q8
+            X = X @ F8[k].T
+            P = F8[k] @ P @ F8[k].T + Q8[k]
             for ok, z, Rm, H in (
                 (fix1[:, k], sc.fix1, R1, H_A1_JOINT),
                 (fix2[:, k], sc.fix2, R2, H_A2_JOINT),

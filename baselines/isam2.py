@@ -158,8 +158,16 @@ class RunGraph:
     ):
         sc = scenario
         self.sc, self.r, self.settings = sc, run, settings
-        self.F = sc.motion_model().F
-        self.cv_blocks = CVBlocks(cv_information(sc.config.dt, sc.motion_model().Q))
+        # per-epoch transitions (irregular for recorded events); one set of CV blocks per
+        # distinct epoch length
+        self.F, Q = sc.transitions()
+        dt = np.r_[0.0, np.diff(sc.t)]
+        self._blocks: dict[float, CVBlocks] = {}
+        self.blocks_at = []
+        for k in range(len(dt)):
+            if k and float(dt[k]) not in self._blocks:
+                self._blocks[float(dt[k])] = CVBlocks(cv_information(float(dt[k]), Q[k]))
+            self.blocks_at.append(self._blocks.get(float(dt[k])))
         self.fix_ok = {1: sc.usable_fix1()[run], 2: sc.usable_fix2()[run]}
         self.fixes = {1: sc.fix1[run], 2: sc.fix2[run]}
         self.fix_noise = {
@@ -215,7 +223,7 @@ class RunGraph:
                 (key(pk, k - 1), key(vk, k - 1), key(pk, k), key(vk, k))
                 for pk, vk in AGENT_KEYS.values()
             ]
-            self._add(graph, ("cv", k), cv_factor(quads, self.cv_blocks))
+            self._add(graph, ("cv", k), cv_factor(quads, self.blocks_at[k]))
         if self.range_ok[k]:
             rng = float(sc.ranges[r, k])
             self._add(
@@ -290,17 +298,19 @@ def solve_run(
     guess = {1: sc.x1_0[r], 2: sc.x2_0[r]}
     for k in range(K + 1):
         t0 = time.perf_counter()
-        if k > 0:
-            # A1's initial values: its fix where it has one, else the prediction. Only the
-            # range factors are nonlinear and they see positions only, so a rough A1
-            # velocity costs nothing, and A1's estimate need not be read back every epoch.
-            guess[1] = g.F @ guess[1]
-            if g.fix_ok[1][k]:
-                guess[1][:2] = g.fixes[1][k]
         graph, values = g.epoch(k, guess)
         isam.update(graph, values)
         newest = _newest(isam, 2, k)
-        guess[2] = g.F @ newest
+        if k < K:
+            # initial values of epoch k+1: the predictions of the current estimates. For
+            # A1 its fix will do where it has one (the range factors see positions only,
+            # and the CV factors are linear), which saves reading A1's estimate back.
+            guess[2] = g.F[k + 1] @ newest
+            if g.fix_ok[1][k + 1]:
+                guess[1] = g.F[k + 1] @ guess[1]
+                guess[1][:2] = g.fixes[1][k + 1]
+            else:
+                guess[1] = g.F[k + 1] @ _newest(isam, 1, k)
         t1 = time.perf_counter()
         cx[k] = newest
         cP[k] = _a2_block(isam, k)

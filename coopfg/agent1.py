@@ -15,7 +15,7 @@ from .scenario import Scenario
 
 def a1_track(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """A1's filtered estimates x1 (R, K+1, 4) and P1 (R, K+1, 4, 4); epoch 0 the prior."""
-    model = scenario.motion_model()
+    F, Q = scenario.transitions()
     R_fix = (scenario.model_fix1_std**2)[:, None, None] * np.eye(2)
     usable = scenario.usable_fix1()
     R, K = scenario.runs, scenario.epochs
@@ -24,7 +24,7 @@ def a1_track(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     x, P = scenario.x1_0.copy(), scenario.P1_0.copy()
     xs[:, 0], Ps[:, 0] = x, P
     for k in range(1, K + 1):
-        x, P = model.predict(x, P)
+        x, P = x @ F[k].T, F[k] @ P @ F[k].T + Q[k]
         f = usable[:, k]
         if f.any():
             x[f], P[f], _ = kf_update(x[f], P[f], scenario.fix1[f, k], R_fix[f], H_POS)

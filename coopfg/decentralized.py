@@ -55,10 +55,9 @@ class Broadcast:
     var_r: np.ndarray  # (B,) the range variance the filter is told
 
 
-def predict(st: A2State, model) -> A2State:
+def predict(st: A2State, F: np.ndarray, Q: np.ndarray) -> A2State:
     """x = F x; P = F P F' + Q; Pi = F Pi F' + Q (fresh process noise is independent)."""
-    x, P = model.predict(st.x, st.P)
-    return A2State(x, P, model.F @ st.Pi @ model.F.T + model.Q)
+    return A2State(st.x @ F.T, F @ st.P @ F.T + Q, F @ st.Pi @ F.T + Q)
 
 
 def fix_update(st: A2State, z: np.ndarray, R: np.ndarray) -> A2State:
@@ -83,7 +82,7 @@ class DecentralizedFilter(Estimator):
 
     def estimate(self, scenario: Scenario) -> Estimates:
         fc = self.filter_config
-        model = scenario.motion_model()
+        F, Q = scenario.transitions()
         R, K = scenario.runs, scenario.epochs
         x1, P1 = a1_track(scenario) if self.uses_ranges else (None, None)
         R_fix = (scenario.model_fix2_std**2)[:, None, None] * np.eye(2)
@@ -96,7 +95,7 @@ class DecentralizedFilter(Estimator):
         nis = np.full((R, K + 1), np.nan)
         xs[:, 0], Ps[:, 0] = st.x, st.P
         for k in range(1, K + 1):
-            st = predict(st, model)
+            st = predict(st, F[k], Q[k])
             f = fix_ok[:, k]
             if f.any():
                 st.put(f, fix_update(st.take(f), scenario.fix2[f, k], R_fix[f]))

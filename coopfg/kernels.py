@@ -257,7 +257,8 @@ def ut_filter(
     Ps,
     nis,
 ):
-    """Run the UT filter over every run; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4), nis."""
+    """Run the UT filter over every run; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4), nis.
+    F, Q (K+1, 4, 4) are the per-epoch transition and process noise (Scenario.transitions)."""
     R, K1 = xs.shape[0], xs.shape[1]
     S = Wm.shape[0]
     for r in range(R):
@@ -279,11 +280,11 @@ def ut_filter(
         zero2 = np.zeros((2, 2))
         for k in range(1, K1):
             # predict: x = F x, P = F P F' + Q, Pi = F Pi F' + Q
-            _predict(x, P, F, Q, xn, W[0])
-            _aba_t(F, Pi, Pi, W[0])
+            _predict(x, P, F[k], Q[k], xn, W[0])
+            _aba_t(F[k], Pi, Pi, W[0])
             for i in range(4):
                 for j in range(4):
-                    Pi[i, j] += Q[i, j]
+                    Pi[i, j] += Q[k, i, j]
             fix = fix_ok[r, k]
             if fix:
                 _fix_update(x, P, fix2[r, k, 0], fix2[r, k, 1], Rf, K, W)
@@ -362,8 +363,9 @@ def ut_filter(
 
 @njit(cache=True)
 def a1_filter(x1_0, P1_0, fix1, fix_ok, var_fix, F, Q, xs, Ps):
-    """A1's Kalman filter (coopfg.agent1.a1_track) over every run: CV prediction, a
-    Joseph-form position fix where ``fix_ok``; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4)."""
+    """A1's Kalman filter (coopfg.agent1.a1_track) over every run: CV prediction with the
+    per-epoch F, Q (K+1, 4, 4), a Joseph-form position fix where ``fix_ok``; writes xs
+    (R, K+1, 4), Ps (R, K+1, 4, 4)."""
     R, K1 = xs.shape[0], xs.shape[1]
     K = np.empty((4, 2))
     W = np.empty((3, 4, 4))
@@ -375,7 +377,7 @@ def a1_filter(x1_0, P1_0, fix1, fix_ok, var_fix, F, Q, xs, Ps):
         xs[r, 0] = x
         Ps[r, 0] = P
         for k in range(1, K1):
-            _predict(x, P, F, Q, xn, W[0])
+            _predict(x, P, F[k], Q[k], xn, W[0])
             if fix_ok[r, k]:
                 _fix_update(x, P, fix1[r, k, 0], fix1[r, k, 1], Rf, K, W)
             xs[r, k] = x

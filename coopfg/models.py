@@ -33,6 +33,38 @@ def cv_process_noise(dt: float, q: float) -> np.ndarray:
     return q * np.block([[dt**3 / 3 * I2, dt**2 / 2 * I2], [dt**2 / 2 * I2, dt * I2]])
 
 
+def cv_transitions(t: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """F_k, Q_k (len(t), 4, 4) between successive times t_{k-1} -> t_k (index 0: I and 0).
+
+    For the white-noise-acceleration model the steps compose exactly: F(a+b) = F(b) F(a)
+    and Q(a+b) = F(b) Q(a) F(b)' + Q(b), so a prediction over an irregular gap equals any
+    chain of shorter predictions over it.
+    """
+    dt = np.diff(np.asarray(t, float))
+    if np.any(dt < 0):
+        raise ValueError("epoch times must not decrease")
+    n = dt.size + 1
+    F = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+    F[1:, 0, 2] = F[1:, 1, 3] = dt
+    Q = np.zeros((n, 4, 4))
+    for i in range(2):
+        Q[1:, i, i] = q * dt**3 / 3
+        Q[1:, i, i + 2] = Q[1:, i + 2, i] = q * dt**2 / 2
+        Q[1:, i + 2, i + 2] = q * dt
+    return F, Q
+
+
+def joint_transitions(F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-epoch F and Q of both agents stacked, (n, 8, 8): blockdiag(F_k, F_k), ..."""
+    n = F.shape[0]
+    F8 = np.zeros((n, 8, 8))
+    Q8 = np.zeros((n, 8, 8))
+    for a in (0, 4):
+        F8[:, a : a + 4, a : a + 4] = F
+        Q8[:, a : a + 4, a : a + 4] = Q
+    return F8, Q8
+
+
 class ConstantVelocity:
     """F and Q of the CV model for one epoch length."""
 

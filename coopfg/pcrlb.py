@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .models import H_A1_JOINT, H_A2_JOINT, joint_cv
+from .models import H_A1_JOINT, H_A2_JOINT, joint_transitions
 from .ranging import joint_range_jacobian
 from .scenario import Scenario
 
@@ -50,7 +50,7 @@ def pcrlb_traces(scenario: Scenario, smoothed: bool = True) -> tuple[np.ndarray,
     C^s_k = C_k + G_k (C^s_{k+1} - C^-_{k+1}) G_k',  G_k = C_k F' (C^-_{k+1})^-1.
     """
     sc = scenario
-    F8, Q8 = joint_cv(sc.config.dt, sc.config.q)
+    F8, Q8 = joint_transitions(*sc.transitions())
     R, K = sc.runs, sc.epochs
     fix1, fix2, rng_ok = sc.usable_fix1(), sc.usable_fix2(), sc.usable_ranges()
     v1, v2, vr = sc.model_fix1_std**2, sc.model_fix2_std**2, sc.model_range_std**2
@@ -58,7 +58,7 @@ def pcrlb_traces(scenario: Scenario, smoothed: bool = True) -> tuple[np.ndarray,
     C_pred = np.zeros_like(C)  # F C_{k-1} F' + Q
     C[:, 0, :4, :4], C[:, 0, 4:, 4:] = sc.P1_0, sc.P2_0
     for k in range(1, K + 1):
-        C_pred[:, k] = F8 @ C[:, k - 1] @ F8.T + Q8
+        C_pred[:, k] = F8[k] @ C[:, k - 1] @ F8[k].T + Q8[k]
         J = np.linalg.inv(C_pred[:, k])
         J += fix1[:, k, None, None] * _info(H_A1_JOINT, v1)
         J += fix2[:, k, None, None] * _info(H_A2_JOINT, v2)
@@ -72,6 +72,6 @@ def pcrlb_traces(scenario: Scenario, smoothed: bool = True) -> tuple[np.ndarray,
     if not smoothed:
         return filtering, None
     for k in range(K - 1, -1, -1):
-        G = np.swapaxes(np.linalg.solve(C_pred[:, k + 1], F8 @ C[:, k]), -1, -2)
+        G = np.swapaxes(np.linalg.solve(C_pred[:, k + 1], F8[k + 1] @ C[:, k]), -1, -2)
         C[:, k] = C[:, k] + G @ (C[:, k + 1] - C_pred[:, k + 1]) @ np.swapaxes(G, -1, -2)
     return filtering, np.trace(C[:, :, 4:6, 4:6], axis1=-2, axis2=-1)

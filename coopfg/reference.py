@@ -37,8 +37,7 @@ def ut_sci_reference(
 ) -> tuple[np.ndarray, np.ndarray]:
     """A2's estimates (K+1, 4) and covariances (K+1, 4, 4) for run ``r``."""
     fc = fc or FilterConfig()
-    model = sc.motion_model()
-    F, Q = model.F, model.Q
+    Fs, Qs = sc.transitions()
     x1, P1 = a1_track(sc.subset([r]))
     x1, P1 = x1[0], P1[0]
     pts = MerweScaledSigmaPoints(5, alpha=fc.ut_alpha, beta=fc.ut_beta, kappa=fc.ut_kappa)
@@ -49,6 +48,7 @@ def ut_sci_reference(
     Pi = P.copy()
     xs, Ps = [x.copy()], [P.copy()]
     for k in range(1, sc.epochs + 1):
+        F, Q = Fs[k], Qs[k]
         x, P, Pi = F @ x, F @ P @ F.T + Q, F @ Pi @ F.T + Q
         fix = bool(fix_ok[k])
         if fix:

@@ -22,13 +22,14 @@ The factors are recorded for every run so that tables can bin by them.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from . import paths
 from .config import PATHS, ScenarioConfig
-from .models import ConstantVelocity
+from .models import ConstantVelocity, cv_transitions
 
 # Order of the per-run uniforms; append only, never reorder (it would change every run).
 _U_A1_CX, _U_A1_CY, _U_A1_PHASE, _U_A2_CX, _U_A2_CY, _U_A2_PHASE = range(6)
@@ -112,10 +113,35 @@ class Scenario:
         }
 
     def motion_model(self) -> ConstantVelocity:
+        """The CV model of the nominal epoch length ``config.dt`` (simulated grids)."""
         return ConstantVelocity(self.config.dt, self.config.q)
+
+    def transitions(self) -> tuple[np.ndarray, np.ndarray]:
+        """F_k and Q_k (K+1, 4, 4) of the step from epoch k-1 to epoch k, from the epoch
+        times ``t``: one matrix on a simulated grid, one per gap for recorded events, which
+        are thus applied at their own timestamps (index 0 is unused: identity and zero)."""
+        return cv_transitions(self.t, self.config.q)
 
     def path_names(self) -> np.ndarray:
         return np.asarray(PATHS)[self.path]
+
+    def at_epochs(self, idx) -> Scenario:
+        """The same runs on the epochs ``idx`` only (epoch 0 must stay first): a grid whose
+        gaps are no longer equal, as recorded events are."""
+        idx = np.asarray(idx)
+        if idx.size < 2 or idx[0] != 0 or np.any(np.diff(idx) <= 0):
+            raise ValueError("at_epochs: indices must start at 0 and increase")
+        K1 = self.t.size
+        values = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "t":
+                v = v[idx]
+            elif isinstance(v, np.ndarray) and v.ndim >= 2 and v.shape[1] == K1:
+                v = v[:, idx]
+            values[f.name] = v
+        values["config"] = dataclasses.replace(self.config, epochs=int(idx.size - 1))
+        return Scenario(**values)
 
     def subset(self, idx) -> Scenario:
         """The runs ``idx`` (an index array or slice) as a scenario of their own."""

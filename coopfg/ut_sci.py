@@ -73,14 +73,12 @@ class UTSCIFilter(DecentralizedFilter):
         from .kernels import a1_filter, ut_filter
 
         fc = self.filter_config
-        model = sc.motion_model()
+        F, Q = sc.transitions()
         w = ut_weights(fc)
         R, K = sc.runs, sc.epochs
         x1, P1 = np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4))
         fix1 = np.where(np.isfinite(sc.fix1), sc.fix1, 0.0)
-        a1_filter(
-            sc.x1_0, sc.P1_0, fix1, sc.usable_fix1(), sc.model_fix1_std**2, model.F, model.Q, x1, P1
-        )
+        a1_filter(sc.x1_0, sc.P1_0, fix1, sc.usable_fix1(), sc.model_fix1_std**2, F, Q, x1, P1)
         xs, Ps = np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4))
         nis = np.full((R, K + 1), np.nan)
         fix2 = np.where(np.isfinite(sc.fix2), sc.fix2, 0.0)
@@ -96,8 +94,8 @@ class UTSCIFilter(DecentralizedFilter):
             sc.usable_ranges(),
             sc.model_range_std**2,
             sc.model_fix2_std**2,
-            model.F,
-            model.Q,
+            F,
+            Q,
             w.Wm,
             w.Wc,
             w.n + w.lam,

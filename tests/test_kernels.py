@@ -38,7 +38,7 @@ def test_a1_kernel_equals_a1_track():
 
     sc = generate(ScenarioConfig(epochs=100), 1, range(10))
     x_ref, P_ref = a1_track(sc)
-    m = sc.motion_model()
+    F, Q = sc.transitions()
     x, P = np.empty_like(x_ref), np.empty_like(P_ref)
     a1_filter(
         sc.x1_0,
@@ -46,8 +46,8 @@ def test_a1_kernel_equals_a1_track():
         np.nan_to_num(sc.fix1),
         sc.usable_fix1(),
         sc.model_fix1_std**2,
-        m.F,
-        m.Q,
+        F,
+        Q,
         x,
         P,
     )

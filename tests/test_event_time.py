@@ -1,0 +1,61 @@
+"""Event-time handling: measurements at irregular times are applied at their own
+timestamps, in order. Removing epochs that carry no measurement must not change any
+estimate at the epochs that remain, because the CV model composes exactly over a gap."""
+
+import numpy as np
+import pytest
+
+from coopfg.config import FilterConfig, ScenarioConfig
+from coopfg.estimator import available_estimators, make_estimator
+from coopfg.models import cv_transitions
+from coopfg.pcrlb import pcrlb_position
+from coopfg.scenario import generate
+
+
+@pytest.fixture(scope="module")
+def sparse_and_thinned():
+    sc = generate(ScenarioConfig(epochs=120), 3, range(5))
+    blank = np.random.default_rng(0).random(sc.t.size) < 0.5
+    blank[0] = False
+    for name in ("range_mask", "fix1_mask", "fix2_mask"):
+        mask = getattr(sc, name).copy()
+        mask[:, blank] = False
+        setattr(sc, name, mask)
+    keep = np.flatnonzero(~blank)
+    thin = sc.at_epochs(keep)
+    assert len(np.unique(np.round(np.diff(thin.t), 9))) > 2  # really irregular
+    return sc, thin, keep
+
+
+def test_cv_steps_compose_exactly():
+    F, Q = cv_transitions(np.array([0.0, 0.7, 2.0]), 0.3)
+    F2, Q2 = cv_transitions(np.array([0.0, 2.0]), 0.3)
+    np.testing.assert_allclose(F[2] @ F[1], F2[1], atol=1e-15)
+    np.testing.assert_allclose(F[2] @ Q[1] @ F[2].T + Q[2], Q2[1], atol=1e-14)
+
+
+# The causal iSAM2 is left out: it takes one Gauss-Newton step per update, so the extra
+# updates at the blank epochs are extra iterations on a nonlinear problem and its estimates
+# depend on the update count (measured: 1.3 m apart with 20% blank epochs); the smoother,
+# iterated to the batch optimum, must not change.
+@pytest.mark.parametrize("name", [n for n in available_estimators() if n != "isam2"])
+def test_estimates_at_kept_epochs_do_not_change(sparse_and_thinned, name):
+    sc, thin, keep = sparse_and_thinned
+    a = make_estimator(name).estimate(sc)
+    b = make_estimator(name).estimate(thin)
+    atol = 1e-5 if name == "isam2-smoother" else 1e-8
+    np.testing.assert_allclose(a.x[:, keep], b.x, rtol=0, atol=atol)
+    np.testing.assert_allclose(a.P[:, keep], b.P, rtol=1e-6, atol=atol)
+
+
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_both_engines_handle_irregular_gaps(sparse_and_thinned, engine):
+    _, thin, _ = sparse_and_thinned
+    a = make_estimator("ut-sci", FilterConfig(engine=engine)).estimate(thin)
+    b = make_estimator("ut-sci", FilterConfig(engine="numpy")).estimate(thin)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+
+
+def test_pcrlb_on_irregular_gaps(sparse_and_thinned):
+    sc, thin, keep = sparse_and_thinned
+    np.testing.assert_allclose(pcrlb_position(sc)[:, keep], pcrlb_position(thin), rtol=1e-8)
