@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import time
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
@@ -63,10 +63,17 @@ class ISAM2Settings:
     #: [m, m/s]: ``isam2-smoother`` is then the batch optimum of the graph.
     smoother_tolerance: float = 1e-10
 
-    def params(self) -> gtsam.ISAM2Params:
+    #: 'cholesky' (fast), 'qr' (robust to poor conditioning), or 'auto': Cholesky, and a run
+    #: whose Cholesky meets an "indeterminate" (numerically indefinite) system is solved
+    #: again with QR. Seen on MR.CLAM: 0.1 m ranges, no A2 fix yet, gaps of 0.02 s.
+    factorization: str = "auto"
+
+    def params(self, factorization: str | None = None) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
         p.setRelinearizeThreshold(self.relinearize_threshold)
         p.relinearizeSkip = self.relinearize_skip
+        kind = factorization or self.factorization
+        p.setFactorization("QR" if kind == "qr" else "CHOLESKY")
         return p
 
 
@@ -290,6 +297,17 @@ def solve_run(
 ):
     """iSAM2 over run r: returns causal/smoothed estimates, timings and the RunGraph
     (whose ``full_graph``/``initial`` are filled only with ``keep_history``)."""
+    if settings.factorization == "auto":
+        try:
+            return solve_run(
+                sc, r, replace(settings, factorization="cholesky"), want_smoothed, keep_history
+            )
+        except RuntimeError as err:
+            if "Indeterminate" not in str(err):
+                raise
+            return solve_run(
+                sc, r, replace(settings, factorization="qr"), want_smoothed, keep_history
+            )
     K = sc.epochs
     g = RunGraph(sc, r, settings, keep_history)
     isam = gtsam.ISAM2(settings.params())

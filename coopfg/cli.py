@@ -174,6 +174,58 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(pap, ScenarioConfig, "scenario")
     _add_config_options(pap, FilterConfig, "filters")
 
+    ds = sub.add_parser(
+        "dataset",
+        help="recorded data through every estimator: summary.csv/.md, trajectory.png, nees.png",
+    )
+    dsub = ds.add_subparsers(dest="dataset", required=True, metavar="DATASET")
+    mr = dsub.add_parser(
+        "mrclam", help="UTIAS MR.CLAM: two of its robots, camera ranges between them"
+    )
+    mr.add_argument("--root", type=Path, required=True, help="directory of an MR.CLAM dataset")
+    mr.add_argument("--a1", type=_bounded_int(1), required=True, help="robot in A1's role (1-5)")
+    mr.add_argument("--a2", type=_bounded_int(1), required=True, help="robot in A2's role (1-5)")
+    pl = dsub.add_parser("plaza", help="a Plaza range-only dataset shipped with gtsam")
+    pl.add_argument("--name", default="Plaza1", help="dataset name (default Plaza1)")
+    pl.add_argument(
+        "--beacon",
+        type=_bounded_int(0),
+        default=None,
+        help="beacon in A1's role (default: the one with the most ranges)",
+    )
+    for d, out in ((mr, "out/mrclam"), (pl, "out/plaza")):
+        d.add_argument("--out", type=Path, default=Path(out), help="output directory")
+        d.add_argument(
+            "--runs",
+            type=_bounded_int(1),
+            default=20,
+            help="runs (synthetic fix noise, initial errors)",
+        )
+        d.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
+        d.add_argument(
+            "--start", type=float, default=0.0, help="window start, seconds after the data start"
+        )
+        d.add_argument(
+            "--duration", type=float, default=None, help="window length [s] (default: all)"
+        )
+        d.add_argument("--a1-fix-period", type=float, default=1.0, help="[s] between A1's fixes")
+        d.add_argument("--a1-fix-std", type=float, default=0.05, help="A1 fix noise [m]")
+        d.add_argument(
+            "--a2-fix-gap", default="60,120", help="MIN,MAX [s] between A2's sporadic fixes"
+        )
+        d.add_argument("--a2-fix-std", type=float, default=0.5, help="A2 fix noise [m]")
+        d.add_argument(
+            "--range-std", type=float, default=0.1, help="range noise the filters are told [m]"
+        )
+        d.add_argument("--q", type=float, default=0.01, help="CV density [m^2/s^3]")
+        d.add_argument(
+            "--estimators",
+            type=_estimator_list,
+            default=available_estimators(),
+            help=f"comma-separated subset of {names} (default: all)",
+        )
+        _add_config_options(d, FilterConfig, "filters")
+
     ben = sub.add_parser("bench", help="throughput of every estimator, as one JSON object")
     ben.add_argument("--quick", action="store_true", help="a quarter of the work (noisier)")
     ben.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
@@ -379,6 +431,95 @@ def _paper_argv(args: argparse.Namespace) -> list[str]:
     return argv[1:] if argv[:1] == ["paper"] else argv
 
 
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from .datasets import DatasetError
+    from .datasets.mrclam import load_mrclam, robot_name
+    from .datasets.plaza import ROBOT, beacon_name, load_plaza
+    from .datasets.scenario import FixPlan, recorded_scenario
+    from .montecarlo import MonteCarloResult, evaluate_estimators
+    from .plotting import plot_trajectory
+    from .provenance import run_info, write_json_atomic
+    from .reports import display_table, write_comparison
+
+    _, filter_cfg = _configs(args)
+    try:
+        lo, hi = (float(v) for v in args.a2_fix_gap.split(","))
+    except ValueError:
+        raise UsageError(
+            f"{args.prog}: error: --a2-fix-gap: must be MIN,MAX seconds (got {args.a2_fix_gap!r})"
+        ) from None
+    plan = FixPlan(
+        args.a1_fix_period, args.a1_fix_std, (lo, hi), args.a2_fix_std, args.range_std, args.q
+    )
+    try:
+        if args.dataset == "mrclam":
+            rec = load_mrclam(args.root, args.a1, args.a2)
+            a1, a2 = robot_name(args.a1), robot_name(args.a2)
+        else:
+            rec = load_plaza(args.name)
+            counts = {k[0]: len(v.t) for k, v in rec.ranges.items()}
+            a1 = (
+                beacon_name(args.beacon) if args.beacon is not None else max(counts, key=counts.get)
+            )
+            a2 = ROBOT
+        sc = recorded_scenario(rec, a1, a2, args.runs, args.seed, plan, args.start, args.duration)
+    except DatasetError as err:
+        raise UsageError(f"{args.prog}: error: {err}") from None
+    except ConfigError as err:
+        raise UsageError(f"{args.prog}: error: {err.with_name(_flag(err.name))}") from None
+    t0 = time.perf_counter()
+    chunk = evaluate_estimators(sc, args.estimators, filter_cfg, pcrlb=True)
+    result = MonteCarloResult.merge(args.estimators, [chunk])
+    wall = time.perf_counter() - t0
+    info = run_info(
+        dataset=rec.name,
+        a1=a1,
+        a2=a2,
+        runs=args.runs,
+        seed=args.seed,
+        start=args.start,
+        duration=args.duration,
+        epochs=sc.epochs,
+        window_s=float(sc.t[-1] - sc.t[0]),
+        ranges=int(sc.range_mask[0].sum()),
+        a2_fixes=int(sc.fix2_mask[0].sum()),
+        fix_plan=plan.__dict__,
+        filters=filter_cfg.to_dict(),
+        notes=rec.notes,
+        wall_seconds=wall,
+        scenario={
+            "epochs": sc.epochs,
+            "path": rec.name,
+            "range_std": plan.range_std,
+            "a2_fix_std": plan.a2_std,
+            "a2_fix_interval": f"{lo:g}-{hi:g} s",
+        },
+    )
+    summary = write_comparison(result, args.out, info)
+    write_json_atomic(args.out / "run_info.json", info)
+    for name in ("ut-sci", "a2-only"):
+        if name in args.estimators:
+            from .estimator import make_estimator
+
+            est = make_estimator(name, filter_cfg).estimate(sc.subset([0]))
+            plot_trajectory(
+                sc.truth1[0],
+                sc.truth2[0],
+                est.x[0],
+                est.P[0],
+                sc.fix2[0],
+                args.out / f"trajectory_{name}.png",
+                f"{name} on {rec.name} ({a1} -> {a2}), run 0",
+                ellipse_every=max(1, sc.epochs // 25),
+            )
+    print(display_table(summary).to_markdown(index=False))
+    print(
+        f"\n{rec.name}: {a1} as A1, {a2} as A2, {sc.epochs} event epochs over "
+        f"{sc.t[-1] - sc.t[0]:.0f} s, {args.runs} runs in {wall:.1f} s; wrote {args.out}"
+    )
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
     from .provenance import write_json_atomic
@@ -390,7 +531,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "compare": cmd_compare, "paper": cmd_paper, "bench": cmd_bench}
+COMMANDS = {
+    "run": cmd_run,
+    "compare": cmd_compare,
+    "paper": cmd_paper,
+    "dataset": cmd_dataset,
+    "bench": cmd_bench,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

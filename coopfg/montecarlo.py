@@ -67,6 +67,14 @@ class ChunkResult:
 def run_chunk(job: Job) -> ChunkResult:
     """Generate the chunk's runs once and evaluate every estimator on them."""
     sc = generate(job.scenario, job.seed, job.run_indices)
+    return evaluate_estimators(sc, job.estimators, job.filters, job.pcrlb)
+
+
+def evaluate_estimators(
+    sc, estimators: Sequence[str], filters: FilterConfig, pcrlb: bool = False
+) -> ChunkResult:
+    """Every estimator on the same runs ``sc`` (simulated or recorded): per-run metrics,
+    per-epoch sums, timings and skipped measurements."""
     frames, sums, seconds, skipped = [], {}, {}, {}
     factors = {
         "run": sc.run_index,
@@ -76,8 +84,8 @@ def run_chunk(job: Job) -> ChunkResult:
         "pos_offset": sc.pos_offset,
         "path": np.asarray(PATHS)[sc.path],
     }
-    for name in job.estimators:
-        est_obj = make_estimator(name, job.filters)
+    for name in estimators:
+        est_obj = make_estimator(name, filters)
         t0 = time.perf_counter()
         est = est_obj.estimate(sc)
         seconds[name] = est.seconds if est.seconds is not None else time.perf_counter() - t0
@@ -86,7 +94,7 @@ def run_chunk(job: Job) -> ChunkResult:
         frames.append(df)
         sums[name] = {s: getattr(m, s) for s in EPOCH_SUMS}
         skipped[name] = est.skipped
-    if job.pcrlb:
+    if pcrlb:
         t0 = time.perf_counter()
         bounds = dict(zip(BOUNDS, pcrlb_traces(sc), strict=True))
         t = (time.perf_counter() - t0) / len(bounds)

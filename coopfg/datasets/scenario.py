@@ -1,0 +1,172 @@
+"""A recording turned into the structure the simulator produces: a :class:`Scenario` whose
+epochs are the time-stamped events (ranges, synthesised fixes), not a fixed grid.
+
+Indoors there is no GNSS, so fixes are synthesised from the ground truth plus Gaussian
+noise, and said so: A1 gets one every ``a1_period`` seconds, A2 sporadically, with gaps
+drawn uniformly in ``a2_gap`` (one schedule per seed, the same for every run). The ranges
+are the recorded ones, real noise and all. Runs differ only in the synthetic fix noise and
+the initial estimates (common random numbers: one SeedSequence per run index), so a batch
+of runs averages over what the recording does not fix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import ConfigError, ScenarioConfig
+from ..scenario import Scenario, run_rng
+from .io import DatasetError, Recording
+
+#: [s] events closer than this share an epoch (at the first one's time): a gap of a few
+#: microseconds would make the CV information (~1/dt^3) singular for the smoothers, and
+#: the robots move millimetres in it.
+SAME_EPOCH = 0.02
+
+
+@dataclass(frozen=True)
+class FixPlan:
+    """Synthetic GNSS-like fixes and the filters' noise models on a recording."""
+
+    a1_period: float = 1.0  # [s] between A1 fixes
+    a1_std: float = 0.05  # [m]
+    a2_gap: tuple[float, float] = (60.0, 120.0)  # [s] between A2 fixes, uniform
+    a2_std: float = 0.5  # [m]
+    range_std: float = 0.1  # [m] the range noise the filters are told
+    q: float = 0.01  # [m^2/s^3] CV density of the filters
+    init_pos_std: float = 0.5  # [m] A2's initial position error (drawn, and its model)
+    init_vel_std: float = 0.2  # [m/s]
+
+    def validate(self) -> None:
+        for name in (
+            "a1_period",
+            "a1_std",
+            "a2_std",
+            "range_std",
+            "q",
+            "init_pos_std",
+            "init_vel_std",
+        ):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v <= 0:
+                raise ConfigError(name, "must be > 0", v)
+        lo, hi = self.a2_gap
+        if not (0 < lo <= hi):
+            raise ConfigError("a2_gap", "must be MIN,MAX with 0 < MIN <= MAX", self.a2_gap)
+
+
+def _pair_ranges(rec: Recording, a1: str, a2: str):
+    for key in ((a1, a2), (a2, a1)):
+        if key in rec.ranges:
+            return rec.ranges[key]
+    raise DatasetError(f"{rec.name}: no ranges between {a1} and {a2}")
+
+
+def recorded_scenario(
+    rec: Recording,
+    a1: str,
+    a2: str,
+    runs: int = 10,
+    seed: int = 0,
+    plan: FixPlan | None = None,
+    start: float = 0.0,
+    duration: float | None = None,
+) -> Scenario:
+    """The recording's window [t0 + start, t0 + start + duration] as ``runs`` runs."""
+    plan = plan or FixPlan()
+    plan.validate()
+    for name in (a1, a2):
+        if name not in rec.tracks:
+            raise DatasetError(f"{rec.name}: no agent {name!r} (has {', '.join(rec.tracks)})")
+    t0 = rec.t0 + start
+    t1 = rec.t1 if duration is None else min(rec.t1, t0 + duration)
+    if t1 <= t0:
+        raise DatasetError(f"{rec.name}: the window starting {start:g} s in is empty")
+    ev = _pair_ranges(rec, a1, a2)
+    in_window = (ev.t > t0) & (ev.t <= t1)
+    range_t, range_r = ev.t[in_window], ev.r[in_window]
+    fix1_t = t0 + plan.a1_period * np.arange(1, int((t1 - t0) / plan.a1_period) + 1)
+    sched = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
+    gaps = []
+    while t0 + sum(gaps) <= t1:
+        gaps.append(sched.uniform(*plan.a2_gap))
+    fix2_t = t0 + np.cumsum(gaps)[:-1]
+    events = np.sort(np.r_[t0, range_t, fix1_t, fix2_t])
+    first = np.r_[True, np.diff(events) >= SAME_EPOCH]  # cluster events closer than SAME_EPOCH
+    t = events[first]
+    K1 = t.size
+
+    def at_epochs(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The epoch each event falls in (the last epoch starting at or before it)."""
+        idx = np.searchsorted(t, times + 1e-12, side="right") - 1
+        mask = np.zeros(K1, dtype=bool)
+        mask[idx] = True
+        return mask, idx
+
+    range_mask, r_idx = at_epochs(range_t)
+    # one range per epoch: the first of any that share it
+    r_idx, first_range = np.unique(r_idx, return_index=True)
+    range_r = range_r[first_range]
+    fix1_mask, _ = at_epochs(fix1_t)
+    fix2_mask, _ = at_epochs(fix2_t)
+    truth1 = rec.tracks[a1].at(t)
+    truth2 = rec.tracks[a2].at(t)
+    ranges = np.full(K1, np.nan)
+    ranges[r_idx] = range_r
+
+    R = runs
+    fix1 = np.full((R, K1, 2), np.nan)
+    fix2 = np.full((R, K1, 2), np.nan)
+    x1_0 = np.empty((R, 4))
+    x2_0 = np.empty((R, 4))
+    sd1 = np.array([plan.a1_std] * 2 + [plan.init_vel_std] * 2)
+    sd2 = np.array([plan.init_pos_std] * 2 + [plan.init_vel_std] * 2)
+    for i in range(R):
+        rng = run_rng(seed, i)
+        fix1[i] = np.where(
+            fix1_mask[:, None], truth1[:, :2] + plan.a1_std * rng.standard_normal((K1, 2)), np.nan
+        )
+        fix2[i] = np.where(
+            fix2_mask[:, None], truth2[:, :2] + plan.a2_std * rng.standard_normal((K1, 2)), np.nan
+        )
+        x1_0[i] = truth1[0] + sd1 * rng.standard_normal(4)
+        x2_0[i] = truth2[0] + sd2 * rng.standard_normal(4)
+    gaps_all = np.diff(t)
+    config = ScenarioConfig(
+        epochs=K1 - 1,
+        dt=float(min(max(np.median(gaps_all), 1e-3), 60.0)),
+        q=plan.q,
+        range_std=plan.range_std,
+        a1_fix_std=plan.a1_std,
+        a2_fix_std=plan.a2_std,
+        model_std_floor=min(plan.a1_std, plan.range_std, 0.05),
+    )
+    ones = np.ones(R)
+    zeros = np.zeros(R)
+    return Scenario(
+        config=config,
+        seed=int(seed),
+        run_index=np.arange(R),
+        t=t,
+        truth1=np.broadcast_to(truth1, (R, K1, 4)).copy(),
+        truth2=np.broadcast_to(truth2, (R, K1, 4)).copy(),
+        ranges=np.broadcast_to(ranges, (R, K1)).copy(),
+        range_mask=np.broadcast_to(range_mask, (R, K1)).copy(),
+        range_std=plan.range_std * ones,
+        fix1=fix1,
+        fix1_mask=np.broadcast_to(fix1_mask, (R, K1)).copy(),
+        fix1_std=plan.a1_std * ones,
+        fix2=fix2,
+        fix2_mask=np.broadcast_to(fix2_mask, (R, K1)).copy(),
+        fix2_std=plan.a2_std * ones,
+        x1_0=x1_0,
+        P1_0=np.broadcast_to(np.diag(sd1**2), (R, 4, 4)).copy(),
+        x2_0=x2_0,
+        P2_0=np.broadcast_to(np.diag(sd2**2), (R, 4, 4)).copy(),
+        z_range=zeros,
+        z_pos=zeros,
+        z_vel=zeros,
+        pos_offset=zeros,
+        path=np.zeros(R, dtype=np.int64),
+    )
