@@ -137,12 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="every estimator on the same runs: summary.csv/.md, nees.png"
     )
     _add_execution_options(cmp, runs_default=500, out_default="out/compare", chunk_default=50)
-    cmp.add_argument(
-        "--estimators",
-        type=_estimator_list,
-        default=available_estimators(),
-        help=f"comma-separated subset of {names} (default: all)",
-    )
+    _add_estimators_option(cmp)
     _add_config_options(cmp, ScenarioConfig, "scenario")
     _add_config_options(cmp, FilterConfig, "filters")
 
@@ -218,18 +213,25 @@ def build_parser() -> argparse.ArgumentParser:
             "--range-std", type=float, default=0.1, help="range noise the filters are told [m]"
         )
         d.add_argument("--q", type=float, default=0.01, help="CV density [m^2/s^3]")
-        d.add_argument(
-            "--estimators",
-            type=_estimator_list,
-            default=available_estimators(),
-            help=f"comma-separated subset of {names} (default: all)",
-        )
+        _add_estimators_option(d)
         _add_config_options(d, FilterConfig, "filters")
 
     ben = sub.add_parser("bench", help="throughput of every estimator, as one JSON object")
     ben.add_argument("--quick", action="store_true", help="a quarter of the work (noisier)")
     ben.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
     return p
+
+
+def _add_estimators_option(parser: argparse.ArgumentParser) -> None:
+    from .estimator import available_estimators
+
+    names = ", ".join(available_estimators())
+    parser.add_argument(
+        "--estimators",
+        type=_estimator_list,
+        default=available_estimators(),
+        help=f"comma-separated subset of {names} (default: all)",
+    )
 
 
 def _add_execution_options(parser, runs_default: int, out_default: str, chunk_default: int) -> None:

@@ -27,30 +27,70 @@ CASES = [
     ("mrclam_2-1", ["dataset", "mrclam", "--root", str(DATA), "--a1", "2", "--a2", "1"]),
     ("mrclam_1-3", ["dataset", "mrclam", "--root", str(DATA), "--a1", "1", "--a2", "3"]),
     ("mrclam_3-1", ["dataset", "mrclam", "--root", str(DATA), "--a1", "3", "--a2", "1"]),
-    ("plaza1", ["dataset", "plaza", "--name", "Plaza1", "--range-std", "0.3", "--q", "0.05"]),
+    # the first 600 s of Plaza1's 1934 s: iSAM2's cost grows about quadratically here (a
+    # static beacon leaves the robot's track loosely tied, so relinearization reaches far
+    # back: 1.3 s for 288 epochs, 6.0 s for 580, measured)
+    (
+        "plaza1",
+        [
+            "dataset",
+            "plaza",
+            "--name",
+            "Plaza1",
+            "--range-std",
+            "0.3",
+            "--q",
+            "0.05",
+            "--duration",
+            "600",
+        ],
+    ),
 ]
+
+
+def reading(rmse: pd.DataFrame, anees: pd.DataFrame) -> list[str]:
+    out = []
+    for case in rmse.index:
+        r, a = rmse.loc[case], anees.loc[case]
+        better = [e for e in anees.columns if e != "a2-only" and r[e] < r["a2-only"]]
+        worse = [e for e in anees.columns if e != "a2-only" and r[e] >= r["a2-only"]]
+        over = [e for e in anees.columns if a[e] > 10]
+        out.append(
+            f"- `{case}`: `ut-sci` {r['ut-sci']:.2f} m against `a2-only` {r['a2-only']:.2f} m "
+            f"({r['ut-sci'] / r['a2-only']:.2f}x) and `isam2` {r['isam2']:.2f} m; "
+            f"below A2 alone: {', '.join(better) or 'none'}"
+            + (f"; not below: {', '.join(worse)}" if worse else "")
+            + f". ANEES of `ut-sci` {a['ut-sci']:.2f}, `ut-ci` {a['ut-ci']:.2f}; "
+            f"overconfident (ANEES > 10): {', '.join(over) or 'none'}."
+        )
+    return out
 
 
 def main_report() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--force", action="store_true", help="recompute cases already in reports/")
     a = ap.parse_args()
     rows, lines = [], []
     for name, argv in CASES:
         out = OUT / name
         cmd = [*argv, "--runs", str(a.runs), "--out", str(out)]
         t0 = time.perf_counter()
-        if main(cmd) != 0:
-            raise SystemExit(f"{name} failed")
-        seconds = time.perf_counter() - t0
+        if a.force or not (out / "summary.csv").exists():
+            if main(cmd) != 0:
+                raise SystemExit(f"{name} failed")
+            (out / "SECONDS").write_text(f"{time.perf_counter() - t0:.0f}\n")
+        seconds = (
+            float((out / "SECONDS").read_text()) if (out / "SECONDS").exists() else float("nan")
+        )
         s = pd.read_csv(out / "summary.csv").set_index("estimator")
         rows.append({"case": name, **{e: s.loc[e, "rmse_mean"] for e in s.index}})
-        shown = " ".join(
-            c if not c.startswith(str(ROOT.parent)) else "../shared/data/mrclam7" for c in cmd
-        )
-        shown = shown.replace(str(OUT), "reports/real_data")
+        used = int(s["runs"].iloc[0])
+        shown = [*argv, "--runs", str(used), "--out", f"reports/real_data/{name}"]
+        shown = " ".join("../shared/data/mrclam7" if c == str(DATA) else c for c in shown)
         lines.append(f"- `{name}` ({seconds:.0f} s): `coopfg {shown}`")
     table = pd.DataFrame(rows).set_index("case")
+    runs_per_case = {n: int(pd.read_csv(OUT / n / "summary.csv")["runs"].iloc[0]) for n, _ in CASES}
     anees = {}
     for name, _ in CASES:
         s = pd.read_csv(OUT / name / "summary.csv").set_index("estimator")
@@ -66,8 +106,8 @@ def main_report() -> None:
         "the ground truth plus noise (no GNSS indoors): A1 every 1 s with 0.05 m, A2 every "
         "60-120 s with 0.5 m; the ranges are the recorded ones (filters told 0.1 m on MR.CLAM, "
         "0.3 m on Plaza); CV model, q = 0.01 (MR.CLAM) and 0.05 m²/s³ (Plaza); A2 starts "
-        "with 0.5 m and 0.2 m/s errors. Each case has "
-        f"{a.runs} runs differing in the synthetic noise (seed 0).",
+        "with 0.5 m and 0.2 m/s errors. Runs per case (they differ in the synthetic noise, "
+        "seed 0): " + ", ".join(f"{n} {r}" for n, r in runs_per_case.items()) + ".",
         "",
         "## Mean per-run RMSE of A2's position [m]",
         "",
@@ -77,13 +117,14 @@ def main_report() -> None:
         "",
         pd.DataFrame(anees).T.to_markdown(floatfmt=".2f"),
         "",
-        "Reading: on real ranges every cooperative estimator beats A2 alone; the centralized "
-        "and naive estimators are far overconfident (ANEES in the hundreds): the CV model is a "
-        "poor description of robots that stop and turn in a 5 x 8 m arena, and one precise "
-        "range (0.1 m) per event pulls hard along a single direction. `ut-sci` and `ut-ci` "
-        "stay nearest their bounds. The PCRLB rows are the CV model's bounds, not the "
-        "recording's: real motion is more predictable than a random walk over 60-120 s gaps, "
-        "so estimators undercut them.",
+        "Reading (numbers from the tables above):",
+        "",
+        *reading(table, pd.DataFrame(anees).T),
+        "",
+        "The PCRLB rows are the CV model's bounds, not the recording's: where real motion is "
+        "more predictable than a random walk over 60-120 s gaps, estimators undercut them. The "
+        "odometry-driven motion model (real-data issue) is not implemented yet; every estimator "
+        "here runs the CV model.",
         "",
         "## Commands",
         "",
