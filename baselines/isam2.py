@@ -382,13 +382,21 @@ def _cached_solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
     return sol
 
 
+def settings_from(fc) -> ISAM2Settings:
+    """The iSAM2 settings of a FilterConfig (``--isam2-*`` on the command line)."""
+    return ISAM2Settings(
+        relinearize_threshold=fc.isam2_relinearize_threshold,
+        relinearize_skip=fc.isam2_relinearize_skip,
+        huber_k=fc.isam2_huber_k or None,
+    )
+
+
 class ISAM2Causal(Estimator):
     name = "isam2"
     summary = "GTSAM iSAM2 over both agents: newest A2 state after each update (causal optimum)"
-    settings = ISAM2Settings()
 
     def estimate(self, scenario: Scenario) -> Estimates:
-        sol = _cached_solve(scenario, self.settings)
+        sol = _cached_solve(scenario, settings_from(self.filter_config))
         return Estimates(
             self.name,
             sol.causal_x,
@@ -401,10 +409,9 @@ class ISAM2Causal(Estimator):
 class ISAM2Smoother(Estimator):
     name = "isam2-smoother"
     summary = "GTSAM iSAM2 over both agents: every A2 state after the last update (smoothed)"
-    settings = ISAM2Settings()
 
     def estimate(self, scenario: Scenario) -> Estimates:
-        sol = _cached_solve(scenario, self.settings)
+        sol = _cached_solve(scenario, settings_from(self.filter_config))
         return Estimates(
             self.name,
             sol.smoothed_x,

@@ -270,6 +270,17 @@ class FilterConfig(_Validated):
             choices=("auto", "numpy", "numba"),
         ),
     )
+    isam2_relinearize_threshold: float = field(
+        default=1.0,
+        metadata=_spec("iSAM2: relinearize a variable whose step exceeds this", lo=0, lo_open=True),
+    )
+    isam2_relinearize_skip: int = field(
+        default=1, metadata=_spec("iSAM2: check for relinearization every n updates", lo=1, hi=1000)
+    )
+    isam2_huber_k: float = field(
+        default=0.0,
+        metadata=_spec("iSAM2: Huber threshold of the range factors in sigmas (0: Gaussian)", lo=0),
+    )
     omega_iterations: int = field(
         default=40,
         metadata=_spec(
