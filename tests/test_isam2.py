@@ -126,7 +126,9 @@ def test_isam2_settings_come_from_the_filter_config(short_runs):
     from baselines.isam2 import settings_from
     from coopfg.config import FilterConfig
 
-    fc = FilterConfig(isam2_relinearize_threshold=0.05, isam2_relinearize_skip=3, isam2_huber_k=1.345)
+    fc = FilterConfig(
+        isam2_relinearize_threshold=0.05, isam2_relinearize_skip=3, isam2_huber_k=1.345
+    )
     s = settings_from(fc)
     assert (s.relinearize_threshold, s.relinearize_skip, s.huber_k) == (0.05, 3, 1.345)
     assert settings_from(FilterConfig()).huber_k is None
