@@ -55,6 +55,11 @@ class ISAM2Settings:
     #: Check for relinearization at every update (10, GTSAM's default, delays it and costs
     #: causal accuracy: +0.8% RMSE measured).
     relinearize_skip: int = 1
+    #: ISAM2.update calls per epoch: one takes a single Gauss-Newton step, so on a hard
+    #: range-only problem the causal estimate depends on the update count (measured: 1.5 m
+    #: between a grid and the same grid without its blank epochs; 0.04 m with 3, 1e-11 with
+    #: 10 iterations, which reach the MAP of the graph so far).
+    iterations: int = 1
     #: Huber threshold (in standard deviations) for the range factors; None: plain Gaussian.
     huber_k: float | None = None
     #: iSAM2 leaves variables whose step is below the relinearization threshold at a stale
@@ -318,6 +323,8 @@ def solve_run(
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
         isam.update(graph, values)
+        for _ in range(settings.iterations - 1):
+            isam.update()
         newest = _newest(isam, 2, k)
         if k < K:
             # initial values of epoch k+1: the predictions of the current estimates. For
@@ -387,6 +394,7 @@ def settings_from(fc) -> ISAM2Settings:
     return ISAM2Settings(
         relinearize_threshold=fc.isam2_relinearize_threshold,
         relinearize_skip=fc.isam2_relinearize_skip,
+        iterations=fc.isam2_iterations,
         huber_k=fc.isam2_huber_k or None,
     )
 

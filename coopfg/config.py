@@ -277,6 +277,15 @@ class FilterConfig(_Validated):
     isam2_relinearize_skip: int = field(
         default=1, metadata=_spec("iSAM2: check for relinearization every n updates", lo=1, hi=1000)
     )
+    isam2_iterations: int = field(
+        default=1,
+        metadata=_spec(
+            "iSAM2: updates per epoch (1: one Gauss-Newton step; more converge the causal "
+            "estimate to the MAP of the graph so far)",
+            lo=1,
+            hi=100,
+        ),
+    )
     isam2_huber_k: float = field(
         default=0.0,
         metadata=_spec("iSAM2: Huber threshold of the range factors in sigmas (0: Gaussian)", lo=0),

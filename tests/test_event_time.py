@@ -34,10 +34,11 @@ def test_cv_steps_compose_exactly():
     np.testing.assert_allclose(F[2] @ Q[1] @ F[2].T + Q[2], Q2[1], atol=1e-14)
 
 
-# The causal iSAM2 is left out: it takes one Gauss-Newton step per update, so the extra
-# updates at the blank epochs are extra iterations on a nonlinear problem and its estimates
-# depend on the update count (measured: 1.3 m apart with 20% blank epochs); the smoother,
-# iterated to the batch optimum, must not change.
+# The causal iSAM2 with its default single update per epoch is left out: one update is one
+# Gauss-Newton step, so the extra updates at the blank epochs are extra iterations on a
+# nonlinear problem and its estimates depend on the update count (measured: 1.3 m apart with
+# 20% blank epochs); iterated to convergence it is tested below; the smoother, iterated to
+# the batch optimum, must not change.
 @pytest.mark.parametrize("name", [n for n in available_estimators() if n != "isam2"])
 def test_estimates_at_kept_epochs_do_not_change(sparse_and_thinned, name):
     sc, thin, keep = sparse_and_thinned
@@ -46,6 +47,24 @@ def test_estimates_at_kept_epochs_do_not_change(sparse_and_thinned, name):
     atol = 1e-5 if name == "isam2-smoother" else 1e-8
     np.testing.assert_allclose(a.x[:, keep], b.x, rtol=0, atol=atol)
     np.testing.assert_allclose(a.P[:, keep], b.P, rtol=1e-6, atol=atol)
+
+
+def test_causal_isam2_iterated_to_convergence_does_not_change():
+    # a milder case (a fifth of the epochs blank): with half of them blank even ten
+    # iterations leave ~1 m, the range-only posterior being far from Gaussian there
+    sc = generate(ScenarioConfig(epochs=60), 3, range(5))
+    blank = np.random.default_rng(0).random(sc.t.size) < 0.2
+    blank[0] = False
+    for name in ("range_mask", "fix1_mask", "fix2_mask"):
+        mask = getattr(sc, name).copy()
+        mask[:, blank] = False
+        setattr(sc, name, mask)
+    keep = np.flatnonzero(~blank)
+    thin = sc.at_epochs(keep)
+    fc = FilterConfig(isam2_iterations=10)
+    a = make_estimator("isam2", fc).estimate(sc)
+    b = make_estimator("isam2", fc).estimate(thin)
+    np.testing.assert_allclose(a.x[:, keep], b.x, rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("engine", ["numpy", "numba"])
