@@ -290,7 +290,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from .estimator import make_estimator
     from .metrics import evaluate
-    from .plotting import plot_trajectory
+    from .plotting import plot_run
     from .provenance import run_info, write_json_atomic
     from .scenario import generate
 
@@ -323,12 +323,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         filters=filter_cfg.to_dict(),
     )
     write_json_atomic(args.out / "metrics.json", {"metrics": metrics, "run_info": info})
-    plot_trajectory(
-        sc.truth1[0],
-        sc.truth2[0],
-        est.x[0],
-        est.P[0],
-        sc.fix2[0],
+    plot_run(
+        sc,
+        est,
+        0,
         args.out / "trajectory.png",
         f"{args.estimator} on {metrics['path']}: RMSE {metrics['rmse']:.2f} m",
     )
@@ -439,7 +437,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from .datasets.plaza import ROBOT, beacon_name, load_plaza
     from .datasets.scenario import FixPlan, recorded_scenario
     from .montecarlo import MonteCarloResult, evaluate_estimators
-    from .plotting import plot_trajectory
+    from .plotting import plot_run
     from .provenance import run_info, write_json_atomic
     from .reports import display_table, write_comparison
 
@@ -504,12 +502,10 @@ def cmd_dataset(args: argparse.Namespace) -> int:
             from .estimator import make_estimator
 
             est = make_estimator(name, filter_cfg).estimate(sc.subset([0]))
-            plot_trajectory(
-                sc.truth1[0],
-                sc.truth2[0],
-                est.x[0],
-                est.P[0],
-                sc.fix2[0],
+            plot_run(
+                sc,
+                est,
+                0,
                 args.out / f"trajectory_{name}.png",
                 f"{name} on {rec.name} ({a1} -> {a2}), run 0",
                 ellipse_every=max(1, sc.epochs // 25),

@@ -54,6 +54,20 @@ def plot_trajectory(
     plt.close(fig)
 
 
+def plot_run(scenario, est, run: int, path: Path, title: str, ellipse_every: int = 20) -> None:
+    """:func:`plot_trajectory` of one run of a scenario and an estimator's output on it."""
+    plot_trajectory(
+        scenario.truth1[run],
+        scenario.truth2[run],
+        est.x[run],
+        est.P[run],
+        scenario.fix2[run],
+        path,
+        title,
+        ellipse_every,
+    )
+
+
 def plot_anees(
     curves: Mapping[str, np.ndarray], runs: int, dof: int, path: Path, title: str, t=None
 ) -> None:

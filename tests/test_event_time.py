@@ -12,17 +12,22 @@ from coopfg.pcrlb import pcrlb_position
 from coopfg.scenario import generate
 
 
-@pytest.fixture(scope="module")
-def sparse_and_thinned():
-    sc = generate(ScenarioConfig(epochs=120), 3, range(5))
-    blank = np.random.default_rng(0).random(sc.t.size) < 0.5
+def blank_epochs(sc, fraction: float, seed: int = 0):
+    """``sc`` with a random ``fraction`` of its epochs carrying no measurement, and the same
+    runs on the remaining epochs only (with the indices of those epochs)."""
+    blank = np.random.default_rng(seed).random(sc.t.size) < fraction
     blank[0] = False
     for name in ("range_mask", "fix1_mask", "fix2_mask"):
         mask = getattr(sc, name).copy()
         mask[:, blank] = False
         setattr(sc, name, mask)
     keep = np.flatnonzero(~blank)
-    thin = sc.at_epochs(keep)
+    return sc, sc.at_epochs(keep), keep
+
+
+@pytest.fixture(scope="module")
+def sparse_and_thinned():
+    sc, thin, keep = blank_epochs(generate(ScenarioConfig(epochs=120), 3, range(5)), 0.5)
     assert len(np.unique(np.round(np.diff(thin.t), 9))) > 2  # really irregular
     return sc, thin, keep
 
@@ -52,15 +57,7 @@ def test_estimates_at_kept_epochs_do_not_change(sparse_and_thinned, name):
 def test_causal_isam2_iterated_to_convergence_does_not_change():
     # a milder case (a fifth of the epochs blank): with half of them blank even ten
     # iterations leave ~1 m, the range-only posterior being far from Gaussian there
-    sc = generate(ScenarioConfig(epochs=60), 3, range(5))
-    blank = np.random.default_rng(0).random(sc.t.size) < 0.2
-    blank[0] = False
-    for name in ("range_mask", "fix1_mask", "fix2_mask"):
-        mask = getattr(sc, name).copy()
-        mask[:, blank] = False
-        setattr(sc, name, mask)
-    keep = np.flatnonzero(~blank)
-    thin = sc.at_epochs(keep)
+    sc, thin, keep = blank_epochs(generate(ScenarioConfig(epochs=60), 3, range(5)), 0.2)
     fc = FilterConfig(isam2_iterations=10)
     a = make_estimator("isam2", fc).estimate(sc)
     b = make_estimator("isam2", fc).estimate(thin)
