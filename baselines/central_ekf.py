@@ -54,4 +54,4 @@ class CentralEKF(Estimator):
                 nis[g, k] = innov**2 / S
                 X[g], P[g], _ = ekf_update(X[g], P[g], innov[:, None], H, var_r[g][:, None, None])
             xs[:, k], Ps[:, k] = X[:, 4:], P[:, 4:, 4:]
-        return Estimates(self.name, xs, Ps, sc.skipped_counts(), nis, 1)
+        return Estimates(self.name, xs, Ps, sc.skipped_counts(), nis)

@@ -259,7 +259,6 @@ class ISAM2Solution:
     update_seconds: float
     causal_seconds: float  # marginals after each update
     smoothed_seconds: float  # estimate and marginals after the last update
-    factors: int
 
 
 def _state(est: gtsam.Values, agent: int, k: int) -> np.ndarray:
@@ -363,15 +362,13 @@ def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
         0.0,
         0.0,
         0.0,
-        0,
     )
     for r in range(R):
-        (cx, cP, sx, sP, tu, tc, ts), g, isam = solve_run(sc, r, settings, keep_history=False)
+        (cx, cP, sx, sP, tu, tc, ts), _, _ = solve_run(sc, r, settings, keep_history=False)
         out.causal_x[r], out.causal_P[r], out.smoothed_x[r], out.smoothed_P[r] = cx, cP, sx, sP
         out.update_seconds += tu
         out.causal_seconds += tc
         out.smoothed_seconds += ts
-        out.factors += isam.getFactorsUnsafe().nrFactors()
     return out
 
 

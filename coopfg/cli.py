@@ -17,7 +17,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from .config import ConfigError, FilterConfig, ScenarioConfig, describe_allowed
+from .config import ConfigError, FilterConfig, ScenarioConfig, field_help
 from .sweep import SweepMismatch
 
 EXIT_USAGE = 2
@@ -77,7 +77,6 @@ def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) 
     group = parser.add_argument_group(title)
     for f in dataclasses.fields(cls):
         meta = f.metadata
-        helptext = f"{meta['help']} ({describe_allowed(meta)}; default: {f.default})"
         if f.type == "bool":
             group.add_argument(
                 _flag(f.name),
@@ -94,7 +93,7 @@ def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) 
             type=kind,
             default=argparse.SUPPRESS,
             metavar=f.name.upper(),
-            help=helptext,
+            help=field_help(f),
         )
 
 

@@ -98,14 +98,6 @@ class _Validated:
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)  # type: ignore[call-overload]
 
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]):
-        names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-        unknown = sorted(set(values) - names)
-        if unknown:
-            raise ConfigError(unknown[0], "is not a setting of " + cls.__name__, values[unknown[0]])
-        return cls(**values)
-
 
 @dataclass(frozen=True)
 class ScenarioConfig(_Validated):
@@ -300,10 +292,6 @@ class FilterConfig(_Validated):
     )
 
 
-def field_help(cls: type) -> dict[str, str]:
-    """Field name -> 'help (allowed)' text, for CLI and docs."""
-    out = {}
-    for f in dataclasses.fields(cls):
-        allowed = describe_allowed(f.metadata)
-        out[f.name] = f"{f.metadata['help']} ({allowed}; default {f.default})"
-    return out
+def field_help(f: dataclasses.Field) -> str:
+    """A field's 'help (allowed values; default: x)' text, for the CLI and docs."""
+    return f"{f.metadata['help']} ({describe_allowed(f.metadata)}; default: {f.default})"

@@ -111,7 +111,7 @@ class DecentralizedFilter(Estimator):
         if not self.uses_ranges:
             skipped.pop("ranges")
             skipped.pop("fix1")
-        return Estimates(self.name, xs, Ps, skipped, nis if self.uses_ranges else None, 1)
+        return Estimates(self.name, xs, Ps, skipped, nis if self.uses_ranges else None)
 
 
 def range_nis(prior: A2State, msg: Broadcast) -> np.ndarray:

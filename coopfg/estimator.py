@@ -22,8 +22,9 @@ class Estimates:
     """A2's estimates of R runs: x (R, K+1, 4), P (R, K+1, 4, 4), epoch 0 the prior.
 
     ``skipped`` counts, per kind, the reported measurements the estimator refused
-    (NaN, infinite, negative range). ``nis`` / ``nis_dof`` (R, K+1) hold the normalized
-    innovation squared of range updates and its degrees of freedom (NaN / 0 where none).
+    (NaN, infinite, negative range). ``nis`` (R, K+1) holds the normalized innovation
+    squared of each range against the predicted positions (1 degree of freedom; NaN where
+    there is none).
     """
 
     name: str
@@ -31,7 +32,6 @@ class Estimates:
     P: np.ndarray
     skipped: dict[str, int] = field(default_factory=dict)
     nis: np.ndarray | None = None
-    nis_dof: int = 0
     #: The estimator's own compute time, where it knows it better than a wall clock around
     #: ``estimate`` (iSAM2 solves once for its causal and smoothed outputs).
     seconds: float | None = None

@@ -84,10 +84,3 @@ class ConstantVelocity:
 #: Position of A1 / of A2 in the joint state.
 H_A1_JOINT = np.hstack([np.eye(2), np.zeros((2, 6))])
 H_A2_JOINT = np.hstack([np.zeros((2, 4)), np.eye(2), np.zeros((2, 2))])
-
-
-def joint_cv(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
-    """F and Q of the two agents stacked: blockdiag(F, F), blockdiag(Q, Q)."""
-    F, Q = cv_transition(dt), cv_process_noise(dt, q)
-    Z = np.zeros((4, 4))
-    return np.block([[F, Z], [Z, F]]), np.block([[Q, Z], [Z, Q]])

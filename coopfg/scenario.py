@@ -112,10 +112,6 @@ class Scenario:
             "fix2": int((self.fix2_mask & ~self.usable_fix2()).sum()),
         }
 
-    def motion_model(self) -> ConstantVelocity:
-        """The CV model of the nominal epoch length ``config.dt`` (simulated grids)."""
-        return ConstantVelocity(self.config.dt, self.config.q)
-
     def transitions(self) -> tuple[np.ndarray, np.ndarray]:
         """F_k and Q_k (K+1, 4, 4) of the step from epoch k-1 to epoch k, from the epoch
         times ``t``: one matrix on a simulated grid, one per gap for recorded events, which

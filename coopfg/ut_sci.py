@@ -106,7 +106,7 @@ class UTSCIFilter(DecentralizedFilter):
             Ps,
             nis,
         )
-        return Estimates(self.name, xs, Ps, sc.skipped_counts(), nis, 1)
+        return Estimates(self.name, xs, Ps, sc.skipped_counts(), nis)
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))
