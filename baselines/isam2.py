@@ -72,6 +72,8 @@ class ISAM2Settings:
     #: whose Cholesky meets an "indeterminate" (numerically indefinite) system is solved
     #: again with QR. Seen on MR.CLAM: 0.1 m ranges, no A2 fix yet, gaps of 0.02 s.
     factorization: str = "auto"
+    #: the motion model (``FilterConfig.motion``): 'cv' or 'unicycle' (Pose2 graph)
+    motion: str = "cv"
 
     def params(self, factorization: str | None = None) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
@@ -156,20 +158,15 @@ def gaussian_prior(p_key: int, v_key: int, mean: np.ndarray, cov: np.ndarray):
     return gtsam.LinearContainerFactor(jf, zero)
 
 
-class RunGraph:
-    """The factors and initial values of one run, handed out epoch by epoch.
+class CVGraph:
+    """The constant-velocity graph of one run: ``Point2`` position and velocity keys
+    (module docstring); every state handed in or out is [px, py, vx, vy]."""
 
-    ``epoch(k, guess)`` returns a fresh (NonlinearFactorGraph, Values) with exactly the
-    factors that are new at epoch k; asking for a factor twice raises DuplicateFactorError.
-    With ``keep_history``, ``full_graph`` and ``initial`` accumulate every factor and
-    initial value handed out (for batch solvers and checks; the estimator does not need it).
-    """
+    dim = 4
 
-    def __init__(
-        self, scenario: Scenario, run: int, settings: ISAM2Settings, keep_history: bool = True
-    ):
+    def __init__(self, scenario: Scenario, run: int):
         sc = scenario
-        self.sc, self.r, self.settings = sc, run, settings
+        self.sc, self.r = sc, run
         # per-epoch transitions (irregular for recorded events); one set of CV blocks per
         # distinct epoch length
         self.F, Q = sc.transitions()
@@ -180,6 +177,79 @@ class RunGraph:
             if k and float(dt[k]) not in self._blocks:
                 self._blocks[float(dt[k])] = CVBlocks(cv_information(float(dt[k]), Q[k]))
             self.blocks_at.append(self._blocks.get(float(dt[k])))
+
+    def initial(self, agent: int) -> tuple[np.ndarray, np.ndarray]:
+        sc, r = self.sc, self.r
+        return (sc.x1_0[r], sc.P1_0[r]) if agent == 1 else (sc.x2_0[r], sc.P2_0[r])
+
+    def insert(self, values: gtsam.Values, agent: int, k: int, x: np.ndarray) -> None:
+        pk, vk = AGENT_KEYS[agent]
+        values.insert(key(pk, k), np.asarray(x[:2], float))
+        values.insert(key(vk, k), np.asarray(x[2:], float))
+
+    def prior(self, agent: int):
+        pk, vk = AGENT_KEYS[agent]
+        return gaussian_prior(key(pk, 0), key(vk, 0), *self.initial(agent))
+
+    def fix(self, agent: int, k: int, z: np.ndarray, noise) -> gtsam.NonlinearFactor:
+        return gtsam.PriorFactorPoint2(key(AGENT_KEYS[agent][0], k), z, noise)
+
+    def transitions(self, k: int) -> list[tuple[tuple, gtsam.NonlinearFactor]]:
+        quads = [
+            (key(pk, k - 1), key(vk, k - 1), key(pk, k), key(vk, k))
+            for pk, vk in AGENT_KEYS.values()
+        ]
+        return [(("cv", k), cv_factor(quads, self.blocks_at[k]))]
+
+    def range(self, k: int, r: float, noise) -> gtsam.NonlinearFactor:
+        return gtsam.RangeFactor2(key("a", k), key("c", k), r, noise)
+
+    def predict(self, x: np.ndarray, k: int, agent: int) -> np.ndarray:
+        """The state at epoch k predicted from x at k-1 (an initial value)."""
+        return self.F[k] @ x
+
+    def newest(self, isam: gtsam.ISAM2, agent: int, k: int) -> np.ndarray:
+        """Current estimate of one agent's state at epoch k, without computing all of them."""
+        pk, vk = AGENT_KEYS[agent]
+        return np.concatenate(
+            [isam.calculateEstimatePoint2(key(pk, k)), isam.calculateEstimatePoint2(key(vk, k))]
+        )
+
+    def state(self, est: gtsam.Values, agent: int, k: int) -> np.ndarray:
+        pk, vk = AGENT_KEYS[agent]
+        return np.concatenate([est.atPoint2(key(pk, k)), est.atPoint2(key(vk, k))])
+
+    def a2_covariance(self, solver, k: int, x2: np.ndarray) -> np.ndarray:
+        """A2's covariance at epoch k from an ISAM2 or a Marginals object."""
+        return solver.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix()
+
+
+def graph_model(scenario: Scenario, run: int, motion: str):
+    """The factor-graph form of the motion model ``motion`` for one run."""
+    if motion == "unicycle":
+        from baselines.isam2_pose2 import PoseGraph
+
+        return PoseGraph(scenario, run)
+    return CVGraph(scenario, run)
+
+
+class RunGraph:
+    """The factors and initial values of one run, handed out epoch by epoch.
+
+    ``epoch(k, guess)`` returns a fresh (NonlinearFactorGraph, Values) with exactly the
+    factors that are new at epoch k; asking for a factor twice raises DuplicateFactorError.
+    With ``keep_history``, ``full_graph`` and ``initial`` accumulate every factor and
+    initial value handed out (for batch solvers and checks; the estimator does not need it).
+    The motion model's variables and factors come from ``self.model`` (:class:`CVGraph`, or
+    :class:`baselines.isam2_pose2.PoseGraph` for the unicycle).
+    """
+
+    def __init__(
+        self, scenario: Scenario, run: int, settings: ISAM2Settings, keep_history: bool = True
+    ):
+        sc = scenario
+        self.sc, self.r, self.settings = sc, run, settings
+        self.model = graph_model(sc, run, settings.motion)
         self.fix_ok = {1: sc.usable_fix1()[run], 2: sc.usable_fix2()[run]}
         self.fixes = {1: sc.fix1[run], 2: sc.fix2[run]}
         self.fix_noise = {
@@ -197,8 +267,8 @@ class RunGraph:
         self.keep_history = keep_history
         self.full_graph = gtsam.NonlinearFactorGraph()
         self.initial = gtsam.Values()
-        for agent, P0 in ((1, sc.P1_0[run]), (2, sc.P2_0[run])):
-            if not np.all(np.linalg.eigvalsh(P0) > 0):
+        for agent in (1, 2):
+            if not np.all(np.linalg.eigvalsh(self.model.initial(agent)[1]) > 0):
                 raise ValueError(
                     f"iSAM2 needs a positive-definite initial covariance for A{agent} "
                     "(a range-only first update is indeterminate without it)"
@@ -215,34 +285,21 @@ class RunGraph:
     def epoch(
         self, k: int, guess: dict[int, np.ndarray]
     ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
-        """New factors and values of epoch k; ``guess[agent]`` is its initial state [p, v]."""
-        sc, r = self.sc, self.r
+        """New factors and values of epoch k; ``guess[agent]`` is its initial state."""
+        sc, r, model = self.sc, self.r, self.model
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        for agent, (pk, vk) in AGENT_KEYS.items():
-            p, v = key(pk, k), key(vk, k)
-            values.insert(p, np.asarray(guess[agent][:2], float))
-            values.insert(v, np.asarray(guess[agent][2:], float))
+        for agent in (1, 2):
+            model.insert(values, agent, k, guess[agent])
             if k == 0:
-                x0, P0 = (sc.x1_0[r], sc.P1_0[r]) if agent == 1 else (sc.x2_0[r], sc.P2_0[r])
-                self._add(graph, ("prior", agent), gaussian_prior(p, v, x0, P0))
+                self._add(graph, ("prior", agent), model.prior(agent))
             if self.fix_ok[agent][k]:
                 fix = np.asarray(self.fixes[agent][k], float)
-                self._add(
-                    graph, ("fix", agent, k), gtsam.PriorFactorPoint2(p, fix, self.fix_noise[agent])
-                )
+                self._add(graph, ("fix", agent, k), model.fix(agent, k, fix, self.fix_noise[agent]))
         if k > 0:
-            quads = [
-                (key(pk, k - 1), key(vk, k - 1), key(pk, k), key(vk, k))
-                for pk, vk in AGENT_KEYS.values()
-            ]
-            self._add(graph, ("cv", k), cv_factor(quads, self.blocks_at[k]))
+            for label, factor in model.transitions(k):
+                self._add(graph, label, factor)
         if self.range_ok[k]:
-            rng = float(sc.ranges[r, k])
-            self._add(
-                graph,
-                ("range", k),
-                gtsam.RangeFactor2(key("a", k), key("c", k), rng, self.range_noise),
-            )
+            self._add(graph, ("range", k), model.range(k, float(sc.ranges[r, k]), self.range_noise))
         if self.keep_history:
             self.initial.insert(values)
         return graph, values
@@ -259,23 +316,6 @@ class ISAM2Solution:
     update_seconds: float
     causal_seconds: float  # marginals after each update
     smoothed_seconds: float  # estimate and marginals after the last update
-
-
-def _state(est: gtsam.Values, agent: int, k: int) -> np.ndarray:
-    pk, vk = AGENT_KEYS[agent]
-    return np.concatenate([est.atPoint2(key(pk, k)), est.atPoint2(key(vk, k))])
-
-
-def _newest(isam: gtsam.ISAM2, agent: int, k: int) -> np.ndarray:
-    """Current estimate of one agent's state at epoch k, without computing all of them."""
-    pk, vk = AGENT_KEYS[agent]
-    return np.concatenate(
-        [isam.calculateEstimatePoint2(key(pk, k)), isam.calculateEstimatePoint2(key(vk, k))]
-    )
-
-
-def _a2_block(solver, k: int) -> np.ndarray:
-    return solver.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix()
 
 
 def smoothed(isam: gtsam.ISAM2, tolerance: float) -> tuple[gtsam.Values, gtsam.Marginals]:
@@ -314,30 +354,31 @@ def solve_run(
             )
     K = sc.epochs
     g = RunGraph(sc, r, settings, keep_history)
+    m = g.model
     isam = gtsam.ISAM2(settings.params())
-    cx, cP = np.empty((K + 1, 4)), np.empty((K + 1, 4, 4))
+    cx, cP = np.empty((K + 1, m.dim)), np.empty((K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
-    guess = {1: sc.x1_0[r], 2: sc.x2_0[r]}
+    guess = {1: m.initial(1)[0], 2: m.initial(2)[0]}
     for k in range(K + 1):
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
         isam.update(graph, values)
         for _ in range(settings.iterations - 1):
             isam.update()
-        newest = _newest(isam, 2, k)
+        newest = m.newest(isam, 2, k)
         if k < K:
             # initial values of epoch k+1: the predictions of the current estimates. For
-            # A1 its fix will do where it has one (the range factors see positions only,
-            # and the CV factors are linear), which saves reading A1's estimate back.
-            guess[2] = g.F[k + 1] @ newest
+            # A1 its fix will do where it has one (the range factors see positions only),
+            # which saves reading A1's estimate back.
+            guess[2] = m.predict(newest, k + 1, 2)
             if g.fix_ok[1][k + 1]:
-                guess[1] = g.F[k + 1] @ guess[1]
+                guess[1] = m.predict(guess[1], k + 1, 1)
                 guess[1][:2] = g.fixes[1][k + 1]
             else:
-                guess[1] = g.F[k + 1] @ _newest(isam, 1, k)
+                guess[1] = m.predict(m.newest(isam, 1, k), k + 1, 1)
         t1 = time.perf_counter()
         cx[k] = newest
-        cP[k] = _a2_block(isam, k)
+        cP[k] = m.a2_covariance(isam, k, newest)
         t_causal += time.perf_counter() - t1
         t_update += t1 - t0
     sx, sP = np.empty_like(cx), np.empty_like(cP)
@@ -345,8 +386,8 @@ def solve_run(
     if want_smoothed:
         est, marginals = smoothed(isam, settings.smoother_tolerance)
         for k in range(K + 1):
-            sx[k] = _state(est, 2, k)
-            sP[k] = _a2_block(marginals, k)
+            sx[k] = m.state(est, 2, k)
+            sP[k] = m.a2_covariance(marginals, k, sx[k])
     t_smooth = time.perf_counter() - t0
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
 
@@ -354,11 +395,12 @@ def solve_run(
 def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
     """iSAM2 over every run of ``sc`` (one graph per run)."""
     R, K = sc.runs, sc.epochs
+    n = 3 if settings.motion == "unicycle" else 4
     out = ISAM2Solution(
-        np.empty((R, K + 1, 4)),
-        np.empty((R, K + 1, 4, 4)),
-        np.empty((R, K + 1, 4)),
-        np.empty((R, K + 1, 4, 4)),
+        np.empty((R, K + 1, n)),
+        np.empty((R, K + 1, n, n)),
+        np.empty((R, K + 1, n)),
+        np.empty((R, K + 1, n, n)),
         0.0,
         0.0,
         0.0,
@@ -393,6 +435,7 @@ def settings_from(fc) -> ISAM2Settings:
         relinearize_skip=fc.isam2_relinearize_skip,
         iterations=fc.isam2_iterations,
         huber_k=fc.isam2_huber_k or None,
+        motion=fc.motion,
     )
 
 
@@ -408,6 +451,7 @@ class ISAM2Causal(Estimator):
             sol.causal_P,
             scenario.skipped_counts(),
             seconds=sol.update_seconds + sol.causal_seconds,
+            motion=self.filter_config.motion,
         )
 
 
@@ -423,4 +467,5 @@ class ISAM2Smoother(Estimator):
             sol.smoothed_P,
             scenario.skipped_counts(),
             seconds=sol.update_seconds + sol.smoothed_seconds,
+            motion=self.filter_config.motion,
         )

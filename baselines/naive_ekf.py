@@ -24,7 +24,7 @@ class NaiveEKFFilter(DecentralizedFilter):
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         d, u = range_and_direction(msg.p1, state.x[:, :2])
         B = u.shape[0]
-        H = np.zeros((B, 1, 4))
+        H = np.zeros((B, 1, state.x.shape[-1]))
         H[:, 0, :2] = u
         R_eff = (msg.var_r + np.einsum("bi,bij,bj->b", u, msg.P1, u))[:, None, None]
         x, P, _ = ekf_update(state.x, state.P, (msg.r - d)[:, None], H, R_eff)

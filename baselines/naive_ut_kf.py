@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from coopfg.decentralized import A2State, Broadcast, DecentralizedFilter
 from coopfg.fusion import kf_update
-from coopfg.models import H_POS
+from coopfg.motion import position_map
 from coopfg.ut_sci import ut_pseudo_measurement, ut_weights
 
 
@@ -19,5 +19,5 @@ class NaiveUTKFFilter(DecentralizedFilter):
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))
-        x, P, _ = kf_update(state.x, state.P, y, Py, H_POS)
+        x, P, _ = kf_update(state.x, state.P, y, Py, position_map(state.x.shape[-1]))
         return A2State(x, P, state.Pi)

@@ -189,6 +189,30 @@ class ScenarioConfig(_Validated):
             choices=("nominal", "pool"),
         ),
     )
+    # --- odometry (the unicycle motion model) ---
+    odom_q_forward: float = field(
+        default=0.01,
+        metadata=_spec(
+            "odometry noise density along the body's forward axis [m^2/s] (unicycle model; "
+            "also the simulated odometry's)",
+            lo=0,
+            lo_open=True,
+        ),
+    )
+    odom_q_lateral: float = field(
+        default=0.001,
+        metadata=_spec("odometry noise density across the body [m^2/s]", lo=0, lo_open=True),
+    )
+    odom_q_turn: float = field(
+        default=1e-4,
+        metadata=_spec("odometry heading noise density [rad^2/s]", lo=0, lo_open=True),
+    )
+    init_heading_std: float = field(
+        default=0.1,
+        metadata=_spec(
+            "std of the initial heading error [rad] (unicycle model)", lo=0, lo_open=True
+        ),
+    )
     model_std_floor: float = field(
         default=0.05,
         metadata=_spec(
@@ -254,11 +278,19 @@ class FilterConfig(_Validated):
         default=False,
         metadata=_spec("also fuse the range in an epoch with an A2 fix (paper: no)"),
     )
+    motion: str = field(
+        default="cv",
+        metadata=_spec(
+            "motion model of every estimator: 'cv' (constant velocity, [p, v]) or 'unicycle' "
+            "(odometry-driven, [p, heading])",
+            choices=("cv", "unicycle"),
+        ),
+    )
     engine: str = field(
         default="auto",
         metadata=_spec(
             "how ut-sci/ut-ci run: 'numpy' (the reference, batched), 'numba' (compiled kernel, "
-            "tested equal), 'auto' (numba if it imports)",
+            "tested equal; CV model only, the unicycle runs numpy), 'auto' (numba if it imports)",
             choices=("auto", "numpy", "numba"),
         ),
     )

@@ -2,8 +2,9 @@
 
 Each epoch (DESIGN section 2, the paper's Fig. "Architecture of the proposed method"):
 
-1. predict: x = F x; P = F P F' + Q; Pi = F Pi F' + Q (fresh process noise is
-   independent information), Pd = P - Pi;
+1. predict through the motion model (:mod:`coopfg.motion`, ``FilterConfig.motion``):
+   x = f(x); P = F P F' + Q; Pi = F Pi F' + Q (fresh process noise is independent
+   information), Pd = P - Pi;
 2. an A2 fix: Joseph-form Kalman update of P *and* Pi with the same gain;
 3. otherwise (or also, with ``fuse_range_with_fix``) a usable range: the estimator's
    range update, given A1's broadcast;
@@ -21,7 +22,7 @@ import numpy as np
 from .agent1 import a1_track
 from .estimator import Estimates, Estimator
 from .fusion import joseph, kf_update
-from .models import H_POS
+from .motion import MotionModel, motion_model, position_map
 from .ranging import range_and_direction
 from .scenario import Scenario
 
@@ -55,9 +56,11 @@ class Broadcast:
     var_r: np.ndarray  # (B,) the range variance the filter is told
 
 
-def predict(st: A2State, F: np.ndarray, Q: np.ndarray) -> A2State:
-    """x = F x; P = F P F' + Q; Pi = F Pi F' + Q (fresh process noise is independent)."""
-    return A2State(st.x @ F.T, F @ st.P @ F.T + Q, F @ st.Pi @ F.T + Q)
+def predict(st: A2State, x_pred: np.ndarray, F: np.ndarray, Q: np.ndarray) -> A2State:
+    """x = f(x) (given); P = F P F' + Q; Pi = F Pi F' + Q (fresh process noise is
+    independent)."""
+    Ft = np.swapaxes(F, -1, -2)
+    return A2State(x_pred, F @ st.P @ Ft + Q, F @ st.Pi @ Ft + Q)
 
 
 def fix_update(st: A2State, z: np.ndarray, R: np.ndarray) -> A2State:
@@ -67,8 +70,9 @@ def fix_update(st: A2State, z: np.ndarray, R: np.ndarray) -> A2State:
     the total P; the dependent part only shrinks, Pd <- (I - K H) Pd (I - K H)'.
     (The paper prints P_iE inside the update of P_E; a typo, DESIGN section 2.)
     """
-    x, P, G = kf_update(st.x, st.P, z, R, H_POS)
-    return A2State(x, P, joseph(st.Pi, G, H_POS, R))
+    H = position_map(st.x.shape[-1])
+    x, P, G = kf_update(st.x, st.P, z, R, H)
+    return A2State(x, P, joseph(st.Pi, G, H, R))
 
 
 class DecentralizedFilter(Estimator):
@@ -82,20 +86,21 @@ class DecentralizedFilter(Estimator):
 
     def estimate(self, scenario: Scenario) -> Estimates:
         fc = self.filter_config
-        F, Q = scenario.transitions()
-        R, K = scenario.runs, scenario.epochs
-        x1, P1 = a1_track(scenario) if self.uses_ranges else (None, None)
+        model = self.motion(scenario)
+        R, K, n = scenario.runs, scenario.epochs, model.dim
+        x1, P1 = a1_track(scenario, model) if self.uses_ranges else (None, None)
         R_fix = (scenario.model_fix2_std**2)[:, None, None] * np.eye(2)
         var_r = scenario.model_range_std**2
         fix_ok = scenario.usable_fix2()
         range_ok = scenario.usable_ranges()
-        st = A2State(scenario.x2_0.copy(), scenario.P2_0.copy(), scenario.P2_0.copy())
-        xs = np.empty((R, K + 1, 4))
-        Ps = np.empty((R, K + 1, 4, 4))
+        x0, P0 = model.initial(2)
+        st = A2State(x0.copy(), P0.copy(), P0.copy())
+        xs = np.empty((R, K + 1, n))
+        Ps = np.empty((R, K + 1, n, n))
         nis = np.full((R, K + 1), np.nan)
         xs[:, 0], Ps[:, 0] = st.x, st.P
         for k in range(1, K + 1):
-            st = predict(st, F[k], Q[k])
+            st = predict(st, *model.transition(st.x, k, 2))
             f = fix_ok[:, k]
             if f.any():
                 st.put(f, fix_update(st.take(f), scenario.fix2[f, k], R_fix[f]))
@@ -111,7 +116,13 @@ class DecentralizedFilter(Estimator):
         if not self.uses_ranges:
             skipped.pop("ranges")
             skipped.pop("fix1")
-        return Estimates(self.name, xs, Ps, skipped, nis if self.uses_ranges else None)
+        return Estimates(
+            self.name, xs, Ps, skipped, nis if self.uses_ranges else None, motion=model.name
+        )
+
+    def motion(self, scenario: Scenario) -> MotionModel:
+        """The motion model the configuration chooses, bound to ``scenario``."""
+        return motion_model(scenario, self.filter_config.motion)
 
 
 def range_nis(prior: A2State, msg: Broadcast) -> np.ndarray:

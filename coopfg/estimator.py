@@ -19,7 +19,7 @@ from .scenario import Scenario
 
 @dataclass
 class Estimates:
-    """A2's estimates of R runs: x (R, K+1, 4), P (R, K+1, 4, 4), epoch 0 the prior.
+    """A2's estimates of R runs: x (R, K+1, n), P (R, K+1, n, n), epoch 0 the prior.
 
     ``skipped`` counts, per kind, the reported measurements the estimator refused
     (NaN, infinite, negative range). ``nis`` (R, K+1) holds the normalized innovation
@@ -35,6 +35,9 @@ class Estimates:
     #: The estimator's own compute time, where it knows it better than a wall clock around
     #: ``estimate`` (iSAM2 solves once for its causal and smoothed outputs).
     seconds: float | None = None
+    #: The motion model whose state x holds (``FilterConfig.motion``): 'cv' [p, v],
+    #: 'unicycle' [p, heading].
+    motion: str = "cv"
 
 
 class Estimator(ABC):

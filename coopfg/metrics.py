@@ -3,7 +3,8 @@
 Per run: position error e_k = p2_hat_k - p2_k over the filter epochs k = 1..K;
 RMSE = sqrt(mean_k ||e_k||^2); mean, median and max of ||e_k||.
 
-NEES_k = e_k' P_k^-1 e_k, for position (n = 2) and the full state (n = 4). Over N runs
+NEES_k = e_k' P_k^-1 e_k, for position (n = 2) and the full state (n = 4 for the CV model,
+3 for the unicycle, its heading error wrapped to (-pi, pi]). Over N runs
 the average NEES at epoch k has the two-sided 95% bounds chi2.ppf(0.025, nN)/N and
 chi2.ppf(0.975, nN)/N; averaged over N runs and K epochs, chi2.ppf(., nNK)/(NK)
 (Bar-Shalom, Li, Kirubarajan, section 5.4.2). The time-averaged bounds assume errors
@@ -20,6 +21,7 @@ import numpy as np
 from scipy import stats
 
 from .estimator import Estimates
+from .motion import motion_model
 from .scenario import Scenario
 
 
@@ -89,7 +91,8 @@ class RunMetrics:
 
 def evaluate(est: Estimates, scenario: Scenario) -> RunMetrics:
     """All metrics of one estimator on one batch of runs."""
-    err = est.x - scenario.truth2  # (R, K+1, 4)
+    model = motion_model(scenario, est.motion)
+    err = model.error(est.x, model.truth(2))  # (R, K+1, n)
     e_pos = err[..., :2]
     dist = np.linalg.norm(e_pos, axis=-1)[:, 1:]
     nees_pos = nees(e_pos, est.P[..., :2, :2])

@@ -54,17 +54,6 @@ def cv_transitions(t: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
     return F, Q
 
 
-def joint_transitions(F: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-epoch F and Q of both agents stacked, (n, 8, 8): blockdiag(F_k, F_k), ..."""
-    n = F.shape[0]
-    F8 = np.zeros((n, 8, 8))
-    Q8 = np.zeros((n, 8, 8))
-    for a in (0, 4):
-        F8[:, a : a + 4, a : a + 4] = F
-        Q8[:, a : a + 4, a : a + 4] = Q
-    return F8, Q8
-
-
 class ConstantVelocity:
     """F and Q of the CV model for one epoch length."""
 
@@ -77,10 +66,3 @@ class ConstantVelocity:
     def predict(self, x: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """x <- F x, P <- F P F' + Q, batched over leading axes."""
         return x @ self.F.T, self.F @ P @ self.F.T + self.Q
-
-
-# --- the joint model of both agents, X = [x1, x2] (8-D), used by centralized estimators ---
-
-#: Position of A1 / of A2 in the joint state.
-H_A1_JOINT = np.hstack([np.eye(2), np.zeros((2, 6))])
-H_A2_JOINT = np.hstack([np.zeros((2, 4)), np.eye(2), np.zeros((2, 2))])

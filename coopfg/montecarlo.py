@@ -62,6 +62,7 @@ class ChunkResult:
     epoch_sums: dict[str, dict[str, np.ndarray]]  # estimator -> name -> (K+1,)
     seconds: dict[str, float]
     skipped: dict[str, dict[str, int]]
+    state_dim: int = 4  # of the estimators' states (the full-state NEES's dof)
 
 
 def run_chunk(job: Job) -> ChunkResult:
@@ -76,6 +77,7 @@ def evaluate_estimators(
     """Every estimator on the same runs ``sc`` (simulated or recorded): per-run metrics,
     per-epoch sums, timings and skipped measurements."""
     frames, sums, seconds, skipped = [], {}, {}, {}
+    state_dim = 4
     factors = {
         "run": sc.run_index,
         "z_range": sc.z_range,
@@ -94,9 +96,10 @@ def evaluate_estimators(
         frames.append(df)
         sums[name] = {s: getattr(m, s) for s in EPOCH_SUMS}
         skipped[name] = est.skipped
+        state_dim = est.x.shape[-1]
     if pcrlb:
         t0 = time.perf_counter()
-        bounds = dict(zip(BOUNDS, pcrlb_traces(sc), strict=True))
+        bounds = dict(zip(BOUNDS, pcrlb_traces(sc, motion=filters.motion), strict=True))
         t = (time.perf_counter() - t0) / len(bounds)
         for name, bound in bounds.items():
             seconds[name] = t
@@ -106,7 +109,7 @@ def evaluate_estimators(
             zeros = np.zeros(bound.shape[1])
             sums[name] = {s: zeros for s in EPOCH_SUMS} | {"sq_error_sum": bound.sum(axis=0)}
             skipped[name] = {}
-    return ChunkResult(pd.concat(frames, ignore_index=True), sums, seconds, skipped)
+    return ChunkResult(pd.concat(frames, ignore_index=True), sums, seconds, skipped, state_dim)
 
 
 def chunk_indices(runs: int, chunk_size: int, start: int = 0) -> list[tuple[int, ...]]:
@@ -178,6 +181,7 @@ class MonteCarloResult:
     epoch_sums: dict[str, dict[str, np.ndarray]]
     seconds: dict[str, float]
     skipped: dict[str, dict[str, int]] = field(default_factory=dict)
+    state_dim: int = 4
 
     @classmethod
     def merge(cls, estimators: Sequence[str], chunks: Sequence[ChunkResult]) -> MonteCarloResult:
@@ -195,7 +199,7 @@ class MonteCarloResult:
                 k: int(sum(c.skipped[name].get(k, 0) for c in chunks))
                 for k in chunks[0].skipped[name]
             }
-        return cls(tuple(estimators), runs, sums, seconds, skipped)
+        return cls(tuple(estimators), runs, sums, seconds, skipped, chunks[0].state_dim)
 
     def n_runs(self, name: str) -> int:
         return int((self.runs["estimator"] == name).sum())
@@ -254,7 +258,7 @@ class MonteCarloResult:
 
     def _consistency_columns(self, name: str, N: int) -> dict:
         pos = consistency(self.epoch_sums[name]["nees_pos_sum"], N, 2)
-        full = consistency(self.epoch_sums[name]["nees_full_sum"], N, 4)
+        full = consistency(self.epoch_sums[name]["nees_full_sum"], N, self.state_dim)
         nis_c = self.epoch_sums[name]["nis_count"].sum()
         return {
             "anees_pos": pos["anees"],

@@ -20,11 +20,11 @@ def range_and_direction(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.
     return d, u
 
 
-def joint_range_jacobian(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Range (B,) and its Jacobian (B, 1, 8) with respect to the joint state [x1, x2]:
-    H = [-u', 0, u', 0]."""
-    d, u = range_and_direction(X[:, 0:2], X[:, 4:6])
-    H = np.zeros((X.shape[0], 1, 8))
+def joint_range_jacobian(X: np.ndarray, dim: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Range (B,) and its Jacobian (B, 1, 2 dim) with respect to the joint state [x1, x2]
+    of two agents with ``dim`` states each, position first: H = [-u', 0, u', 0]."""
+    d, u = range_and_direction(X[:, 0:2], X[:, dim : dim + 2])
+    H = np.zeros((X.shape[0], 1, 2 * dim))
     H[:, 0, 0:2] = -u
-    H[:, 0, 4:6] = u
+    H[:, 0, dim : dim + 2] = u
     return d, H

@@ -27,7 +27,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from . import paths
+from . import paths, se2
 from .config import PATHS, ScenarioConfig
 from .models import ConstantVelocity, cv_transitions
 
@@ -35,6 +35,8 @@ from .models import ConstantVelocity, cv_transitions
 _U_A1_CX, _U_A1_CY, _U_A1_PHASE, _U_A2_CX, _U_A2_CY, _U_A2_PHASE = range(6)
 _U_OFFSET, _U_OFFSET_DIR, _U_VEL_DIR, _U_PATH, _U_FIX_PHASE = range(6, 11)
 _N_UNIFORMS = 11
+# Draws after the above, in this order (appended later, so they change no earlier run):
+# odometry noise of A1 and A2 (K+1, 3) each, then the two initial heading errors.
 
 
 @dataclass
@@ -72,6 +74,16 @@ class Scenario:
     z_vel: np.ndarray  # (R,) velocity-offset factor
     pos_offset: np.ndarray  # (R,) initial position offset [m]
     path: np.ndarray  # (R,) index into config.PATHS
+    # --- odometry, for the unicycle motion model (None: the scenario has none) ---
+    #: body-frame pose increments [dx, dy, dtheta] measured over (t_{k-1}, t_k], (R, K+1, 3)
+    odom1: np.ndarray | None = None
+    odom2: np.ndarray | None = None
+    heading1: np.ndarray | None = None  # (R, K+1) true headings [rad], continuous
+    heading2: np.ndarray | None = None
+    heading1_0: np.ndarray | None = None  # (R,) the filters' initial heading estimates
+    heading2_0: np.ndarray | None = None
+    #: agents (1, 2) that never move, such as a beacon
+    static_agents: tuple[int, ...] = ()
 
     @property
     def runs(self) -> int:
@@ -133,6 +145,9 @@ class Scenario:
             v = getattr(self, f.name)
             if f.name == "t":
                 v = v[idx]
+            elif f.name in ("odom1", "odom2") and v is not None:
+                # the increment over a longer gap is the composition of the ones inside it
+                v = se2.increments_between(se2.accumulate(v)[:, idx])
             elif isinstance(v, np.ndarray) and v.ndim >= 2 and v.shape[1] == K1:
                 v = v[:, idx]
             values[f.name] = v
@@ -187,6 +202,26 @@ def _cv_truth(x0: np.ndarray, noise: np.ndarray, model: ConstantVelocity) -> np.
     return out
 
 
+def true_heading(truth: np.ndarray) -> np.ndarray:
+    """Heading of the velocity (R, K+1), continuous; where an agent stands still (speed
+    below 1 mm/s) it keeps its last heading."""
+    v = truth[..., 2:4]
+    moving = np.linalg.norm(v, axis=-1) > 1e-3
+    h = np.arctan2(v[..., 1], v[..., 0])
+    for k in range(1, h.shape[1]):
+        h[:, k] = np.where(moving[:, k], h[:, k], h[:, k - 1])
+    return np.unwrap(h, axis=1)
+
+
+def simulated_odometry(truth: np.ndarray, heading: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """u_k = (x_{k-1}^-1 x_k) * n_k: the true pose increments with body-frame noise n_k, so
+    that x_k = x_{k-1} u_k n_k^-1, the unicycle model (:mod:`coopfg.motion`) exactly."""
+    poses = np.concatenate([truth[..., :2], heading[..., None]], axis=-1)
+    u = se2.compose(se2.increments_between(poses), noise)
+    u[:, 0] = 0.0
+    return u
+
+
 def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
     """Generate the runs ``run_indices`` of ``seed`` (any order, any subset)."""
     cfg = config
@@ -205,6 +240,9 @@ def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
     n_proc1 = np.empty((R, K, 4))
     n_proc2 = np.empty((R, K, 4))
     u_sched = np.empty((R, K + 1))
+    n_odom1 = np.empty((R, K + 1, 3))
+    n_odom2 = np.empty((R, K + 1, 3))
+    n_heading = np.empty((R, 2))
     for j, i in enumerate(idx):
         rng = run_rng(seed, i)
         z[j] = rng.standard_normal(3)
@@ -216,6 +254,9 @@ def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
         n_proc1[j] = rng.standard_normal((K, 4))
         n_proc2[j] = rng.standard_normal((K, 4))
         u_sched[j] = rng.random(K + 1)
+        n_odom1[j] = rng.standard_normal((K + 1, 3))
+        n_odom2[j] = rng.standard_normal((K + 1, 3))
+        n_heading[j] = rng.standard_normal(2)
 
     t = np.arange(K + 1) * cfg.dt
     model = ConstantVelocity(cfg.dt, cfg.q)
@@ -284,6 +325,12 @@ def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
     x1_0 = truth1[:, 0] + a1_sd * n_init1
     P1_0 = np.broadcast_to(np.diag(a1_sd**2), (R, 4, 4)).copy()
 
+    # --- odometry: each agent's true pose increments, perturbed in the body frame ---
+    odo_sd = np.sqrt(np.array([cfg.odom_q_forward, cfg.odom_q_lateral, cfg.odom_q_turn]) * cfg.dt)
+    heading1, heading2 = true_heading(truth1), true_heading(truth2)
+    odom1 = simulated_odometry(truth1, heading1, odo_sd * n_odom1)
+    odom2 = simulated_odometry(truth2, heading2, odo_sd * n_odom2)
+
     return Scenario(
         config=cfg,
         seed=int(seed),
@@ -309,4 +356,10 @@ def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
         z_vel=z[:, 2].copy(),
         pos_offset=pos_offset,
         path=path_idx,
+        odom1=odom1,
+        odom2=odom2,
+        heading1=heading1,
+        heading2=heading2,
+        heading1_0=heading1[:, 0] + cfg.init_heading_std * n_heading[:, 0],
+        heading2_0=heading2[:, 0] + cfg.init_heading_std * n_heading[:, 1],
     )

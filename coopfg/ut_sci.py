@@ -23,7 +23,7 @@ import numpy as np
 from .decentralized import A2State, Broadcast, DecentralizedFilter
 from .estimator import Estimates
 from .fusion import sci_update
-from .models import H_POS
+from .motion import position_map
 from .scenario import Scenario
 from .unscented import SigmaWeights, range_pseudo_measurement
 
@@ -64,7 +64,8 @@ class UTSCIFilter(DecentralizedFilter):
     split = True
 
     def estimate(self, scenario: Scenario) -> Estimates:
-        if use_kernel(self.filter_config.engine):
+        # the compiled kernel is written for the 4-state CV model; others run the numpy path
+        if self.filter_config.motion == "cv" and use_kernel(self.filter_config.engine):
             return self._estimate_kernel(scenario)
         return super().estimate(scenario)
 
@@ -116,6 +117,13 @@ class UTSCIFilter(DecentralizedFilter):
         else:
             Pd, Pi = state.P, np.zeros_like(state.P)
         fused = sci_update(
-            state.x, Pd, Pi, y, Py, zero_m, H_POS, iterations=self.filter_config.omega_iterations
+            state.x,
+            Pd,
+            Pi,
+            y,
+            Py,
+            zero_m,
+            position_map(state.x.shape[-1]),
+            iterations=self.filter_config.omega_iterations,
         )
         return A2State(fused.x, fused.P, fused.Pi)

@@ -45,7 +45,7 @@ def test_prediction_adds_process_noise_to_the_independent_part(rng):
     model = ConstantVelocity(1.0, 0.1)
     P = random_spd(rng, 4, 5.0)[None]
     Pi = 0.3 * P
-    st = predict(A2State(np.zeros((1, 4)), P, Pi), model.F, model.Q)
+    st = predict(A2State(np.zeros((1, 4)), P, Pi), np.zeros((1, 4)), model.F, model.Q)
     np.testing.assert_allclose(st.Pi, model.F @ Pi @ model.F.T + model.Q)
     np.testing.assert_allclose(st.Pd, model.F @ (P - Pi) @ model.F.T, atol=1e-12)
 

@@ -1,0 +1,172 @@
+"""The odometry-driven unicycle model: SE(2) algebra against GTSAM's Pose2, dead reckoning
+against the closed-form arc, the linearisation against finite differences and sampling,
+and every estimator on simulated odometry (consistency of the correctly modelled filters,
+iSAM2 against batch Levenberg-Marquardt, the bound against the EKF)."""
+
+import dataclasses
+
+import gtsam
+import numpy as np
+import pytest
+
+from baselines.isam2 import ISAM2Settings, solve_run
+from baselines.isam2_pose2 import body_to_world, pose_key
+from coopfg import se2
+from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
+from coopfg.estimator import make_estimator
+from coopfg.metrics import anees_bounds, evaluate
+from coopfg.motion import UnicycleModel, motion_model
+from coopfg.pcrlb import pcrlb_traces
+from coopfg.scenario import generate
+
+UNICYCLE = FilterConfig(motion="unicycle")
+
+
+def _poses(rng, n):
+    return np.c_[rng.uniform(-20, 20, (n, 2)), rng.uniform(-np.pi, np.pi, n)]
+
+
+def _gtsam(x):
+    return gtsam.Pose2(*map(float, x))
+
+
+def _vec(p):
+    return np.array([p.x(), p.y(), p.theta()])
+
+
+def test_se2_matches_gtsam_pose2(rng):
+    a, b = _poses(rng, 20), _poses(rng, 20)
+    xi = np.c_[rng.normal(0, 3, (20, 2)), rng.normal(0, 1, 20)]
+    xi[0, 2] = 5e-7  # the series branch (GTSAM's closed form is accurate to ~1e-10 here)
+    for i in range(20):
+        pa, pb = _gtsam(a[i]), _gtsam(b[i])
+        c = se2.compose(a[i], b[i])
+        np.testing.assert_allclose(se2.wrap(c[2]), _vec(pa.compose(pb))[2], atol=1e-12)
+        np.testing.assert_allclose(c[:2], _vec(pa.compose(pb))[:2], atol=1e-12)
+        np.testing.assert_allclose(se2.between(a[i], b[i]), _vec(pa.between(pb)), atol=1e-12)
+        np.testing.assert_allclose(se2.expmap(xi[i]), _vec(gtsam.Pose2.Expmap(xi[i])), atol=1e-9)
+
+
+def test_dead_reckoning_of_a_constant_command_is_the_arc():
+    v, w = 0.8, 0.3
+    t_odo = np.linspace(0.0, 10.0, 671)  # ~67 Hz, as MR.CLAM's odometry
+    times = np.array([0.0, 2.5, 7.123, 10.0])
+    poses = se2.dead_reckon(t_odo, np.full(t_odo.size, v), np.full(t_odo.size, w), times)
+    arc = se2.expmap(np.stack([v * times, 0 * times, w * times], axis=-1))
+    np.testing.assert_allclose(poses, arc, atol=1e-12)
+    # a command change inside the window: the arcs compose
+    v2 = np.where(t_odo < 5.0, v, -0.2)
+    end = se2.dead_reckon(t_odo, v2, np.full(t_odo.size, w), np.array([10.0]))[0]
+    # the first sample at or after 5 s carries the new command, so the first leg ends there
+    t_switch = t_odo[np.searchsorted(t_odo, 5.0)]
+    first = se2.expmap(np.array([v * t_switch, 0, w * t_switch]))
+    rest = se2.expmap(np.array([-0.2 * (10 - t_switch), 0, w * (10 - t_switch)]))
+    np.testing.assert_allclose(end, se2.compose(first, rest), atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return generate(ScenarioConfig(epochs=100), 3, range(100))
+
+
+def test_transition_jacobian_and_noise(sim, rng):
+    model = UnicycleModel(sim)
+    k = 17
+    x = model.truth(2)[:, k - 1] + rng.normal(0, 0.3, (sim.runs, 3))
+    x_new, F, Q = model.transition(x, k, 2)
+    eps = 1e-6
+    for j in range(3):
+        d = np.zeros(3)
+        d[j] = eps
+        num = (model.transition(x + d, k, 2)[0] - model.transition(x - d, k, 2)[0]) / (2 * eps)
+        np.testing.assert_allclose(F[:, :, j], num, atol=1e-7)
+    # Q: the world-frame spread of x_new * Exp(n), n ~ N(0, Sigma), by sampling
+    n = rng.multivariate_normal(np.zeros(3), model.noise(k, 2), 200_000)
+    spread = se2.compose(np.broadcast_to(x_new[0], n.shape), se2.expmap(n)) - x_new[0]
+    np.testing.assert_allclose(np.cov(spread.T), Q[0], rtol=0.02, atol=2e-6)
+
+
+def test_thinned_epochs_compose_the_odometry(sim):
+    idx = np.r_[0, 3, 4, 9, np.arange(10, 101, 7)]
+    thin = sim.at_epochs(idx)
+    full_dr = se2.accumulate(sim.odom2)[:, idx]
+    np.testing.assert_allclose(se2.accumulate(thin.odom2), full_dr, atol=1e-9)
+    np.testing.assert_allclose(thin.heading2, sim.heading2[:, idx])
+
+
+def test_unicycle_needs_odometry(sim):
+    bare = dataclasses.replace(sim, odom1=None, odom2=None)
+    with pytest.raises(ConfigError, match="motion"):
+        make_estimator("a2-only", UNICYCLE).estimate(bare)
+    with pytest.raises(ConfigError, match="motion: must be one of cv, unicycle"):
+        FilterConfig(motion="ackermann")
+
+
+@pytest.mark.parametrize("name", ["a2-only", "central-ekf", "isam2"])
+def test_correctly_modelled_filters_are_consistent(sim, name):
+    # the simulated odometry is the truth's increments with exactly the model's noise
+    sc = sim if name != "isam2" else sim.subset(slice(0, 25))
+    est = make_estimator(name, UNICYCLE).estimate(sc)
+    assert est.x.shape == (sc.runs, sc.epochs + 1, 3) and est.motion == "unicycle"
+    m = evaluate(est, sc)
+    per_epoch = m.nees_pos_sum[1:] / sc.runs
+    lo, hi = anees_bounds(2, sc.runs)
+    assert np.mean((per_epoch >= lo) & (per_epoch <= hi)) >= 0.85
+    assert 1.7 < per_epoch.mean() < 2.3
+    full = m.nees_full_sum[1:].mean() / sc.runs
+    assert 2.6 < full < 3.5
+
+
+def test_cooperation_helps_with_odometry(sim):
+    rmse = {
+        n: evaluate(make_estimator(n, UNICYCLE).estimate(sim), sim).rmse.mean()
+        for n in ("a2-only", "ut-sci", "ut-ci", "central-ekf")
+    }
+    assert rmse["central-ekf"] < rmse["ut-sci"] < rmse["a2-only"]
+    assert rmse["ut-ci"] < rmse["a2-only"]
+
+
+def test_pose_smoother_equals_batch_lm(sim):
+    sc = generate(ScenarioConfig(epochs=60), 5, range(2))
+    settings = ISAM2Settings(motion="unicycle")
+    for run in range(sc.runs):
+        (_, _, sx, sP, *_), graph, _ = solve_run(sc, run, settings)
+        p = gtsam.LevenbergMarquardtParams()
+        p.setRelativeErrorTol(0.0)
+        p.setAbsoluteErrorTol(0.0)
+        p.setMaxIterations(100)
+        p.setlambdaLowerBound(0.0)
+        lm = gtsam.LevenbergMarquardtOptimizer(graph.full_graph, graph.initial, p).optimize()
+        marginals = gtsam.Marginals(graph.full_graph, lm)
+        for k in range(sc.epochs + 1):
+            pose = lm.atPose2(pose_key(2, k))
+            ref = np.array([pose.x(), pose.y(), pose.theta()])
+            T = body_to_world(ref[2])
+            np.testing.assert_allclose(sx[k], ref, atol=1e-6)
+            np.testing.assert_allclose(
+                sP[k], T @ marginals.marginalCovariance(pose_key(2, k)) @ T.T, rtol=1e-5, atol=1e-9
+            )
+
+
+def test_bound_matches_the_ekf_covariance_when_errors_are_small():
+    # with small errors (well-known headings above all) the EKF linearises at almost the
+    # truth, where the bound does; with init_heading_std 0.1 rad they differ by up to 29%
+    cfg = ScenarioConfig(
+        epochs=80,
+        range_std=0.5,
+        a2_fix_std=0.5,
+        pos_offset_max=0,
+        vel_offset_std=0.0,
+        init_heading_std=0.01,
+        odom_q_turn=1e-6,
+    )
+    sc = generate(cfg, 2, range(10))
+    filtering, _ = pcrlb_traces(sc, smoothed=False, motion="unicycle")
+    est = make_estimator("central-ekf", UNICYCLE).estimate(sc)
+    ekf_trace = np.trace(est.P[..., :2, :2], axis1=-2, axis2=-1)
+    np.testing.assert_allclose(ekf_trace[:, 1:], filtering[:, 1:], rtol=0.03)
+
+
+def test_motion_model_by_name(sim):
+    assert motion_model(sim, "cv").dim == 4
+    assert motion_model(sim, "unicycle").dim == 3
