@@ -26,9 +26,13 @@ equal the filters' initial states, so no update is ever indeterminate.
 
 Relinearization (``ISAM2Settings``): threshold 1.0 on every variable's delta, checked at
 every update (``relinearizeSkip = 1``); the range factors are the only nonlinear ones.
-After the last update the smoother finishes with Gauss-Newton iterations on iSAM2's graph
-from iSAM2's estimate, so ``isam2-smoother`` equals batch Levenberg-Marquardt on the full
-graph and its covariances equal ``gtsam.Marginals`` (tested).
+After the last update the smoother finishes with Levenberg-Marquardt and Gauss-Newton on
+iSAM2's graph from iSAM2's estimate, so ``isam2-smoother`` equals batch
+Levenberg-Marquardt on the full graph and its covariances equal ``gtsam.Marginals``
+(tested).
+
+With ``motion="unicycle"`` the variables are ``Pose2`` and the motion factors
+``BetweenFactorPose2`` instead (:mod:`baselines.isam2_pose2`); everything else is shared.
 """
 
 from __future__ import annotations
@@ -63,9 +67,9 @@ class ISAM2Settings:
     #: Huber threshold (in standard deviations) for the range factors; None: plain Gaussian.
     huber_k: float | None = None
     #: iSAM2 leaves variables whose step is below the relinearization threshold at a stale
-    #: linearization point, so after the last update the smoother finishes with Gauss-Newton
-    #: steps on iSAM2's own graph from iSAM2's estimate until the largest step is below this
-    #: [m, m/s]: ``isam2-smoother`` is then the batch optimum of the graph.
+    #: linearization point, so after the last update the smoother finishes with
+    #: Levenberg-Marquardt and Gauss-Newton steps on iSAM2's own graph from iSAM2's estimate
+    #: until the largest step is below this: ``isam2-smoother`` is then the batch optimum.
     smoother_tolerance: float = 1e-10
 
     #: 'cholesky' (fast), 'qr' (robust to poor conditioning), or 'auto': Cholesky, and a run
@@ -75,9 +79,19 @@ class ISAM2Settings:
     #: the motion model (``FilterConfig.motion``): 'cv' or 'unicycle' (Pose2 graph)
     motion: str = "cv"
 
+    #: the same for Pose2 variables (unicycle model): radians and metres, on robots that move
+    #: centimetres per second. Measured on MR.CLAM 1->2 (3 runs, 300 s): 1.0 -> causal RMSE
+    #: 0.62 m and ANEES 15 (headings kept at stale linearization points); 0.1 -> 0.30 m, 2.1;
+    #: 0.01 -> 0.29 m, 1.9 at 2.3x the time of 0.1.
+    pose_relinearize_threshold: float = 0.01
+
     def params(self, factorization: str | None = None) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
-        p.setRelinearizeThreshold(self.relinearize_threshold)
+        p.setRelinearizeThreshold(
+            self.pose_relinearize_threshold
+            if self.motion == "unicycle"
+            else self.relinearize_threshold
+        )
         p.relinearizeSkip = self.relinearize_skip
         kind = factorization or self.factorization
         p.setFactorization("QR" if kind == "qr" else "CHOLESKY")
@@ -319,14 +333,29 @@ class ISAM2Solution:
 
 
 def smoothed(isam: gtsam.ISAM2, tolerance: float) -> tuple[gtsam.Values, gtsam.Marginals]:
-    """The converged batch solution of iSAM2's graph, started from iSAM2's estimate."""
+    """The converged batch solution of iSAM2's graph, started from iSAM2's estimate.
+
+    Levenberg-Marquardt first: plain Gauss-Newton can cycle on a nearly ambiguous
+    range-only problem (measured on Plaza1 with one beacon: steps of 2-5 m repeating every
+    four iterations, never converging). Then Gauss-Newton steps, kept only while they lower
+    the error, until the step is below ``tolerance``: GTSAM's optimizers stop on the relative
+    error change, which near the optimum is at round-off level while the step is ~1e-6.
+    """
     graph = isam.getFactorsUnsafe()
-    est = isam.calculateEstimate()
-    # A step-size criterion: GTSAM's optimizers stop on the relative error change, which
-    # near the optimum is at round-off level while the step is still ~1e-6.
-    for _ in range(50):
+    p = gtsam.LevenbergMarquardtParams()
+    p.setRelativeErrorTol(1e-12)
+    p.setAbsoluteErrorTol(0.0)
+    p.setMaxIterations(100)
+    p.setlambdaLowerBound(0.0)
+    est = gtsam.LevenbergMarquardtOptimizer(graph, isam.calculateEstimate(), p).optimize()
+    error = graph.error(est)
+    for _ in range(20):
         step = graph.linearize(est).optimize()
-        est = est.retract(step)
+        trial = est.retract(step)
+        trial_error = graph.error(trial)
+        if trial_error > error + 1e-9 * max(1.0, error):
+            break
+        est, error = trial, trial_error
         if np.abs(step.vector()).max() < tolerance:
             break
     return est, gtsam.Marginals(graph, est)
@@ -432,6 +461,7 @@ def settings_from(fc) -> ISAM2Settings:
     """The iSAM2 settings of a FilterConfig (``--isam2-*`` on the command line)."""
     return ISAM2Settings(
         relinearize_threshold=fc.isam2_relinearize_threshold,
+        pose_relinearize_threshold=fc.isam2_pose_relinearize_threshold,
         relinearize_skip=fc.isam2_relinearize_skip,
         iterations=fc.isam2_iterations,
         huber_k=fc.isam2_huber_k or None,

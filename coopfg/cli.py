@@ -209,9 +209,32 @@ def build_parser() -> argparse.ArgumentParser:
         )
         d.add_argument("--a2-fix-std", type=float, default=0.5, help="A2 fix noise [m]")
         d.add_argument(
-            "--range-std", type=float, default=0.1, help="range noise the filters are told [m]"
+            "--range-std",
+            type=float,
+            default=None,
+            help="range noise the filters are told [m] (default: measured on the dataset)",
+        )
+        d.add_argument(
+            "--range-scale",
+            type=float,
+            default=None,
+            help="divide the recorded ranges by this (default: measured on the dataset)",
         )
         d.add_argument("--q", type=float, default=0.01, help="CV density [m^2/s^3]")
+        d.add_argument(
+            "--init-heading-std", type=float, default=0.1, help="initial heading error [rad]"
+        )
+        for name, unit in (("forward", "m^2/s"), ("lateral", "m^2/s"), ("turn", "rad^2/s")):
+            d.add_argument(
+                f"--odom-q-{name}",
+                type=float,
+                default=None,
+                help=f"unicycle model: odometry {name} noise density [{unit}] "
+                "(default: measured on the dataset, see reports/real_data.md)",
+            )
+        # recordings have odometry, and are metre-scale: the simulation's threshold of 1 m
+        # would leave iSAM2's CV variables at stale linearization points
+        d.set_defaults(cfg_motion="unicycle", cfg_isam2_relinearize_threshold=0.01)
         _add_estimators_option(d)
         _add_config_options(d, FilterConfig, "filters")
 
@@ -434,7 +457,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from .datasets import DatasetError
     from .datasets.mrclam import load_mrclam, robot_name
     from .datasets.plaza import ROBOT, beacon_name, load_plaza
-    from .datasets.scenario import FixPlan, recorded_scenario
+    from .datasets.scenario import DATASET_DEFAULTS, FixPlan, recorded_scenario
     from .montecarlo import MonteCarloResult, evaluate_estimators
     from .plotting import plot_run
     from .provenance import run_info, write_json_atomic
@@ -447,8 +470,18 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise UsageError(
             f"{args.prog}: error: --a2-fix-gap: must be MIN,MAX seconds (got {args.a2_fix_gap!r})"
         ) from None
+    sensors = {
+        k: v if getattr(args, k) is None else getattr(args, k)
+        for k, v in DATASET_DEFAULTS[args.dataset].items()
+    }
     plan = FixPlan(
-        args.a1_fix_period, args.a1_fix_std, (lo, hi), args.a2_fix_std, args.range_std, args.q
+        args.a1_fix_period,
+        args.a1_fix_std,
+        (lo, hi),
+        args.a2_fix_std,
+        q=args.q,
+        init_heading_std=args.init_heading_std,
+        **sensors,
     )
     try:
         if args.dataset == "mrclam":

@@ -296,7 +296,20 @@ class FilterConfig(_Validated):
     )
     isam2_relinearize_threshold: float = field(
         default=1.0,
-        metadata=_spec("iSAM2: relinearize a variable whose step exceeds this", lo=0, lo_open=True),
+        metadata=_spec(
+            "iSAM2 with the CV model: relinearize a variable whose step exceeds this [m, m/s]",
+            lo=0,
+            lo_open=True,
+        ),
+    )
+    isam2_pose_relinearize_threshold: float = field(
+        default=0.01,
+        metadata=_spec(
+            "iSAM2 with the unicycle model (Pose2 variables, metres and radians): relinearize "
+            "a pose whose step exceeds this",
+            lo=0,
+            lo_open=True,
+        ),
     )
     isam2_relinearize_skip: int = field(
         default=1, metadata=_spec("iSAM2: check for relinearization every n updates", lo=1, hi=1000)

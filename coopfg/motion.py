@@ -36,7 +36,7 @@ MOTION_MODELS = ("cv", "unicycle")
 
 #: Noise density [m^2/s, m^2/s, rad^2/s] of an agent the scenario marks static (a beacon):
 #: it does not move, but the covariance must stay positive definite.
-STATIC_DENSITY = 1e-10
+STATIC_DENSITY = 1e-6
 
 
 def position_map(dim: int) -> np.ndarray:

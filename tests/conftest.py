@@ -14,3 +14,22 @@ def random_spd(
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def converged_lm():
+    """Batch Levenberg-Marquardt run to convergence: GTSAM's default lambda lower bound and
+    relative-error tolerance stop it ~1e-6 short of the optimum (its own Newton step there
+    is 1e-6); with the bound at 0 and no error tolerances it converges to ~3e-7."""
+    import gtsam
+
+    def optimize(graph, initial):
+        p = gtsam.LevenbergMarquardtParams()
+        p.setRelativeErrorTol(0.0)
+        p.setAbsoluteErrorTol(0.0)
+        p.setMaxIterations(100)
+        p.setlambdaInitial(1e-3)
+        p.setlambdaLowerBound(0.0)
+        return gtsam.LevenbergMarquardtOptimizer(graph, initial, p).optimize()
+
+    return optimize

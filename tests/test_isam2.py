@@ -29,23 +29,11 @@ def short_runs():
     return generate(ScenarioConfig(epochs=120), 4, range(3))
 
 
-def _lm(graph, initial):
-    # GTSAM's default lambda lower bound keeps LM ~1e-6 short of the optimum here (its own
-    # Newton step at the end is 1e-6); with the bound at 0 it converges to ~3e-7.
-    p = gtsam.LevenbergMarquardtParams()
-    p.setRelativeErrorTol(0.0)
-    p.setAbsoluteErrorTol(0.0)
-    p.setMaxIterations(100)
-    p.setlambdaInitial(1e-3)
-    p.setlambdaLowerBound(0.0)
-    return gtsam.LevenbergMarquardtOptimizer(graph, initial, p).optimize()
-
-
 @pytest.mark.parametrize("run", [0, 1, 2])
-def test_smoother_equals_batch_lm_and_marginals(short_runs, run):
+def test_smoother_equals_batch_lm_and_marginals(short_runs, run, converged_lm):
     sc = short_runs
     (_, _, sx, sP, *_), graph, _ = solve_run(sc, run, SETTINGS)
-    lm = _lm(graph.full_graph, graph.initial)
+    lm = converged_lm(graph.full_graph, graph.initial)
     marginals = gtsam.Marginals(graph.full_graph, lm)
     for k in range(sc.epochs + 1):
         ref_x = np.concatenate([lm.atPoint2(key("c", k)), lm.atPoint2(key("d", k))])

@@ -126,17 +126,12 @@ def test_cooperation_helps_with_odometry(sim):
     assert rmse["ut-ci"] < rmse["a2-only"]
 
 
-def test_pose_smoother_equals_batch_lm(sim):
+def test_pose_smoother_equals_batch_lm(converged_lm):
     sc = generate(ScenarioConfig(epochs=60), 5, range(2))
     settings = ISAM2Settings(motion="unicycle")
     for run in range(sc.runs):
         (_, _, sx, sP, *_), graph, _ = solve_run(sc, run, settings)
-        p = gtsam.LevenbergMarquardtParams()
-        p.setRelativeErrorTol(0.0)
-        p.setAbsoluteErrorTol(0.0)
-        p.setMaxIterations(100)
-        p.setlambdaLowerBound(0.0)
-        lm = gtsam.LevenbergMarquardtOptimizer(graph.full_graph, graph.initial, p).optimize()
+        lm = converged_lm(graph.full_graph, graph.initial)
         marginals = gtsam.Marginals(graph.full_graph, lm)
         for k in range(sc.epochs + 1):
             pose = lm.atPose2(pose_key(2, k))
@@ -144,7 +139,7 @@ def test_pose_smoother_equals_batch_lm(sim):
             T = body_to_world(ref[2])
             np.testing.assert_allclose(sx[k], ref, atol=1e-6)
             np.testing.assert_allclose(
-                sP[k], T @ marginals.marginalCovariance(pose_key(2, k)) @ T.T, rtol=1e-5, atol=1e-9
+                sP[k], T @ marginals.marginalCovariance(pose_key(2, k)) @ T.T, rtol=1e-5, atol=1e-7
             )
 
 

@@ -5,40 +5,102 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gtsam
 import numpy as np
 import pytest
 
+from baselines.isam2 import ISAM2Settings, solve_run
+from coopfg import se2
+from coopfg.config import FilterConfig
+from coopfg.datasets.calibration import odometry_noise, range_errors
+from coopfg.datasets.io import Odometry, RangeEvents, Recording, Track
 from coopfg.datasets.mrclam import load_mrclam
 from coopfg.datasets.plaza import load_plaza
-from coopfg.datasets.scenario import FixPlan, recorded_scenario
+from coopfg.datasets.scenario import DATASET_DEFAULTS, FixPlan, recorded_scenario
 from coopfg.estimator import make_estimator
 from coopfg.metrics import evaluate
 
 MRCLAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "mrclam7"
 
 
-def _slice_check(sc):
-    ut = evaluate(make_estimator("ut-sci").estimate(sc), sc)
-    alone = evaluate(make_estimator("a2-only").estimate(sc), sc)
+def _slice_check(sc, motion):
+    fc = FilterConfig(motion=motion)
+    ut = evaluate(make_estimator("ut-sci", fc).estimate(sc), sc)
+    alone = evaluate(make_estimator("a2-only", fc).estimate(sc), sc)
     assert ut.rmse.mean() < alone.rmse.mean()
     assert np.all(np.isfinite(ut.nees_pos_sum)) and np.all(np.isfinite(ut.nees_full_sum))
 
 
 @pytest.mark.skipif(not MRCLAM.is_dir(), reason="shared/data/mrclam7 is not beside this checkout")
-def test_mrclam_60_second_slice():
+@pytest.mark.parametrize("motion", ["cv", "unicycle"])
+def test_mrclam_60_second_slice(motion):
     rec = load_mrclam(MRCLAM, 1, 2)
-    sc = recorded_scenario(rec, "robot1", "robot2", runs=10, seed=0, start=100.0, duration=60.0)
+    plan = FixPlan(**DATASET_DEFAULTS["mrclam"])
+    sc = recorded_scenario(rec, "robot1", "robot2", 10, 0, plan, start=100.0, duration=60.0)
     assert sc.range_mask[0].sum() > 10
-    _slice_check(sc)
+    _slice_check(sc, motion)
 
 
-def test_plaza1_60_second_slice():
+@pytest.mark.parametrize("motion", ["cv", "unicycle"])
+def test_plaza1_60_second_slice(motion):
     rec = load_plaza("Plaza1")
-    sc = recorded_scenario(
-        rec, "beacon0", "robot", runs=10, seed=0, plan=FixPlan(range_std=0.3, q=0.05), duration=60.0
-    )
+    plan = FixPlan(q=0.05, **DATASET_DEFAULTS["plaza"])
+    sc = recorded_scenario(rec, "beacon0", "robot", runs=10, seed=0, plan=plan, duration=60.0)
     assert sc.range_mask[0].sum() > 10
-    _slice_check(sc)
+    assert sc.static_agents == (1,) and not sc.odom1.any()
+    _slice_check(sc, motion)
+
+
+def test_recorded_odometry_is_the_dead_reckoned_increments():
+    rec = load_plaza("Plaza1")
+    sc = recorded_scenario(rec, "beacon0", "robot", runs=2, seed=0, duration=120.0)
+    o = rec.odometry["robot"]
+    dr = se2.dead_reckon(o.t, o.v, o.w, sc.t)
+    # composing the epochs' increments gives the dead-reckoned pose relative to the start
+    np.testing.assert_allclose(se2.accumulate(sc.odom2[0]), se2.between(dr[0], dr), atol=1e-9)
+    # the robot's dead reckoning stays within a few metres of the truth over 2 minutes
+    start = np.r_[sc.truth2[0, 0, :2], sc.heading2[0, 0]]
+    path = se2.compose(np.broadcast_to(start, dr.shape), se2.accumulate(sc.odom2[0]))
+    assert np.linalg.norm(path[:, :2] - sc.truth2[0, :, :2], axis=1).max() < 5.0
+
+
+def test_pose_smoother_converges_where_gauss_newton_cycles(converged_lm):
+    # on this Plaza1 prefix plain Gauss-Newton repeats steps of 2-5 m every four iterations
+    plan = FixPlan(**DATASET_DEFAULTS["plaza"])
+    rec = load_plaza("Plaza1")
+    sc = recorded_scenario(rec, "beacon0", "robot", 1, 0, plan, duration=200.0)
+    sc = sc.at_epochs(np.arange(144))
+    (_, _, sx, *_), graph, _ = solve_run(sc, 0, ISAM2Settings(motion="unicycle"))
+    lm = converged_lm(graph.full_graph, graph.initial)
+    last = lm.atPose2(gtsam.symbol("q", 143))
+    np.testing.assert_allclose(sx[143, :2], [last.x(), last.y()], atol=1e-3)
+
+
+def _toy_recording(scale_error: float, offset: float) -> Recording:
+    t = np.arange(0.0, 200.0, 0.05)
+    v, w = 0.5, 0.05
+    poses = se2.expmap(np.stack([v * t, 0 * t, w * t], axis=-1)) + np.array([3.0, -2.0, 0.0])
+    robot = Track(t, poses[:, :2], poses[:, 2])
+    beacon = Track.static(np.array([10.0, 5.0]), t[0], t[-1])
+    rt = t[::20]
+    d = np.linalg.norm(robot.at(rt)[:, :2] - np.array([10.0, 5.0]), axis=1)
+    return Recording(
+        "toy",
+        {"robot": robot, "beacon": beacon},
+        {"robot": Odometry(t, np.full(t.size, v), np.full(t.size, w))},
+        {("beacon", "robot"): RangeEvents(rt, offset + (1 + scale_error) * d, rt * 0)},
+        {"beacon"},
+    )
+
+
+def test_calibration_recovers_a_known_sensor_model():
+    rec = _toy_recording(0.07, 0.2)
+    fit = range_errors(rec, "beacon", "robot")
+    assert fit["scale_error"] == pytest.approx(0.07, abs=1e-3)
+    assert fit["offset"] == pytest.approx(0.2, abs=0.02)
+    odo = odometry_noise(rec, "robot", 1.0)
+    assert np.all(odo["density"] < 1e-8) and np.all(np.abs(odo["bias_per_s"]) < 1e-4)
+    assert odo["speed"] == pytest.approx(0.5, rel=1e-3)
 
 
 def test_events_become_epochs_in_time_order():

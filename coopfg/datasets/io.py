@@ -73,6 +73,10 @@ class Track:
         ) / (2 * h)
         return np.stack([x, y, vx, vy], axis=-1)
 
+    def heading_at(self, times: np.ndarray) -> np.ndarray:
+        """Heading [rad] at ``times``, interpolated on the unwrapped (continuous) angle."""
+        return np.interp(times, self.t, np.unwrap(self.heading))
+
     @classmethod
     def static(cls, xy: np.ndarray, t0: float, t1: float) -> Track:
         """A beacon: an agent whose position is known and never changes."""

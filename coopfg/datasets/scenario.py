@@ -18,11 +18,36 @@ import numpy as np
 from ..config import ConfigError, ScenarioConfig
 from ..scenario import Scenario, run_rng
 from .io import DatasetError, Recording
+from .odometry import odometry_increments
 
 #: [s] events closer than this share an epoch (at the first one's time): a gap of a few
 #: microseconds would make the CV information (~1/dt^3) singular for the smoothers, and
 #: the robots move millimetres in it.
 SAME_EPOCH = 0.02
+
+
+#: The sensor models the filters are told, per dataset family, from the measurements of
+#: ``experiments/calibrate_recordings.py`` (``reports/real_data/calibration.md``):
+#: odometry densities [m^2/s, m^2/s, rad^2/s] measured over 5 s windows and rounded up to
+#: about twice that (part of the error is a slowly varying bias, e.g. wheel scale, which
+#: white noise under-represents); the range std the filters are told and the scale the
+#: recorded ranges are divided by (Plaza's UWB ranges read 7% long, with no offset).
+DATASET_DEFAULTS = {
+    "mrclam": {
+        "odom_q_forward": 5e-4,
+        "odom_q_lateral": 2e-4,
+        "odom_q_turn": 3e-3,
+        "range_std": 0.1,
+        "range_scale": 1.0,
+    },
+    "plaza": {
+        "odom_q_forward": 1e-2,
+        "odom_q_lateral": 1e-2,
+        "odom_q_turn": 1e-3,
+        "range_std": 0.6,
+        "range_scale": 1.07,
+    },
+}
 
 
 @dataclass(frozen=True)
@@ -37,6 +62,14 @@ class FixPlan:
     q: float = 0.01  # [m^2/s^3] CV density of the filters
     init_pos_std: float = 0.5  # [m] A2's initial position error (drawn, and its model)
     init_vel_std: float = 0.2  # [m/s]
+    # the unicycle model's odometry noise densities: MR.CLAM's, measured against its ground
+    # truth over 5 s windows and rounded up (experiments/calibrate_odometry.py)
+    odom_q_forward: float = 5e-4  # [m^2/s]
+    odom_q_lateral: float = 2e-4  # [m^2/s]
+    odom_q_turn: float = 3e-3  # [rad^2/s]
+    init_heading_std: float = 0.1  # [rad] A2's and A1's initial heading error
+    #: the recorded ranges are divided by this before any estimator sees them (calibration)
+    range_scale: float = 1.0
 
     def validate(self) -> None:
         for name in (
@@ -47,6 +80,11 @@ class FixPlan:
             "q",
             "init_pos_std",
             "init_vel_std",
+            "odom_q_forward",
+            "odom_q_lateral",
+            "odom_q_turn",
+            "init_heading_std",
+            "range_scale",
         ):
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
@@ -85,7 +123,7 @@ def recorded_scenario(
         raise DatasetError(f"{rec.name}: the window starting {start:g} s in is empty")
     ev = _pair_ranges(rec, a1, a2)
     in_window = (ev.t > t0) & (ev.t <= t1)
-    range_t, range_r = ev.t[in_window], ev.r[in_window]
+    range_t, range_r = ev.t[in_window], ev.r[in_window] / plan.range_scale
     fix1_t = t0 + plan.a1_period * np.arange(1, int((t1 - t0) / plan.a1_period) + 1)
     sched = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
     gaps = []
@@ -112,6 +150,7 @@ def recorded_scenario(
     fix2_mask, _ = at_epochs(fix2_t)
     truth1 = rec.tracks[a1].at(t)
     truth2 = rec.tracks[a2].at(t)
+    odom = {name: odometry_increments(rec, name, t) for name in (a1, a2)}
     ranges = np.full(K1, np.nan)
     ranges[r_idx] = range_r
 
@@ -120,6 +159,7 @@ def recorded_scenario(
     fix2 = np.full((R, K1, 2), np.nan)
     x1_0 = np.empty((R, 4))
     x2_0 = np.empty((R, 4))
+    heading_err = np.empty((R, 2))
     sd1 = np.array([plan.a1_std] * 2 + [plan.init_vel_std] * 2)
     sd2 = np.array([plan.init_pos_std] * 2 + [plan.init_vel_std] * 2)
     for i in range(R):
@@ -132,6 +172,7 @@ def recorded_scenario(
         )
         x1_0[i] = truth1[0] + sd1 * rng.standard_normal(4)
         x2_0[i] = truth2[0] + sd2 * rng.standard_normal(4)
+        heading_err[i] = plan.init_heading_std * rng.standard_normal(2)
     gaps_all = np.diff(t)
     config = ScenarioConfig(
         epochs=K1 - 1,
@@ -141,7 +182,17 @@ def recorded_scenario(
         a1_fix_std=plan.a1_std,
         a2_fix_std=plan.a2_std,
         model_std_floor=min(plan.a1_std, plan.range_std, 0.05),
+        odom_q_forward=plan.odom_q_forward,
+        odom_q_lateral=plan.odom_q_lateral,
+        odom_q_turn=plan.odom_q_turn,
+        init_heading_std=plan.init_heading_std,
     )
+    heading1 = rec.tracks[a1].heading_at(t)
+    heading2 = rec.tracks[a2].heading_at(t)
+
+    def per_run(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else np.broadcast_to(a, (R, *a.shape)).copy()
+
     ones = np.ones(R)
     zeros = np.zeros(R)
     return Scenario(
@@ -169,4 +220,11 @@ def recorded_scenario(
         z_vel=zeros,
         pos_offset=zeros,
         path=np.zeros(R, dtype=np.int64),
+        odom1=per_run(odom[a1]),
+        odom2=per_run(odom[a2]),
+        heading1=per_run(heading1),
+        heading2=per_run(heading2),
+        heading1_0=heading1[0] + heading_err[:, 0],
+        heading2_0=heading2[0] + heading_err[:, 1],
+        static_agents=tuple(i for i, n in ((1, a1), (2, a2)) if n in rec.static),
     )
