@@ -1,17 +1,19 @@
 """Recorded data through every estimator: MR.CLAM Dataset 7 (two robot pairs, each robot
-in both roles) and Plaza1, into ``reports/real_data.md`` and ``reports/real_data/``.
+in both roles) and Plaza1, with the odometry-driven unicycle model and, for comparison,
+the constant-velocity model, into ``reports/real_data.md`` and ``reports/real_data/``.
 
-    python experiments/real_data.py [--runs 10]
+    python experiments/real_data.py [--runs 10] [--force]
 
 Each case is one ``coopfg dataset ...`` command (listed in the report). Fixes are
 synthesised from the ground truth (there is no GNSS indoors): A1 every second (0.05 m), A2
-every 60-120 s (0.5 m); ranges are the recorded ones. The motion model is the CV model
-(the odometry-driven model of the real-data issue is not implemented yet).
+every 60-120 s (0.5 m); ranges are the recorded ones. The sensor models the filters are
+told are measured on the recordings (``experiments/calibrate_recordings.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -22,23 +24,31 @@ from coopfg.cli import main
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "mrclam7"
 OUT = ROOT / "reports" / "real_data"
+MRCLAM_PAIRS = ("1-2", "2-1", "1-3", "3-1")
+
+
+def _mrclam(pair: str, *extra: str) -> list[str]:
+    a1, a2 = pair.split("-")
+    return ["dataset", "mrclam", "--root", str(DATA), "--a1", a1, "--a2", a2, *extra]
+
+
+#: (name, motion model, command); the CV cases use the CV density of the CV-era report
 CASES = [
-    ("mrclam_1-2", ["dataset", "mrclam", "--root", str(DATA), "--a1", "1", "--a2", "2"]),
-    ("mrclam_2-1", ["dataset", "mrclam", "--root", str(DATA), "--a1", "2", "--a2", "1"]),
-    ("mrclam_1-3", ["dataset", "mrclam", "--root", str(DATA), "--a1", "1", "--a2", "3"]),
-    ("mrclam_3-1", ["dataset", "mrclam", "--root", str(DATA), "--a1", "3", "--a2", "1"]),
-    # the first 600 s of Plaza1's 1934 s: iSAM2's cost grows about quadratically here (a
-    # static beacon leaves the robot's track loosely tied, so relinearization reaches far
-    # back: 1.3 s for 288 epochs, 6.0 s for 580, measured)
+    *((f"mrclam_{p}", "unicycle", _mrclam(p)) for p in MRCLAM_PAIRS),
+    ("plaza1", "unicycle", ["dataset", "plaza", "--name", "Plaza1"]),
+    *((f"mrclam_{p}_cv", "cv", _mrclam(p, "--motion", "cv", "--q", "0.01")) for p in MRCLAM_PAIRS),
+    # the first 600 s of Plaza1's 1934 s: with the CV model iSAM2's cost grows about
+    # quadratically here (1.3 s for 288 epochs, 6.0 s for 580, measured)
     (
-        "plaza1",
+        "plaza1_cv",
+        "cv",
         [
             "dataset",
             "plaza",
             "--name",
             "Plaza1",
-            "--range-std",
-            "0.3",
+            "--motion",
+            "cv",
             "--q",
             "0.05",
             "--duration",
@@ -57,8 +67,9 @@ def reading(rmse: pd.DataFrame, anees: pd.DataFrame) -> list[str]:
         over = [e for e in anees.columns if a[e] > 10]
         out.append(
             f"- `{case}`: `ut-sci` {r['ut-sci']:.2f} m against `a2-only` {r['a2-only']:.2f} m "
-            f"({r['ut-sci'] / r['a2-only']:.2f}x) and `isam2` {r['isam2']:.2f} m; "
-            f"below A2 alone: {', '.join(better) or 'none'}"
+            f"({r['ut-sci'] / r['a2-only']:.2f}x), `isam2` {r['isam2']:.2f} m and "
+            f"`isam2-smoother` {r['isam2-smoother']:.2f} m; below A2 alone: "
+            f"{', '.join(better) or 'none'}"
             + (f"; not below: {', '.join(worse)}" if worse else "")
             + f". ANEES of `ut-sci` {a['ut-sci']:.2f}, `ut-ci` {a['ut-ci']:.2f}; "
             f"overconfident (ANEES > 10): {', '.join(over) or 'none'}."
@@ -66,71 +77,144 @@ def reading(rmse: pd.DataFrame, anees: pd.DataFrame) -> list[str]:
     return out
 
 
+def run_cases(runs: int, force: bool) -> dict[str, dict]:
+    """Run (or read back) every case: its summary, wall time and the command shown."""
+    done = {}
+    for name, motion, argv in CASES:
+        out = OUT / name
+        t0 = time.perf_counter()
+        if force or not (out / "summary.csv").exists():
+            if main([*argv, "--runs", str(runs), "--out", str(out)]) != 0:
+                raise SystemExit(f"{name} failed")
+            (out / "SECONDS").write_text(f"{time.perf_counter() - t0:.0f}\n")
+        summary = pd.read_csv(out / "summary.csv").set_index("estimator")
+        used = int(summary["runs"].iloc[0])
+        shown = [*argv, "--runs", str(used), "--out", f"reports/real_data/{name}"]
+        shown = " ".join("../shared/data/mrclam7" if c == str(DATA) else c for c in shown)
+        seconds = float((out / "SECONDS").read_text())
+        done[name] = {
+            "motion": motion,
+            "summary": summary,
+            "runs": used,
+            "line": f"- `{name}` ({seconds:.0f} s): `coopfg {shown}`",
+            "info": json.loads((out / "run_info.json").read_text()),
+        }
+    return done
+
+
+def tables(done: dict, motion: str) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """RMSE (with the bounds) and position ANEES, one row per case of ``motion``."""
+    rmse, anees = {}, {}
+    for name, d in done.items():
+        if d["motion"] == motion:
+            rmse[name] = d["summary"]["rmse_mean"]
+            anees[name] = d["summary"]["anees_pos"].dropna()
+    return pd.DataFrame(rmse).T, pd.DataFrame(anees).T
+
+
+def model_comparison(done: dict) -> pd.DataFrame:
+    """ut-sci, a2-only and isam2-smoother RMSE with each motion model, per case."""
+    rows = []
+    for name, d in done.items():
+        if d["motion"] != "unicycle" or f"{name}_cv" not in done:
+            continue
+        cv = done[f"{name}_cv"]["summary"]["rmse_mean"]
+        uni = d["summary"]["rmse_mean"]
+        row = {"case": name}
+        for e in ("ut-sci", "a2-only", "central-ekf", "isam2-smoother"):
+            row[f"{e} cv"] = cv[e]
+            row[f"{e} unicycle"] = uni[e]
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("case")
+
+
 def main_report() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--force", action="store_true", help="recompute cases already in reports/")
     a = ap.parse_args()
-    rows, lines = [], []
-    for name, argv in CASES:
-        out = OUT / name
-        cmd = [*argv, "--runs", str(a.runs), "--out", str(out)]
-        t0 = time.perf_counter()
-        if a.force or not (out / "summary.csv").exists():
-            if main(cmd) != 0:
-                raise SystemExit(f"{name} failed")
-            (out / "SECONDS").write_text(f"{time.perf_counter() - t0:.0f}\n")
-        seconds = (
-            float((out / "SECONDS").read_text()) if (out / "SECONDS").exists() else float("nan")
-        )
-        s = pd.read_csv(out / "summary.csv").set_index("estimator")
-        rows.append({"case": name, **{e: s.loc[e, "rmse_mean"] for e in s.index}})
-        used = int(s["runs"].iloc[0])
-        shown = [*argv, "--runs", str(used), "--out", f"reports/real_data/{name}"]
-        shown = " ".join("../shared/data/mrclam7" if c == str(DATA) else c for c in shown)
-        lines.append(f"- `{name}` ({seconds:.0f} s): `coopfg {shown}`")
-    table = pd.DataFrame(rows).set_index("case")
-    runs_per_case = {n: int(pd.read_csv(OUT / n / "summary.csv")["runs"].iloc[0]) for n, _ in CASES}
-    anees = {}
-    for name, _ in CASES:
-        s = pd.read_csv(OUT / name / "summary.csv").set_index("estimator")
-        anees[name] = s["anees_pos"].dropna()
+    done = run_cases(a.runs, a.force)
+    uni_rmse, uni_anees = tables(done, "unicycle")
+    cv_rmse, cv_anees = tables(done, "cv")
+    plan = done["mrclam_1-2"]["info"]["fix_plan"]
+    plaza_plan = done["plaza1"]["info"]["fix_plan"]
+    windows = {n: f"{d['info']['window_s']:.0f} s" for n, d in done.items()}
     text = [
         "# Recorded data",
         "",
         "MR.CLAM Dataset 7 (UTIAS; K. Y. K. Leung, Y. Halpern, T. D. Barfoot and H. H. T. Liu, "
         '"The UTIAS multi-robot cooperative localization and mapping dataset", IJRR 30(8), '
-        "2011): camera ranges between two robots, Vicon ground truth. Plaza1 (Djugash & "
-        "Singh, CMU, shipped with gtsam): a robot ranging to UWB beacons; the beacon with the "
-        "most ranges is A1, a static agent whose position is known. Fixes are synthesised from "
-        "the ground truth plus noise (no GNSS indoors): A1 every 1 s with 0.05 m, A2 every "
-        "60-120 s with 0.5 m; the ranges are the recorded ones (filters told 0.1 m on MR.CLAM, "
-        "0.3 m on Plaza); CV model, q = 0.01 (MR.CLAM) and 0.05 m²/s³ (Plaza); A2 starts "
-        "with 0.5 m and 0.2 m/s errors. Runs per case (they differ in the synthetic noise, "
-        "seed 0): " + ", ".join(f"{n} {r}" for n, r in runs_per_case.items()) + ".",
+        "2011): camera ranges between two robots, Vicon ground truth, wheel odometry. Plaza1 "
+        "(Djugash & Singh, CMU, shipped with gtsam): a robot ranging to UWB beacons, with "
+        "odometry; the beacon with the most ranges is A1, a static agent whose position is "
+        "known (zero odometry, fixes every second).",
         "",
-        "## Mean per-run RMSE of A2's position [m]",
+        "Setup (every value is in each case's `run_info.json`): fixes synthesised from the "
+        "ground truth plus noise, since there is no GNSS indoors: A1 every "
+        f"{plan['a1_period']:g} s with {plan['a1_std']:g} m, A2 every "
+        f"{plan['a2_gap'][0]:g}-{plan['a2_gap'][1]:g} s with {plan['a2_std']:g} m (one "
+        "schedule per seed); the ranges are the recorded ones. A2 starts with "
+        f"{plan['init_pos_std']:g} m position and {plan['init_heading_std']:g} rad heading "
+        "errors. The sensor models the filters are told were measured on the recordings "
+        "([calibration](real_data/calibration.md)): MR.CLAM ranges "
+        f"{plan['range_std']:g} m; Plaza ranges divided by {plaza_plan['range_scale']:g} "
+        f"(they read 7% long) and told {plaza_plan['range_std']:g} m; odometry densities "
+        f"(forward, lateral, turn) MR.CLAM {plan['odom_q_forward']:g}, "
+        f"{plan['odom_q_lateral']:g} m²/s, {plan['odom_q_turn']:g} rad²/s; Plaza "
+        f"{plaza_plan['odom_q_forward']:g}, {plaza_plan['odom_q_lateral']:g} m²/s, "
+        f"{plaza_plan['odom_q_turn']:g} rad²/s. Runs differ in the synthetic fix noise and "
+        "the initial errors (seed 0); runs per case: "
+        + ", ".join(f"{n} {d['runs']}" for n, d in done.items())
+        + ". Windows: "
+        + ", ".join(f"{n} {w}" for n, w in windows.items())
+        + ".",
         "",
-        table.to_markdown(floatfmt=".3f"),
+        "## Odometry-driven unicycle model (the `coopfg dataset` default)",
         "",
-        "## Position ANEES (ideal 2)",
+        "State [x, y, heading] per agent, driven by the dead-reckoned odometry increments; "
+        "iSAM2 on `Pose2` variables with `BetweenFactorPose2`, `PoseTranslationPrior2D` fixes "
+        "and `RangeFactorPose2`.",
         "",
-        pd.DataFrame(anees).T.to_markdown(floatfmt=".2f"),
+        "Mean per-run RMSE of A2's position [m]:",
+        "",
+        uni_rmse.to_markdown(floatfmt=".3f"),
+        "",
+        "Position ANEES (ideal 2; below 2 is conservative):",
+        "",
+        uni_anees.to_markdown(floatfmt=".2f"),
         "",
         "Reading (numbers from the tables above):",
         "",
-        *reading(table, pd.DataFrame(anees).T),
+        *reading(uni_rmse, uni_anees),
         "",
-        "The PCRLB rows are the CV model's bounds, not the recording's: where real motion is "
-        "more predictable than a random walk over 60-120 s gaps, estimators undercut them. The "
-        "odometry-driven motion model (real-data issue) is not implemented yet; every estimator "
-        "here runs the CV model.",
+        "## Constant-velocity model, for comparison (`--motion cv`)",
+        "",
+        "Mean per-run RMSE of A2's position [m]:",
+        "",
+        cv_rmse.to_markdown(floatfmt=".3f"),
+        "",
+        "Position ANEES:",
+        "",
+        cv_anees.to_markdown(floatfmt=".2f"),
+        "",
+        *reading(cv_rmse, cv_anees),
+        "",
+        "## The two models side by side (RMSE [m])",
+        "",
+        model_comparison(done).to_markdown(floatfmt=".3f"),
+        "",
+        "The PCRLB rows are the bounds of the filters' model along the true trajectory, not "
+        "of the recording: real motion that is more predictable than the model's noise lets "
+        "estimators undercut them, and the centralized filters, which are overconfident "
+        "here, can sit below them as well.",
         "",
         "## Commands",
         "",
-        *lines,
+        *(d["line"] for d in done.values()),
         "",
-        "Each directory under `real_data/` holds `summary.csv`, `summary.md`, `nees.png`, "
+        "`python experiments/real_data.py --force` reruns them all and rewrites this page; "
+        "`python experiments/calibrate_recordings.py` rewrites the calibration. Each "
+        "directory under `real_data/` holds `summary.csv`, `summary.md`, `nees.png`, "
         "`trajectory_ut-sci.png`, `trajectory_a2-only.png`, `runs.csv`, `epochs.csv` and "
         "`run_info.json` (settings, seed, versions).",
         "",

@@ -29,12 +29,15 @@ SAME_EPOCH = 0.02
 #: The sensor models the filters are told, per dataset family, from the measurements of
 #: ``experiments/calibrate_recordings.py`` (``reports/real_data/calibration.md``):
 #: odometry densities [m^2/s, m^2/s, rad^2/s] measured over 5 s windows and rounded up to
-#: about twice that (part of the error is a slowly varying bias, e.g. wheel scale, which
-#: white noise under-represents); the range std the filters are told and the scale the
-#: recorded ranges are divided by (Plaza's UWB ranges read 7% long, with no offset).
+#: about twice that, except MR.CLAM's forward density, taken from the 60 s windows (the
+#: scale of the gaps between A2's fixes): its odometry over-reports distance by ~9%, a
+#: bias that white noise fitted on short windows under-represents (measured: a2-only ANEES
+#: 16 with 5e-4, 4.7 with 4e-3, on MR.CLAM 2->1); the range std the filters are told and
+#: the scale the recorded ranges are divided by (Plaza's UWB ranges read 7% long, with no
+#: offset).
 DATASET_DEFAULTS = {
     "mrclam": {
-        "odom_q_forward": 5e-4,
+        "odom_q_forward": 4e-3,
         "odom_q_lateral": 2e-4,
         "odom_q_turn": 3e-3,
         "range_std": 0.1,
@@ -62,9 +65,8 @@ class FixPlan:
     q: float = 0.01  # [m^2/s^3] CV density of the filters
     init_pos_std: float = 0.5  # [m] A2's initial position error (drawn, and its model)
     init_vel_std: float = 0.2  # [m/s]
-    # the unicycle model's odometry noise densities: MR.CLAM's, measured against its ground
-    # truth over 5 s windows and rounded up (experiments/calibrate_odometry.py)
-    odom_q_forward: float = 5e-4  # [m^2/s]
+    # the unicycle model's odometry noise densities (DATASET_DEFAULTS has each dataset's)
+    odom_q_forward: float = 4e-3  # [m^2/s]
     odom_q_lateral: float = 2e-4  # [m^2/s]
     odom_q_turn: float = 3e-3  # [rad^2/s]
     init_heading_std: float = 0.1  # [rad] A2's and A1's initial heading error
