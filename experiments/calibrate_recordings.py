@@ -86,8 +86,10 @@ def main() -> None:
         "~9% wheel-scale error), which grows the forward density with the window. The "
         "lateral density grows with the window because the heading error turns forward "
         "motion sideways; within the filters' epochs (mostly under 1 s) it is small. "
-        "Plaza's odometry is an order of magnitude better in heading and worse in distance "
-        "(a robot at 1 m/s). Chosen: the 5 s densities rounded up to about twice, except "
+        "Plaza's heading error is zero to rounding: its ground-truth heading is the "
+        "odometry's own, so its turn density cannot be measured here (1e-4 rad²/s, a "
+        "0.01 rad/sqrt(s) random walk, is assumed); its distance error is larger than "
+        "MR.CLAM's (a robot at 1 m/s). Chosen: the 5 s densities rounded up to about twice, except "
         "MR.CLAM's forward density, taken from the 60 s windows (the scale of the gaps "
         "between A2's fixes) so that the wheel-scale bias is covered: with 5e-4, A2's own "
         "filter on MR.CLAM 2->1 had ANEES 16, with 4e-3 4.7 (5 runs each).",

@@ -3,7 +3,7 @@ robot ranging to static UWB beacons, with ground truth.
 
 ``gtsam.utils.findExampleDataFile("<name>_.mat")`` holds ``GT`` (time, x, y, heading),
 ``TL`` (beacon id, x, y), ``TD`` (time, robot id, beacon id, range) and ``DR`` (time,
-distance increment, heading increment). Each beacon becomes a static agent, its position
+distance increment, heading increment; each over the interval ending at its time). Each beacon becomes a static agent, its position
 known and fixed.
 """
 
@@ -75,14 +75,17 @@ def load_plaza(name: str = "Plaza1", path: str | Path | None = None) -> Recordin
             td[sel, 0], td[sel, 3], np.full(sel.sum(), ROBOT)
         )
     dr = np.asarray(m["DR"], float)
-    dt = np.diff(np.r_[gt[0, 0], dr[:, 0]])
+    dr = dr[np.argsort(dr[:, 0], kind="stable")]
+    # row i is the increment over (t_{i-1}, t_i]: as a rate it holds from t_{i-1}
+    starts = np.r_[min(gt[0, 0], dr[0, 0]), dr[:-1, 0]]
+    dt = dr[:, 0] - starts
     with np.errstate(divide="ignore", invalid="ignore"):
         v = np.where(dt > 0, dr[:, 1] / dt, 0.0)
         w = np.where(dt > 0, dr[:, 2] / dt, 0.0)
     return Recording(
         name=f"plaza:{name}",
         tracks=tracks,
-        odometry={ROBOT: Odometry(dr[:, 0], v, w)},
+        odometry={ROBOT: Odometry(starts, v, w)},
         ranges=ranges,
         static=static,
         notes=[f"{len(static)} beacons, {len(td)} ranges"],

@@ -32,7 +32,8 @@ SAME_EPOCH = 0.02
 #: about twice that, except MR.CLAM's forward density, taken from the 60 s windows (the
 #: scale of the gaps between A2's fixes): its odometry over-reports distance by ~9%, a
 #: bias that white noise fitted on short windows under-represents (measured: a2-only ANEES
-#: 16 with 5e-4, 4.7 with 4e-3, on MR.CLAM 2->1); the range std the filters are told and
+#: 16 with 5e-4, 4.7 with 4e-3, on MR.CLAM 2->1), and Plaza's turn density (below); the
+#: range std the filters are told and
 #: the scale the recorded ranges are divided by (Plaza's UWB ranges read 7% long, with no
 #: offset).
 DATASET_DEFAULTS = {
@@ -44,9 +45,11 @@ DATASET_DEFAULTS = {
         "range_scale": 1.0,
     },
     "plaza": {
-        "odom_q_forward": 1e-2,
-        "odom_q_lateral": 1e-2,
-        "odom_q_turn": 1e-3,
+        "odom_q_forward": 6e-3,
+        "odom_q_lateral": 5e-3,
+        # Plaza's ground-truth heading is its odometry's own (their increments agree to
+        # 1e-15), so this density cannot be measured: a 0.01 rad/sqrt(s) random walk assumed
+        "odom_q_turn": 1e-4,
         "range_std": 0.6,
         "range_scale": 1.07,
     },
