@@ -209,6 +209,12 @@ def build_parser() -> argparse.ArgumentParser:
         )
         d.add_argument("--a2-fix-std", type=float, default=0.5, help="A2 fix noise [m]")
         d.add_argument(
+            "--a2-outages",
+            default="",
+            help="START-END[,START-END...] windows [s after the start] without A2 fixes, "
+            "e.g. 100-400 (with --a2-fix-gap 1,1: fixes every second except there)",
+        )
+        d.add_argument(
             "--range-std",
             type=float,
             default=None,
@@ -470,17 +476,29 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise UsageError(
             f"{args.prog}: error: --a2-fix-gap: must be MIN,MAX seconds (got {args.a2_fix_gap!r})"
         ) from None
+    try:
+        outages = tuple(
+            tuple(float(v) for v in w.split("-", 1)) for w in args.a2_outages.split(",") if w
+        )
+        if any(len(w) != 2 for w in outages):
+            raise ValueError
+    except ValueError:
+        raise UsageError(
+            f"{args.prog}: error: --a2-outages: must be START-END[,START-END...] seconds "
+            f"(got {args.a2_outages!r})"
+        ) from None
     sensors = {
         k: v if getattr(args, k) is None else getattr(args, k)
         for k, v in DATASET_DEFAULTS[args.dataset].items()
     }
     plan = FixPlan(
-        args.a1_fix_period,
-        args.a1_fix_std,
-        (lo, hi),
-        args.a2_fix_std,
+        a1_period=args.a1_fix_period,
+        a1_std=args.a1_fix_std,
+        a2_gap=(lo, hi),
+        a2_std=args.a2_fix_std,
         q=args.q,
         init_heading_std=args.init_heading_std,
+        a2_outages=outages,
         **sensors,
     )
     try:

@@ -11,7 +11,7 @@ import pytest
 
 from baselines.isam2 import ISAM2Settings, solve_run
 from coopfg import se2
-from coopfg.config import FilterConfig
+from coopfg.config import ConfigError, FilterConfig
 from coopfg.datasets.calibration import odometry_noise, range_errors
 from coopfg.datasets.io import Odometry, RangeEvents, Recording, Track
 from coopfg.datasets.mrclam import load_mrclam
@@ -143,9 +143,23 @@ def test_dataset_command_on_plaza(tmp_path):
         (["mrclam", "--root", ".", "--a1", "1", "--a2", "9"], "robots are 1 to 5"),
         (["plaza", "--name", "Plaza99"], "not a dataset shipped with gtsam"),
         (["plaza", "--a2-fix-gap", "abc"], "--a2-fix-gap"),
+        (["plaza", "--a2-outages", "10-x"], "--a2-outages"),
+        (["plaza", "--a2-outages", "50-20"], "--a2-outages"),
+        (["plaza", "--odom-q-turn", "-1"], "--odom-q-turn"),
     ],
 )
 def test_dataset_bad_input_is_one_line(tmp_path, args, fragment):
     res = _coopfg("dataset", *args, "--out", str(tmp_path / "o"))
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and fragment in res.stderr
+
+
+def test_a2_outage_windows_hold_no_fix():
+    rec = load_plaza("Plaza1")
+    plan = FixPlan(a2_gap=(1.0, 1.0), a2_outages=((30.0, 90.0),))
+    sc = recorded_scenario(rec, "beacon0", "robot", 1, 0, plan, duration=120.0)
+    at = sc.t[sc.fix2_mask[0]] - sc.t[0]
+    assert not np.any((at > 30.0) & (at < 90.0))
+    assert np.sum(at <= 30.0) >= 28 and np.sum(at >= 90.0) >= 28
+    with pytest.raises(ConfigError, match="a2_outages"):
+        recorded_scenario(rec, "beacon0", "robot", 1, 0, FixPlan(a2_outages=((50.0, 20.0),)))

@@ -3,8 +3,8 @@ robot ranging to static UWB beacons, with ground truth.
 
 ``gtsam.utils.findExampleDataFile("<name>_.mat")`` holds ``GT`` (time, x, y, heading),
 ``TL`` (beacon id, x, y), ``TD`` (time, robot id, beacon id, range) and ``DR`` (time,
-distance increment, heading increment; each over the interval ending at its time). Each beacon becomes a static agent, its position
-known and fixed.
+distance increment, heading increment; each over the interval ending at its time). Each
+beacon becomes a static agent, its position known and fixed.
 """
 
 from __future__ import annotations

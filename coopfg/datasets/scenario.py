@@ -3,7 +3,9 @@ epochs are the time-stamped events (ranges, synthesised fixes), not a fixed grid
 
 Indoors there is no GNSS, so fixes are synthesised from the ground truth plus Gaussian
 noise, and said so: A1 gets one every ``a1_period`` seconds, A2 sporadically, with gaps
-drawn uniformly in ``a2_gap`` (one schedule per seed, the same for every run). The ranges
+drawn uniformly in ``a2_gap`` (one schedule per seed, the same for every run), none inside
+the ``a2_outages`` windows (GNSS outages; with a short gap this is "regular fixes with
+outages" rather than sporadic ones). The ranges
 are the recorded ones, real noise and all. Runs differ only in the synthetic fix noise and
 the initial estimates (common random numbers: one SeedSequence per run index), so a batch
 of runs averages over what the recording does not fix.
@@ -56,13 +58,15 @@ DATASET_DEFAULTS = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FixPlan:
     """Synthetic GNSS-like fixes and the filters' noise models on a recording."""
 
     a1_period: float = 1.0  # [s] between A1 fixes
     a1_std: float = 0.05  # [m]
     a2_gap: tuple[float, float] = (60.0, 120.0)  # [s] between A2 fixes, uniform
+    #: windows (start, end) [s after the window's start] in which A2 gets no fix
+    a2_outages: tuple[tuple[float, float], ...] = ()
     a2_std: float = 0.5  # [m]
     range_std: float = 0.1  # [m] the range noise the filters are told
     q: float = 0.01  # [m^2/s^3] CV density of the filters
@@ -97,6 +101,11 @@ class FixPlan:
         lo, hi = self.a2_gap
         if not (0 < lo <= hi):
             raise ConfigError("a2_gap", "must be MIN,MAX with 0 < MIN <= MAX", self.a2_gap)
+        for start, end in self.a2_outages:
+            if not (0 <= start < end):
+                raise ConfigError(
+                    "a2_outages", "must be START-END windows with 0 <= START < END", self.a2_outages
+                )
 
 
 def _pair_ranges(rec: Recording, a1: str, a2: str):
@@ -135,6 +144,8 @@ def recorded_scenario(
     while t0 + sum(gaps) <= t1:
         gaps.append(sched.uniform(*plan.a2_gap))
     fix2_t = t0 + np.cumsum(gaps)[:-1]
+    for start, end in plan.a2_outages:
+        fix2_t = fix2_t[(fix2_t < t0 + start) | (fix2_t > t0 + end)]
     events = np.sort(np.r_[t0, range_t, fix1_t, fix2_t])
     first = np.r_[True, np.diff(events) >= SAME_EPOCH]  # cluster events closer than SAME_EPOCH
     t = events[first]
