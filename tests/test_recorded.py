@@ -1,6 +1,7 @@
 """Recorded data through the estimators: 60-second slices of MR.CLAM and Plaza1, the
 conversion of events to epochs, and the ``coopfg dataset`` command."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -134,6 +135,10 @@ def test_dataset_command_on_plaza(tmp_path):
     assert res.returncode == 0, res.stderr
     for f in ("summary.csv", "summary.md", "nees.png", "trajectory_ut-sci.png", "run_info.json"):
         assert (tmp_path / f).exists(), f
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    # recordings bring odometry: the unicycle model and the measured sensor models by default
+    assert info["filters"]["motion"] == "unicycle"
+    assert info["fix_plan"]["range_scale"] == DATASET_DEFAULTS["plaza"]["range_scale"]
 
 
 @pytest.mark.parametrize(
