@@ -238,12 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
                 help=f"unicycle model: odometry {name} noise density [{unit}] "
                 "(default: measured on the dataset, see reports/real_data.md)",
             )
-        # recordings have odometry, and are metre-scale: the simulation's threshold of 1 m
-        # would leave iSAM2's CV variables at stale linearization points
-        d.set_defaults(cfg_motion="unicycle", cfg_isam2_relinearize_threshold=0.01)
+        d.set_defaults(cfg_motion="unicycle")
         d.description = (
             "Here --motion defaults to unicycle (the recording's odometry drives every "
-            "estimator) and --isam2-relinearize-threshold to 0.01; the sensor models the "
+            "estimator); the sensor models the "
             "filters are told default to the ones measured on the dataset "
             "(reports/real_data/calibration.md)."
         )
