@@ -30,11 +30,12 @@ def _timed(fn, *args):
     return out, time.perf_counter() - t0
 
 
-def bench_batched(runs: int, epochs: int) -> dict:
+def bench_batched(runs: int, epochs: int, motion: str = "cv") -> dict:
+    """Steps/s of every batched estimator with the motion model ``motion``."""
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
     out = {}
     for name in BATCHED:
-        est = make_estimator(name)
+        est = make_estimator(name, FilterConfig(motion=motion))
         est.estimate(sc.subset([0]))  # warm up: load the compiled kernel before timing
         _, dt = _timed(est.estimate, sc)
         out[name] = {
@@ -147,6 +148,7 @@ def machine() -> dict:
 def run_bench(quick: bool = False) -> dict:
     scale = 4 if quick else 1
     batched = bench_batched(1000 // scale, 400)
+    unicycle = bench_batched(250 // scale, 400, motion="unicycle")
     reference = bench_reference(max(1, 4 // scale), 400)
     isam2 = bench_isam2(max(1, 4 // scale), 400)
     # big enough that process start-up (imports, loading the compiled kernel) is amortised
@@ -154,6 +156,8 @@ def run_bench(quick: bool = False) -> dict:
     ref = reference["filterpy_loop_ut_sci"]["steps_per_s"]
     ratios = {
         "ut_sci_over_filterpy_loop": batched["ut-sci"]["steps_per_s"] / ref,
+        "ut_sci_unicycle_over_cv": unicycle["ut-sci"]["steps_per_s"]
+        / batched["ut-sci"]["steps_per_s"],
         "pool_40000x400_ut_sci_seconds_estimate": 40000
         * 400
         / batched["ut-sci"]["steps_per_s"]
@@ -161,6 +165,7 @@ def run_bench(quick: bool = False) -> dict:
     }
     return {
         "estimators": batched,
+        "estimators_unicycle": unicycle,
         "reference": reference,
         "isam2": isam2,
         "sweep": workers,

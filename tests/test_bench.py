@@ -7,6 +7,9 @@ from coopfg import bench
 def test_bench_pieces_report_positive_throughputs():
     batched = bench.bench_batched(8, 20)
     assert set(batched) == set(bench.BATCHED)
+    unicycle = bench.bench_batched(4, 20, motion="unicycle")
+    assert set(unicycle) == set(bench.BATCHED)
+    assert all(v["steps_per_s"] > 0 for v in unicycle.values())
     assert all(v["steps_per_s"] > 0 for v in batched.values())
     ref = bench.bench_reference(1, 20)["filterpy_loop_ut_sci"]
     assert ref["steps_per_s"] > 0
