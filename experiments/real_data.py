@@ -77,6 +77,38 @@ def reading(rmse: pd.DataFrame, anees: pd.DataFrame) -> list[str]:
     return out
 
 
+def _span(values: pd.Series, fmt: str = ".2f") -> str:
+    return f"{values.min():{fmt}}-{values.max():{fmt}}"
+
+
+def observations(rmse: pd.DataFrame, anees: pd.DataFrame) -> list[str]:
+    """What the unicycle tables say across cases, in numbers taken from them."""
+    mr = [c for c in rmse.index if c.startswith("mrclam")]
+    vs_alone = rmse["ut-sci"] / rmse["a2-only"]
+    vs_isam2 = rmse["ut-sci"] / rmse["isam2"]
+    below = int((vs_alone < 1).sum())
+    where = "in every case" if below == len(vs_alone) else f"in {below} of {len(vs_alone)} cases"
+    ci_over_sci = rmse["ut-ci"] / rmse["ut-sci"]
+    return [
+        f"- `ut-sci` is below `a2-only` {where} ({_span(vs_alone)}x its RMSE) and "
+        f"{_span(vs_isam2)}x the causal `isam2`; `ut-ci` is {_span(ci_over_sci)}x `ut-sci`.",
+        f"- Consistency: `ut-sci` ANEES {_span(anees['ut-sci'])}, `ut-ci` "
+        f"{_span(anees['ut-ci'])}; `naive-ut-kf`, which fuses the pseudo-measurement as if it "
+        f"were independent of the prior it is built from, {_span(anees['naive-ut-kf'], '.0f')}: "
+        "information reuse, on real ranges.",
+        f"- On MR.CLAM the EKF-type centralized filters are overconfident (`central-ekf` ANEES "
+        f"{_span(anees.loc[mr, 'central-ekf'])}, `naive-ekf` {_span(anees.loc[mr, 'naive-ekf'])}) "
+        f"and `isam2` less so ({_span(anees.loc[mr, 'isam2'])}): between A2's fixes the "
+        "heading is uncertain by tens of degrees (turn density 3e-3 rad²/s), and a range "
+        "linearised once at a wrong heading moves the heading too far; iSAM2 relinearizes. "
+        "Plaza's heading is well known and there all three agree.",
+        "- A2 alone has ANEES "
+        f"{_span(anees.loc[mr, 'a2-only'])} on MR.CLAM: the odometry's wheel-scale bias is "
+        "not white noise (calibration), and the EKF prediction of a poorly known heading is "
+        "linearised.",
+    ]
+
+
 def run_cases(runs: int, force: bool) -> dict[str, dict]:
     """Run (or read back) every case: its summary, wall time and the command shown."""
     done = {}
@@ -187,6 +219,10 @@ def main_report() -> None:
         "",
         *reading(uni_rmse, uni_anees),
         "",
+        "Across cases:",
+        "",
+        *observations(uni_rmse, uni_anees),
+        "",
         "## Constant-velocity model, for comparison (`--motion cv`)",
         "",
         "Mean per-run RMSE of A2's position [m]:",
@@ -202,6 +238,11 @@ def main_report() -> None:
         "## The two models side by side (RMSE [m])",
         "",
         model_comparison(done).to_markdown(floatfmt=".3f"),
+        "",
+        "The CV model does not fit robots that stop, turn on the spot and run at 5 cm/s "
+        "(MR.CLAM), nor, with one beacon and fixes 60-120 s apart, a robot at 1 m/s (Plaza): "
+        "the odometry is what makes the cooperative estimate metre- rather than "
+        "several-metre-accurate.",
         "",
         "The PCRLB rows are the bounds of the filters' model along the true trajectory, not "
         "of the recording: real motion that is more predictable than the model's noise lets "
