@@ -56,6 +56,11 @@ class ISAM2Settings:
     #: runs: 0.01 -> 1.10 s/run, 1.0 -> 0.36 s/run, with causal RMSE equal to 0.03% and
     #: smoothed RMSE to 0.2% (the smoother is iterated to convergence at the end anyway).
     relinearize_threshold: float = 1.0
+    #: the same for Pose2 variables (unicycle model): radians and metres, on robots that move
+    #: centimetres per second. Measured on MR.CLAM 1->2 (3 runs, 300 s): 1.0 -> causal RMSE
+    #: 0.62 m and ANEES 15 (headings kept at stale linearization points); 0.1 -> 0.30 m, 2.1;
+    #: 0.01 -> 0.29 m, 1.9 at 2.3x the time of 0.1.
+    pose_relinearize_threshold: float = 0.01
     #: Check for relinearization at every update (10, GTSAM's default, delays it and costs
     #: causal accuracy: +0.8% RMSE measured).
     relinearize_skip: int = 1
@@ -78,12 +83,6 @@ class ISAM2Settings:
     factorization: str = "auto"
     #: the motion model (``FilterConfig.motion``): 'cv' or 'unicycle' (Pose2 graph)
     motion: str = "cv"
-
-    #: the same for Pose2 variables (unicycle model): radians and metres, on robots that move
-    #: centimetres per second. Measured on MR.CLAM 1->2 (3 runs, 300 s): 1.0 -> causal RMSE
-    #: 0.62 m and ANEES 15 (headings kept at stale linearization points); 0.1 -> 0.30 m, 2.1;
-    #: 0.01 -> 0.29 m, 1.9 at 2.3x the time of 0.1.
-    pose_relinearize_threshold: float = 0.01
 
     def params(self, factorization: str | None = None) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
@@ -423,24 +422,11 @@ def solve_run(
 
 def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
     """iSAM2 over every run of ``sc`` (one graph per run)."""
-    R, K = sc.runs, sc.epochs
-    n = 3 if settings.motion == "unicycle" else 4
-    out = ISAM2Solution(
-        np.empty((R, K + 1, n)),
-        np.empty((R, K + 1, n, n)),
-        np.empty((R, K + 1, n)),
-        np.empty((R, K + 1, n, n)),
-        0.0,
-        0.0,
-        0.0,
+    runs = [solve_run(sc, r, settings, keep_history=False)[0] for r in range(sc.runs)]
+    cx, cP, sx, sP, tu, tc, ts = zip(*runs, strict=True)
+    return ISAM2Solution(
+        np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP), sum(tu), sum(tc), sum(ts)
     )
-    for r in range(R):
-        (cx, cP, sx, sP, tu, tc, ts), _, _ = solve_run(sc, r, settings, keep_history=False)
-        out.causal_x[r], out.causal_P[r], out.smoothed_x[r], out.smoothed_P[r] = cx, cP, sx, sP
-        out.update_seconds += tu
-        out.causal_seconds += tc
-        out.smoothed_seconds += ts
-    return out
 
 
 # One solution serves both estimators when they run on the same batch (as in a comparison):
