@@ -2,10 +2,12 @@
 
     python experiments/consistency_report.py [--runs 300] [--workers 2]
 
-Runs every estimator on the same runs of two scenarios, the default one (agents on their
-geometric paths, so the filters' CV model is only an approximation) and the same with the
-truth drawn from the CV model (the model is right, so a consistent estimator must sit in
-its bounds), and writes ``reports/consistency.md`` with ANEES over time against the
+Runs every estimator on the same runs of three settings: the default scenario (agents on
+their geometric paths, so the filters' CV model is only an approximation), the same with
+the truth drawn from the CV model (the model is right, so a consistent estimator must sit in
+its bounds), and the default scenario with the odometry-driven unicycle model (the
+simulated odometry is the truth's increments with exactly the model's noise, so that model
+is right too), and writes ``reports/consistency.md`` with ANEES over time against the
 chi-square bounds (figures), the share of epochs inside the bounds, and the cost of
 information reuse: every decentralized estimator against the centralized ``isam2``.
 """
@@ -13,7 +15,6 @@ information reuse: every decentralized estimator against the centralized ``isam2
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -26,10 +27,20 @@ from coopfg.plotting import plot_anees
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 DECENTRALIZED = ("ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only")
 SCENARIOS = {
-    "paths": ("agents on their geometric paths (the default scenario)", ScenarioConfig()),
+    "paths": (
+        "agents on their geometric paths (the default scenario)",
+        ScenarioConfig(),
+        FilterConfig(),
+    ),
     "cv-truth": (
         "truth drawn from the CV model (the filters' model is exact)",
         ScenarioConfig(truth_motion="cv"),
+        FilterConfig(),
+    ),
+    "unicycle": (
+        "the unicycle model driven by odometry on the default paths (exact model)",
+        ScenarioConfig(),
+        FilterConfig(motion="unicycle"),
     ),
 }
 
@@ -55,7 +66,7 @@ def _table(summary: pd.DataFrame) -> str:
                 )
             ],
             "epochs in 95% bounds": s["epochs_in_bounds_pos"].map("{:.0%}".format),
-            "ANEES full (ideal 4)": s["anees_full"].map("{:.2f}".format),
+            "ANEES full (ideal: state size)": s["anees_full"].map("{:.2f}".format),
             "range NIS (ideal 1)": s["anis_range"].map(lambda v: "-" if pd.isna(v) else f"{v:.2f}"),
         }
     )
@@ -79,16 +90,17 @@ def main() -> None:
         "ANEES lies in it (95% for a consistent estimator, less where epochs are correlated). "
         "The bounds in brackets are those of the average over all N x K run-epochs, which "
         "assume independent epochs and are therefore far too tight to be met by any filter; "
-        "they are shown because DESIGN.md section 5 asks for them.",
+        "they are shown because DESIGN.md section 5 asks for them. The full-state ANEES is "
+        "ideally the state size: 4 for the CV model, 3 for the unicycle.",
         "",
     ]
-    for key, (title, cfg) in SCENARIOS.items():
-        t0 = time.perf_counter()
+    for key, (title, cfg, filters) in SCENARIOS.items():
         res = run_monte_carlo(
-            cfg, FilterConfig(), available_estimators(), a.runs, seed=0, chunk_size=25,
+            cfg, filters, available_estimators(), a.runs, seed=0, chunk_size=25,
             workers=a.workers, progress=False, directory=out_dir / key,
         )  # fmt: skip
-        seconds = time.perf_counter() - t0
+        # compute time recorded with the chunks, so a resumed report states it too
+        seconds = float(res.summary()["seconds"].sum())
         summary = res.summary()
         summary.to_csv(out_dir / f"{key}_summary.csv", index=False)
         curves = {n: res.anees_over_time(n) for n in res.estimators if n not in BOUNDS}
@@ -114,7 +126,8 @@ def main() -> None:
                 f"`{n}` {rows.loc[n, 'rmse_vs_isam2']:.3f}, {rows.loc[n, 'anees_pos']:.2f}"
                 for n in DECENTRALIZED
             )
-            + f". PCRLB (causal) {rows.loc['pcrlb', 'rmse_mean']:.3f} m. ({seconds:.0f} s)",
+            + f". PCRLB (causal) {rows.loc['pcrlb', 'rmse_mean']:.3f} m. "
+            f"(estimators' compute time {seconds:.0f} s)",
             "",
         ]
     (REPORTS / "consistency.md").write_text("\n".join(lines))
