@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import se2
-from .io import DatasetError, Recording
+from .io import Recording
 from .odometry import odometry_increments, true_poses
 
 
@@ -34,10 +34,7 @@ def odometry_noise(rec: Recording, agent: str, gap: float) -> dict[str, np.ndarr
 def range_errors(rec: Recording, a1: str, a2: str) -> dict[str, float]:
     """The recorded ranges between ``a1`` and ``a2`` against the true distance d: a fit
     r = offset + (1 + scale_error) d + e, the std of e, and the plain mean and std of r - d."""
-    key = (a1, a2) if (a1, a2) in rec.ranges else (a2, a1)
-    if key not in rec.ranges:
-        raise DatasetError(f"{rec.name}: no ranges between {a1} and {a2}")
-    ev = rec.ranges[key]
+    ev = rec.pair_ranges(a1, a2)
     d = np.linalg.norm(rec.tracks[a1].at(ev.t)[:, :2] - rec.tracks[a2].at(ev.t)[:, :2], axis=1)
     e = ev.r - d
     slope, offset = np.polyfit(d, e, 1)

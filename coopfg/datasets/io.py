@@ -113,6 +113,13 @@ class Recording:
     static: set[str] = field(default_factory=set)
     notes: list[str] = field(default_factory=list)
 
+    def pair_ranges(self, a: str, b: str) -> RangeEvents:
+        """The ranges between agents ``a`` and ``b``, stored under either order."""
+        for key in ((a, b), (b, a)):
+            if key in self.ranges:
+                return self.ranges[key]
+        raise DatasetError(f"{self.name}: no ranges between {a} and {b}")
+
     @property
     def t0(self) -> float:
         return max(tr.t[0] for n, tr in self.tracks.items() if n not in self.static)

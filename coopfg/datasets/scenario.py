@@ -108,13 +108,6 @@ class FixPlan:
                 )
 
 
-def _pair_ranges(rec: Recording, a1: str, a2: str):
-    for key in ((a1, a2), (a2, a1)):
-        if key in rec.ranges:
-            return rec.ranges[key]
-    raise DatasetError(f"{rec.name}: no ranges between {a1} and {a2}")
-
-
 def recorded_scenario(
     rec: Recording,
     a1: str,
@@ -135,7 +128,7 @@ def recorded_scenario(
     t1 = rec.t1 if duration is None else min(rec.t1, t0 + duration)
     if t1 <= t0:
         raise DatasetError(f"{rec.name}: the window starting {start:g} s in is empty")
-    ev = _pair_ranges(rec, a1, a2)
+    ev = rec.pair_ranges(a1, a2)
     in_window = (ev.t > t0) & (ev.t <= t1)
     range_t, range_r = ev.t[in_window], ev.r[in_window] / plan.range_scale
     fix1_t = t0 + plan.a1_period * np.arange(1, int((t1 - t0) / plan.a1_period) + 1)
