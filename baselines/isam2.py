@@ -455,33 +455,31 @@ def settings_from(fc) -> ISAM2Settings:
     )
 
 
-class ISAM2Causal(Estimator):
+class _ISAM2Estimator(Estimator):
+    """Both iSAM2 estimators: one (cached) solution, each reports its own half of it."""
+
+    #: 'causal' or 'smoothed': which fields of :class:`ISAM2Solution` this estimator is
+    part: str
+
+    def estimate(self, scenario: Scenario) -> Estimates:
+        sol = _cached_solve(scenario, settings_from(self.filter_config))
+        return Estimates(
+            self.name,
+            getattr(sol, f"{self.part}_x"),
+            getattr(sol, f"{self.part}_P"),
+            scenario.skipped_counts(),
+            seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"),
+            motion=self.filter_config.motion,
+        )
+
+
+class ISAM2Causal(_ISAM2Estimator):
     name = "isam2"
     summary = "GTSAM iSAM2 over both agents: newest A2 state after each update (causal optimum)"
-
-    def estimate(self, scenario: Scenario) -> Estimates:
-        sol = _cached_solve(scenario, settings_from(self.filter_config))
-        return Estimates(
-            self.name,
-            sol.causal_x,
-            sol.causal_P,
-            scenario.skipped_counts(),
-            seconds=sol.update_seconds + sol.causal_seconds,
-            motion=self.filter_config.motion,
-        )
+    part = "causal"
 
 
-class ISAM2Smoother(Estimator):
+class ISAM2Smoother(_ISAM2Estimator):
     name = "isam2-smoother"
     summary = "GTSAM iSAM2 over both agents: every A2 state after the last update (smoothed)"
-
-    def estimate(self, scenario: Scenario) -> Estimates:
-        sol = _cached_solve(scenario, settings_from(self.filter_config))
-        return Estimates(
-            self.name,
-            sol.smoothed_x,
-            sol.smoothed_P,
-            scenario.skipped_counts(),
-            seconds=sol.update_seconds + sol.smoothed_seconds,
-            motion=self.filter_config.motion,
-        )
+    part = "smoothed"
