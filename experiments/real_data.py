@@ -144,6 +144,20 @@ def tables(done: dict, motion: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     return pd.DataFrame(rmse).T, pd.DataFrame(anees).T
 
 
+def model_tables(rmse: pd.DataFrame, anees: pd.DataFrame, anees_caption: str) -> list[str]:
+    """The RMSE and ANEES tables of one motion model, as report lines."""
+    return [
+        "Mean per-run RMSE of A2's position [m]:",
+        "",
+        rmse.to_markdown(floatfmt=".3f"),
+        "",
+        anees_caption,
+        "",
+        anees.to_markdown(floatfmt=".2f"),
+        "",
+    ]
+
+
 def model_comparison(done: dict) -> pd.DataFrame:
     """ut-sci, a2-only and isam2-smoother RMSE with each motion model, per case."""
     rows = []
@@ -207,14 +221,7 @@ def main_report() -> None:
         "iSAM2 on `Pose2` variables with `BetweenFactorPose2`, `PoseTranslationPrior2D` fixes "
         "and `RangeFactorPose2`.",
         "",
-        "Mean per-run RMSE of A2's position [m]:",
-        "",
-        uni_rmse.to_markdown(floatfmt=".3f"),
-        "",
-        "Position ANEES (ideal 2; below 2 is conservative):",
-        "",
-        uni_anees.to_markdown(floatfmt=".2f"),
-        "",
+        *model_tables(uni_rmse, uni_anees, "Position ANEES (ideal 2; below 2 is conservative):"),
         "Reading (numbers from the tables above):",
         "",
         *reading(uni_rmse, uni_anees),
@@ -225,14 +232,7 @@ def main_report() -> None:
         "",
         "## Constant-velocity model, for comparison (`--motion cv`)",
         "",
-        "Mean per-run RMSE of A2's position [m]:",
-        "",
-        cv_rmse.to_markdown(floatfmt=".3f"),
-        "",
-        "Position ANEES:",
-        "",
-        cv_anees.to_markdown(floatfmt=".2f"),
-        "",
+        *model_tables(cv_rmse, cv_anees, "Position ANEES:"),
         *reading(cv_rmse, cv_anees),
         "",
         "## The two models side by side (RMSE [m])",
