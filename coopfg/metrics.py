@@ -7,10 +7,24 @@ NEES_k = e_k' P_k^-1 e_k, for position (n = 2) and the full state (n = 4 for the
 3 for the unicycle, its heading error wrapped to (-pi, pi]). Over N runs
 the average NEES at epoch k has the two-sided 95% bounds chi2.ppf(0.025, nN)/N and
 chi2.ppf(0.975, nN)/N; averaged over N runs and K epochs, chi2.ppf(., nNK)/(NK)
-(Bar-Shalom, Li, Kirubarajan, section 5.4.2). The time-averaged bounds assume errors
-independent across epochs, which filter errors are not, so they are much tighter than the
-sampling spread of the time average; the share of epochs inside the per-epoch bounds is
-reported beside them for that reason.
+(Bar-Shalom, Li, Kirubarajan, section 5.4.2). Those N*K bounds assume errors independent
+across epochs, which filter errors are not (a 400-epoch run carries only tens of independent
+epochs), so they are far too narrow and are not used for any verdict.
+
+The consistency verdict (:func:`nees_test`) is a test on the per-run time averages
+a_r = (1/K) sum_k NEES_{r,k}, which are independent across runs (each run draws its own
+random numbers) whatever the correlation across epochs:
+
+    a_bar = (1/N) sum_r a_r,   s^2 = sample variance of the a_r,
+    t-interval  a_bar -+ t_{N-1, 0.975} s / sqrt(N)
+
+``optimistic`` when the interval lies above the NEES dimension n (the covariance is too
+small), ``conservative`` when it lies below, ``consistent`` when it covers n; with fewer than
+two runs, ``not enough runs``. Beside it, the acceptance region of a chi-square with
+effective degrees of freedom: each a_r is matched by moments to (n / nu) chi2(nu) with
+nu = 2 a_bar^2 / s^2, so under consistency N nu a_bar / n ~ chi2(N nu) and
+[n chi2.ppf(0.025, N nu) / (N nu), n chi2.ppf(0.975, N nu) / (N nu)] bounds a_bar
+(nu = 2K for independent epochs gives back the N*K bounds above).
 """
 
 from __future__ import annotations
@@ -72,6 +86,66 @@ def paired_ratio_ci(
     return float(r), float(r - half), float(r + half)
 
 
+#: The verdicts of :func:`nees_test`.
+OPTIMISTIC, CONSISTENT, CONSERVATIVE, TOO_FEW = (
+    "optimistic",
+    "consistent",
+    "conservative",
+    "not enough runs",
+)
+
+
+@dataclass(frozen=True)
+class NEESTest:
+    """The consistency test of per-run time-averaged NEES values (module docstring)."""
+
+    mean: float  # a_bar, the ANEES
+    ci_lo: float  # its t-interval
+    ci_hi: float
+    dof_eff: float  # nu, the effective degrees of freedom of one run's average
+    lo: float  # acceptance region of a_bar under consistency (chi-square, N nu dof)
+    hi: float
+    verdict: str
+    runs: int
+
+
+def nees_test(per_run: np.ndarray, dof: int, level: float = 0.95) -> NEESTest:
+    """Is an estimator consistent? A t-test on the per-run time-averaged NEES (independent
+    across runs), with the effective-dof chi-square region beside it; see module docstring.
+
+    NaN values (no epochs) are dropped; an infinite one (a zero variance with a nonzero
+    error) makes the mean infinite and the verdict ``optimistic``.
+    """
+    v = np.asarray(per_run, dtype=float)
+    v = v[~np.isnan(v)]
+    N = int(v.size)
+    nan = float("nan")
+    if N and np.isinf(v).any():
+        inf = float("inf")
+        return NEESTest(inf, inf, inf, nan, nan, nan, OPTIMISTIC, N)
+    if N < 2:
+        mean = float(v.mean()) if N else nan
+        return NEESTest(mean, nan, nan, nan, nan, nan, TOO_FEW, N)
+    mean, half = mean_ci(v, level)
+    var = float(v.var(ddof=1))
+    a = (1.0 - level) / 2.0
+    if var > 0.0:
+        nu = 2.0 * mean**2 / var
+        total = N * nu
+        lo = float(dof * stats.chi2.ppf(a, total) / total)
+        hi = float(dof * stats.chi2.ppf(1.0 - a, total) / total)
+    else:  # every run the same: no spread to allow
+        nu, lo, hi = float("inf"), float(dof), float(dof)
+    ci_lo, ci_hi = mean - half, mean + half
+    if ci_lo > dof:
+        verdict = OPTIMISTIC
+    elif ci_hi < dof:
+        verdict = CONSERVATIVE
+    else:
+        verdict = CONSISTENT
+    return NEESTest(mean, ci_lo, ci_hi, float(nu), lo, hi, verdict, N)
+
+
 @dataclass
 class RunMetrics:
     """Per-run metrics (arrays of length R) and per-epoch sums over the runs (length K+1)."""
@@ -81,6 +155,7 @@ class RunMetrics:
     median_error: np.ndarray
     max_error: np.ndarray
     anees_pos_run: np.ndarray  # each run's time-averaged position NEES
+    anees_full_run: np.ndarray  # each run's time-averaged full-state NEES
     nis_run: np.ndarray  # each run's mean range NIS (NaN if none)
     nees_pos_sum: np.ndarray  # (K+1,) sum over runs
     nees_full_sum: np.ndarray
@@ -114,6 +189,7 @@ def evaluate(est: Estimates, scenario: Scenario) -> RunMetrics:
         median_error=np.median(dist, axis=1),
         max_error=dist.max(axis=1),
         anees_pos_run=nees_pos[:, 1:].mean(axis=1),
+        anees_full_run=nees_full[:, 1:].mean(axis=1),
         nis_run=nis_run,
         nees_pos_sum=nees_pos.sum(axis=0),
         nees_full_sum=nees_full.sum(axis=0),
@@ -123,17 +199,23 @@ def evaluate(est: Estimates, scenario: Scenario) -> RunMetrics:
     )
 
 
-def consistency(nees_sum: np.ndarray, runs: int, dof: int) -> dict[str, float]:
-    """ANEES over runs and epochs 1..K with its bounds, and the share of epochs in bounds."""
-    per_epoch = nees_sum[1:] / runs
-    K = per_epoch.size
-    lo_k, hi_k = anees_bounds(dof, runs)
-    lo, hi = anees_bounds(dof, runs * K)
-    value = float(per_epoch.mean())
+def consistency(
+    nees_sum: np.ndarray, per_run: np.ndarray, dof: int, level: float = 0.95
+) -> dict[str, float | str | bool]:
+    """ANEES over runs and epochs 1..K, the verdict of :func:`nees_test` on the per-run
+    averages ``per_run``, and the share of epochs whose across-run ANEES lies inside the
+    per-epoch chi-square bounds (``nees_sum``: the per-epoch sums over the runs)."""
+    test = nees_test(per_run, dof, level)
+    per_epoch = nees_sum[1:] / test.runs if test.runs else nees_sum[1:] * np.nan
+    lo_k, hi_k = anees_bounds(dof, max(test.runs, 1), level)
     return {
-        "anees": value,
-        "lo": lo,
-        "hi": hi,
-        "consistent": bool(lo <= value <= hi),
+        "anees": test.mean,
+        "ci_lo": test.ci_lo,
+        "ci_hi": test.ci_hi,
+        "lo": test.lo,
+        "hi": test.hi,
+        "dof_eff": test.dof_eff,
+        "verdict": test.verdict,
+        "consistent": test.verdict == CONSISTENT,
         "epochs_in_bounds": float(np.mean((per_epoch >= lo_k) & (per_epoch <= hi_k))),
     }

@@ -1,9 +1,10 @@
 """Metrics against closed forms."""
 
 import numpy as np
+import pytest
 from scipy import stats
 
-from coopfg.metrics import anees_bounds, consistency, mean_ci, nees, paired_ratio_ci
+from coopfg.metrics import anees_bounds, consistency, mean_ci, nees, nees_test, paired_ratio_ci
 
 
 def test_nees_closed_form(rng):
@@ -23,10 +24,59 @@ def test_gaussian_errors_with_true_covariance_are_consistent(rng):
     runs, K = 300, 50
     e = rng.standard_normal((runs, K + 1, 2)) * [2.0, 0.5]
     P = np.broadcast_to(np.diag([4.0, 0.25]), (runs, K + 1, 2, 2))
-    c = consistency(nees(e, P).sum(axis=0), runs, 2)
-    assert c["consistent"] and c["epochs_in_bounds"] >= 0.85
-    c_bad = consistency(nees(e, P / 2).sum(axis=0), runs, 2)
-    assert not c_bad["consistent"] and c_bad["anees"] > c_bad["hi"]
+    v = nees(e, P)
+    c = consistency(v.sum(axis=0), v[:, 1:].mean(axis=1), 2)
+    assert c["verdict"] == "consistent" and c["consistent"] and c["epochs_in_bounds"] >= 0.85
+    v = nees(e, P / 2)
+    c_bad = consistency(v.sum(axis=0), v[:, 1:].mean(axis=1), 2)
+    assert c_bad["verdict"] == "optimistic" and c_bad["ci_lo"] > 2 and c_bad["anees"] > c_bad["hi"]
+
+
+def _ar1_nees(rng, trials, runs, K, rho, scale=1.0):
+    """Per-run time-averaged NEES of AR(1) position errors e_k = rho e_{k-1} + sqrt(1 -
+    rho^2) w_k, w_k ~ N(0, P), stationary with covariance P, judged against ``scale`` P:
+    each NEES_k is chi2(2) / scale, strongly correlated across epochs."""
+    P = np.array([[4.0, 1.0], [1.0, 2.0]])
+    L = np.linalg.cholesky(P)
+    w = rng.standard_normal((trials, runs, K, 2)) @ L.T
+    e = np.empty_like(w)
+    e[:, :, 0] = w[:, :, 0]
+    for k in range(1, K):
+        e[:, :, k] = rho * e[:, :, k - 1] + np.sqrt(1 - rho**2) * w[:, :, k]
+    return nees(e, np.broadcast_to(scale * P, e.shape + (2,))).mean(axis=-1)
+
+
+def test_verdict_is_valid_on_correlated_errors(rng):
+    # rho = 0.95: about K (1 - rho) / (1 + rho) = 5 independent epochs in 200
+    trials, runs, K = 300, 40, 200
+    per_run = _ar1_nees(rng, trials, runs, K, 0.95)
+    tests = [nees_test(a, 2) for a in per_run]
+    share = np.mean([t.verdict == "consistent" for t in tests])
+    assert 0.91 <= share <= 0.99  # the nominal 95%, within sampling (sd 1.3%)
+    inside = np.mean([t.lo <= t.mean <= t.hi for t in tests])
+    assert 0.91 <= inside <= 0.99  # the effective-dof chi-square region too
+    # the effective dof recovers the correlation: far below the 2K of independent epochs
+    nu = np.median([t.dof_eff for t in tests])
+    assert 5 < nu < 40
+    # the N*K bounds, which assume independent epochs, reject most consistent estimators
+    lo, hi = anees_bounds(2, runs * K)
+    assert np.mean([not (lo <= t.mean <= hi) for t in tests]) > 0.5
+
+
+@pytest.mark.parametrize("scale,verdict", [(0.75, "optimistic"), (1.35, "conservative")])
+def test_verdict_tells_optimistic_from_conservative(rng, scale, verdict):
+    per_run = _ar1_nees(rng, 20, 100, 200, 0.95, scale)
+    assert all(nees_test(a, 2).verdict == verdict for a in per_run)
+
+
+def test_verdict_edge_cases():
+    assert nees_test(np.array([2.0]), 2).verdict == "not enough runs"
+    assert nees_test(np.array([]), 2).verdict == "not enough runs"
+    assert nees_test(np.array([2.0, np.inf, 1.0]), 2).verdict == "optimistic"
+    t = nees_test(np.array([2.0, np.nan, 2.2, 1.8]), 2)
+    assert t.runs == 3 and t.verdict == "consistent"
+    same = nees_test(np.full(5, 2.5), 2)
+    assert same.verdict == "optimistic" and same.lo == same.hi == 2.0
 
 
 def test_mean_ci_covers_at_the_nominal_rate(rng):
