@@ -51,19 +51,50 @@ class SigmaWeights:
         return w
 
 
+def clipped_cholesky(A: np.ndarray) -> np.ndarray:
+    """Lower-triangular L with L L' = A for positive-semidefinite A (B, n, n), batched: the
+    Cholesky recursion with every non-positive pivot set to zero and its column left empty.
+
+        d_j = A_jj - sum_{k<j} L_jk^2;  L_jj = sqrt(d_j) if d_j > 0 else 0;
+        L_ij = (A_ij - sum_{k<j} L_ik L_jk) / L_jj  (i > j; 0 where L_jj = 0)
+
+    It equals the Cholesky factor where A is positive definite, keeps a block-diagonal A
+    block-diagonal, and is what the compiled kernel's ``_chol2`` does for 2 x 2 blocks.
+    """
+    B, n, _ = A.shape
+    L = np.zeros_like(A)
+    for j in range(n):
+        d = A[:, j, j] - np.einsum("bk,bk->b", L[:, j, :j], L[:, j, :j])
+        ok = d > 0.0
+        L[:, j, j] = np.sqrt(np.where(ok, d, 0.0))
+        rest = A[:, j + 1 :, j] - np.einsum("bik,bk->bi", L[:, j + 1 :, :j], L[:, j, :j])
+        L[:, j + 1 :, j] = np.where(ok[:, None], rest / np.where(ok, L[:, j, j], 1.0)[:, None], 0)
+    return L
+
+
 def psd_sqrt(P: np.ndarray) -> np.ndarray:
     """A square root L with L L' = P, batched over leading axes.
 
-    Cholesky when every matrix is positive definite; otherwise (a singular or slightly
-    indefinite input) the symmetric eigen-square-root with negative eigenvalues clipped
-    to zero, so the transform never fails on a degenerate covariance.
+    The lower Cholesky factor; where a matrix fails it (a singular or slightly indefinite
+    input), :func:`clipped_cholesky` for that matrix alone, so the transform never fails on
+    a degenerate covariance and one degenerate run never changes the square roots of the
+    others (batch invariance; the compiled kernel factors run by run, the same way).
     """
     P = 0.5 * (P + np.swapaxes(P, -1, -2))
     try:
         return np.linalg.cholesky(P)
     except np.linalg.LinAlgError:
-        vals, vecs = np.linalg.eigh(P)
-        return vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
+        pass
+    flat = P.reshape(-1, *P.shape[-2:])
+    out = np.empty_like(flat)
+    bad = np.zeros(len(flat), dtype=bool)
+    for i, A in enumerate(flat):
+        try:
+            out[i] = np.linalg.cholesky(A)
+        except np.linalg.LinAlgError:
+            bad[i] = True
+    out[bad] = clipped_cholesky(flat[bad])
+    return out.reshape(P.shape)
 
 
 def sigma_points(mean: np.ndarray, cov: np.ndarray, weights: SigmaWeights) -> np.ndarray:

@@ -8,6 +8,9 @@ from filterpy.kalman import unscented_transform as fp_unscented_transform
 
 from coopfg.unscented import (
     SigmaWeights,
+    augmented_prior,
+    clipped_cholesky,
+    psd_sqrt,
     range_pseudo_measurement,
     range_to_position,
     unscented_transform,
@@ -90,3 +93,65 @@ def test_coincident_sigma_point_takes_the_mean_direction():
     s[0, 2] = [0, 0, 3, 0, 2.0]
     out = range_to_position(s)
     np.testing.assert_allclose(out[0], [[0, 2], [1, 3], [2, 0]])
+
+
+# --- the UT against Monte Carlo, and its square root ------------------------------------
+
+
+def _ut_and_mc(separation, prior_std, rng, samples=400_000):
+    """UT and Monte Carlo mean and covariance of the paper's ray map T for A1 at the origin
+    (std 0.5 m), A2's prior at (separation, 0) with std ``prior_std``, range std 5 m."""
+    m, C = augmented_prior(
+        np.zeros((1, 2)), 0.25 * np.eye(2)[None], np.array([[separation, 0.0]]),
+        prior_std**2 * np.eye(2)[None], np.array([separation]), np.array([25.0]),
+    )  # fmt: skip
+    y, Py = unscented_transform(m, C, range_to_position, SigmaWeights(5, 1.0, 2.0, 0.0))
+    Y = range_to_position(rng.multivariate_normal(m[0], C[0], samples)[None])[0]
+    return y[0], Py[0], Y.mean(axis=0), np.cov(Y.T)
+
+
+def test_ut_of_the_ray_map_agrees_with_monte_carlo_at_large_separation(rng):
+    # 40 m apart, prior std 3 m: the map is nearly linear over the prior
+    y, Py, y_mc, P_mc = _ut_and_mc(40.0, 3.0, rng)
+    np.testing.assert_allclose(y, y_mc, atol=0.05)
+    assert np.linalg.norm(Py - P_mc) / np.linalg.norm(P_mc) < 0.03
+
+
+def test_ut_of_the_ray_map_fails_when_separation_is_near_the_prior_std(rng):
+    # Documented failure: 3 m apart with a 3 m prior the direction is barely known, the map
+    # folds over A1, and the 11 sigma points misplace the mean and get the covariance badly
+    # wrong (measured: tangential variance 1.5 against 13.4 m^2 by Monte Carlo).
+    y, Py, y_mc, P_mc = _ut_and_mc(3.0, 3.0, rng)
+    assert np.linalg.norm(Py - P_mc) / np.linalg.norm(P_mc) > 0.5
+    assert Py[1, 1] < 0.5 * P_mc[1, 1]
+    assert abs(y[0] - y_mc[0]) > 0.2
+
+
+def test_psd_sqrt_falls_back_matrix_by_matrix(rng):
+    good = np.stack([random_spd(rng, 5) for _ in range(4)])
+    good = 0.5 * (good + np.swapaxes(good, -1, -2))
+    singular = good[0].copy()
+    singular[:, 2] = singular[2, :] = 0.0  # one zero variance: Cholesky fails
+    batch = np.concatenate([good[:2], singular[None], good[2:]])
+    L = psd_sqrt(batch)
+    # the healthy matrices keep their own Cholesky factor: batch invariance
+    np.testing.assert_array_equal(L[[0, 1, 3, 4]], np.linalg.cholesky(good))
+    np.testing.assert_allclose(L[2] @ L[2].T, singular, atol=1e-12)
+    assert np.allclose(L[2], np.tril(L[2]))
+    np.testing.assert_allclose(clipped_cholesky(good), np.linalg.cholesky(good), atol=1e-12)
+
+
+def test_ut_pseudo_measurement_is_batch_invariant_with_a_degenerate_run(rng):
+    B = 6
+    p1, p2 = rng.normal(0, 10, (B, 2)), rng.normal(30, 10, (B, 2))
+    P1 = np.stack([random_spd(rng, 2) for _ in range(B)])
+    P2 = np.stack([random_spd(rng, 2, scale=4.0) for _ in range(B)])
+    P1[3] = 0.0  # A1 exactly known in run 3
+    r, var_r = rng.uniform(20, 40, B), np.full(B, 25.0)
+    w = SigmaWeights(5, 1.0, 2.0, 0.0)
+    y, Py = range_pseudo_measurement(p1, P1, p2, P2, r, var_r, w)
+    for b in range(B):
+        s = slice(b, b + 1)
+        yb, Pb = range_pseudo_measurement(p1[s], P1[s], p2[s], P2[s], r[s], var_r[s], w)
+        np.testing.assert_array_equal(y[b], yb[0])
+        np.testing.assert_array_equal(Py[b], Pb[0])
