@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
 import os
 import platform
@@ -38,6 +40,33 @@ def package_versions() -> dict[str, str | None]:
     return out
 
 
+def code_roots() -> list[Path]:
+    """The installed source folders whose code computes results: coopfg and baselines."""
+    import baselines
+
+    return [Path(__file__).resolve().parent, Path(baselines.__file__).resolve().parent]
+
+
+def source_digest(roots: list[Path]) -> str:
+    """SHA-256 over every ``.py`` file below ``roots``: each file's path relative to its
+    root and its bytes, in sorted order. Any edit to the code changes it."""
+    h = hashlib.sha256()
+    for root in roots:
+        for path in sorted(Path(root).rglob("*.py")):
+            if "__pycache__" in path.parts:
+                continue
+            h.update(f"{root.name}/{path.relative_to(root).as_posix()}\0".encode())
+            h.update(path.read_bytes())
+            h.update(b"\0")
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def code_digest() -> str:
+    """:func:`source_digest` of the code this process runs (computed once per process)."""
+    return source_digest(code_roots())
+
+
 def git_commit() -> str | None:
     """The commit of the source tree coopfg runs from, if it is a git checkout."""
     here = Path(__file__).resolve().parent
@@ -65,6 +94,7 @@ def run_info(**fields: Any) -> dict[str, Any]:
         "platform": platform.platform(),
         "cpus": os.cpu_count(),
         "git_commit": git_commit(),
+        "code_sha256": code_digest(),
     }
 
 

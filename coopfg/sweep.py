@@ -33,6 +33,12 @@ def _coopfg_version() -> str:
     return __version__
 
 
+def _code() -> str:
+    from .provenance import code_digest
+
+    return code_digest()
+
+
 class SweepMismatch(ValueError):
     """The output directory already holds chunks of a different sweep."""
 
@@ -64,10 +70,11 @@ class Sweep:
         self.spec = spec
         self.jobs = list(jobs)
         self.fn = fn
-        # the package version is part of what the chunks are a sweep of: results of an
-        # older coopfg are not silently mixed with (or taken for) a newer one's
+        # the code itself (a digest of the installed sources, not just the version) is part
+        # of what the chunks are a sweep of: after any edit, chunks of the old code are not
+        # silently mixed with (or taken for) the new code's
         self.fingerprint = fingerprint(
-            {"spec": spec, "jobs": len(self.jobs), "coopfg": _coopfg_version()}
+            {"spec": spec, "jobs": len(self.jobs), "coopfg": _coopfg_version(), "code": _code()}
         )
         self._check_manifest()
 
@@ -82,10 +89,16 @@ class Sweep:
             if old.get("fingerprint") != self.fingerprint:
                 raise SweepMismatch(
                     f"{self.dir} holds chunks of a different sweep (other configuration, seed, "
-                    "runs, estimators or coopfg version); choose another --out or delete it"
+                    "runs, estimators, or code: coopfg changed since they were computed); "
+                    "choose another --out or delete it"
                 )
         else:
-            payload = {"fingerprint": self.fingerprint, "jobs": len(self.jobs), "spec": self.spec}
+            payload = {
+                "fingerprint": self.fingerprint,
+                "jobs": len(self.jobs),
+                "code_sha256": _code(),
+                "spec": self.spec,
+            }
             write_atomic(path, json.dumps(payload, indent=2, default=str).encode())
 
     def chunk_path(self, i: int) -> Path:

@@ -14,15 +14,22 @@ from coopfg.paper import SIGMA_EDGES, pool_config, run_paper
 from coopfg.scenario import generate
 from coopfg.sweep import Sweep, SweepMismatch
 
-BATCHED = ["ut-sci", "ut-ci", "naive-ekf", "naive-ut-kf", "central-ekf", "a2-only"]
+# (estimator, engine): the numba kernel loops run by run, so batch invariance is tested on the
+# numpy path too, where one batch shares every array operation
+BATCHED = [
+    ("ut-sci", "numba"), ("ut-sci", "numpy"), ("ut-ci", "numba"), ("ut-ci", "numpy"),
+    ("ut-sci-radial", "numpy"), ("naive-ekf", "numpy"), ("naive-ut-kf", "numpy"),
+    ("central-ekf", "numpy"), ("a2-only", "numpy"),
+]  # fmt: skip
 
 
-@pytest.mark.parametrize("name", BATCHED)
-def test_batched_equals_per_run(name):
+@pytest.mark.parametrize("name,engine", BATCHED)
+def test_batched_equals_per_run(name, engine):
     sc = generate(pool_config(epochs=80), 3, range(12))
-    batch = make_estimator(name).estimate(sc)
+    fc = FilterConfig(engine=engine)
+    batch = make_estimator(name, fc).estimate(sc)
     for r in range(sc.runs):
-        alone = make_estimator(name).estimate(sc.subset([r]))
+        alone = make_estimator(name, fc).estimate(sc.subset([r]))
         np.testing.assert_allclose(alone.x[0], batch.x[r], rtol=0, atol=1e-9)
         np.testing.assert_allclose(alone.P[0], batch.P[r], rtol=1e-9, atol=1e-9)
 
@@ -118,7 +125,8 @@ def test_pool_bins_match_the_half_normal_masses():
 
 
 def test_sweep_on_a_dask_local_cluster(tmp_path):
-    distributed = pytest.importorskip("dask.distributed")
+    from dask import distributed
+
     cfg = ScenarioConfig(epochs=40)
     local = mc.run_monte_carlo(
         cfg, FilterConfig(), ["ut-sci", "a2-only"], 24, chunk_size=6, progress=False
@@ -153,3 +161,28 @@ def test_a_manifest_without_chunks_is_replaced(tmp_path):
     assert Sweep(tmp_path, {"k": 2}, [1, 2], lambda x: -x).run(progress=False) == [-1, -2]
     with pytest.raises(SweepMismatch):
         Sweep(tmp_path, {"k": 3}, [1, 2], lambda x: x)
+
+
+def test_editing_an_estimator_changes_the_code_digest(tmp_path):
+    import shutil
+
+    from coopfg.provenance import code_roots, source_digest
+
+    copies = []
+    for root in code_roots():
+        copies.append(tmp_path / root.name)
+        shutil.copytree(root, copies[-1], ignore=shutil.ignore_patterns("__pycache__"))
+    before = source_digest(copies)
+    assert before == source_digest(code_roots())  # the copy is the code
+    target = tmp_path / "baselines" / "naive_ekf.py"
+    target.write_text(target.read_text().replace("msg.var_r +", "msg.var_r * 2 +", 1))
+    assert source_digest(copies) != before
+
+
+def test_chunks_of_other_code_are_not_reused(tmp_path, monkeypatch):
+    import coopfg.sweep as sweep
+
+    Sweep(tmp_path, {"k": 1}, [1, 2], lambda x: x).run(progress=False)
+    monkeypatch.setattr(sweep, "_code", lambda: "an edited estimator")
+    with pytest.raises(SweepMismatch, match="code"):
+        Sweep(tmp_path, {"k": 1}, [1, 2], lambda x: x)
