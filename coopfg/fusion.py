@@ -39,6 +39,13 @@ def symmetrize(A: np.ndarray) -> np.ndarray:
     return 0.5 * (A + _t(A))
 
 
+def observe(H: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """H x, batched: H shared (m, n) or per run (B, m, n); x (B, n)."""
+    if H.ndim == 2:
+        return x @ H.T
+    return np.einsum("bij,bj->bi", H, x)
+
+
 def joseph(P: np.ndarray, K: np.ndarray, H: np.ndarray, R: np.ndarray) -> np.ndarray:
     """(I - K H) P (I - K H)' + K R K', batched (H shared (m, n) or per run (B, m, n))."""
     IKH = np.eye(P.shape[-1]) - K @ H
@@ -85,7 +92,7 @@ def kf_update(
     x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, H: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Linear Kalman update in Joseph form, z = H x + v, v ~ N(0, R). Returns (x, P, K)."""
-    return ekf_update(x, P, z - x @ H.T, H, R)
+    return ekf_update(x, P, z - observe(H, x), H, R)
 
 
 def _logdet(A: np.ndarray) -> np.ndarray:
@@ -101,8 +108,27 @@ def _split_parts(w, Pd, Pi, Rd, Ri):
 def sci_logdet(w: np.ndarray, Pd, Pi, Rd, Ri, H) -> np.ndarray:
     """log det P(w) = log det Pa + log det Pb - log det (H Pa H' + Pb), batched over w."""
     Pa, Pb = _split_parts(w, Pd, Pi, Rd, Ri)
-    S = H @ Pa @ H.T + Pb
+    S = H @ Pa @ _t(H) + Pb
     return _logdet(Pa) + _logdet(Pb) - _logdet(S)
+
+
+def sci_logdet_derivative(w: np.ndarray, Pd, Pi, Rd, Ri, H) -> np.ndarray:
+    """d/dw log det P(w) for any shapes, from d log det A = tr(A^-1 dA):
+
+    tr(Pa^-1 dPa) + tr(Pb^-1 dPb) - tr(S^-1 (H dPa H' + dPb)),
+    dPa = -Pd / w^2,  dPb = Rd / (1 - w)^2,  S = H Pa H' + Pb.
+    """
+    Pa, Pb = _split_parts(w, Pd, Pi, Rd, Ri)
+    ww = w[:, None, None]
+    dPa = -Pd / ww**2
+    dPb = Rd / (1.0 - ww) ** 2
+    S = H @ Pa @ _t(H) + Pb
+    dS = H @ dPa @ _t(H) + dPb
+
+    def tr_solve(A, B):
+        return np.trace(np.linalg.solve(A, B), axis1=-2, axis2=-1)
+
+    return tr_solve(Pa, dPa) + tr_solve(Pb, dPb) - tr_solve(S, dS)
 
 
 def _det2(M: np.ndarray) -> np.ndarray:
@@ -147,7 +173,7 @@ class SCIObjective:
 
     def __init__(self, Pd, Pi, Rd, Ri, H):
         self.args = (Pd, Pi, Rd, Ri, H)
-        self.fast = H.shape[0] == 2
+        self.fast = H.ndim == 2 and H.shape[0] == 2
         if not self.fast:
             return
         n = Pd.shape[-1]
@@ -225,19 +251,34 @@ def optimal_omega(Pd, Pi, Rd, Ri, H, iterations: int = 40) -> np.ndarray:
     minimum of det P, flat to second order, is not: comparing det values pins w only to
     ~1e-8, enough to move P by ~1e-5, so two implementations that compare values disagree
     there, while the derivative's sign pins w to rounding. Shapes without the closed-form
-    objective fall back to golden section on :func:`sci_logdet`.
+    objective use the general derivative :func:`sci_logdet_derivative`; where a matrix in
+    it is singular, golden section on :func:`sci_logdet`.
     """
     objective = SCIObjective(Pd, Pi, Rd, Ri, H)
     B = Pd.shape[0]
     if objective.fast:
-        a = np.zeros(B)
-        b = np.ones(B)
+        derivative = objective.derivative
+    else:
+
+        def derivative(w: np.ndarray) -> np.ndarray:
+            return sci_logdet_derivative(w, Pd, Pi, Rd, Ri, H)
+
+    a = np.zeros(B)
+    b = np.ones(B)
+    try:
         for _ in range(iterations):
             mid = 0.5 * (a + b)
-            rising = objective.derivative(mid) > 0  # the minimum lies to the left
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rising = derivative(mid) > 0  # the minimum lies to the left
             b = np.where(rising, mid, b)
             a = np.where(rising, a, mid)
         return 0.5 * (a + b)
+    except np.linalg.LinAlgError:  # a singular Pa, Pb or S: compare values instead
+        return _golden_omega(objective, B, iterations)
+
+
+def _golden_omega(objective, B: int, iterations: int) -> np.ndarray:
+    """Golden-section search of ``objective`` on (0, 1), batched."""
     a = np.zeros(B)
     b = np.ones(B)
     c = b - GOLDEN * (b - a)
@@ -281,14 +322,14 @@ def sci_update(
 ) -> Fused:
     """Split covariance intersection of (x, Pd + Pi) with y ~ (H x, Rd + Ri); see module doc.
 
-    Shapes: x (B, n), Pd/Pi (B, n, n), y (B, m), Rd/Ri (B, m, m), H (m, n).
-    ``omega`` (B,) overrides the det-minimising weight.
+    Shapes: x (B, n), Pd/Pi (B, n, n), y (B, m), Rd/Ri (B, m, m), H (m, n) or per run
+    (B, m, n). ``omega`` (B,) overrides the det-minimising weight.
     """
     if omega is None:
         omega = optimal_omega(Pd, Pi, Rd, Ri, H, iterations)
     Pa, Pb = _split_parts(omega, Pd, Pi, Rd, Ri)
     K = kalman_gain(Pa, H, Pb)
-    x_new = x + np.einsum("bij,bj->bi", K, y - x @ H.T)
+    x_new = x + np.einsum("bij,bj->bi", K, y - observe(H, x))
     P = joseph(Pa, K, H, Pb)
     Pi_new = joseph(Pi, K, H, Ri)
     return Fused(x_new, P, Pi_new, P - Pi_new, omega)

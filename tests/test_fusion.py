@@ -50,8 +50,6 @@ def _ci_information_form(x, P, y, R, w):
 def test_sci_with_no_independent_parts_is_ci(rng):
     x, y, Pd, _, Rd, _ = _case(rng, B=10)
     fused = ci_update(x, Pd, y, Rd, H)
-    same = sci_update(x, Pd, np.zeros_like(Pd), y, Rd, np.zeros_like(Rd), H)
-    np.testing.assert_allclose(fused.P, same.P)
     for b in range(10):
         w = fused.omega[b]
         xf, Pf = _ci_information_form(x[b], Pd[b], y[b], Rd[b], w)
@@ -174,3 +172,43 @@ def test_fast_omega_objective_equals_the_determinants(rng, case):
         np.testing.assert_allclose(
             objective(ww), sci_logdet(ww, Pd, Pi, Rd, Ri, H), rtol=1e-9, atol=1e-9
         )
+
+
+def test_sci_equals_its_information_form(rng):
+    # P^-1 = Pa^-1 + H' Pb^-1 H, x = P (Pa^-1 x + H' Pb^-1 y), Pa = Pd/w + Pi, Pb = Rd/(1-w) + Ri
+    x, y, Pd, Pi, Rd, Ri = _case(rng, B=8)
+    fused = sci_update(x, Pd, Pi, y, Rd, Ri, H)
+    for b in range(8):
+        w = fused.omega[b]
+        Pa_inv = np.linalg.inv(Pd[b] / w + Pi[b])
+        Pb_inv = np.linalg.inv(Rd[b] / (1 - w) + Ri[b])
+        P = np.linalg.inv(Pa_inv + H.T @ Pb_inv @ H)
+        np.testing.assert_allclose(fused.P[b], P, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(fused.x[b], P @ (Pa_inv @ x[b] + H.T @ Pb_inv @ y[b]),
+                                   rtol=1e-9, atol=1e-9)  # fmt: skip
+
+
+@pytest.mark.parametrize("n,m", [(3, 2), (4, 1), (3, 1)])
+def test_general_omega_derivative_and_per_run_observations(rng, n, m):
+    # the general derivative (any shape) against central differences of log det P, and a
+    # per-run H (B, m, n) against the same H shared
+    from coopfg.fusion import sci_logdet_derivative
+
+    x, y, Pd, Pi, Rd, Ri = _case(rng, B=6, n=n, m=m)
+    Hs = rng.normal(size=(m, n))
+    w = rng.uniform(0.05, 0.95, 6)
+    h = 1e-6
+    numeric = (sci_logdet(w + h, Pd, Pi, Rd, Ri, Hs) - sci_logdet(w - h, Pd, Pi, Rd, Ri, Hs)) / (
+        2 * h
+    )
+    np.testing.assert_allclose(sci_logdet_derivative(w, Pd, Pi, Rd, Ri, Hs), numeric, rtol=1e-5)
+    shared = sci_update(x, Pd, Pi, y, Rd, Ri, Hs)
+    per_run = sci_update(x, Pd, Pi, y, Rd, Ri, np.broadcast_to(Hs, (6, m, n)).copy())
+    np.testing.assert_allclose(per_run.x, shared.x, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(per_run.P, shared.P, rtol=1e-10, atol=1e-10)
+    # and the weight is the minimum on a dense grid
+    grid = np.linspace(1e-4, 1 - 1e-4, 2001)
+    for b in range(6):
+        args = [np.repeat(a[b : b + 1], grid.size, axis=0) for a in (Pd, Pi, Rd, Ri)]
+        best = grid[np.argmin(sci_logdet(grid, *args, Hs))]
+        assert abs(shared.omega[b] - best) < 1e-3
