@@ -5,7 +5,9 @@ The common practice: linearise r = ||p2 - p1|| at A2's prediction and A1's broad
     h = [u', 0, 0],  u = (p2 - p1) / ||p2 - p1||,   R_eff = var_r + u' P1_pos u,
 
 and apply a Kalman update. It ignores that A2's estimate and A1's broadcast become
-correlated once ranges have been fused (DESIGN section 3): the inconsistent baseline.
+correlated once ranges have been fused both ways (DESIGN section 3). In the pair A1 never
+receives anything, so the two stay nearly independent and this update is nearly exact;
+the reuse it ignores shows in teams with mutual ranging.
 """
 
 from __future__ import annotations

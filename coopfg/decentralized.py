@@ -54,6 +54,13 @@ class Broadcast:
     P1: np.ndarray  # (B, 2, 2) its covariance
     r: np.ndarray  # (B,) the range
     var_r: np.ndarray  # (B,) the range variance the filter is told
+    #: (B, 2, 2) the part of P1 independent of the receiver's estimate; None: all of P1
+    #: (the pair: A1 fuses only its own fixes, never anything from A2)
+    P1_independent: np.ndarray | None = None
+
+    @property
+    def P1i(self) -> np.ndarray:
+        return self.P1 if self.P1_independent is None else self.P1_independent
 
 
 def predict(st: A2State, x_pred: np.ndarray, F: np.ndarray, Q: np.ndarray) -> A2State:

@@ -11,9 +11,15 @@ On each range epoch:
    omega minimises det(P) (:func:`coopfg.fusion.sci_update`). At t = 0, Pd = 0, so the
    first update has omega -> 0, as the paper says.
 
-Open question the toolkit measures rather than assumes: y* is built from A2's *whole*
-prior, so treating Pi as independent of y* may still be optimistic; ``ut-ci`` (plain CI,
-everything dependent) is the fully conservative variant.
+Measured, not assumed: y* is built from A2's *whole* prior, and across the line of sight it
+carries nothing but that prior's direction (its tangential error is A2's prior error, with
+correlation ~0.99; ``tests/test_ut_sci_radial.py``). "P*_i = 0" does not cover it, because
+A2's Pi is reused too: the first update (Pd = 0) reports a fused tangential variance of
+about half the true one. Where the prior is tight (the exact unicycle model) the filter is
+optimistic (``reports/consistency.md``). ``ut-sci-radial`` (:mod:`coopfg.ut_sci_radial`)
+keeps only the line-of-sight component. ``ut-ci`` treats everything as dependent, but CI is
+only as safe as its inputs: its input y* is itself overconfident about its independence
+from the prior, so ``ut-ci`` is not guaranteed conservative either.
 """
 
 from __future__ import annotations

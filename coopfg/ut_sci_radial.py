@@ -1,0 +1,71 @@
+"""``ut-sci-radial``: the paper's UT pseudo-measurement reduced to its line-of-sight
+component, fused by split CI (a corrected variant; ``ut-sci`` stays exactly the paper's).
+
+Why. The pseudo-measurement y* = T(s), T(s) = s_A1 + s_r (s_A2 - s_A1)/||s_A2 - s_A1||,
+places A2 on the ray from A1 *through A2's own prior*: across the line of sight it carries
+nothing but A2's prior direction. Its tangential error is A2's prior tangential error
+scaled by r/d (correlation ~1, ``tests/test_unscented.py``), yet the paper fuses it with
+"P*_i = 0" while A2's own Pi is treated as independent of it, so each update counts A2's
+prior twice across the line of sight. Measured (``reports/consistency.md``): ``ut-sci`` is
+optimistic where the model is exact, and the range's radial information is discounted
+along with the echo.
+
+What. With u the unit line of sight from A1's broadcast p1 to A2's prior position p2 and
+(y*, P*) the UT of the paper (same sigma points), the observation is the scalar
+
+    z = u' y*,   H = u' [I2 0],   var = u' P* u,
+
+the component of y* that the range measures. Its sources are the range noise and A1's
+estimate; A2's prior enters only to second order (through the direction). Split as in
+split-CI cooperative localization (Li & Nashashibi, IEEE T-ITS 2013; Wanasinghe, Mann &
+Gosine, "Decentralized cooperative localization for heterogeneous multi-robot systems using
+split covariance intersection filter", CRV 2014): the independent part is the range noise
+plus the line-of-sight part of the broadcaster's independent covariance P1_i,
+
+    R_i = min(var_r + u' P1_i u, var),   R_d = var - R_i,
+
+and the update is :func:`coopfg.fusion.sci_update` with (R_d, R_i). In the pair A1 fuses
+only its own fixes, so P1_i = P1 and R_d is only the UT's second-order excess: omega goes
+to ~1 and the update is close to an EKF range update with R = var_r + u' P1 u (``naive-ekf``),
+corrected by the UT and with the split carried. In a team, where the broadcast holds
+information that came from the receiver, P1_i < P1 and that part becomes dependent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .decentralized import A2State, Broadcast, DecentralizedFilter
+from .fusion import sci_update
+from .motion import position_map
+from .ranging import range_and_direction
+from .ut_sci import ut_pseudo_measurement, ut_weights
+
+
+def radial_observation(
+    state: A2State, msg: Broadcast, y: np.ndarray, Py: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(z (B, 1), H (B, 1, n), R_d (B, 1, 1), R_i (B, 1, 1)) of the line-of-sight component
+    of the pseudo-measurement (y*, P*); see the module docstring."""
+    _, u = range_and_direction(msg.p1, state.x[:, :2])
+    z = np.einsum("bi,bi->b", u, y)[:, None]
+    var = np.einsum("bi,bij,bj->b", u, Py, u)
+    indep = np.minimum(msg.var_r + np.einsum("bi,bij,bj->b", u, msg.P1i, u), var)
+    H = (u @ position_map(state.x.shape[-1]))[:, None, :]
+    return z, H, (var - indep)[:, None, None], indep[:, None, None]
+
+
+class UTSCIRadialFilter(DecentralizedFilter):
+    """The line-of-sight component of the UT pseudo-measurement, fused by split CI."""
+
+    name = "ut-sci-radial"
+    summary = "line-of-sight component of the UT pseudo-measurement, fused by split CI"
+
+    def range_update(self, state: A2State, msg: Broadcast) -> A2State:
+        y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))
+        z, H, Rd, Ri = radial_observation(state, msg, y, Py)
+        fused = sci_update(
+            state.x, state.Pd, state.Pi, z, Rd, Ri, H,
+            iterations=self.filter_config.omega_iterations,
+        )  # fmt: skip
+        return A2State(fused.x, fused.P, fused.Pi)
