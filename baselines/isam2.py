@@ -461,8 +461,12 @@ class _ISAM2Estimator(Estimator):
     #: 'causal' or 'smoothed': which fields of :class:`ISAM2Solution` this estimator is
     part: str
 
+    def measurements(self, scenario: Scenario) -> Scenario:
+        """The runs as this estimator sees them: every measurement (centralized)."""
+        return scenario
+
     def estimate(self, scenario: Scenario) -> Estimates:
-        sol = _cached_solve(scenario, settings_from(self.filter_config))
+        sol = _cached_solve(self.measurements(scenario), settings_from(self.filter_config))
         return Estimates(
             self.name,
             getattr(sol, f"{self.part}_x"),
@@ -483,3 +487,17 @@ class ISAM2Smoother(_ISAM2Estimator):
     name = "isam2-smoother"
     summary = "GTSAM iSAM2 over both agents: every A2 state after the last update (smoothed)"
     part = "smoothed"
+
+
+class ISAM2Matched(ISAM2Causal):
+    """Causal iSAM2 on the decentralized filters' measurement set: no range in an epoch
+    with an A2 fix (unless ``fuse_range_with_fix``). Against it, a decentralized filter's
+    gap is the cost of decentralization alone; ``isam2``'s edge over it is what the
+    skipped ranges are worth (the cost-of-reuse sentence of ``summary.md`` splits the two).
+    """
+
+    name = "isam2-matched"
+    summary = "GTSAM iSAM2, causal, on the decentralized filters' measurements"
+
+    def measurements(self, scenario: Scenario) -> Scenario:
+        return scenario.decentralized_measurements(self.filter_config.fuse_range_with_fix)

@@ -21,7 +21,15 @@ from .paper import pool_config
 from .reference import ut_sci_reference
 from .scenario import generate
 
-BATCHED = ("ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "central-ekf", "a2-only")
+BATCHED = (
+    "ut-sci",
+    "ut-sci-radial",
+    "ut-ci",
+    "naive-ut-kf",
+    "naive-ekf",
+    "central-ekf",
+    "a2-only",
+)
 
 
 def _timed(fn, *args):
@@ -63,32 +71,17 @@ def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
     over the same factors and initial values, prebuilt: updates and the newest A2 estimate
     only, and the same plus the per-epoch marginal the estimator needs for NEES. Each is
     timed ``repeats`` times per run, interleaved, and the fastest kept (noise only adds)."""
-    from baselines.isam2 import ISAM2Settings, RunGraph, key, solve_run
+    from baselines.isam2 import ISAM2Settings, solve_run
 
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
     settings = ISAM2Settings()
     best = {"estimator": 0.0, "bare": 0.0, "bare_marginals": 0.0}
 
     def bare(graphs, with_marginals: bool) -> None:
-        isam = gtsam.ISAM2(settings.params())
-        for k, (graph, values) in enumerate(graphs):
-            isam.update(graph, values)
-            isam.calculateEstimatePoint2(key("c", k))
-            isam.calculateEstimatePoint2(key("d", k))
-            if with_marginals:
-                isam.jointMarginalCovariance([key("c", k), key("d", k)])
+        bare_isam2_loop(graphs, settings, with_marginals)
 
     for r in range(runs):
-        _, used, _ = solve_run(sc, r, settings, want_smoothed=False)
-        g = RunGraph(sc, r, settings)
-
-        def guess(k: int, v=used.initial) -> dict[int, np.ndarray]:
-            return {
-                a: np.concatenate([v.atPoint2(key(p, k)), v.atPoint2(key(q, k))])
-                for a, (p, q) in ((1, ("a", "b")), (2, ("c", "d")))
-            }
-
-        graphs = [g.epoch(k, guess(k)) for k in range(epochs + 1)]
+        graphs = isam2_epoch_graphs(sc, r, settings)
         times = {n: [] for n in best}
         for _ in range(repeats):
             times["estimator"].append(_timed(solve_run, sc, r, settings, False, False)[1])
@@ -106,6 +99,40 @@ def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
         "epochs": epochs,
         "repeats": repeats,
     }
+
+
+def isam2_epoch_graphs(sc, r: int, settings) -> list:
+    """Run ``r``'s per-epoch (factors, initial values), exactly as the estimator adds them
+    (its own initial guesses), prebuilt for the bare loop."""
+    from baselines.isam2 import RunGraph, key, solve_run
+
+    _, used, _ = solve_run(sc, r, settings, want_smoothed=False)
+    g = RunGraph(sc, r, settings)
+
+    def guess(k: int, v=used.initial) -> dict[int, np.ndarray]:
+        return {
+            a: np.concatenate([v.atPoint2(key(p, k)), v.atPoint2(key(q, k))])
+            for a, (p, q) in ((1, ("a", "b")), (2, ("c", "d")))
+        }
+
+    return [g.epoch(k, guess(k)) for k in range(sc.epochs + 1)]
+
+
+def bare_isam2_loop(graphs: list, settings, with_marginals: bool) -> np.ndarray:
+    """Plain GTSAM: one ``ISAM2.update`` per epoch, then A2's newest position and velocity
+    (and, ``with_marginals``, their joint marginal covariance). Returns the (K+1, 4)
+    estimates, so that a test can check it does the estimator's work."""
+    from baselines.isam2 import key
+
+    isam = gtsam.ISAM2(settings.params())
+    out = np.empty((len(graphs), 4))
+    for k, (graph, values) in enumerate(graphs):
+        isam.update(graph, values)
+        out[k, :2] = isam.calculateEstimatePoint2(key("c", k))
+        out[k, 2:] = isam.calculateEstimatePoint2(key("d", k))
+        if with_marginals:
+            isam.jointMarginalCovariance([key("c", k), key("d", k)])
+    return out
 
 
 def bench_workers(runs: int, epochs: int, chunk: int) -> dict:

@@ -31,6 +31,8 @@ PCRLB = "pcrlb"
 BOUNDS = (PCRLB, "pcrlb-smoother")
 #: The centralized optimum every estimator's RMSE is compared with.
 REFERENCE = "isam2"
+#: The same optimum on the decentralized filters' measurement set (no range in A2-fix epochs).
+MATCHED = "isam2-matched"
 
 RUN_COLUMNS = [
     "rmse",
@@ -38,9 +40,29 @@ RUN_COLUMNS = [
     "median_error",
     "max_error",
     "anees_pos_run",
+    "anees_full_run",
     "nis_run",
 ]
 EPOCH_SUMS = ["nees_pos_sum", "nees_full_sum", "sq_error_sum", "nis_sum", "nis_count"]
+
+
+#: The leading columns of ``summary.csv``, in order (README); more follow.
+SUMMARY_COLUMNS = [
+    "estimator",
+    "runs",
+    "rmse_mean",
+    "rmse_ci95",
+    "rmse_median",
+    "rmse_pooled",
+    "anees_pos",
+    "anees_pos_ci_lo",
+    "anees_pos_ci_hi",
+    "anees_pos_lo",
+    "anees_pos_hi",
+    "verdict",
+    "consistent",
+    "seconds",
+]
 
 
 @dataclass(frozen=True)
@@ -211,7 +233,7 @@ class MonteCarloResult:
         return self.epoch_sums[name][which] / self.n_runs(name)
 
     def summary(self) -> pd.DataFrame:
-        """One row per estimator, the ``summary.csv`` contract of DESIGN section 7."""
+        """One row per estimator, the ``summary.csv`` contract (README, ``summary.md``)."""
         rows = []
         ref = self.per_run(REFERENCE)["rmse"] if REFERENCE in self.estimators else None
         for name in self.estimators:
@@ -229,9 +251,11 @@ class MonteCarloResult:
                 "rmse_mean": mean,
                 "rmse_ci95": half,
                 "rmse_median": float(d["rmse"].median()),
+                # every run has the same epochs: the pooled MSE is the mean of the runs' MSEs
+                "rmse_pooled": float(np.sqrt(np.mean(d["rmse"].to_numpy() ** 2))),
             }
             if name not in BOUNDS:
-                row.update(self._consistency_columns(name, N))
+                row.update(self._consistency_columns(name))
             row.update(
                 {
                     "seconds": self.seconds[name],
@@ -241,34 +265,35 @@ class MonteCarloResult:
                 }
             )
             rows.append(row)
-        columns = [
-            "estimator",
-            "runs",
-            "rmse_mean",
-            "rmse_ci95",
-            "rmse_median",
-            "anees_pos",
-            "anees_pos_lo",
-            "anees_pos_hi",
-            "consistent",
-            "seconds",
-        ]
         df = pd.DataFrame(rows)
-        return df[columns + [c for c in df.columns if c not in columns]]
+        for c in SUMMARY_COLUMNS:
+            if c not in df:
+                df[c] = np.nan
+        return df[SUMMARY_COLUMNS + [c for c in df.columns if c not in SUMMARY_COLUMNS]]
 
-    def _consistency_columns(self, name: str, N: int) -> dict:
-        pos = consistency(self.epoch_sums[name]["nees_pos_sum"], N, 2)
-        full = consistency(self.epoch_sums[name]["nees_full_sum"], N, self.state_dim)
+    def _consistency_columns(self, name: str) -> dict:
+        d = self.per_run(name)
+        pos = consistency(self.epoch_sums[name]["nees_pos_sum"], d["anees_pos_run"], 2)
+        full = consistency(
+            self.epoch_sums[name]["nees_full_sum"], d["anees_full_run"], self.state_dim
+        )
         nis_c = self.epoch_sums[name]["nis_count"].sum()
         return {
             "anees_pos": pos["anees"],
+            "anees_pos_ci_lo": pos["ci_lo"],
+            "anees_pos_ci_hi": pos["ci_hi"],
             "anees_pos_lo": pos["lo"],
             "anees_pos_hi": pos["hi"],
+            "anees_pos_dof_eff": pos["dof_eff"],
+            "verdict": pos["verdict"],
             "consistent": pos["consistent"],
             "epochs_in_bounds_pos": pos["epochs_in_bounds"],
             "anees_full": full["anees"],
+            "anees_full_ci_lo": full["ci_lo"],
+            "anees_full_ci_hi": full["ci_hi"],
             "anees_full_lo": full["lo"],
             "anees_full_hi": full["hi"],
+            "verdict_full": full["verdict"],
             "anis_range": float(self.epoch_sums[name]["nis_sum"].sum() / nis_c)
             if nis_c
             else np.nan,

@@ -1,23 +1,47 @@
 """A per-run reference implementation of UT-SCI built on filterpy and scipy.
 
 What a careful user would write without coopfg: a Python loop over epochs for one run,
-filterpy's ``MerweScaledSigmaPoints`` and ``unscented_transform`` for the pseudo-measurement,
-``scipy.optimize.minimize_scalar`` for omega on det(P) computed from the fused covariance
-itself. It is the yardstick of ``coopfg bench`` and an independent check of the batched
-filter (tested equal to within the omega searches' tolerance).
+filterpy's ``KalmanFilter`` for A1, filterpy's ``MerweScaledSigmaPoints`` and
+``unscented_transform`` for the pseudo-measurement (the ray transform written out point by
+point), ``scipy.optimize.minimize_scalar`` for omega on det(P) computed from the fused
+covariance itself. Nothing of coopfg's filtering code is used, only the scenario's arrays,
+so it is an independent check of the batched filter (tested equal to within the omega
+searches' tolerance) and the yardstick of ``coopfg bench``.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
+from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, unscented_transform
 from scipy.optimize import minimize_scalar
 
-from .agent1 import a1_track
 from .config import FilterConfig
-from .models import H_POS
 from .scenario import Scenario
-from .unscented import range_to_position
+
+H_POS = np.hstack([np.eye(2), np.zeros((2, 2))])
+
+
+def _ray(s: np.ndarray) -> np.ndarray:
+    """One augmented point [p1, p2, r] -> p1 + r (p2 - p1) / ||p2 - p1||."""
+    d = s[2:4] - s[0:2]
+    return s[0:2] + s[4] * d / np.hypot(d[0], d[1])
+
+
+def a1_reference(sc: Scenario, r: int) -> tuple[np.ndarray, np.ndarray]:
+    """A1's track of run ``r`` through filterpy's KalmanFilter (Joseph-form update)."""
+    Fs, Qs = sc.transitions()
+    kf = KalmanFilter(dim_x=4, dim_z=2)
+    kf.x, kf.P = sc.x1_0[r].copy(), sc.P1_0[r].copy()
+    kf.H, kf.R = H_POS, sc.model_fix1_std[r] ** 2 * np.eye(2)
+    fix_ok = sc.usable_fix1()[r]
+    xs, Ps = [kf.x.copy()], [kf.P.copy()]
+    for k in range(1, sc.epochs + 1):
+        kf.predict(F=Fs[k], Q=Qs[k])
+        if fix_ok[k]:
+            kf.update(sc.fix1[r, k])
+        xs.append(kf.x.copy())
+        Ps.append(kf.P.copy())
+    return np.array(xs), np.array(Ps)
 
 
 def _joseph(P, K, H, R):
@@ -38,8 +62,7 @@ def ut_sci_reference(
     """A2's estimates (K+1, 4) and covariances (K+1, 4, 4) for run ``r``."""
     fc = fc or FilterConfig()
     Fs, Qs = sc.transitions()
-    x1, P1 = a1_track(sc.subset([r]))
-    x1, P1 = x1[0], P1[0]
+    x1, P1 = a1_reference(sc, r)
     pts = MerweScaledSigmaPoints(5, alpha=fc.ut_alpha, beta=fc.ut_beta, kappa=fc.ut_kappa)
     R_fix = sc.model_fix2_std[r] ** 2 * np.eye(2)
     var_r = sc.model_range_std[r] ** 2
@@ -59,7 +82,7 @@ def ut_sci_reference(
             m = np.concatenate([x1[k, :2], x[:2], [sc.ranges[r, k]]])
             C = np.zeros((5, 5))
             C[:2, :2], C[2:4, 2:4], C[4, 4] = P1[k, :2, :2], P[:2, :2], var_r
-            Y = range_to_position(pts.sigma_points(m, C)[None])[0]
+            Y = np.array([_ray(p) for p in pts.sigma_points(m, C)])
             y, Py = unscented_transform(Y, pts.Wm, pts.Wc)
             Pd, Pi_used = (P - Pi, Pi) if split else (P, np.zeros((4, 4)))
             res = minimize_scalar(

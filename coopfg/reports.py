@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from .metrics import paired_ratio_ci
-from .montecarlo import BOUNDS, PCRLB, REFERENCE, MonteCarloResult
+from .montecarlo import BOUNDS, MATCHED, PCRLB, REFERENCE, MonteCarloResult
 from .plotting import plot_anees
 
 #: Columns shown in the markdown / terminal table, with their headers.
@@ -16,18 +16,38 @@ DISPLAY = {
     "estimator": "estimator",
     "runs": "runs",
     "rmse": "RMSE [m] (95% CI)",
-    "rmse_median": "median RMSE [m]",
+    "rmse_pooled": "pooled RMSE [m]",
     "vs_isam2": "RMSE / isam2 (95% CI)",
-    "anees": "ANEES pos (95% bounds)",
-    "consistent": "consistent",
+    "anees": "ANEES pos (95% CI)",
+    "verdict": "verdict",
     "epochs_in_bounds_pos": "epochs in bounds",
     "anis_range": "range NIS",
     "seconds_per_run": "s/run",
 }
 
+#: What each column of summary.csv is, for summary.md (the README points here too).
+COLUMN_GLOSSARY = (
+    "Columns. `RMSE`: the mean over runs of each run's RMS position error, with the "
+    "half-width of its 95% t-interval (a mean of square roots: at or below the pooled RMSE). "
+    "`pooled RMSE` (`rmse_pooled`): the root of the mean over all runs and epochs of the "
+    "squared position error, the quantity a Cramer-Rao bound bounds. `RMSE / isam2`: the "
+    "paired ratio of mean RMSEs on the same runs, with its 95% interval. `ANEES pos`: the "
+    "position NEES averaged over runs and epochs (ideal 2) with the 95% t-interval of the "
+    "mean of the per-run time averages, which are independent across runs "
+    "(`anees_pos_ci_lo`, `anees_pos_ci_hi`). `verdict`: `optimistic` when that interval "
+    "lies above 2 (the covariance is too small), `conservative` below 2, `consistent` when "
+    "it covers 2. `summary.csv` also has `anees_pos_lo`/`anees_pos_hi`, the 95% region of "
+    "the ANEES under consistency from a chi-square with `anees_pos_dof_eff` effective "
+    "degrees of freedom per run (2 mean^2 / variance of the per-run averages), and the same "
+    "for the full state (`anees_full*`, `verdict_full`, ideal the state size). `epochs in "
+    "bounds`: the share of epochs whose across-run ANEES lies in the per-epoch 95% "
+    "chi-square bounds. `range NIS`: mean normalized innovation squared of the range "
+    "against the predicted positions (ideal 1)."
+)
+
 
 def display_table(summary: pd.DataFrame) -> pd.DataFrame:
-    """The summary as strings: RMSE with its interval, ANEES with its bounds; '-' for none."""
+    """The summary as strings: RMSE with its interval, ANEES with its interval; '-' for none."""
     s = summary
 
     def fmt(template: str, *cols: str) -> list[str]:
@@ -41,12 +61,14 @@ def display_table(summary: pd.DataFrame) -> pd.DataFrame:
             "estimator": s["estimator"],
             "runs": s["runs"],
             "rmse": fmt("{:.3f} ± {:.3f}", "rmse_mean", "rmse_ci95"),
-            "rmse_median": fmt("{:.3f}", "rmse_median"),
+            "rmse_pooled": fmt("{:.3f}", "rmse_pooled"),
             "vs_isam2": fmt(
                 "{:.3f} [{:.3f}, {:.3f}]", "rmse_vs_isam2", "rmse_vs_isam2_lo", "rmse_vs_isam2_hi"
             ),
-            "anees": fmt("{:.3f} [{:.3f}, {:.3f}]", "anees_pos", "anees_pos_lo", "anees_pos_hi"),
-            "consistent": ["-" if pd.isna(c) else ("yes" if c else "no") for c in s["consistent"]],
+            "anees": fmt(
+                "{:.3f} [{:.3f}, {:.3f}]", "anees_pos", "anees_pos_ci_lo", "anees_pos_ci_hi"
+            ),
+            "verdict": ["-" if pd.isna(v) else v for v in s["verdict"]],
             "epochs_in_bounds_pos": fmt("{:.0%}", "epochs_in_bounds_pos"),
             "anis_range": fmt("{:.2f}", "anis_range"),
             "seconds_per_run": fmt("{:.4f}", "seconds_per_run"),
@@ -76,27 +98,78 @@ def paired_sentences(result: MonteCarloResult, reference: str = "a2-only") -> li
     return lines
 
 
-def reuse_cost_sentence(summary: pd.DataFrame) -> str | None:
-    """The cost of information reuse, in one sentence with numbers (needs ut-sci and isam2)."""
-    rows = summary.set_index("estimator")
-    if not {"ut-sci", REFERENCE} <= set(rows.index):
+def _paired(result: MonteCarloResult, a: str, b: str) -> tuple[float, float, float, int]:
+    """Paired ratio of mean RMSEs of ``a`` over ``b`` on their common runs, and the count."""
+    x, y = result.per_run(a)["rmse"], result.per_run(b)["rmse"]
+    common = x.index.intersection(y.index)
+    return (*paired_ratio_ci(x.loc[common].to_numpy(), y.loc[common].to_numpy()), len(common))
+
+
+def reuse_cost_sentence(
+    result: MonteCarloResult, summary: pd.DataFrame, estimator: str = "ut-sci"
+) -> str | None:
+    """The cost of information reuse of ``estimator`` against the centralized ``isam2``, in
+    words with numbers. With ``isam2-matched`` (iSAM2 on the decentralized measurement set)
+    the gap is split into its two factors, ``estimator/isam2 = (isam2-matched/isam2) x
+    (estimator/isam2-matched)``: what the ranges the decentralized filters skip (those in
+    A2-fix epochs) are worth, and the cost of decentralization on the same measurements."""
+    if not {estimator, REFERENCE} <= set(result.estimators):
         return None
-    u, i = rows.loc["ut-sci"], rows.loc[REFERENCE]
+    rows = summary.set_index("estimator")
+    u, i = rows.loc[estimator], rows.loc[REFERENCE]
+    r, lo, hi, n = _paired(result, estimator, REFERENCE)
     text = (
-        f"Cost of information reuse: on the same {int(u['runs'])} runs the decentralized "
-        f"`ut-sci` has RMSE {u['rmse_mean']:.3f} m against {i['rmse_mean']:.3f} m for the "
-        f"centralized `isam2`, {100 * (u['rmse_vs_isam2'] - 1):+.1f}% (paired ratio "
-        f"{u['rmse_vs_isam2']:.3f}, 95% CI {u['rmse_vs_isam2_lo']:.3f} to "
-        f"{u['rmse_vs_isam2_hi']:.3f}), with position ANEES {u['anees_pos']:.2f} against "
-        f"{i['anees_pos']:.2f} (ideal 2)"
+        f"Cost of information reuse: on the same {n} runs the decentralized `{estimator}` has "
+        f"RMSE {u['rmse_mean']:.3f} m against {i['rmse_mean']:.3f} m for the centralized "
+        f"`isam2`, {100 * (r - 1):+.1f}% (paired ratio {r:.3f}, 95% CI {lo:.3f} to {hi:.3f}), "
+        f"with position ANEES {u['anees_pos']:.2f} ({u['verdict']}) against "
+        f"{i['anees_pos']:.2f} ({i['verdict']})"
     )
+    if MATCHED in result.estimators:
+        m = rows.loc[MATCHED]
+        rm, lom, him, _ = _paired(result, MATCHED, REFERENCE)
+        rd, lod, hid, _ = _paired(result, estimator, MATCHED)
+        text += (
+            f". The gap has two parts. The measurement set: the decentralized filters do not "
+            f"fuse the range in an epoch with an A2 fix, and `isam2` without those ranges "
+            f"(`{MATCHED}`) has RMSE {m['rmse_mean']:.3f} m, {100 * (rm - 1):+.1f}% (ratio "
+            f"{rm:.3f}, 95% CI {lom:.3f} to {him:.3f}). Decentralization on the same "
+            f"measurements (reuse and the filter's approximations): `{estimator}` over "
+            f"`{MATCHED}` {100 * (rd - 1):+.1f}% (ratio {rd:.3f}, 95% CI {lod:.3f} to "
+            f"{hid:.3f})"
+        )
+    else:
+        text += (
+            f". The gap includes the ranges in A2-fix epochs, which `isam2` fuses and the "
+            f"decentralized filters skip (add `{MATCHED}` to split it)"
+        )
     if "naive-ut-kf" in rows.index:
-        n = rows.loc["naive-ut-kf"]
+        nk = rows.loc["naive-ut-kf"]
         text += (
             f"; fusing the same pseudo-measurement as if independent (`naive-ut-kf`) gives "
-            f"RMSE {n['rmse_mean']:.3f} m and ANEES {n['anees_pos']:.1f}"
+            f"RMSE {nk['rmse_mean']:.3f} m and ANEES {nk['anees_pos']:.1f} ({nk['verdict']})"
         )
     return text + "."
+
+
+def bound_sentence(scenario: dict) -> str:
+    """What the PCRLB rows mean for this scenario's truth."""
+    text = (
+        "`pcrlb` / `pcrlb-smoother`: the posterior Cramer-Rao bound on A2's position from the "
+        "joint CV model with every measurement, for causal estimators (measurements up to each "
+        "epoch) and for smoothers (all of them); compare it with `pooled RMSE`, the quantity it "
+        "bounds (the mean of per-run RMSEs sits below it by Jensen's inequality). "
+    )
+    if scenario.get("truth_motion") == "cv":
+        return text + (
+            "Here the truth is drawn from that model, so the bounds are strict floors: no "
+            "estimator's pooled RMSE can lie below them beyond sampling error."
+        )
+    return text + (
+        "Here the truth follows a deterministic path with no process noise, while the bound "
+        "is computed for a truth that has the model's process noise, so it is not a floor: "
+        "an estimator can go below it without being wrong."
+    )
 
 
 def write_comparison(result: MonteCarloResult, out: Path, info: dict) -> pd.DataFrame:
@@ -139,27 +212,14 @@ def summary_markdown(summary: pd.DataFrame, result: MonteCarloResult, info: dict
         "",
         display_table(summary).to_markdown(index=False),
         "",
-        "RMSE: mean over runs of each run's RMS position error, with the half-width of its 95% "
-        "t-interval. ANEES: position NEES averaged over runs and epochs (ideal 2) with the 95% "
-        "chi-square bounds for N*K samples; `consistent` means inside them. Those bounds treat "
-        "epochs as independent, so `epochs in bounds` (share of epochs whose across-run ANEES "
-        "lies in the per-epoch 95% bounds) is the fairer reading. Range NIS: mean normalized "
-        "innovation of the range against the predicted positions (ideal 1).",
+        COLUMN_GLOSSARY,
         "",
     ]
-    cost = reuse_cost_sentence(summary)
+    cost = reuse_cost_sentence(result, summary)
     if cost:
         lines += [cost, ""]
     if PCRLB in result.estimators:
-        lines += [
-            "`pcrlb` / `pcrlb-smoother`: the posterior Cramer-Rao bound on A2's position (RMSE "
-            "only) from the joint 8-state CV model with every measurement, for causal estimators "
-            "(measurements up to each epoch) and for smoothers (all of them). They are strict "
-            "floors when the truth follows that model (`--truth-motion cv`); on geometric paths "
-            "they are the floors of the filters' model, which a conservative estimator can "
-            "undercut.",
-            "",
-        ]
+        lines += [bound_sentence(sc), ""]
     paired = paired_sentences(result)
     if paired:
         lines += ["## Paired accuracy against A2 alone", "", *paired, ""]

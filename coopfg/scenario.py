@@ -154,6 +154,14 @@ class Scenario:
         values["config"] = dataclasses.replace(self.config, epochs=int(idx.size - 1))
         return Scenario(**values)
 
+    def decentralized_measurements(self, fuse_range_with_fix: bool = False) -> Scenario:
+        """The measurement set the decentralized filters use: without a range in an epoch
+        where A2 has a usable fix (the paper's rule), unless ``fuse_range_with_fix``.
+        Centralized estimators run on it to compare with those filters on the same data."""
+        if fuse_range_with_fix:
+            return self
+        return dataclasses.replace(self, range_mask=self.range_mask & ~self.usable_fix2())
+
     def subset(self, idx) -> Scenario:
         """The runs ``idx`` (an index array or slice) as a scenario of their own."""
         values = {}

@@ -1,5 +1,24 @@
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+#: The project's shared data (MR.CLAM dataset 7), beside the checkout as CI lays it out.
+MRCLAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "mrclam7"
+
+
+@pytest.fixture
+def mrclam_root() -> Path:
+    """shared/data/mrclam7. Where it is missing the test is skipped on a developer's
+    machine, but fails when COOPFG_REQUIRE_SHARED_DATA=1 (as ``.ci/run`` sets): CI has the
+    data beside the clone, so a skip there would hide a test that did not run."""
+    if not MRCLAM.is_dir():
+        message = f"shared data not found at {MRCLAM}"
+        if os.environ.get("COOPFG_REQUIRE_SHARED_DATA") == "1":
+            pytest.fail(message + " (COOPFG_REQUIRE_SHARED_DATA=1)")
+        pytest.skip(message)
+    return MRCLAM
 
 
 def random_spd(

@@ -9,7 +9,7 @@ import pytest
 
 from coopfg.config import ScenarioConfig
 from coopfg.estimator import available_estimators, make_estimator
-from coopfg.metrics import anees_bounds, evaluate
+from coopfg.metrics import anees_bounds, evaluate, nees_test
 from coopfg.pcrlb import pcrlb_position
 from coopfg.scenario import generate
 
@@ -30,26 +30,28 @@ def metrics(cv_runs):
     }
 
 
-def _anees(m):
-    return m.nees_pos_sum[1:].mean() / RUNS
+def _test(m):
+    return nees_test(m.anees_pos_run, 2)
 
 
-def test_isam2_causal_is_consistent_within_tolerance(metrics):
-    # Tolerance: +-10% of the ideal 2. With ranges the posterior is not Gaussian (the range
-    # is nonlinear), and epochs are correlated, so the N*K bounds [1.98, 2.02] are too strict.
-    lo, hi = anees_bounds(2, RUNS * 100)
-    assert lo < 2 < hi
-    assert abs(_anees(metrics["isam2"]) / 2 - 1) < 0.10
-
-
-def test_central_ekf_is_consistent_with_ranges_too(metrics):
-    assert abs(_anees(metrics["central-ekf"]) / 2 - 1) < 0.10
+# With the truth drawn from the filters' model, every estimator but the naive UT-KF is
+# consistent by the valid test (t-interval of the per-run averages covers 2). Measured on
+# these 200 runs: isam2 2.04 [1.95, 2.13], central-ekf 2.06 [1.96, 2.16], ut-sci 2.10
+# [1.99, 2.21], ut-ci 1.96 [1.88, 2.04], ut-sci-radial 1.99 [1.92, 2.06], a2-only 2.00.
+@pytest.mark.parametrize(
+    "name", ["isam2", "isam2-matched", "central-ekf", "naive-ekf", "ut-sci", "ut-ci",
+             "ut-sci-radial", "a2-only"],
+)  # fmt: skip
+def test_estimators_are_consistent_when_the_model_is_exact(metrics, name):
+    t = _test(metrics[name])
+    assert t.verdict == "consistent", (name, t)
+    # the interval is narrow enough to catch a 10% error in the covariance
+    assert t.ci_hi - t.ci_lo < 0.3
 
 
 def test_naive_ut_kf_shows_information_reuse(metrics):
-    lo, hi = anees_bounds(2, RUNS * 100)
-    assert _anees(metrics["naive-ut-kf"]) > hi
-    assert _anees(metrics["naive-ut-kf"]) > 5 * _anees(metrics["ut-sci"])
+    t = _test(metrics["naive-ut-kf"])
+    assert t.verdict == "optimistic" and t.ci_lo > 50
 
 
 def test_every_rmse_is_at_or_above_the_pcrlb(cv_runs, metrics):

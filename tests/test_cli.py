@@ -13,9 +13,13 @@ SUMMARY_COLUMNS = [
     "rmse_mean",
     "rmse_ci95",
     "rmse_median",
+    "rmse_pooled",
     "anees_pos",
+    "anees_pos_ci_lo",
+    "anees_pos_ci_hi",
     "anees_pos_lo",
     "anees_pos_hi",
+    "verdict",
     "consistent",
     "seconds",
 ]
@@ -111,7 +115,14 @@ def test_compare_writes_the_contract(tmp_path):
     isam2 = summary.set_index("estimator").loc["isam2"]
     assert isam2["rmse_vs_isam2"] == 1.0
     assert {"rmse_vs_isam2_lo", "rmse_vs_isam2_hi", "seconds_per_run"} <= set(summary.columns)
-    assert "Cost of information reuse" in (tmp_path / "summary.md").read_text()
+    filters = summary[~summary["estimator"].str.startswith("pcrlb")]
+    assert set(filters["verdict"]) <= {"optimistic", "consistent", "conservative"}
+    assert (filters["consistent"] == (filters["verdict"] == "consistent")).all()
+    assert (filters["anees_pos_ci_lo"] <= filters["anees_pos"]).all()
+    assert (summary["rmse_pooled"] >= summary["rmse_mean"] - 1e-12).all()  # Jensen
+    text = (tmp_path / "summary.md").read_text()
+    assert "Cost of information reuse" in text and "isam2-matched" in text
+    assert "not a floor" in text  # geometric paths: the PCRLB is no floor there
     assert (tmp_path / "nees.png").exists() and (tmp_path / "summary.md").exists()
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["seed"] == 0 and info["runs"] == 6 and info["scenario"]["epochs"] == 40

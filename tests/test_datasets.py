@@ -78,13 +78,8 @@ def test_missing_files_and_bad_robots_are_named(mrclam):
         load_mrclam(mrclam / "nope", 1, 2)
 
 
-def test_shipped_mrclam7_loads():
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[2] / "shared" / "data" / "mrclam7"
-    if not root.is_dir():
-        pytest.skip("shared/data/mrclam7 is not beside this checkout")
-    rec = load_mrclam(root, 1, 2)
+def test_shipped_mrclam7_loads(mrclam_root):
+    rec = load_mrclam(mrclam_root, 1, 2)
     ev = rec.ranges[("robot1", "robot2")]
     assert len(ev.t) > 100 and np.all(np.diff(ev.t) > 0) and np.all(ev.r > 0)
 

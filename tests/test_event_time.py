@@ -39,12 +39,14 @@ def test_cv_steps_compose_exactly():
     np.testing.assert_allclose(F[2] @ Q[1] @ F[2].T + Q[2], Q2[1], atol=1e-14)
 
 
-# The causal iSAM2 with its default single update per epoch is left out: one update is one
+# The causal iSAM2 (and its matched twin) with one update per epoch is left out: one update is one
 # Gauss-Newton step, so the extra updates at the blank epochs are extra iterations on a
 # nonlinear problem and its estimates depend on the update count (measured: 1.3 m apart with
 # 20% blank epochs); iterated to convergence it is tested below; the smoother, iterated to
 # the batch optimum, must not change.
-@pytest.mark.parametrize("name", [n for n in available_estimators() if n != "isam2"])
+@pytest.mark.parametrize(
+    "name", [n for n in available_estimators() if n not in ("isam2", "isam2-matched")]
+)
 def test_estimates_at_kept_epochs_do_not_change(sparse_and_thinned, name):
     sc, thin, keep = sparse_and_thinned
     a = make_estimator(name).estimate(sc)
@@ -65,11 +67,18 @@ def test_causal_isam2_iterated_to_convergence_does_not_change():
 
 
 @pytest.mark.parametrize("engine", ["numpy", "numba"])
-def test_both_engines_handle_irregular_gaps(sparse_and_thinned, engine):
-    _, thin, _ = sparse_and_thinned
-    a = make_estimator("ut-sci", FilterConfig(engine=engine)).estimate(thin)
-    b = make_estimator("ut-sci", FilterConfig(engine="numpy")).estimate(thin)
-    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+@pytest.mark.parametrize("name", ["ut-sci", "ut-ci"])
+def test_both_engines_handle_irregular_gaps(sparse_and_thinned, engine, name):
+    # each engine on its own: the thinned (irregular) epochs give the same estimates as the
+    # regular epochs with blanks; and the kernel equals the numpy path on irregular gaps
+    sc, thin, keep = sparse_and_thinned
+    a = make_estimator(name, FilterConfig(engine=engine)).estimate(sc)
+    b = make_estimator(name, FilterConfig(engine=engine)).estimate(thin)
+    np.testing.assert_allclose(a.x[:, keep], b.x, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(a.P[:, keep], b.P, rtol=1e-6, atol=1e-8)
+    if engine == "numba":
+        ref = make_estimator(name, FilterConfig(engine="numpy")).estimate(thin)
+        np.testing.assert_allclose(b.x, ref.x, rtol=0, atol=1e-9)
 
 
 def test_pcrlb_on_irregular_gaps(sparse_and_thinned):

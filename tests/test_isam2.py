@@ -100,14 +100,29 @@ def test_indeterminate_start_is_refused_with_a_clear_message(short_runs):
         make_estimator("isam2").estimate(sc)
 
 
+def _range_noise_models(graph):
+    return [
+        graph.at(i).noiseModel()
+        for i in range(graph.size())
+        if isinstance(graph.at(i), gtsam.RangeFactor2)
+    ]
+
+
 def test_huber_kernel_is_an_option(short_runs):
     sc = short_runs.subset([0])
     (cx, *_), g, _ = solve_run(sc, 0, ISAM2Settings(huber_k=1.345))
     assert np.all(np.isfinite(cx))
-    factor = g.full_graph.at(g.full_graph.size() - 1)
-    assert (
-        "Huber" in str(factor) or "Robust" in str(factor) or isinstance(factor, gtsam.RangeFactor2)
-    )
+    models = _range_noise_models(g.full_graph)
+    assert models and all(isinstance(m, gtsam.noiseModel.Robust) for m in models)
+    huber = models[0].robust()
+    assert isinstance(huber, gtsam.noiseModel.mEstimator.Huber)
+    # the threshold is k standard deviations of the whitened residual: weight k / |e| beyond
+    assert huber.weight(1.0) == 1.0 and np.isclose(huber.weight(3 * 1.345), 1 / 3)
+    np.testing.assert_allclose(models[0].noise().sigmas(), sc.model_range_std[:1])
+    # and without the option the ranges are plain Gaussian
+    (_, *_), g, _ = solve_run(sc, 0, ISAM2Settings())
+    plain = _range_noise_models(g.full_graph)
+    assert plain and not any(isinstance(m, gtsam.noiseModel.Robust) for m in plain)
 
 
 def test_isam2_settings_come_from_the_filter_config(short_runs):

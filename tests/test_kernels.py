@@ -1,5 +1,6 @@
 """The compiled UT filters against the numpy reference path, to 1e-9."""
 
+import numba  # noqa: F401  (a dependency: its absence fails this module, never skips it)
 import numpy as np
 import pytest
 
@@ -8,8 +9,6 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimator import make_estimator
 from coopfg.paper import pool_config
 from coopfg.scenario import generate
-
-pytest.importorskip("numba")
 
 CASES = {
     "default": ScenarioConfig(epochs=150),

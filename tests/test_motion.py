@@ -14,7 +14,7 @@ from baselines.isam2_pose2 import body_to_world, pose_key
 from coopfg import se2
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
 from coopfg.estimator import make_estimator
-from coopfg.metrics import anees_bounds, evaluate
+from coopfg.metrics import anees_bounds, evaluate, nees_test
 from coopfg.motion import UnicycleModel, motion_model
 from coopfg.pcrlb import pcrlb_traces
 from coopfg.scenario import generate
@@ -102,7 +102,9 @@ def test_unicycle_needs_odometry(sim):
         FilterConfig(motion="ackermann")
 
 
-@pytest.mark.parametrize("name", ["a2-only", "central-ekf", "isam2"])
+@pytest.mark.parametrize(
+    "name", ["a2-only", "central-ekf", "isam2", "naive-ekf", "ut-ci", "ut-sci-radial"]
+)
 def test_correctly_modelled_filters_are_consistent(sim, name):
     # the simulated odometry is the truth's increments with exactly the model's noise
     sc = sim if name != "isam2" else sim.subset(slice(0, 25))
@@ -112,9 +114,16 @@ def test_correctly_modelled_filters_are_consistent(sim, name):
     per_epoch = m.nees_pos_sum[1:] / sc.runs
     lo, hi = anees_bounds(2, sc.runs)
     assert np.mean((per_epoch >= lo) & (per_epoch <= hi)) >= 0.85
-    assert 1.7 < per_epoch.mean() < 2.3
-    full = m.nees_full_sum[1:].mean() / sc.runs
-    assert 2.6 < full < 3.5
+    pos, full = nees_test(m.anees_pos_run, 2), nees_test(m.anees_full_run, 3)
+    assert pos.verdict == "consistent" and full.verdict == "consistent", (pos, full)
+    assert pos.ci_hi - pos.ci_lo < (1.0 if name == "isam2" else 0.6)
+
+
+def test_paper_ut_sci_is_optimistic_with_the_exact_unicycle_model(sim):
+    # the pseudo-measurement's reuse of A2's prior (tests/test_ut_sci_radial.py) shows
+    # where the odometry prior is tight: measured ANEES 2.67 [2.05, 3.29] on these runs
+    m = evaluate(make_estimator("ut-sci", UNICYCLE).estimate(sim), sim)
+    assert nees_test(m.anees_pos_run, 2).verdict == "optimistic"
 
 
 def test_cooperation_helps_with_odometry(sim):

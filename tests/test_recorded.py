@@ -4,7 +4,6 @@ conversion of events to epochs, and the ``coopfg dataset`` command."""
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -21,8 +20,6 @@ from coopfg.datasets.scenario import DATASET_DEFAULTS, FixPlan, recorded_scenari
 from coopfg.estimator import make_estimator
 from coopfg.metrics import evaluate
 
-MRCLAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "mrclam7"
-
 
 def _slice_check(sc, motion):
     fc = FilterConfig(motion=motion)
@@ -32,10 +29,9 @@ def _slice_check(sc, motion):
     assert np.all(np.isfinite(ut.nees_pos_sum)) and np.all(np.isfinite(ut.nees_full_sum))
 
 
-@pytest.mark.skipif(not MRCLAM.is_dir(), reason="shared/data/mrclam7 is not beside this checkout")
 @pytest.mark.parametrize("motion", ["cv", "unicycle"])
-def test_mrclam_60_second_slice(motion):
-    rec = load_mrclam(MRCLAM, 1, 2)
+def test_mrclam_60_second_slice(motion, mrclam_root):
+    rec = load_mrclam(mrclam_root, 1, 2)
     plan = FixPlan(**DATASET_DEFAULTS["mrclam"])
     sc = recorded_scenario(rec, "robot1", "robot2", 10, 0, plan, start=100.0, duration=60.0)
     assert sc.range_mask[0].sum() > 10
