@@ -430,7 +430,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         + ". The command and its run time are in `RUN.md`.",
     ]
     (args.out / "paper_comparison.md").write_text(
-        comparison_markdown(res["ours"], res["pooled_mean"], header)
+        comparison_markdown(res["ours"], res["pooled_mean"], header, res["ut_sci_runs"])
     )
     info = _sweep_info(
         args,

@@ -161,62 +161,154 @@ def paper_frame(spec: TableSpec) -> pd.DataFrame:
     return df.reset_index()
 
 
-def _trend(spec: TableSpec, means: list[float]) -> tuple[float, float]:
-    """(Spearman rho of mean error against level, mean at the last level - at the first)."""
+def _trend(means: np.ndarray) -> tuple[float, float]:
+    """(Spearman rho of mean error against level, mean at the last level - at the first),
+    over the levels that hold runs."""
     m = np.asarray(means, float)
     ok = np.isfinite(m)
+    if ok.sum() < 2:
+        return float("nan"), float("nan")
     rho = stats.spearmanr(np.arange(len(m))[ok], m[ok]).statistic if ok.sum() > 2 else np.nan
     return float(rho), float(m[ok][-1] - m[ok][0])
 
 
-def verdicts(ours: dict[str, pd.DataFrame]) -> dict[str, str]:
-    """One line per table: does the paper's trend reproduce, with the numbers."""
-
-    def means(name: str) -> list[float]:
-        t = ours[name].set_index("metric")
-        return [float(x) for x in t.loc["Mean Error (m)"]]
-
-    eff = {
-        n: _trend(next(s for s in TABLES if s.name == n), means(n))
-        for n in ours
-        if n != "table_path"
+def trend_criteria(means: dict[str, np.ndarray]) -> tuple[dict[str, bool], dict[str, float]]:
+    """Whether each of the paper's trends holds for the level means ``means`` (table name
+    -> mean per-run RMSE per level), and the figures the verdict sentences quote."""
+    (rho_r, d_r), (rho_p, d_p) = (
+        _trend(means[n]) for n in ("table_range_noise", "table_positioning_noise")
+    )
+    (rho_o, d_o), (rho_v, d_v) = (
+        _trend(means[n]) for n in ("table_position_offset", "table_velocity_offset")
+    )
+    path = dict(zip(PATH_LEVELS, means["table_path"], strict=True))
+    holds = {
+        "table_positioning_noise": bool(rho_p > 0.9 and d_p > max(d_r, abs(d_o), abs(d_v))),
+        "table_range_noise": bool(rho_r > 0.9 and 0 < d_r < d_p),
+        "table_position_offset": bool(abs(d_o) < d_r),
+        "table_velocity_offset": bool(abs(d_v) < d_r),
+        "table_path": bool(path["donut"] < path["circle"] < path["rectangle"]),
     }
-    (rho_r, d_r), (rho_p, d_p) = eff["table_range_noise"], eff["table_positioning_noise"]
-    (rho_o, d_o), (rho_v, d_v) = eff["table_position_offset"], eff["table_velocity_offset"]
+    figures = {"rho_r": rho_r, "d_r": d_r, "rho_p": rho_p, "d_p": d_p, "rho_o": rho_o,
+               "d_o": d_o, "rho_v": rho_v, "d_v": d_v, **path}  # fmt: skip
+    return holds, figures
+
+
+def level_means(runs: pd.DataFrame, weights: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Mean per-run RMSE per level of every table; with ``weights`` (B, N), the weighted
+    means of B resamples at once (B, levels)."""
+    rmse = runs["rmse"].to_numpy(float)
+    w = np.ones((1, len(runs))) if weights is None else weights
     out = {}
-    ok = rho_p > 0.9 and d_p > max(d_r, abs(d_o), abs(d_v))
-    out["table_positioning_noise"] = (
-        f"{'reproduces' if ok else 'does not reproduce'}: positioning noise dominant "
-        f"(mean error rises by {d_p:+.2f} m from 0σ to 3σ, Spearman ρ = {rho_p:.2f}; range "
-        f"noise {d_r:+.2f} m, offsets {d_o:+.2f} m and {d_v:+.2f} m; paper +8.37 m)"
-    )
-    ok = rho_r > 0.9 and 0 < d_r < d_p
-    out["table_range_noise"] = (
-        f"{'reproduces' if ok else 'does not reproduce'}: range noise moderate "
-        f"({d_r:+.2f} m from 0σ to 3σ, ρ = {rho_r:.2f}, below positioning noise's "
-        f"{d_p:+.2f} m; paper +2.26 m)"
-    )
-    ok = abs(d_o) < d_r
-    out["table_position_offset"] = (
-        f"{'reproduces' if ok else 'does not reproduce'}: position offset mild "
-        f"({d_o:+.2f} m from 0 to 10 m, ρ = {rho_o:.2f}, smaller than range noise's "
-        f"{d_r:+.2f} m; paper +0.60 m)"
-    )
-    ok = abs(d_v) < d_r
-    out["table_velocity_offset"] = (
-        f"{'reproduces' if ok else 'does not reproduce'}: velocity offset mild "
-        f"({d_v:+.2f} m from 0σ to 3σ, ρ = {rho_v:.2f}, smaller than range noise's "
-        f"{d_r:+.2f} m; paper +0.52 m)"
-    )
-    m = dict(zip(PATH_LEVELS, means("table_path"), strict=True))
-    ok = m["donut"] < m["circle"] < m["rectangle"]
-    order = " < ".join(sorted(m, key=m.get))
-    out["table_path"] = (
-        f"{'reproduces' if ok else 'does not reproduce'}: paper donut < circle < rectangle "
-        f"(3.32 < 3.72 < 4.55 m); ours {order} "
-        f"({', '.join(f'{k} {v:.2f}' for k, v in m.items())} m)"
-    )
+    for spec in TABLES:
+        lv = level_of(spec, runs).to_numpy()
+        onehot = (lv[:, None] == np.asarray(spec.levels)[None, :]).astype(float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = (w @ (onehot * rmse[:, None])) / (w @ onehot)
+        out[spec.name] = m[0] if weights is None else m
     return out
+
+
+#: Bootstrap resamples behind each trend verdict, and the share of them in which a trend
+#: must hold (or fail) for the verdict to be stated rather than "not enough runs".
+BOOTSTRAP = 1000
+DECISIVE = 0.975
+#: Fewer runs than this at any level a trend compares, and no verdict is stated at all: the
+#: bootstrap cannot see the spread of a level with one or two runs.
+MIN_LEVEL_RUNS = 5
+#: The tables each trend's criterion reads.
+INVOLVES = {
+    "table_positioning_noise": ("table_positioning_noise", "table_range_noise",
+                                "table_position_offset", "table_velocity_offset"),
+    "table_range_noise": ("table_range_noise", "table_positioning_noise"),
+    "table_position_offset": ("table_position_offset", "table_range_noise"),
+    "table_velocity_offset": ("table_velocity_offset", "table_range_noise"),
+    "table_path": ("table_path",),
+}  # fmt: skip
+
+
+def trend_support(runs: pd.DataFrame, resamples: int = BOOTSTRAP, seed: int = 0) -> dict:
+    """Per trend, the share of bootstrap resamples of the runs (Poisson weights, one draw
+    per run and resample, the same draws for every table) in which it holds, and the 95%
+    percentile intervals of the quoted figures."""
+    rng = np.random.default_rng(seed)
+    held = {spec.name: 0 for spec in TABLES}
+    figures: dict[str, list[float]] = {}
+    for start in range(0, resamples, 100):
+        w = rng.poisson(1.0, (min(100, resamples - start), len(runs))).astype(float)
+        means = level_means(runs, w)
+        for b in range(w.shape[0]):
+            holds, figs = trend_criteria({k: v[b] for k, v in means.items()})
+            for k, v in holds.items():
+                held[k] += v
+            for k, v in figs.items():
+                figures.setdefault(k, []).append(v)
+    return {
+        "share": {k: v / resamples for k, v in held.items()},
+        "interval": {
+            k: tuple(np.nanpercentile(v, [2.5, 97.5])) if np.isfinite(v).any() else (np.nan,) * 2
+            for k, v in ((k, np.asarray(v)) for k, v in figures.items())
+        },
+    }
+
+
+def verdicts(runs: pd.DataFrame, resamples: int = BOOTSTRAP) -> dict[str, str]:
+    """One line per table: does the paper's trend reproduce on ``runs`` (the per-run rows
+    of ``ut-sci``)? "reproduces" when the trend holds in at least 97.5% of bootstrap
+    resamples of the runs, "does not reproduce" when it fails in at least 97.5%, otherwise
+    "not enough runs to tell"; with the figures and their 95% bootstrap intervals."""
+    _, f = trend_criteria(level_means(runs))
+    support = trend_support(runs, resamples)
+    ci = support["interval"]
+    fewest = {
+        spec.name: int(level_of(spec, runs).value_counts().reindex(spec.levels).fillna(0).min())
+        for spec in TABLES
+    }
+
+    def word(name: str) -> str:
+        thin = min(fewest[t] for t in INVOLVES[name])
+        if thin < MIN_LEVEL_RUNS:
+            return (
+                f"not enough runs to tell (a level it compares has {thin} runs, fewer than "
+                f"{MIN_LEVEL_RUNS})"
+            )
+        p = support["share"][name]
+        if p >= DECISIVE:
+            return "reproduces"
+        if p <= 1 - DECISIVE:
+            return "does not reproduce"
+        return f"not enough runs to tell (the trend holds in {p:.0%} of bootstrap resamples)"
+
+    def iv(k: str) -> str:
+        lo, hi = ci[k]
+        return f"{f[k]:+.2f} m [{lo:+.2f}, {hi:+.2f}]"
+
+    order = " < ".join(sorted(PATH_LEVELS, key=lambda k: f[k]))
+    return {
+        "table_positioning_noise": (
+            f"{word('table_positioning_noise')}: positioning noise dominant (mean error "
+            f"rises by {iv('d_p')} from 0σ to 3σ, Spearman ρ = {f['rho_p']:.2f}; range noise "
+            f"{iv('d_r')}, offsets {iv('d_o')} and {iv('d_v')}; paper +8.37 m)"
+        ),
+        "table_range_noise": (
+            f"{word('table_range_noise')}: range noise moderate ({iv('d_r')} from 0σ to 3σ, "
+            f"ρ = {f['rho_r']:.2f}, below positioning noise's {f['d_p']:+.2f} m; paper +2.26 m)"
+        ),
+        "table_position_offset": (
+            f"{word('table_position_offset')}: position offset mild ({iv('d_o')} from 0 to "
+            f"10 m, ρ = {f['rho_o']:.2f}, smaller than range noise's {f['d_r']:+.2f} m; "
+            "paper +0.60 m)"
+        ),
+        "table_velocity_offset": (
+            f"{word('table_velocity_offset')}: velocity offset mild ({iv('d_v')} from 0σ to "
+            f"3σ, ρ = {f['rho_v']:.2f}, smaller than range noise's {f['d_r']:+.2f} m; paper "
+            "+0.52 m)"
+        ),
+        "table_path": (
+            f"{word('table_path')}: paper donut < circle < rectangle (3.32 < 3.72 < 4.55 m); "
+            f"ours {order} ({', '.join(f'{k} {f[k]:.2f}' for k in PATH_LEVELS)} m)"
+        ),
+    }
 
 
 # --------------------------------------------------------------------------------------
@@ -284,7 +376,7 @@ def reuse_by_level(
     runs: pd.DataFrame, estimator: str = "ut-sci", reference: str = "isam2"
 ) -> pd.DataFrame:
     """Per table and level: the estimator's RMSE over the reference's on the same runs."""
-    from .metrics import paired_ratio_ci
+    from .metrics import nees_test, paired_ratio_ci
 
     ref = runs[runs["estimator"] == reference].set_index("run")
     mine = runs[runs["estimator"] == estimator].set_index("run").loc[ref.index]
@@ -298,33 +390,49 @@ def reuse_by_level(
                 continue
             a, b = mine["rmse"].to_numpy()[sel], ref["rmse"].to_numpy()[sel]
             r, lo, hi = paired_ratio_ci(a, b)
-            rows.append(
-                {
-                    "table": spec.name,
-                    "level": level,
-                    "runs": int(sel.sum()),
-                    f"{estimator}_rmse": a.mean(),
-                    f"{reference}_rmse": b.mean(),
-                    "ratio": r,
-                    "ratio_lo": lo,
-                    "ratio_hi": hi,
-                    f"{estimator}_anees_run": mine["anees_pos_run"].to_numpy()[sel].mean(),
-                    f"{reference}_anees_run": ref["anees_pos_run"].to_numpy()[sel].mean(),
-                }
-            )
+            row = {
+                "table": spec.name,
+                "level": level,
+                "runs": int(sel.sum()),
+                f"{estimator}_rmse": a.mean(),
+                f"{reference}_rmse": b.mean(),
+                "ratio": r,
+                "ratio_lo": lo,
+                "ratio_hi": hi,
+            }
+            for who, d in ((estimator, mine), (reference, ref)):
+                t = nees_test(d["anees_pos_run"].to_numpy()[sel], 2)
+                row.update(
+                    {
+                        f"{who}_anees": t.mean,
+                        f"{who}_anees_lo": t.ci_lo,
+                        f"{who}_anees_hi": t.ci_hi,
+                        f"{who}_verdict": t.verdict,
+                    }
+                )
+            rows.append(row)
     return pd.DataFrame(rows)
 
 
 def comparison_markdown(
-    ours: dict[str, pd.DataFrame], pooled_mean: float, header: list[str]
+    ours: dict[str, pd.DataFrame], pooled_mean: float, header: list[str], runs: pd.DataFrame
 ) -> str:
+    """``paper_comparison.md``: the paper's tables beside ours (``ours``, from the per-run
+    rows ``runs`` of ut-sci), each with a trend verdict from :func:`verdicts`."""
     lines = [*header, ""]
     lines.append(
         f"Pooled mean of the per-run RMSE: ours {pooled_mean:.2f} m, the paper's "
         f"{PAPER_POOLED_MEAN:.2f} m."
     )
     lines.append("")
-    vs = verdicts(ours)
+    lines.append(
+        f"Each verdict is decided on {BOOTSTRAP} bootstrap resamples of the runs: "
+        f"'reproduces' when the paper's trend holds in at least {DECISIVE:.1%} of them, "
+        f"'does not reproduce' when it fails in at least {DECISIVE:.1%}, otherwise 'not "
+        "enough runs to tell'; figures in brackets are 95% bootstrap intervals."
+    )
+    lines.append("")
+    vs = verdicts(runs)
     for spec in TABLES:
         mine = ours[spec.name].set_index("metric")
         paper = paper_frame(spec).set_index("metric")
@@ -403,10 +511,10 @@ def run_paper(
             f"`ut-sci` against the centralized `isam2` on the same "
             f"{isam2_subset(runs, isam2_runs).size}-run subset (every "
             f"{max(1, runs // isam2_runs)}-th run of the pool), per table and level: mean "
-            "per-run RMSE of each, their paired ratio with its 95% interval, and the mean "
-            "per-run position ANEES (ideal 2).\n\n"
-            + reuse.to_markdown(index=False, floatfmt=".3f")
-            + "\n"
+            "per-run RMSE of each, their paired ratio with its 95% interval, and each one's "
+            "position ANEES (ideal 2) with the 95% t-interval of its per-run averages and the "
+            "verdict it gives (optimistic: above 2, conservative: below, consistent: covers "
+            "it).\n\n" + reuse.to_markdown(index=False, floatfmt=".3f") + "\n"
         )
     d = per_run[per_run["estimator"] == "ut-sci"]
     for spec in TABLES:
@@ -448,4 +556,5 @@ def run_paper(
         "ours": ours,
         "seconds": seconds,
         "pooled_mean": float(d["rmse"].mean()),
+        "ut_sci_runs": d,
     }
