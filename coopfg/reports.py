@@ -146,24 +146,41 @@ def reuse_cost_sentence(
     if "naive-ut-kf" in rows.index:
         nk = rows.loc["naive-ut-kf"]
         text += (
-            f"; fusing the same pseudo-measurement as if independent (`naive-ut-kf`) gives "
+            f". Fusing the same pseudo-measurement as if independent (`naive-ut-kf`) gives "
             f"RMSE {nk['rmse_mean']:.3f} m and ANEES {nk['anees_pos']:.1f} ({nk['verdict']})"
         )
     return text + "."
 
 
-def bound_sentence(scenario: dict) -> str:
-    """What the PCRLB rows mean for this scenario's truth."""
+def bounds_are_floors(info: dict) -> bool:
+    """Whether the PCRLB rows are floors for these runs: simulated runs whose truth follows
+    the bound's model, the CV model (``--truth-motion cv``), or the unicycle model driven by
+    simulated odometry (the true increments with exactly the model's noise). On geometric
+    paths with the CV model, and on recordings, the truth is no draw of the model."""
+    if "dataset" in info:
+        return False
+    motion = info.get("filters", {}).get("motion", "cv")
+    return motion == "unicycle" or info.get("scenario", {}).get("truth_motion") == "cv"
+
+
+def bound_sentence(info: dict) -> str:
+    """What the PCRLB rows mean for these runs."""
     text = (
         "`pcrlb` / `pcrlb-smoother`: the posterior Cramer-Rao bound on A2's position from the "
-        "joint CV model with every measurement, for causal estimators (measurements up to each "
-        "epoch) and for smoothers (all of them); compare it with `pooled RMSE`, the quantity it "
-        "bounds (the mean of per-run RMSEs sits below it by Jensen's inequality). "
+        "joint motion model with every measurement, for causal estimators (measurements up to "
+        "each epoch) and for smoothers (all of them). Compare it with `pooled RMSE`, the "
+        "quantity it bounds; the mean of per-run RMSEs is at or below the pooled RMSE "
+        "(Jensen's inequality), so it is not the one to hold against a bound. "
     )
-    if scenario.get("truth_motion") == "cv":
+    if bounds_are_floors(info):
         return text + (
-            "Here the truth is drawn from that model, so the bounds are strict floors: no "
-            "estimator's pooled RMSE can lie below them beyond sampling error."
+            "Here the truth is a draw of the bound's model, so the bounds are strict floors: "
+            "no estimator's pooled RMSE can lie below them beyond sampling error."
+        )
+    if "dataset" in info:
+        return text + (
+            "On a recording the motion is no draw of the model's random process, so the bounds "
+            "are not floors: an estimator can go below them without being wrong."
         )
     return text + (
         "Here the truth follows a deterministic path with no process noise, while the bound "
@@ -219,7 +236,7 @@ def summary_markdown(summary: pd.DataFrame, result: MonteCarloResult, info: dict
     if cost:
         lines += [cost, ""]
     if PCRLB in result.estimators:
-        lines += [bound_sentence(sc), ""]
+        lines += [bound_sentence(info), ""]
     paired = paired_sentences(result)
     if paired:
         lines += ["## Paired accuracy against A2 alone", "", *paired, ""]

@@ -7,9 +7,11 @@ their geometric paths, so the filters' CV model is only an approximation), the s
 the truth drawn from the CV model (the model is right, so a consistent estimator must sit in
 its bounds), and the default scenario with the odometry-driven unicycle model (the
 simulated odometry is the truth's increments with exactly the model's noise, so that model
-is right too), and writes ``reports/consistency.md`` with ANEES over time against the
-chi-square bounds (figures), the share of epochs inside the bounds, and the cost of
-information reuse: every decentralized estimator against the centralized ``isam2``.
+is right too), and writes ``reports/consistency.md``: each estimator's ANEES with the
+verdict of the valid test (t-interval of the per-run time averages), ANEES over time
+against the per-epoch chi-square band (figures), the pooled RMSE against the PCRLB, the
+cost of information reuse split into measurement set and decentralization, and
+``ut-sci-radial`` beside ``ut-sci`` and ``ut-ci``.
 """
 
 from __future__ import annotations
@@ -23,9 +25,10 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimator import available_estimators
 from coopfg.montecarlo import BOUNDS, run_monte_carlo
 from coopfg.plotting import plot_anees
+from coopfg.reports import bounds_are_floors, reuse_cost_sentence
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
-DECENTRALIZED = ("ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only")
+DECENTRALIZED = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only")
 SCENARIOS = {
     "paths": (
         "agents on their geometric paths (the default scenario)",
@@ -45,6 +48,13 @@ SCENARIOS = {
 }
 
 
+def _interval(s: pd.DataFrame, mean: str, lo: str, hi: str, fmt: str = "{:.2f}") -> list[str]:
+    return [
+        "-" if pd.isna(m) else f"{fmt.format(m)} [{fmt.format(a)}, {fmt.format(b)}]"
+        for m, a, b in zip(s[mean], s[lo], s[hi], strict=True)
+    ]
+
+
 def _table(summary: pd.DataFrame) -> str:
     s = summary[~summary["estimator"].isin(BOUNDS)]
     out = pd.DataFrame(
@@ -53,24 +63,74 @@ def _table(summary: pd.DataFrame) -> str:
             "RMSE [m]": [
                 f"{m:.3f} ± {h:.3f}" for m, h in zip(s["rmse_mean"], s["rmse_ci95"], strict=True)
             ],
-            "RMSE / isam2": [
-                f"{r:.3f} [{lo:.3f}, {hi:.3f}]"
-                for r, lo, hi in zip(
-                    s["rmse_vs_isam2"], s["rmse_vs_isam2_lo"], s["rmse_vs_isam2_hi"], strict=True
-                )
-            ],
-            "ANEES pos [bounds]": [
-                f"{a:.2f} [{lo:.3f}, {hi:.3f}]"
-                for a, lo, hi in zip(
-                    s["anees_pos"], s["anees_pos_lo"], s["anees_pos_hi"], strict=True
-                )
-            ],
+            "pooled RMSE [m]": s["rmse_pooled"].map("{:.3f}".format),
+            "RMSE / isam2": _interval(
+                s, "rmse_vs_isam2", "rmse_vs_isam2_lo", "rmse_vs_isam2_hi", "{:.3f}"
+            ),
+            "ANEES pos [95% CI]": _interval(s, "anees_pos", "anees_pos_ci_lo", "anees_pos_ci_hi"),
+            "verdict": s["verdict"],
+            "eff. dof per run": s["anees_pos_dof_eff"].map("{:.0f}".format),
             "epochs in 95% bounds": s["epochs_in_bounds_pos"].map("{:.0%}".format),
-            "ANEES full (ideal: state size)": s["anees_full"].map("{:.2f}".format),
-            "range NIS (ideal 1)": s["anis_range"].map(lambda v: "-" if pd.isna(v) else f"{v:.2f}"),
+            "ANEES full [95% CI]": _interval(
+                s, "anees_full", "anees_full_ci_lo", "anees_full_ci_hi"
+            ),
+            "verdict (full)": s["verdict_full"],
+            "range NIS": s["anis_range"].map(lambda v: "-" if pd.isna(v) else f"{v:.2f}"),
         }
     )
     return out.to_markdown(index=False)
+
+
+def _capitalized_tail(sentence: str) -> str:
+    """'Title: rest' -> 'Rest'."""
+    tail = sentence.split(": ", 1)[1]
+    return tail[0].upper() + tail[1:]
+
+
+def _bounds(rows: pd.DataFrame, floors: bool) -> str:
+    """Every estimator's pooled RMSE beside the bound that applies to it."""
+    causal, smooth = rows.loc["pcrlb", "rmse_pooled"], rows.loc["pcrlb-smoother", "rmse_pooled"]
+    below = [
+        f"`{n}` {rows.loc[n, 'rmse_pooled']:.3f}"
+        for n in rows.index
+        if n not in BOUNDS
+        and rows.loc[n, "rmse_pooled"] < (smooth if n == "isam2-smoother" else causal)
+    ]
+    text = (
+        f"**Bounds.** PCRLB (causal) {causal:.3f} m and smoothing bound {smooth:.3f} m, "
+        "compared with the pooled RMSE (root of the mean squared error over runs and epochs, "
+        "the quantity they bound). "
+    )
+    if floors:
+        text += "The truth is a draw of the bound's model, so they are floors: " + (
+            f"below them (sampling error only): {', '.join(below)}." if below
+            else "no estimator is below them."
+        )  # fmt: skip
+    else:
+        text += "The truth here has no process noise, so they are not floors" + (
+            f"; below them: {', '.join(below)}." if below else "; no estimator is below."
+        )
+    return text
+
+
+def _radial(rows: pd.DataFrame, res) -> str:
+    from coopfg.metrics import paired_ratio_ci
+
+    a, b = res.per_run("ut-sci-radial")["rmse"], res.per_run("ut-sci")["rmse"]
+    r, lo, hi = paired_ratio_ci(a.to_numpy(), b.loc[a.index].to_numpy())
+
+    def one(n: str) -> str:
+        x = rows.loc[n]
+        return (
+            f"`{n}` ANEES {x['anees_pos']:.2f} [{x['anees_pos_ci_lo']:.2f}, "
+            f"{x['anees_pos_ci_hi']:.2f}] ({x['verdict']}), RMSE {x['rmse_mean']:.3f} m"
+        )
+
+    return (
+        "**The line-of-sight cure.** "
+        + "; ".join(one(n) for n in ("ut-sci", "ut-ci", "ut-sci-radial"))
+        + f". `ut-sci-radial` over `ut-sci` in RMSE: {r:.3f} (95% CI {lo:.3f} to {hi:.3f})."
+    )
 
 
 def main() -> None:
@@ -84,14 +144,20 @@ def main() -> None:
         "# Consistency report",
         "",
         f"Made by `python experiments/consistency_report.py --runs {a.runs}`: every estimator "
-        f"on the same {a.runs} runs (seed 0, 400 epochs) of each scenario. ANEES: position "
-        "NEES averaged over runs (ideal 2); the grey band is the two-sided 95% chi-square "
-        f"band for {a.runs} runs at one epoch, and 'epochs in bounds' the share of epochs whose "
-        "ANEES lies in it (95% for a consistent estimator, less where epochs are correlated). "
-        "The bounds in brackets are those of the average over all N x K run-epochs, which "
-        "assume independent epochs and are therefore far too tight to be met by any filter; "
-        "they are shown because DESIGN.md section 5 asks for them. The full-state ANEES is "
-        "ideally the state size: 4 for the CV model, 3 for the unicycle.",
+        f"on the same {a.runs} runs (seed 0, 400 epochs) of each scenario.",
+        "",
+        "**The test.** Each run's position NEES averaged over its epochs is one number per "
+        "run; the runs are independent, so the mean of those numbers (the ANEES, ideal 2) has "
+        "a valid 95% t-interval whatever the correlation across epochs. The verdict is "
+        "`optimistic` when the interval lies above 2 (the covariance is too small), "
+        "`conservative` below 2, `consistent` when it covers 2. 'eff. dof per run' is 2 mean^2 "
+        "/ variance of the per-run averages: the degrees of freedom of a chi-square matched to "
+        "one run's average (800 if its 400 epochs were independent; tens in fact), which is "
+        "why the N x K chi-square bounds of earlier reports, which assume independent epochs, "
+        "were far too narrow to judge anything. The grey band of the figures is the per-epoch "
+        f"95% band for {a.runs} runs, and 'epochs in bounds' the share of epochs inside it. "
+        "The full-state ANEES is ideally the state size: 4 for the CV model, 3 for the "
+        "unicycle.",
         "",
     ]
     for key, (title, cfg, filters) in SCENARIOS.items():
@@ -107,7 +173,6 @@ def main() -> None:
         png = out_dir / f"{key}_anees.png"
         plot_anees(curves, a.runs, 2, png, f"Position ANEES over time: {title}")
         rows = summary.set_index("estimator")
-        u, i = rows.loc["ut-sci"], rows.loc["isam2"]
         lines += [
             f"## {title[0].upper() + title[1:]}",
             "",
@@ -116,18 +181,15 @@ def main() -> None:
             _table(summary),
             "",
             "**Cost of information reuse.** "
-            f"`ut-sci` RMSE {u['rmse_mean']:.3f} m against `isam2` {i['rmse_mean']:.3f} m "
-            f"({100 * (u['rmse_vs_isam2'] - 1):+.1f}%, paired ratio 95% CI "
-            f"{u['rmse_vs_isam2_lo']:.3f} to {u['rmse_vs_isam2_hi']:.3f}); position ANEES "
-            f"{u['anees_pos']:.2f} against {i['anees_pos']:.2f}, epochs in bounds "
-            f"{u['epochs_in_bounds_pos']:.0%} against {i['epochs_in_bounds_pos']:.0%}. "
-            "Decentralized estimators, RMSE over `isam2` and ANEES: "
-            + "; ".join(
-                f"`{n}` {rows.loc[n, 'rmse_vs_isam2']:.3f}, {rows.loc[n, 'anees_pos']:.2f}"
-                for n in DECENTRALIZED
+            + _capitalized_tail(reuse_cost_sentence(res, summary)),
+            "",
+            _radial(rows, res),
+            "",
+            _bounds(
+                rows,
+                bounds_are_floors({"scenario": cfg.to_dict(), "filters": filters.to_dict()}),
             )
-            + f". PCRLB (causal) {rows.loc['pcrlb', 'rmse_mean']:.3f} m. "
-            f"(estimators' compute time {seconds:.0f} s)",
+            + f" (estimators' compute time {seconds:.0f} s)",
             "",
         ]
     (REPORTS / "consistency.md").write_text("\n".join(lines))

@@ -58,21 +58,21 @@ CASES = [
 ]
 
 
-def reading(rmse: pd.DataFrame, anees: pd.DataFrame) -> list[str]:
+def reading(rmse: pd.DataFrame, anees: pd.DataFrame, verdicts: pd.DataFrame) -> list[str]:
     out = []
     for case in rmse.index:
         r, a = rmse.loc[case], anees.loc[case]
         better = [e for e in anees.columns if e != "a2-only" and r[e] < r["a2-only"]]
         worse = [e for e in anees.columns if e != "a2-only" and r[e] >= r["a2-only"]]
-        over = [e for e in anees.columns if a[e] > 10]
+        over = [e for e in anees.columns if verdicts.loc[case, e] == "optimistic"]
         out.append(
             f"- `{case}`: `ut-sci` {r['ut-sci']:.2f} m against `a2-only` {r['a2-only']:.2f} m "
             f"({r['ut-sci'] / r['a2-only']:.2f}x), `isam2` {r['isam2']:.2f} m and "
             f"`isam2-smoother` {r['isam2-smoother']:.2f} m; below A2 alone: "
             f"{', '.join(better) or 'none'}"
             + (f"; not below: {', '.join(worse)}" if worse else "")
-            + f". ANEES of `ut-sci` {a['ut-sci']:.2f}, `ut-ci` {a['ut-ci']:.2f}; "
-            f"overconfident (ANEES > 10): {', '.join(over) or 'none'}."
+            + f". ANEES of `ut-sci` {a['ut-sci']:.2f}, `ut-sci-radial` {a['ut-sci-radial']:.2f}, "
+            f"`ut-ci` {a['ut-ci']:.2f}; optimistic: {', '.join(over) or 'none'}."
         )
     return out
 
@@ -109,6 +109,16 @@ def observations(rmse: pd.DataFrame, anees: pd.DataFrame) -> list[str]:
     ]
 
 
+ANEES_CAPTION = (
+    "Position ANEES (ideal 2) and the verdict of the t-test on the per-run averages "
+    "(↑ optimistic: interval above 2; ✓ consistent: covers 2; ↓ conservative: below 2). "
+    "The runs share the recorded ranges and odometry and differ only in the synthetic fixes "
+    "and initial errors, so each verdict is conditional on this recording's noise: it says "
+    "whether the covariance covers the spread that the synthetic parts produce around it, "
+    "not how the estimator would fare on other recordings."
+)
+
+
 def run_cases(runs: int, force: bool) -> dict[str, dict]:
     """Run (or read back) every case: its summary, wall time and the command shown."""
     done = {}
@@ -134,18 +144,31 @@ def run_cases(runs: int, force: bool) -> dict[str, dict]:
     return done
 
 
-def tables(done: dict, motion: str) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """RMSE (with the bounds) and position ANEES, one row per case of ``motion``."""
-    rmse, anees = {}, {}
+def tables(done: dict, motion: str) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """RMSE (with the bounds), position ANEES and its verdict, one row per case of
+    ``motion``."""
+    rmse, anees, verdict = {}, {}, {}
     for name, d in done.items():
         if d["motion"] == motion:
-            rmse[name] = d["summary"]["rmse_mean"]
-            anees[name] = d["summary"]["anees_pos"].dropna()
-    return pd.DataFrame(rmse).T, pd.DataFrame(anees).T
+            s = d["summary"]
+            rmse[name] = s["rmse_mean"]
+            anees[name] = s["anees_pos"].dropna()
+            verdict[name] = s["verdict"].dropna()
+    return pd.DataFrame(rmse).T, pd.DataFrame(anees).T, pd.DataFrame(verdict).T
 
 
-def model_tables(rmse: pd.DataFrame, anees: pd.DataFrame, anees_caption: str) -> list[str]:
+#: How a verdict is marked beside its ANEES in the report's tables.
+MARK = {"optimistic": "↑", "conservative": "↓", "consistent": "✓"}
+
+
+def model_tables(
+    rmse: pd.DataFrame, anees: pd.DataFrame, verdicts: pd.DataFrame, anees_caption: str
+) -> list[str]:
     """The RMSE and ANEES tables of one motion model, as report lines."""
+    marked = anees.copy().astype(object)
+    for case in anees.index:
+        for e in anees.columns:
+            marked.loc[case, e] = f"{anees.loc[case, e]:.2f} {MARK[verdicts.loc[case, e]]}"
     return [
         "Mean per-run RMSE of A2's position [m]:",
         "",
@@ -153,7 +176,7 @@ def model_tables(rmse: pd.DataFrame, anees: pd.DataFrame, anees_caption: str) ->
         "",
         anees_caption,
         "",
-        anees.to_markdown(floatfmt=".2f"),
+        marked.to_markdown(),
         "",
     ]
 
@@ -180,8 +203,8 @@ def main_report() -> None:
     ap.add_argument("--force", action="store_true", help="recompute cases already in reports/")
     a = ap.parse_args()
     done = run_cases(a.runs, a.force)
-    uni_rmse, uni_anees = tables(done, "unicycle")
-    cv_rmse, cv_anees = tables(done, "cv")
+    uni_rmse, uni_anees, uni_verdict = tables(done, "unicycle")
+    cv_rmse, cv_anees, cv_verdict = tables(done, "cv")
     plan = done["mrclam_1-2"]["info"]["fix_plan"]
     plaza_plan = done["plaza1"]["info"]["fix_plan"]
     windows = {n: f"{d['info']['window_s']:.0f} s" for n, d in done.items()}
@@ -221,10 +244,10 @@ def main_report() -> None:
         "iSAM2 on `Pose2` variables with `BetweenFactorPose2`, `PoseTranslationPrior2D` fixes "
         "and `RangeFactorPose2`.",
         "",
-        *model_tables(uni_rmse, uni_anees, "Position ANEES (ideal 2; below 2 is conservative):"),
+        *model_tables(uni_rmse, uni_anees, uni_verdict, ANEES_CAPTION),
         "Reading (numbers from the tables above):",
         "",
-        *reading(uni_rmse, uni_anees),
+        *reading(uni_rmse, uni_anees, uni_verdict),
         "",
         "Across cases:",
         "",
@@ -232,8 +255,8 @@ def main_report() -> None:
         "",
         "## Constant-velocity model, for comparison (`--motion cv`)",
         "",
-        *model_tables(cv_rmse, cv_anees, "Position ANEES:"),
-        *reading(cv_rmse, cv_anees),
+        *model_tables(cv_rmse, cv_anees, cv_verdict, "Position ANEES and verdict:"),
+        *reading(cv_rmse, cv_anees, cv_verdict),
         "",
         "## The two models side by side (RMSE [m])",
         "",
@@ -245,9 +268,9 @@ def main_report() -> None:
         "several-metre-accurate.",
         "",
         "The PCRLB rows are the bounds of the filters' model along the true trajectory, not "
-        "of the recording: real motion that is more predictable than the model's noise lets "
-        "estimators undercut them, and the centralized filters, which are overconfident "
-        "here, can sit below them as well.",
+        "of the recording: the real motion does not follow the model's random process, so "
+        "they are not floors here, and an estimator can go below them without being wrong "
+        "(each case's `summary.csv` has `rmse_pooled`, the quantity a bound bounds).",
         "",
         "## Commands",
         "",

@@ -174,3 +174,18 @@ def test_bound_matches_the_ekf_covariance_when_errors_are_small():
 def test_motion_model_by_name(sim):
     assert motion_model(sim, "cv").dim == 4
     assert motion_model(sim, "unicycle").dim == 3
+
+
+def test_unicycle_pcrlb_is_a_floor_of_the_pooled_error(sim):
+    # the simulated odometry is the model's exactly, so the bound holds: every filter's mean
+    # squared error (pooled over runs and epochs) at or above it, within 3 standard errors
+    from coopfg.pcrlb import pcrlb_position
+
+    bound = pcrlb_position(sim, motion="unicycle")[:, 1:].mean()
+    for name in ("a2-only", "central-ekf", "naive-ekf", "ut-sci", "ut-sci-radial"):
+        mse = evaluate(make_estimator(name, UNICYCLE).estimate(sim), sim).rmse ** 2
+        se = mse.std(ddof=1) / np.sqrt(mse.size)
+        assert mse.mean() >= bound - 3 * se, (name, mse.mean(), bound)
+    # and it is tight: the central EKF is within 5% of it
+    central = evaluate(make_estimator("central-ekf", UNICYCLE).estimate(sim), sim).rmse ** 2
+    assert central.mean() < 1.05 * bound
