@@ -16,6 +16,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 PATHS = ("circle", "rectangle", "donut")
 PATH_CHOICES = (*PATHS, "random")
 
@@ -71,11 +73,15 @@ def _check_field(f: dataclasses.Field, value: Any) -> None:
         if value not in meta["choices"]:
             raise ConfigError(f.name, allowed, value)
         return
-    if isinstance(value, bool):
+    if f.type == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f.name, "must be True or False", value)
         return
-    if f.type in ("int",) and (not isinstance(value, int) or isinstance(value, bool)):
+    if isinstance(value, bool):  # True/False are ints to Python, never a number here
+        raise ConfigError(f.name, "must be a number, not a boolean; " + allowed, value)
+    if f.type in ("int",) and not isinstance(value, (int, np.integer)):
         raise ConfigError(f.name, "must be a whole number; " + allowed, value)
-    if not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not isinstance(value, (int, float, np.integer, np.floating)) or not math.isfinite(value):
         raise ConfigError(f.name, "must be a finite number; " + allowed, value)
     lo, hi = meta["lo"], meta["hi"]
     if lo is not None and (value <= lo if meta["lo_open"] else value < lo):
@@ -117,9 +123,12 @@ class ScenarioConfig(_Validated):
             "also the truth's when truth_motion=cv)",
             lo=0,
             lo_open=True,
+            hi=100,
         ),
     )
-    area: float = field(default=200.0, metadata=_spec("side of the square area [m]", lo=1))
+    area: float = field(
+        default=200.0, metadata=_spec("side of the square area [m]", lo=1, hi=100_000)
+    )
     path: str = field(
         default="circle",
         metadata=_spec("A2's path; 'random' draws one per run", choices=PATH_CHOICES),
@@ -138,8 +147,10 @@ class ScenarioConfig(_Validated):
     a1_rect_height: float = field(
         default=80.0, metadata=_spec("A1 rectangle height [m]", lo=0, lo_open=True)
     )
-    a1_speed: float = field(default=2.0, metadata=_spec("A1 speed [m/s]", lo=0))
-    a2_speed: float = field(default=2.0, metadata=_spec("A2 speed along its path [m/s]", lo=0))
+    a1_speed: float = field(default=2.0, metadata=_spec("A1 speed [m/s]", lo=0, hi=100))
+    a2_speed: float = field(
+        default=2.0, metadata=_spec("A2 speed along its path [m/s]", lo=0, hi=100)
+    )
     circle_radius: float = field(
         default=40.0, metadata=_spec("A2 circle radius [m]", lo=0, lo_open=True)
     )
@@ -152,15 +163,19 @@ class ScenarioConfig(_Validated):
     donut_radius: float = field(
         default=40.0, metadata=_spec("donut base-circle radius [m]", lo=0, lo_open=True)
     )
-    donut_ripple: float = field(default=6.0, metadata=_spec("donut ripple amplitude [m]", lo=0))
+    donut_ripple: float = field(
+        default=6.0, metadata=_spec("donut ripple amplitude [m]", lo=0, hi=100_000)
+    )
     donut_lobes: int = field(default=5, metadata=_spec("donut ripples per lap", lo=1, hi=100))
     # --- sensors ---
-    range_std: float = field(default=5.0, metadata=_spec("range noise std [m] (paper: 5)", lo=0))
+    range_std: float = field(
+        default=5.0, metadata=_spec("range noise std [m] (paper: 5)", lo=0, hi=1000)
+    )
     a2_fix_std: float = field(
-        default=3.0, metadata=_spec("A2 positioning noise std [m] (paper: 3)", lo=0)
+        default=3.0, metadata=_spec("A2 positioning noise std [m] (paper: 3)", lo=0, hi=1000)
     )
     a1_fix_std: float = field(
-        default=0.5, metadata=_spec("A1 positioning noise std [m]", lo=0, lo_open=True)
+        default=0.5, metadata=_spec("A1 positioning noise std [m]", lo=0, lo_open=True, hi=1000)
     )
     a2_fix_interval: int = field(
         default=10, metadata=_spec("epochs between A2 fixes (mean)", lo=1, hi=1_000_000)
@@ -175,7 +190,7 @@ class ScenarioConfig(_Validated):
     )
     # --- initial conditions ---
     vel_offset_std: float = field(
-        default=1.0, metadata=_spec("initial velocity offset std [m/s] (paper: 1)", lo=0)
+        default=1.0, metadata=_spec("initial velocity offset std [m/s] (paper: 1)", lo=0, hi=100)
     )
     pos_offset_max: int = field(
         default=10,
@@ -197,20 +212,23 @@ class ScenarioConfig(_Validated):
             "also the simulated odometry's)",
             lo=0,
             lo_open=True,
+            hi=100,
         ),
     )
     odom_q_lateral: float = field(
         default=0.001,
-        metadata=_spec("odometry noise density across the body [m^2/s]", lo=0, lo_open=True),
+        metadata=_spec(
+            "odometry noise density across the body [m^2/s]", lo=0, lo_open=True, hi=100
+        ),
     )
     odom_q_turn: float = field(
         default=1e-4,
-        metadata=_spec("odometry heading noise density [rad^2/s]", lo=0, lo_open=True),
+        metadata=_spec("odometry heading noise density [rad^2/s]", lo=0, lo_open=True, hi=10),
     )
     init_heading_std: float = field(
         default=0.1,
         metadata=_spec(
-            "std of the initial heading error [rad] (unicycle model)", lo=0, lo_open=True
+            "std of the initial heading error [rad] (unicycle model)", lo=0, lo_open=True, hi=3.2
         ),
     )
     model_std_floor: float = field(
@@ -219,13 +237,41 @@ class ScenarioConfig(_Validated):
             "smallest noise std a filter is told [m] (keeps a 0-sigma pool run well-posed)",
             lo=0,
             lo_open=True,
+            hi=100,
         ),
     )
 
     def _check_relations(self) -> None:
-        for name, extent in self.path_extents().items():
-            if extent[0] > self.area or extent[1] > self.area:
-                raise ConfigError(name, f"must fit in the {self.area:g} m area", extent)
+        if self.donut_ripple >= self.donut_radius:
+            raise ConfigError(
+                "donut_ripple", f"must be < donut_radius ({self.donut_radius:g} m)",
+                self.donut_ripple,
+            )  # fmt: skip
+        for names, size in self.path_sizes().items():
+            if size > self.area:
+                name = next((n for n in names if self._given(n)), names[0])
+                raise ConfigError(
+                    name,
+                    f"must keep the path within the {self.area:g} m area (the path is "
+                    f"{size:g} m across)",
+                    getattr(self, name),
+                )
+
+    def _given(self, name: str) -> bool:
+        """Whether field ``name`` differs from its default (the one a user set)."""
+        f = next(f for f in dataclasses.fields(self) if f.name == name)
+        return getattr(self, name) != f.default
+
+    def path_sizes(self) -> dict[tuple[str, ...], float]:
+        """The extent [m] of each path along one axis, keyed by the fields that set it."""
+        return {
+            ("a1_rect_width",): self.a1_rect_width,
+            ("a1_rect_height",): self.a1_rect_height,
+            ("circle_radius",): 2 * self.circle_radius,
+            ("a2_rect_width",): self.a2_rect_width,
+            ("a2_rect_height",): self.a2_rect_height,
+            ("donut_radius", "donut_ripple"): 2 * (self.donut_radius + self.donut_ripple),
+        }
 
     def path_extents(self) -> dict[str, tuple[float, float]]:
         """Bounding-box size (width, height) of each path, keyed by its leading field."""
@@ -268,11 +314,14 @@ class FilterConfig(_Validated):
         default=1.0, metadata=_spec("UT spread alpha", lo=0, lo_open=True, hi=1)
     )
     ut_beta: float = field(
-        default=2.0, metadata=_spec("UT prior-knowledge beta (2 is optimal for Gaussians)", lo=0)
+        default=2.0,
+        metadata=_spec("UT prior-knowledge beta (2 is optimal for Gaussians)", lo=0, hi=100),
     )
     ut_kappa: float = field(
         default=0.0,
-        metadata=_spec("UT secondary scaling kappa (n + kappa must be > 0)", lo=-5, lo_open=True),
+        metadata=_spec(
+            "UT secondary scaling kappa (n + kappa must be > 0)", lo=-5, lo_open=True, hi=100
+        ),
     )
     fuse_range_with_fix: bool = field(
         default=False,
@@ -300,6 +349,7 @@ class FilterConfig(_Validated):
             "iSAM2 with the CV model: relinearize a variable whose step exceeds this [m, m/s]",
             lo=0,
             lo_open=True,
+            hi=1000,
         ),
     )
     isam2_pose_relinearize_threshold: float = field(
@@ -309,6 +359,7 @@ class FilterConfig(_Validated):
             "a pose whose step exceeds this",
             lo=0,
             lo_open=True,
+            hi=1000,
         ),
     )
     isam2_relinearize_skip: int = field(
@@ -325,7 +376,9 @@ class FilterConfig(_Validated):
     )
     isam2_huber_k: float = field(
         default=0.0,
-        metadata=_spec("iSAM2: Huber threshold of the range factors in sigmas (0: Gaussian)", lo=0),
+        metadata=_spec(
+            "iSAM2: Huber threshold of the range factors in sigmas (0: Gaussian)", lo=0, hi=100
+        ),
     )
     omega_iterations: int = field(
         default=40,
