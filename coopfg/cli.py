@@ -11,14 +11,17 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 from .config import ConfigError, FilterConfig, ScenarioConfig, field_help
 from .sweep import SweepMismatch
+from .validation import MAX_WORKERS, RequestError
 
 EXIT_USAGE = 2
 
@@ -29,6 +32,9 @@ class UsageError(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # argparse would print the usage block first
+        # "argument --x: must be ..." -> "--x: must be ...", the style of every other message
+        if message.startswith("argument "):
+            message = message[len("argument ") :]
         raise UsageError(f"{self.prog}: error: {message}")
 
 
@@ -36,19 +42,48 @@ def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
-def _bounded_int(lo: int):
+def _bounded_int(lo: int, hi: int = 2**63 - 1):
+    allowed = f"a whole number >= {lo} and <= {hi}"
+
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"must be a whole number >= {lo} (got {text!r})"
-            ) from None
-        if v < lo:
-            raise argparse.ArgumentTypeError(f"must be >= {lo} (got {v})")
+            raise argparse.ArgumentTypeError(f"must be {allowed} (got {text!r})") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"must be {allowed} (got {v})")
         return v
 
     return parse
+
+
+def _bounded_float(lo: float, hi: float, lo_open: bool = False):
+    """A finite number in [lo, hi] ((lo, hi] with ``lo_open``)."""
+    allowed = f"a number {'>' if lo_open else '>='} {lo:g} and <= {hi:g}"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {allowed} (got {text!r})") from None
+        if not math.isfinite(v) or v < lo or (lo_open and v == lo) or v > hi:
+            raise argparse.ArgumentTypeError(f"must be {allowed} (got {text!r})")
+        return v
+
+    return parse
+
+
+#: Largest counts a request may name: runs per sweep, seeds and run indices (SeedSequence
+#: entropy), worker processes.
+MAX_RUNS = 10_000_000
+MAX_SEED = 2**63 - 1
+
+
+def _out_path(text: str) -> Path:
+    """An output path: a name, never the empty string (which would mean the current folder)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"must name a directory (got {text!r})")
+    return Path(text)
 
 
 def _estimator_list(text: str) -> list[str]:
@@ -114,6 +149,7 @@ def _configs(
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .datasets.scenario import SAME_EPOCH as MIN_EVENT_GAP
     from .estimator import available_estimators
 
     names = ", ".join(available_estimators())
@@ -124,11 +160,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="one run of one estimator: metrics.json and trajectory.png")
     run.add_argument("--estimator", default="ut-sci", type=_estimator_name, help=f"one of {names}")
-    run.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
+    run.add_argument("--seed", type=_bounded_int(0, MAX_SEED), default=0, help="seed (>= 0)")
     run.add_argument(
-        "--run-index", type=_bounded_int(0), default=0, help="run index within the seed (>= 0)"
+        "--run-index",
+        type=_bounded_int(0, MAX_SEED),
+        default=0,
+        help="run index within the seed (>= 0)",
     )
-    run.add_argument("--out", type=Path, default=Path("out/run"), help="output directory")
+    run.add_argument("--out", type=_out_path, default=Path("out/run"), help="output directory")
     _add_config_options(run, ScenarioConfig, "scenario")
     _add_config_options(run, FilterConfig, "filters")
 
@@ -177,37 +216,61 @@ def build_parser() -> argparse.ArgumentParser:
         "mrclam", help="UTIAS MR.CLAM: two of its robots, camera ranges between them"
     )
     mr.add_argument("--root", type=Path, required=True, help="directory of an MR.CLAM dataset")
-    mr.add_argument("--a1", type=_bounded_int(1), required=True, help="robot in A1's role (1-5)")
-    mr.add_argument("--a2", type=_bounded_int(1), required=True, help="robot in A2's role (1-5)")
+    mr.add_argument(
+        "--a1", type=_bounded_int(1, 10**9), required=True, help="robot in A1's role (1-5)"
+    )
+    mr.add_argument(
+        "--a2", type=_bounded_int(1, 10**9), required=True, help="robot in A2's role (1-5)"
+    )
     pl = dsub.add_parser("plaza", help="a Plaza range-only dataset shipped with gtsam")
     pl.add_argument("--name", default="Plaza1", help="dataset name (default Plaza1)")
     pl.add_argument(
         "--beacon",
-        type=_bounded_int(0),
+        type=_bounded_int(0, 10**9),
         default=None,
         help="beacon in A1's role (default: the one with the most ranges)",
     )
     for d, out in ((mr, "out/mrclam"), (pl, "out/plaza")):
-        d.add_argument("--out", type=Path, default=Path(out), help="output directory")
+        d.add_argument("--out", type=_out_path, default=Path(out), help="output directory")
         d.add_argument(
             "--runs",
-            type=_bounded_int(1),
+            type=_bounded_int(1, 100_000),
             default=20,
-            help="runs (synthetic fix noise, initial errors)",
+            help="runs (synthetic fix noise, initial errors; 1 to 100000)",
         )
-        d.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
+        d.add_argument("--seed", type=_bounded_int(0, MAX_SEED), default=0, help="seed (>= 0)")
         d.add_argument(
-            "--start", type=float, default=0.0, help="window start, seconds after the data start"
+            "--start",
+            type=_bounded_float(0, 1e7),
+            default=0.0,
+            help="window start, seconds after the data start (>= 0)",
         )
         d.add_argument(
-            "--duration", type=float, default=None, help="window length [s] (default: all)"
+            "--duration",
+            type=_bounded_float(0, 1e7, lo_open=True),
+            default=None,
+            help="window length [s] (> 0; default: all)",
         )
-        d.add_argument("--a1-fix-period", type=float, default=1.0, help="[s] between A1's fixes")
-        d.add_argument("--a1-fix-std", type=float, default=0.05, help="A1 fix noise [m]")
         d.add_argument(
-            "--a2-fix-gap", default="60,120", help="MIN,MAX [s] between A2's sporadic fixes"
+            "--a1-fix-period",
+            type=_bounded_float(MIN_EVENT_GAP, 1e6),
+            default=1.0,
+            help=f"[s] between A1's fixes (>= {MIN_EVENT_GAP:g}: closer events share an epoch)",
         )
-        d.add_argument("--a2-fix-std", type=float, default=0.5, help="A2 fix noise [m]")
+        d.add_argument(
+            "--a1-fix-std",
+            type=_bounded_float(0, 1000, True),
+            default=0.05,
+            help="A1 fix noise [m]",
+        )
+        d.add_argument(
+            "--a2-fix-gap",
+            default="60,120",
+            help=f"MIN,MAX [s] between A2's sporadic fixes ({MIN_EVENT_GAP:g} <= MIN <= MAX)",
+        )
+        d.add_argument(
+            "--a2-fix-std", type=_bounded_float(0, 1000, True), default=0.5, help="A2 fix noise [m]"
+        )
         d.add_argument(
             "--a2-outages",
             default="",
@@ -216,24 +279,31 @@ def build_parser() -> argparse.ArgumentParser:
         )
         d.add_argument(
             "--range-std",
-            type=float,
+            type=_bounded_float(0, 1000, True),
             default=None,
             help="range noise the filters are told [m] (default: measured on the dataset)",
         )
         d.add_argument(
             "--range-scale",
-            type=float,
+            type=_bounded_float(0.1, 10),
             default=None,
             help="divide the recorded ranges by this (default: measured on the dataset)",
         )
-        d.add_argument("--q", type=float, default=0.01, help="CV density [m^2/s^3]")
         d.add_argument(
-            "--init-heading-std", type=float, default=0.1, help="initial heading error [rad]"
+            "--q", type=_bounded_float(0, 100, True), default=0.01, help="CV density [m^2/s^3]"
         )
-        for name, unit in (("forward", "m^2/s"), ("lateral", "m^2/s"), ("turn", "rad^2/s")):
+        d.add_argument(
+            "--init-heading-std",
+            type=_bounded_float(0, 3.2, True),
+            default=0.1,
+            help="initial heading error [rad]",
+        )
+        for name, unit, hi in (
+            ("forward", "m^2/s", 100), ("lateral", "m^2/s", 100), ("turn", "rad^2/s", 10)
+        ):  # fmt: skip
             d.add_argument(
                 f"--odom-q-{name}",
-                type=float,
+                type=_bounded_float(0, hi, True),
                 default=None,
                 help=f"unicycle model: odometry {name} noise density [{unit}] "
                 "(default: measured on the dataset, see reports/real_data.md)",
@@ -250,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ben = sub.add_parser("bench", help="throughput of every estimator, as one JSON object")
     ben.add_argument("--quick", action="store_true", help="a quarter of the work (noisier)")
-    ben.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
+    ben.add_argument("--out", type=_out_path, default=None, help="also write the JSON to this file")
     return p
 
 
@@ -268,14 +338,18 @@ def _add_estimators_option(parser: argparse.ArgumentParser) -> None:
 
 def _add_execution_options(parser, runs_default: int, out_default: str, chunk_default: int) -> None:
     parser.add_argument(
-        "--runs", type=_bounded_int(1), default=runs_default, help="number of runs (>= 1)"
+        "--runs",
+        type=_bounded_int(1, MAX_RUNS),
+        default=runs_default,
+        help=f"number of runs (1 to {MAX_RUNS})",
     )
-    parser.add_argument("--seed", type=_bounded_int(0), default=0, help="seed (>= 0)")
+    parser.add_argument("--seed", type=_bounded_int(0, MAX_SEED), default=0, help="seed (>= 0)")
     parser.add_argument(
         "--workers",
-        type=_bounded_int(1),
+        type=_bounded_int(1, MAX_WORKERS),
         default=None,
-        help="local worker processes (>= 1; default: one per CPU)",
+        help=f"local worker processes (1 to {MAX_WORKERS}, never more than the chunks; "
+        "default: one per CPU)",
     )
     parser.add_argument(
         "--scheduler",
@@ -284,10 +358,13 @@ def _add_execution_options(parser, runs_default: int, out_default: str, chunk_de
         help="address of a running dask.distributed scheduler (instead of --workers)",
     )
     parser.add_argument(
-        "--chunk-size", type=_bounded_int(1), default=chunk_default, help="runs per task (>= 1)"
+        "--chunk-size",
+        type=_bounded_int(1, MAX_RUNS),
+        default=chunk_default,
+        help="runs per task (>= 1)",
     )
     parser.add_argument(
-        "--out", type=Path, default=Path(out_default), help="output directory (resumable)"
+        "--out", type=_out_path, default=Path(out_default), help="output directory (resumable)"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -310,11 +387,23 @@ def _sweep_info(args, scenario_cfg, filter_cfg, wall: float, **extra) -> dict:
     )
 
 
-def _resolve_workers(args: argparse.Namespace) -> None:
-    if args.scheduler and args.workers is not None:
+def _resolve_workers(args: argparse.Namespace, epochs: int) -> None:
+    """--workers / --scheduler, checked before any work: a well-formed scheduler address
+    that answers, local workers capped at the chunk count, chunks that fit in memory."""
+    from .validation import reach_scheduler, scheduler_address, sweep_size
+
+    if args.scheduler is not None and args.workers is not None:
         raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
-    if args.workers is None:
-        args.workers = 1 if args.scheduler else (os.cpu_count() or 1)
+    chunks = -(-args.runs // args.chunk_size)
+    if args.scheduler is not None:
+        args.scheduler = scheduler_address(args.scheduler)
+        args.workers = 1
+    elif args.workers is None:
+        args.workers = os.cpu_count() or 1
+    args.workers = min(args.workers, chunks)
+    sweep_size(args.runs, epochs, args.chunk_size, args.workers)
+    if args.scheduler is not None:
+        reach_scheduler(args.scheduler)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -327,6 +416,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .scenario import generate
 
     scenario_cfg, filter_cfg = _configs(args)
+    _claim_output(args)
     sc = generate(scenario_cfg, args.seed, [args.run_index])
     t0 = time.perf_counter()
     est = make_estimator(args.estimator, filter_cfg).estimate(sc)
@@ -346,7 +436,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         "skipped": est.skipped,
         "seconds": seconds,
     }
-    args.out.mkdir(parents=True, exist_ok=True)
     info = run_info(
         seed=args.seed,
         run_index=args.run_index,
@@ -373,7 +462,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .reports import display_table, write_comparison
 
     scenario_cfg, filter_cfg = _configs(args)
-    _resolve_workers(args)
+    _resolve_workers(args, scenario_cfg.epochs)
+    _claim_output(args)
     t0 = time.perf_counter()
     result = run_monte_carlo(
         scenario_cfg,
@@ -391,7 +481,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     info = _sweep_info(args, scenario_cfg, filter_cfg, wall)
     summary = write_comparison(result, args.out, info)
     write_json_atomic(args.out / "run_info.json", info)
-    print(display_table(summary).to_markdown(index=False))
+    print(display_table(summary, result.timings()).to_markdown(index=False))
     print(f"\n{args.runs} runs in {wall:.1f} s; wrote {args.out}/summary.csv, summary.md, nees.png")
     return 0
 
@@ -401,11 +491,17 @@ def cmd_paper(args: argparse.Namespace) -> int:
     from .provenance import write_json_atomic
 
     scenario_cfg, filter_cfg = _configs(args, pool_config().to_dict())
-    _resolve_workers(args)
     if "ut-sci" not in args.estimators:
         raise UsageError(
             f"{args.prog}: error: --estimators: must include ut-sci (the paper's tables)"
         )
+    if args.isam2_runs > args.runs:
+        raise UsageError(
+            f"{args.prog}: error: --isam2-runs: must be <= --runs ({args.runs}) "
+            f"(got {args.isam2_runs})"
+        )
+    _resolve_workers(args, scenario_cfg.epochs)
+    _claim_output(args)
     t0 = time.perf_counter()
     res = run_paper(
         args.out,
@@ -463,6 +559,46 @@ def _paper_argv(args: argparse.Namespace) -> list[str]:
     return argv[1:] if argv[:1] == ["paper"] else argv
 
 
+#: FixPlan fields -> the ``coopfg dataset`` options that set them.
+PLAN_FLAGS = {
+    "a1_period": "--a1-fix-period",
+    "a1_std": "--a1-fix-std",
+    "a2_std": "--a2-fix-std",
+    "a2_gap": "--a2-fix-gap",
+    "a2_outages": "--a2-outages",
+}
+
+
+def _fix_gap(args: argparse.Namespace) -> tuple[float, float]:
+    """--a2-fix-gap MIN,MAX: finite seconds, a minimum gap between events <= MIN <= MAX."""
+    from .datasets.scenario import SAME_EPOCH
+
+    allowed = f"must be MIN,MAX seconds with {SAME_EPOCH:g} <= MIN <= MAX <= 1000000"
+    try:
+        lo, hi = (float(v) for v in args.a2_fix_gap.split(","))
+    except ValueError:
+        raise UsageError(
+            f"{args.prog}: error: --a2-fix-gap: {allowed} (got {args.a2_fix_gap!r})"
+        ) from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and SAME_EPOCH <= lo <= hi <= 1e6):
+        raise UsageError(f"{args.prog}: error: --a2-fix-gap: {allowed} (got {args.a2_fix_gap!r})")
+    return lo, hi
+
+
+def _outages(args: argparse.Namespace) -> tuple[tuple[float, float], ...]:
+    """--a2-outages START-END,...: finite windows, 0 <= START < END."""
+    allowed = "must be START-END[,START-END...] seconds with 0 <= START < END"
+    try:
+        out = tuple(
+            tuple(float(v) for v in w.split("-", 1)) for w in args.a2_outages.split(",") if w
+        )
+    except ValueError:
+        out = ((math.nan,),)
+    if any(len(w) != 2 or not all(map(math.isfinite, w)) or not 0 <= w[0] < w[1] for w in out):
+        raise UsageError(f"{args.prog}: error: --a2-outages: {allowed} (got {args.a2_outages!r})")
+    return out  # type: ignore[return-value]
+
+
 def cmd_dataset(args: argparse.Namespace) -> int:
     from .datasets import DatasetError
     from .datasets.mrclam import load_mrclam, robot_name
@@ -474,27 +610,13 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from .reports import display_table, write_comparison
 
     _, filter_cfg = _configs(args)
-    try:
-        lo, hi = (float(v) for v in args.a2_fix_gap.split(","))
-    except ValueError:
-        raise UsageError(
-            f"{args.prog}: error: --a2-fix-gap: must be MIN,MAX seconds (got {args.a2_fix_gap!r})"
-        ) from None
-    try:
-        outages = tuple(
-            tuple(float(v) for v in w.split("-", 1)) for w in args.a2_outages.split(",") if w
-        )
-        if any(len(w) != 2 for w in outages):
-            raise ValueError
-    except ValueError:
-        raise UsageError(
-            f"{args.prog}: error: --a2-outages: must be START-END[,START-END...] seconds "
-            f"(got {args.a2_outages!r})"
-        ) from None
+    lo, hi = _fix_gap(args)
+    outages = _outages(args)
     sensors = {
         k: v if getattr(args, k) is None else getattr(args, k)
         for k, v in DATASET_DEFAULTS[args.dataset].items()
     }
+    _claim_output(args)
     plan = FixPlan(
         a1_period=args.a1_fix_period,
         a1_std=args.a1_fix_std,
@@ -520,7 +642,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     except DatasetError as err:
         raise UsageError(f"{args.prog}: error: {err}") from None
     except ConfigError as err:
-        raise UsageError(f"{args.prog}: error: {err.with_name(_flag(err.name))}") from None
+        flag = PLAN_FLAGS.get(err.name, _flag(err.name))
+        raise UsageError(f"{args.prog}: error: {err.with_name(flag)}") from None
     t0 = time.perf_counter()
     chunk = evaluate_estimators(sc, args.estimators, filter_cfg, pcrlb=True)
     result = MonteCarloResult.merge(args.estimators, [chunk])
@@ -551,6 +674,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     )
     summary = write_comparison(result, args.out, info)
     write_json_atomic(args.out / "run_info.json", info)
+    timings = result.timings()
     for name in ("ut-sci", "a2-only"):
         if name in args.estimators:
             from .estimator import make_estimator
@@ -564,7 +688,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
                 f"{name} on {rec.name} ({a1} -> {a2}), run 0",
                 ellipse_every=max(1, sc.epochs // 25),
             )
-    print(display_table(summary).to_markdown(index=False))
+    print(display_table(summary, timings).to_markdown(index=False))
     print(
         f"\n{rec.name}: {a1} as A1, {a2} as A2, {sc.epochs} event epochs over "
         f"{sc.t[-1] - sc.t[0]:.0f} s, {args.runs} runs in {wall:.1f} s; wrote {args.out}"
@@ -576,6 +700,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
     from .provenance import write_json_atomic
 
+    if args.out is not None:
+        from .validation import output_file
+
+        output_file(args.out)
     result = run_bench(quick=args.quick)
     if args.out:
         write_json_atomic(args.out, result)
@@ -592,17 +720,71 @@ COMMANDS = {
 }
 
 
+def _claim_output(args: argparse.Namespace) -> None:
+    """Check (and create) the output folder before any work; remembered on ``args`` so
+    that a request failing later removes what was created for it."""
+    from .validation import output_dir
+
+    args.claimed = output_dir(args.out)
+
+
+def _value_options(parser: argparse.ArgumentParser) -> set[str]:
+    """Every option string of ``parser`` and its subcommands that takes a value."""
+    out: set[str] = set()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                out |= _value_options(sub)
+        elif action.option_strings and action.nargs != 0:
+            out.update(action.option_strings)
+    return out
+
+
+def _attach_dash_values(argv: list[str], options: set[str]) -> list[str]:
+    """``--opt -1,5`` as ``--opt=-1,5``: argparse takes a value that starts with '-' for an
+    option unless it is a plain negative number, so ``--a2-fix-gap -1,5`` would end in
+    'expected one argument' instead of the option's own message."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else None
+        if tok in options and nxt is not None and nxt[:1] == "-" and nxt[1:2] in "0123456789.":
+            out.append(f"{tok}={nxt}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Warnings as the one line they mean, on stderr (no source line, no traceback)."""
+    print(f"coopfg: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_warning
+        warnings.simplefilter("always", UserWarning)
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = None
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_attach_dash_values(argv, _value_options(parser)))
         args.prog = f"coopfg {args.command}"
         return COMMANDS[args.command](args)
-    except UsageError as err:
-        print(str(err), file=sys.stderr)
-        return EXIT_USAGE
-    except SweepMismatch as err:
-        print(f"coopfg: error: {err}", file=sys.stderr)
+    except (UsageError, RequestError, SweepMismatch) as err:
+        if args is not None and getattr(args, "claimed", None) is not None:
+            args.claimed.discard()
+        text = str(err)
+        if not text.startswith("coopfg"):
+            text = f"{getattr(args, 'prog', 'coopfg')}: error: {text}"
+        print(text, file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print(

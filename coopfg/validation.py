@@ -1,0 +1,158 @@
+"""Checks of a request before any work starts: output folders, scheduler addresses, and the
+memory and work a request implies. Each failure is one line naming the option, raised as
+:class:`RequestError` (the command line prints it and exits with status 2).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+#: Bytes one run-epoch takes at the peak of a chunk (the scenario's arrays, A1's track, one
+#: estimator's estimates and covariances, the metrics' temporaries; the joint 8-state filter
+#: is the largest). Measured with tracemalloc on 100 runs x 400 epochs through every batched
+#: estimator and the PCRLB: 1970 bytes with the CV model, 1212 with the unicycle.
+BYTES_PER_RUN_EPOCH = 2048
+#: A sweep larger than this many run-epochs is refused: the paper's pool is 1.6e7, and at
+#: the batched filters' ~1e6 steps/s a sweep of 1e10 already takes hours per estimator.
+MAX_RUN_EPOCHS = 10_000_000_000
+#: Local worker processes at most (and never more than there are chunks).
+MAX_WORKERS = 256
+SCHEMES = ("tcp", "tls")
+
+
+class RequestError(ValueError):
+    """A request that cannot run as given: the message is one line naming the option."""
+
+
+def physical_memory() -> int:
+    """Bytes of physical memory (a large number if the platform does not say)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
+        return 1 << 40
+
+
+@dataclass
+class OutputDir:
+    """An output folder checked to be writable, created if needed; :meth:`discard` removes
+    what the check created (for a request that fails before writing anything)."""
+
+    path: Path
+    created: list[Path] = field(default_factory=list)
+
+    def discard(self) -> None:
+        for p in reversed(self.created):
+            try:
+                p.rmdir()  # only if still empty
+            except OSError:
+                break
+
+
+def output_dir(path: Path | str, option: str = "--out") -> OutputDir:
+    """Check that ``path`` can be an output folder, and create it: not empty, not a file, not
+    under a file, writable (a probe file is created and removed)."""
+    text = str(path)
+    if not text.strip():
+        raise RequestError(f"{option}: must name a directory (got {text!r})")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise RequestError(f"{option}: {p} exists and is not a directory")
+    ancestor = p
+    missing = []
+    while not ancestor.exists():
+        missing.append(ancestor)
+        if ancestor.parent == ancestor:
+            break
+        ancestor = ancestor.parent
+    if ancestor.exists() and not ancestor.is_dir():
+        raise RequestError(f"{option}: {ancestor} is a file, so {p} cannot be a directory")
+    out = OutputDir(p)
+    try:
+        for d in reversed(missing):
+            d.mkdir()
+            out.created.append(d)
+        with tempfile.NamedTemporaryFile(dir=p, prefix=".coopfg-probe-"):
+            pass
+    except OSError as err:
+        out.discard()
+        reason = err.strerror or type(err).__name__
+        raise RequestError(f"{option}: cannot write in {p} ({reason})") from None
+    return out
+
+
+def output_file(path: Path | str, option: str = "--out") -> Path:
+    """Check that ``path`` can be written as a file (its folder is checked as above)."""
+    p = Path(path)
+    if not str(path).strip():
+        raise RequestError(f"{option}: must name a file (got {str(path)!r})")
+    if p.is_dir():
+        raise RequestError(f"{option}: {p} is a directory, not a file")
+    output_dir(p.parent if str(p.parent) else Path("."), option)
+    return p
+
+
+def scheduler_address(address: str, option: str = "--scheduler") -> str:
+    """``address`` if it has the form tcp://HOST:PORT or tls://HOST:PORT."""
+    form = "an address tcp://HOST:PORT or tls://HOST:PORT"
+    scheme, sep, rest = address.strip().partition("://")
+    if not sep or not rest:
+        raise RequestError(f"{option}: must be {form} (got {address!r})")
+    if scheme not in SCHEMES:
+        raise RequestError(
+            f"{option}: must be {form}; the scheme {scheme!r} is not one of "
+            f"{', '.join(SCHEMES)} (got {address!r})"
+        )
+    host, colon, port = rest.rpartition(":")
+    if not colon or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise RequestError(f"{option}: must be {form}, PORT 1 to 65535 (got {address!r})")
+    return address.strip()
+
+
+def reach_scheduler(address: str, timeout: float = 10.0, option: str = "--scheduler") -> None:
+    """Connect to the dask scheduler at ``address`` and disconnect; one line if nobody
+    answers. TLS settings (certificates) come from dask's configuration
+    (``distributed.comm.tls.*``, e.g. ``DASK_DISTRIBUTED__COMM__TLS__CA_FILE``)."""
+    from dask.distributed import Client
+
+    try:
+        with Client(address, timeout=timeout):
+            pass
+    except (OSError, TimeoutError, ValueError) as err:
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise RequestError(
+            f"{option}: no dask scheduler answers at {address} within {timeout:g} s ({reason})"
+        ) from None
+
+
+def sweep_size(runs: int, epochs: int, chunk_size: int, workers: int) -> None:
+    """Refuse a sweep whose chunks would not fit in memory or whose work is beyond reach."""
+    if runs * epochs > MAX_RUN_EPOCHS:
+        raise RequestError(
+            f"--runs: {runs} runs of {epochs} epochs are {runs * epochs:.3g} run-epochs, more "
+            f"than the {MAX_RUN_EPOCHS:.0e} this tool takes on in one sweep"
+        )
+    chunk = min(chunk_size, runs)
+    parallel = max(1, min(workers, -(-runs // chunk)))
+    need = chunk * epochs * BYTES_PER_RUN_EPOCH * parallel
+    have = physical_memory()
+    if need > 0.8 * have:
+        raise RequestError(
+            f"--chunk-size: {parallel} chunk(s) of {chunk} runs x {epochs} epochs in memory at "
+            f"once need about {need / 2**30:.1f} GiB, more than this machine's "
+            f"{have / 2**30:.1f} GiB allows; use a smaller --chunk-size (or fewer --workers)"
+        )
+
+
+def batch_size(runs: int, epochs: int, option: str) -> None:
+    """Refuse one batch (all runs at once, as ``coopfg dataset`` holds them) that would not
+    fit in memory; ``option`` is the option that sets the number of epochs."""
+    need = runs * epochs * BYTES_PER_RUN_EPOCH
+    have = physical_memory()
+    if need > 0.8 * have:
+        raise RequestError(
+            f"{option}: {runs} runs x {epochs} epochs need about {need / 2**30:.1f} GiB, more "
+            f"than this machine's {have / 2**30:.1f} GiB allows"
+        )
