@@ -2,6 +2,7 @@
 the pool's bin counts, and a sweep on a real dask.distributed cluster."""
 
 import hashlib
+import json
 
 import numpy as np
 import pytest
@@ -47,7 +48,9 @@ def _paper(out, workers=1):
 def _digests(directory):
     out = {}
     for p in sorted(directory.rglob("*")):
-        if p.is_file() and "chunks" not in p.parts and p.name not in ("run_info.json", "RUN.md"):
+        # chunks and their manifest carry compute times; run_info.json and RUN.md the clock
+        skip = ("run_info.json", "RUN.md", "sweep.json", "timings.csv")
+        if p.is_file() and "chunks" not in p.parts and p.name not in skip:
             out[str(p.relative_to(directory))] = hashlib.sha256(p.read_bytes()).hexdigest()
     return out
 
@@ -72,7 +75,7 @@ def test_interrupted_sweep_resumes_to_identical_files(uninterrupted, tmp_path, m
     monkeypatch.setattr(mc, "run_chunk", flaky)
     with pytest.raises(KeyboardInterrupt):
         _paper(tmp_path)
-    kept = sorted((tmp_path / "chunks").glob("*.pkl"))
+    kept = sorted((tmp_path / "chunks").glob("*.npz"))
     assert len(kept) == 2  # what was finished is kept
     monkeypatch.setattr(mc, "run_chunk", real)
     computed = {"n": 0}
@@ -138,7 +141,7 @@ def test_sweep_on_a_dask_local_cluster(tmp_path):
             cfg, FilterConfig(), ["ut-sci", "a2-only"], 24, chunk_size=6, progress=False,
             scheduler=cluster.scheduler_address, directory=tmp_path,
         )  # fmt: skip
-    assert len(list((tmp_path / "chunks").glob("*.pkl"))) == 4
+    assert len(list((tmp_path / "chunks").glob("*.npz"))) == 4
     cols = ["estimator", "run", "rmse", "anees_pos_run"]
     assert local.runs[cols].equals(remote.runs[cols])
 
@@ -186,3 +189,87 @@ def test_chunks_of_other_code_are_not_reused(tmp_path, monkeypatch):
     monkeypatch.setattr(sweep, "_code", lambda: "an edited estimator")
     with pytest.raises(SweepMismatch, match="code"):
         Sweep(tmp_path, {"k": 1}, [1, 2], lambda x: x)
+
+
+# --- damaged and hostile chunk files ----------------------------------------------------
+
+
+def _small_sweep(directory):
+    return mc.run_monte_carlo(
+        ScenarioConfig(epochs=30), FilterConfig(), ["ut-sci", "a2-only"], 12, chunk_size=4,
+        progress=False, pcrlb=False, directory=directory,
+    )  # fmt: skip
+
+
+def _damage(chunks, how):
+    target = chunks / "00001.npz"
+    if how == "truncated":
+        target.write_bytes(target.read_bytes()[:100])
+    elif how == "emptied":
+        target.write_bytes(b"")
+    elif how == "random":
+        target.write_bytes(np.random.default_rng(0).bytes(5000))
+    elif how == "copy-of-another":
+        target.write_bytes((chunks / "00002.npz").read_bytes())
+    elif how == "removed-from-manifest":
+        manifest = chunks.parent / "sweep.json"
+        data = json.loads(manifest.read_text())
+        del data["chunks"]["00001"]
+        manifest.write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize(
+    "how", ["truncated", "emptied", "random", "copy-of-another", "removed-from-manifest"]
+)
+def test_a_damaged_chunk_is_recomputed_with_a_warning(tmp_path, capsys, how):
+    first = _small_sweep(tmp_path)
+    _damage(tmp_path / "chunks", how)
+    again = _small_sweep(tmp_path)
+    err = capsys.readouterr().err
+    assert "00001.npz is damaged" in err and "recomputing" in err
+    cols = ["estimator", "run", "rmse", "anees_pos_run"]
+    assert again.runs[cols].equals(first.runs[cols])
+    assert sorted(again.runs["run"].unique()) == list(range(12))
+    # and the recomputed chunk is sound again: a third pass warns about nothing
+    _small_sweep(tmp_path)
+    assert "damaged" not in capsys.readouterr().err
+
+
+class _Payload:
+    """Unpickling this creates a file: the proof that a chunk was executed."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+def _rechecksum(directory, name):
+    manifest = directory / "sweep.json"
+    data = json.loads(manifest.read_text())
+    data["chunks"][name] = hashlib.sha256(
+        (directory / "chunks" / f"{name}.npz").read_bytes()
+    ).hexdigest()
+    manifest.write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize("where", ["bare-pickle", "object-array-in-npz"])
+def test_a_planted_pickle_is_never_executed(tmp_path, capsys, where):
+    import io
+    import pickle
+
+    first = _small_sweep(tmp_path)
+    marker = tmp_path / "executed"
+    target = tmp_path / "chunks" / "00000.npz"
+    if where == "bare-pickle":
+        target.write_bytes(pickle.dumps(_Payload(marker)))
+    else:
+        buf = io.BytesIO()
+        np.savez(buf, meta=np.array([_Payload(marker)], dtype=object))
+        target.write_bytes(buf.getvalue())
+    _rechecksum(tmp_path, "00000")  # whoever planted it also fixed the manifest
+    again = _small_sweep(tmp_path)
+    assert not marker.exists()
+    assert "00000.npz is damaged" in capsys.readouterr().err
+    assert again.runs["rmse"].equals(first.runs["rmse"])
