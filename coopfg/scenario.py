@@ -233,7 +233,14 @@ def simulated_odometry(truth: np.ndarray, heading: np.ndarray, noise: np.ndarray
 def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
     """Generate the runs ``run_indices`` of ``seed`` (any order, any subset)."""
     cfg = config
-    idx = np.asarray(run_indices, dtype=np.int64).reshape(-1)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"generate: seed must be a whole number >= 0 (got {seed!r})")
+    raw = np.asarray(run_indices).reshape(-1)
+    if raw.size and (raw.dtype.kind not in "iu"):  # 0.5 or True is no run index
+        raise ValueError(
+            f"generate: run indices must be whole numbers (got dtype {raw.dtype}, e.g. {raw[0]!r})"
+        )
+    idx = raw.astype(np.int64)
     if idx.size == 0:
         raise ValueError("generate: run_indices is empty")
     if np.any(idx < 0):

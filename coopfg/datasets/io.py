@@ -3,6 +3,7 @@ and the time-stamped structures every loader returns."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,21 +14,34 @@ class DatasetError(ValueError):
     """A missing or malformed recording: the message names the file (and line)."""
 
 
-def read_table(path: Path, columns: int, what: str) -> np.ndarray:
-    """The numeric rows of ``path`` (``#`` lines and blank lines skipped), shape (n, columns).
+class RecordingWarning(UserWarning):
+    """Something in a recording that was repaired (sorted, de-duplicated, dropped) rather
+    than refused: the message names the file, the line and the count. The command line
+    prints each as one line on stderr."""
 
-    Every data line must hold exactly ``columns`` finite numbers; the first line that does
-    not raises DatasetError("<file>:<line>: ...").
+
+def read_table(
+    path: Path, columns: int, what: str, with_lines: bool = False
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """The numeric rows of ``path`` (``#`` lines and blank lines skipped), shape (n, columns),
+    and with ``with_lines`` the line number of each row.
+
+    Every data line must hold exactly ``columns`` finite numbers in text; the first line
+    that does not raises DatasetError("<file>:<line>: ...").
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except FileNotFoundError:
         raise DatasetError(f"{path}: no such file ({what})") from None
     except OSError as err:
-        raise DatasetError(f"{path}: cannot read ({err.strerror})") from None
-    rows = []
-    for lineno, line in enumerate(text.splitlines(), start=1):
+        raise DatasetError(f"{path}: cannot read ({err.strerror or err})") from None
+    rows, lines = [], []
+    for lineno, raw in enumerate(data.splitlines(), start=1):
+        try:
+            line = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise DatasetError(f"{path}:{lineno}: not text (undecodable bytes) ({what})") from None
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -44,9 +58,55 @@ def read_table(path: Path, columns: int, what: str) -> np.ndarray:
         if not all(np.isfinite(vals)):
             raise DatasetError(f"{path}:{lineno}: NaN or infinite value in {s[:60]!r} ({what})")
         rows.append(vals)
+        lines.append(lineno)
     if not rows:
         raise DatasetError(f"{path}: no data lines ({what})")
-    return np.asarray(rows, dtype=float)
+    out = np.asarray(rows, dtype=float)
+    return (out, np.asarray(lines)) if with_lines else out
+
+
+def in_time_order(
+    rows: np.ndarray, lines: np.ndarray, where: str, key_columns: int = 1
+) -> np.ndarray:
+    """``rows`` (time first) sorted by time (stable), each repair said in one warning:
+    rows earlier than the row before them (sorted), rows repeated exactly (dropped), and
+    rows whose time (and the next ``key_columns - 1`` columns) repeats with other values
+    (kept, in file order). ``lines`` are the rows' line numbers in ``where``."""
+    t = rows[:, 0]
+    back = np.flatnonzero(np.diff(t) < 0) + 1
+    if back.size:
+        i = back[0]
+        warnings.warn(
+            RecordingWarning(
+                f"{where}:{lines[i]}: {back.size} row(s) earlier than the row before them "
+                f"(the first {t[i - 1] - t[i]:.3g} s back); sorted by time"
+            ),
+            stacklevel=2,
+        )
+    order = np.argsort(t, kind="stable")
+    rows, lines = rows[order], lines[order]
+    same_key = np.all(rows[1:, :key_columns] == rows[:-1, :key_columns], axis=1)
+    exact = same_key & np.all(rows[1:] == rows[:-1], axis=1)
+    if exact.any():
+        first = lines[1:][exact][0]
+        warnings.warn(
+            RecordingWarning(
+                f"{where}:{first}: {int(exact.sum())} row(s) repeating the row before them "
+                "exactly; dropped"
+            ),
+            stacklevel=2,
+        )
+    conflict = same_key & ~exact
+    if conflict.any():
+        first = lines[1:][conflict][0]
+        warnings.warn(
+            RecordingWarning(
+                f"{where}:{first}: {int(conflict.sum())} time stamp(s) repeated with other "
+                "values; both rows kept in file order"
+            ),
+            stacklevel=2,
+        )
+    return rows[np.r_[True, ~exact]]
 
 
 @dataclass
@@ -91,6 +151,7 @@ class Odometry:
     t: np.ndarray
     v: np.ndarray
     w: np.ndarray
+    source: str = ""  # the file it came from, for messages
 
 
 @dataclass
@@ -126,4 +187,10 @@ class Recording:
 
     @property
     def t1(self) -> float:
+        """The end of the span where every moving agent has truth and odometry."""
+        ends = [tr.t[-1] for n, tr in self.tracks.items() if n not in self.static]
+        ends += [od.t[-1] for n, od in self.odometry.items() if n not in self.static]
+        return min(ends)
+
+    def truth_end(self) -> float:
         return min(tr.t[-1] for n, tr in self.tracks.items() if n not in self.static)

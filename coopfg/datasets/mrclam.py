@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import DatasetError, Odometry, RangeEvents, Recording, Track, read_table
+from .io import DatasetError, Odometry, RangeEvents, Recording, Track, in_time_order, read_table
 
 ROBOTS = (1, 2, 3, 4, 5)
 SAME_INSTANT = 1e-3  # [s]
@@ -29,24 +29,26 @@ def read_barcodes(root: Path) -> dict[int, int]:
     return {int(s): int(b) for s, b in rows}
 
 
+def _timed_rows(path: Path, columns: int, what: str, key_columns: int = 1) -> np.ndarray:
+    rows, lines = read_table(path, columns, what, with_lines=True)
+    return in_time_order(rows, lines, str(path), key_columns)
+
+
 def read_track(root: Path, k: int) -> Track:
-    rows = read_table(root / f"Robot{k}_Groundtruth.dat", 4, "time, x, y, heading")
-    rows = rows[np.argsort(rows[:, 0], kind="stable")]
+    rows = _timed_rows(root / f"Robot{k}_Groundtruth.dat", 4, "time, x, y, heading")
     return Track(rows[:, 0], rows[:, 1:3], rows[:, 3])
 
 
 def read_odometry(root: Path, k: int) -> Odometry:
-    rows = read_table(
-        root / f"Robot{k}_Odometry.dat", 3, "time, forward velocity, angular velocity"
-    )
-    rows = rows[np.argsort(rows[:, 0], kind="stable")]
-    return Odometry(rows[:, 0], rows[:, 1], rows[:, 2])
+    path = root / f"Robot{k}_Odometry.dat"
+    rows = _timed_rows(path, 3, "time, forward velocity, angular velocity")
+    return Odometry(rows[:, 0], rows[:, 1], rows[:, 2], source=str(path))
 
 
 def _ranges_seen(root: Path, observer: int, target_barcode: int) -> np.ndarray:
-    rows = read_table(root / f"Robot{observer}_Measurement.dat", 4, "time, barcode, range, bearing")
+    path = root / f"Robot{observer}_Measurement.dat"
+    rows = _timed_rows(path, 4, "time, barcode, range, bearing", key_columns=2)
     mine = rows[rows[:, 1] == target_barcode]
-    mine = mine[np.argsort(mine[:, 0], kind="stable")]
     if mine.shape[0] > 1:
         repeat = np.r_[False, mine[1:, 2] == mine[:-1, 2]]
         mine = mine[~repeat]

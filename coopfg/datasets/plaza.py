@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import DatasetError, Odometry, RangeEvents, Recording, Track
+from .io import DatasetError, Odometry, RangeEvents, Recording, Track, in_time_order
 
 ROBOT = "robot"
 
@@ -57,15 +57,18 @@ def load_plaza(name: str = "Plaza1", path: str | Path | None = None) -> Recordin
             raise DatasetError(
                 f"{path}: variable {key}, row {int(np.flatnonzero(bad)[0]) + 1}: NaN or infinite"
             )
-    gt = np.asarray(m["GT"], float)
-    gt = gt[np.argsort(gt[:, 0], kind="stable")]
+
+    def ordered(key: str, key_columns: int = 1) -> np.ndarray:
+        a = np.asarray(m[key], float)
+        return in_time_order(a, np.arange(1, len(a) + 1), f"{path}[{key}]", key_columns)
+
+    gt = ordered("GT")
     tracks = {ROBOT: Track(gt[:, 0], gt[:, 1:3], gt[:, 3])}
     static = set()
     for bid, x, y in np.asarray(m["TL"], float):
         tracks[beacon_name(bid)] = Track.static(np.array([x, y]), gt[0, 0], gt[-1, 0])
         static.add(beacon_name(bid))
-    td = np.asarray(m["TD"], float)
-    td = td[np.argsort(td[:, 0], kind="stable")]
+    td = ordered("TD", key_columns=3)
     ranges = {}
     for bid in np.unique(td[:, 2]):
         sel = td[:, 2] == bid
@@ -74,8 +77,7 @@ def load_plaza(name: str = "Plaza1", path: str | Path | None = None) -> Recordin
         ranges[(beacon_name(bid), ROBOT)] = RangeEvents(
             td[sel, 0], td[sel, 3], np.full(sel.sum(), ROBOT)
         )
-    dr = np.asarray(m["DR"], float)
-    dr = dr[np.argsort(dr[:, 0], kind="stable")]
+    dr = ordered("DR")
     # row i is the increment over (t_{i-1}, t_i]: as a rate it holds from t_{i-1}
     starts = np.r_[min(gt[0, 0], dr[0, 0]), dr[:-1, 0]]
     dt = dr[:, 0] - starts
@@ -85,7 +87,7 @@ def load_plaza(name: str = "Plaza1", path: str | Path | None = None) -> Recordin
     return Recording(
         name=f"plaza:{name}",
         tracks=tracks,
-        odometry={ROBOT: Odometry(starts, v, w)},
+        odometry={ROBOT: Odometry(starts, v, w, source=f"{path}[DR]")},
         ranges=ranges,
         static=static,
         notes=[f"{len(static)} beacons, {len(td)} ranges"],

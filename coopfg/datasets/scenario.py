@@ -13,13 +13,14 @@ of runs averages over what the recording does not fix.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import ConfigError, ScenarioConfig
 from ..scenario import Scenario, run_rng
-from .io import DatasetError, Recording
+from .io import DatasetError, Recording, RecordingWarning
 from .odometry import odometry_increments
 
 #: [s] events closer than this share an epoch (at the first one's time): a gap of a few
@@ -108,6 +109,91 @@ class FixPlan:
                 )
 
 
+#: Most event epochs one recorded window may have (ScenarioConfig's epoch limit).
+MAX_EPOCHS = 1_000_000
+
+
+def _check_event_count(window: float, runs: int, plan: FixPlan) -> None:
+    """Refuse a window whose synthetic fixes alone would make more epochs than the limit or
+    than memory holds, naming the option that makes them."""
+    from ..validation import batch_size
+
+    fix1, fix2 = window / plan.a1_period, window / plan.a2_gap[0]
+    name = "a1_period" if fix1 >= fix2 else "a2_gap"
+    value = plan.a1_period if fix1 >= fix2 else plan.a2_gap
+    epochs = fix1 + fix2
+    if epochs > MAX_EPOCHS:
+        raise ConfigError(
+            name, f"gives {epochs:.3g} fixes in the {window:g} s window, more than the "
+            f"{MAX_EPOCHS} epochs a run may have", value,
+        )  # fmt: skip
+    batch_size(runs, int(epochs), {"a1_period": "--a1-fix-period", "a2_gap": "--a2-fix-gap"}[name])
+
+
+#: [s] the odometry may end this much before the ground truth without a warning.
+ODOMETRY_END_SLACK = 1.0
+
+
+def _warn_odometry_end(rec: Recording, t0: float, t1: float, duration: float | None) -> None:
+    """Say where the window is cut short because an agent's odometry ends before its truth
+    (the last sample is never held past the end of the data)."""
+    truth_end = rec.truth_end()
+    wanted = truth_end if duration is None else min(truth_end, t0 + duration)
+    if wanted - t1 <= ODOMETRY_END_SLACK:
+        return
+    name, od = min(
+        ((n, o) for n, o in rec.odometry.items() if n not in rec.static), key=lambda no: no[1].t[-1]
+    )
+    warnings.warn(
+        RecordingWarning(
+            f"{od.source or rec.name}: the odometry of {name} ends {wanted - t1:.1f} s before "
+            f"the window asked for (at {t1 - rec.t0:.1f} s of the recording); the window ends "
+            "there"
+        ),
+        stacklevel=3,
+    )
+
+
+#: A range longer than this factor times the diagonal of the area every agent's truth
+#: covers, plus RANGE_MARGIN, cannot be a distance between two of them.
+RANGE_SLACK, RANGE_MARGIN = 1.5, 10.0
+
+
+def _plausible_ranges(
+    rec: Recording, a1: str, a2: str, t: np.ndarray, r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ranges that can be distances inside the recorded area: longer ones (a corrupted
+    value such as 1e6 m) are dropped with a warning, so every estimator sees the same set."""
+    xy = np.concatenate([tr.xy for tr in rec.tracks.values()])
+    diagonal = float(np.hypot(*(xy.max(axis=0) - xy.min(axis=0))))
+    limit = RANGE_SLACK * diagonal + RANGE_MARGIN
+    bad = r > limit
+    if bad.any():
+        warnings.warn(
+            RecordingWarning(
+                f"{rec.name}: {int(bad.sum())} range(s) between {a1} and {a2} longer than "
+                f"{limit:.1f} m ({RANGE_SLACK:g} x the {diagonal:.1f} m diagonal of the "
+                f"recorded area + {RANGE_MARGIN:g} m; the first {r[bad][0]:.4g} m at "
+                f"{t[bad][0] - rec.t0:.2f} s) dropped"
+            ),
+            stacklevel=3,
+        )
+    return t[~bad], r[~bad]
+
+
+def sporadic_times(t0: float, t1: float, gap: tuple[float, float], seed: int) -> np.ndarray:
+    """Times in (t0, t1] whose gaps are uniform in ``gap`` (A2's fixes): one schedule per
+    seed, the same for every run. Drawn in blocks: the same numbers, in the same order, as
+    drawing one gap at a time until the window is passed."""
+    sched = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
+    block = max(16, int((t1 - t0) / gap[0]) + 2)
+    gaps = sched.uniform(*gap, size=block)
+    while t0 + gaps.sum() <= t1:
+        gaps = np.r_[gaps, sched.uniform(*gap, size=block)]
+    times = t0 + np.cumsum(gaps)
+    return times[times <= t1]
+
+
 def recorded_scenario(
     rec: Recording,
     a1: str,
@@ -124,19 +210,25 @@ def recorded_scenario(
     for name in (a1, a2):
         if name not in rec.tracks:
             raise DatasetError(f"{rec.name}: no agent {name!r} (has {', '.join(rec.tracks)})")
+    span = rec.t1 - rec.t0
+    if not (np.isfinite(start) and start >= 0):
+        raise ConfigError("start", "must be a finite number of seconds >= 0", start)
+    if duration is not None and not (np.isfinite(duration) and duration > 0):
+        raise ConfigError("duration", "must be a finite number of seconds > 0", duration)
+    if start >= span:
+        raise ConfigError(
+            "start", f"must be < {span:g} s, the length of the recording {rec.name}", start
+        )
     t0 = rec.t0 + start
     t1 = rec.t1 if duration is None else min(rec.t1, t0 + duration)
-    if t1 <= t0:
-        raise DatasetError(f"{rec.name}: the window starting {start:g} s in is empty")
+    _warn_odometry_end(rec, t0, t1, duration)
+    _check_event_count(t1 - t0, runs, plan)
     ev = rec.pair_ranges(a1, a2)
     in_window = (ev.t > t0) & (ev.t <= t1)
     range_t, range_r = ev.t[in_window], ev.r[in_window] / plan.range_scale
+    range_t, range_r = _plausible_ranges(rec, a1, a2, range_t, range_r)
     fix1_t = t0 + plan.a1_period * np.arange(1, int((t1 - t0) / plan.a1_period) + 1)
-    sched = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
-    gaps = []
-    while t0 + sum(gaps) <= t1:
-        gaps.append(sched.uniform(*plan.a2_gap))
-    fix2_t = t0 + np.cumsum(gaps)[:-1]
+    fix2_t = sporadic_times(t0, t1, plan.a2_gap, seed)
     for start, end in plan.a2_outages:
         fix2_t = fix2_t[(fix2_t < t0 + start) | (fix2_t > t0 + end)]
     events = np.sort(np.r_[t0, range_t, fix1_t, fix2_t])
