@@ -40,9 +40,28 @@ from .scenario import Scenario
 
 
 def nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """e' P^-1 e, batched over leading axes (solved, not inverted)."""
-    sol = np.linalg.solve(P, err[..., None])[..., 0]
-    return np.einsum("...i,...i->...", err, sol)
+    """e' P^-1 e, batched over leading axes (solved, not inverted).
+
+    A singular P (an estimator that claims to know part of the state exactly) gives e' P^+ e
+    where e lies in P's range, and +inf where it does not: a zero variance with a nonzero
+    error is infinitely overconfident, and the verdict says so.
+    """
+    try:
+        sol = np.linalg.solve(P, err[..., None])[..., 0]
+        return np.einsum("...i,...i->...", err, sol)
+    except np.linalg.LinAlgError:
+        pass
+    flat_e = err.reshape(-1, err.shape[-1])
+    flat_P = P.reshape(-1, *P.shape[-2:])
+    out = np.empty(flat_e.shape[0])
+    for i, (e, A) in enumerate(zip(flat_e, flat_P, strict=True)):
+        try:
+            out[i] = e @ np.linalg.solve(A, e)
+        except np.linalg.LinAlgError:
+            pinv = np.linalg.pinv(A, hermitian=True)
+            in_range = np.allclose(A @ (pinv @ e), e, atol=1e-9 * (1 + np.abs(e).max()))
+            out[i] = e @ pinv @ e if in_range else np.inf
+    return out.reshape(err.shape[:-1])
 
 
 def anees_bounds(dof: int, count: int, level: float = 0.95) -> tuple[float, float]:

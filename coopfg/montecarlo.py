@@ -61,7 +61,6 @@ SUMMARY_COLUMNS = [
     "anees_pos_hi",
     "verdict",
     "consistent",
-    "seconds",
 ]
 
 
@@ -142,6 +141,7 @@ def chunk_indices(runs: int, chunk_size: int, start: int = 0) -> list[tuple[int,
 
 
 def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int, object]]:
+    workers = min(workers, len(jobs))  # never more processes than chunks
     if workers <= 1:
         for i, job in enumerate(jobs):
             yield i, fn(job)
@@ -256,20 +256,25 @@ class MonteCarloResult:
             }
             if name not in BOUNDS:
                 row.update(self._consistency_columns(name))
-            row.update(
-                {
-                    "seconds": self.seconds[name],
-                    "skipped_ranges": self.skipped[name].get("ranges", 0),
-                    **vs,
-                    "seconds_per_run": self.seconds[name] / N,
-                }
-            )
+            row.update({"skipped_ranges": self.skipped[name].get("ranges", 0), **vs})
             rows.append(row)
         df = pd.DataFrame(rows)
         for c in SUMMARY_COLUMNS:
             if c not in df:
                 df[c] = np.nan
         return df[SUMMARY_COLUMNS + [c for c in df.columns if c not in SUMMARY_COLUMNS]]
+
+    def timings(self) -> pd.DataFrame:
+        """Compute time per estimator (``timings.csv``): kept apart from the results, which
+        are byte-identical for the same inputs and code while timings never are."""
+        return pd.DataFrame(
+            {
+                "estimator": list(self.estimators),
+                "runs": [self.n_runs(n) for n in self.estimators],
+                "seconds": [self.seconds[n] for n in self.estimators],
+                "seconds_per_run": [self.seconds[n] / self.n_runs(n) for n in self.estimators],
+            }
+        )
 
     def _consistency_columns(self, name: str) -> dict:
         d = self.per_run(name)

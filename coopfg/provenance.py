@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import math
 import os
 import platform
 import subprocess
@@ -98,15 +99,44 @@ def run_info(**fields: Any) -> dict[str, Any]:
     }
 
 
+def finite_json(obj: Any, where: str = "") -> tuple[Any, list[str]]:
+    """``obj`` with every NaN or infinite float replaced by None (JSON has no NaN), and the
+    dotted names of the values replaced."""
+    import numpy as np
+
+    if isinstance(obj, dict):
+        out, bad = {}, []
+        for k, v in obj.items():
+            out[k], b = finite_json(v, f"{where}.{k}" if where else str(k))
+            bad += b
+        return out, bad
+    if isinstance(obj, (list, tuple)):
+        items = [finite_json(v, f"{where}[{i}]") for i, v in enumerate(obj)]
+        return [v for v, _ in items], [b for _, bs in items for b in bs]
+    if isinstance(obj, np.ndarray):
+        return finite_json(obj.tolist(), where)
+    if isinstance(obj, (float, np.floating)) and not math.isfinite(float(obj)):
+        return None, [where]
+    return obj, []
+
+
 def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON to ``path`` via a temporary file and rename: never a half-written file."""
+    """Write JSON to ``path`` via a temporary file and rename: never a half-written file.
+    NaN and infinite values are written as null, and a line on stderr names them."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    obj, bad = finite_json(obj)
     with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as fh:
-        json.dump(obj, fh, indent=2, sort_keys=False, default=_jsonable)
+        json.dump(obj, fh, indent=2, sort_keys=False, default=_jsonable, allow_nan=False)
         fh.write("\n")
         tmp = fh.name
     os.replace(tmp, path)
+    if bad:
+        print(
+            f"coopfg: note: {path.name}: {', '.join(bad)} not finite (NaN or infinite), "
+            "written as null",
+            file=sys.stderr,
+        )
 
 
 def _jsonable(o: Any) -> Any:

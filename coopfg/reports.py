@@ -46,9 +46,12 @@ COLUMN_GLOSSARY = (
 )
 
 
-def display_table(summary: pd.DataFrame) -> pd.DataFrame:
-    """The summary as strings: RMSE with its interval, ANEES with its interval; '-' for none."""
+def display_table(summary: pd.DataFrame, timings: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The summary as strings: RMSE with its interval, ANEES with its interval; '-' for none.
+    With ``timings``, a seconds-per-run column too (the terminal's table, not summary.md)."""
     s = summary
+    if timings is not None:
+        s = s.merge(timings[["estimator", "seconds_per_run"]], on="estimator", how="left")
 
     def fmt(template: str, *cols: str) -> list[str]:
         if not all(c in s for c in cols):
@@ -76,6 +79,8 @@ def display_table(summary: pd.DataFrame) -> pd.DataFrame:
     )
     if "rmse_vs_isam2" not in s:
         out = out.drop(columns="vs_isam2")
+    if timings is None:
+        out = out.drop(columns="seconds_per_run")
     return out.rename(columns=DISPLAY)
 
 
@@ -190,10 +195,13 @@ def bound_sentence(info: dict) -> str:
 
 
 def write_comparison(result: MonteCarloResult, out: Path, info: dict) -> pd.DataFrame:
-    """summary.csv, summary.md, runs.csv, epochs.csv and nees.png in ``out``."""
+    """summary.csv, summary.md, runs.csv, epochs.csv, nees.png (the results: the same inputs
+    and code give the same bytes) and timings.csv in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
     summary.to_csv(out / "summary.csv", index=False)
+    result.timings().to_csv(out / "timings.csv", index=False)
+    warn_not_finite(result, out / "summary.csv")
     result.runs.to_csv(out / "runs.csv", index=False)
     epochs = pd.DataFrame(
         {"epoch": np.arange(len(next(iter(result.epoch_sums.values()))["nees_pos_sum"]))}
@@ -215,6 +223,35 @@ def write_comparison(result: MonteCarloResult, out: Path, info: dict) -> pd.Data
     )
     (out / "summary.md").write_text(summary_markdown(summary, result, info))
     return summary
+
+
+def warn_not_finite(result: MonteCarloResult, path: Path) -> None:
+    """One stderr line per estimator whose per-run RMSE is NaN or infinite in some runs:
+    its estimates were not finite (a diverged filter), and its summary cells say so by
+    being empty or infinite."""
+    import sys
+
+    for name in result.estimators:
+        d = result.per_run(name)
+        rmse = d["rmse"].to_numpy()
+        bad = int((~np.isfinite(rmse)).sum())
+        if bad:
+            print(
+                f"coopfg: warning: {path.name}: `{name}` has a non-finite RMSE in {bad} of "
+                f"{rmse.size} runs (its estimates are NaN or infinite there); its mean RMSE "
+                "and intervals are over the finite runs only, or empty",
+                file=sys.stderr,
+            )
+        if name in BOUNDS:
+            continue
+        inf = int(np.isinf(d["anees_pos_run"].to_numpy()).sum())
+        if inf:
+            print(
+                f"coopfg: warning: {path.name}: `{name}` reports a zero variance where its "
+                f"error is not zero in {inf} of {rmse.size} runs: its NEES is infinite there "
+                "and its verdict optimistic",
+                file=sys.stderr,
+            )
 
 
 def summary_markdown(summary: pd.DataFrame, result: MonteCarloResult, info: dict) -> str:

@@ -166,7 +166,7 @@ def main() -> None:
             workers=a.workers, progress=False, directory=out_dir / key,
         )  # fmt: skip
         # compute time recorded with the chunks, so a resumed report states it too
-        seconds = float(res.summary()["seconds"].sum())
+        seconds = float(res.timings()["seconds"].sum())
         summary = res.summary()
         summary.to_csv(out_dir / f"{key}_summary.csv", index=False)
         curves = {n: res.anees_over_time(n) for n in res.estimators if n not in BOUNDS}

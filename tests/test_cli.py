@@ -21,7 +21,6 @@ SUMMARY_COLUMNS = [
     "anees_pos_hi",
     "verdict",
     "consistent",
-    "seconds",
 ]
 
 
@@ -114,7 +113,11 @@ def test_compare_writes_the_contract(tmp_path):
     assert (summary["runs"] == 6).all()
     isam2 = summary.set_index("estimator").loc["isam2"]
     assert isam2["rmse_vs_isam2"] == 1.0
-    assert {"rmse_vs_isam2_lo", "rmse_vs_isam2_hi", "seconds_per_run"} <= set(summary.columns)
+    assert {"rmse_vs_isam2_lo", "rmse_vs_isam2_hi"} <= set(summary.columns)
+    assert not {"seconds", "seconds_per_run"} & set(summary.columns)  # timings.csv has them
+    timings = pd.read_csv(tmp_path / "timings.csv")
+    assert list(timings["estimator"]) == list(summary["estimator"])
+    assert (timings["seconds_per_run"] >= 0).all()
     filters = summary[~summary["estimator"].str.startswith("pcrlb")]
     assert set(filters["verdict"]) <= {"optimistic", "consistent", "conservative"}
     assert (filters["consistent"] == (filters["verdict"] == "consistent")).all()
@@ -146,3 +149,16 @@ def test_compare_results_do_not_depend_on_workers_or_chunks(tmp_path):
     ra = pd.read_csv(tmp_path / "a" / "runs.csv")
     rb = pd.read_csv(tmp_path / "b" / "runs.csv")
     pd.testing.assert_frame_equal(ra, rb)
+
+
+def test_the_same_inputs_give_byte_identical_result_files(tmp_path):
+    # timings live in timings.csv, provenance (clock, command) in run_info.json: every
+    # other file is a result and must not differ by a byte
+    common = ["compare", "--runs", "4", "--epochs", "30", "--no-progress",
+              "--estimators", "ut-sci,ut-sci-radial,a2-only,isam2"]  # fmt: skip
+    for d in ("a", "b"):
+        assert coopfg(*common, "--out", str(tmp_path / d)).returncode == 0
+    results = ["summary.csv", "summary.md", "runs.csv", "epochs.csv", "nees.png"]
+    for name in results:
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    assert (tmp_path / "a" / "timings.csv").exists()
