@@ -213,6 +213,7 @@ def test_a_folder_of_another_sweep(tmp_path, capsys):
         (["--duration", "nan"], "--duration"),
         (["--duration", "0"], "--duration"),
         (["--duration", "-5"], "--duration"),
+        (["--duration", "0.05", "--a1-fix-period", "5"], "--duration"),  # no event in it
         (["--a1-fix-period", "1e-9"], "--a1-fix-period"),
         (["--a1-fix-period", "0"], "--a1-fix-period"),
         (["--a1-fix-period", "nan"], "--a1-fix-period"),

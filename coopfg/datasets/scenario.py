@@ -235,6 +235,15 @@ def recorded_scenario(
     first = np.r_[True, np.diff(events) >= SAME_EPOCH]  # cluster events closer than SAME_EPOCH
     t = events[first]
     K1 = t.size
+    if K1 - 1 > MAX_EPOCHS:
+        raise ConfigError(
+            "duration", f"gives {K1 - 1} event epochs, more than the {MAX_EPOCHS} a run may "
+            "have: choose a shorter window", duration,
+        )  # fmt: skip
+    if K1 < 2:
+        raise ConfigError(
+            "duration", "must hold at least one range or fix after the window's start", duration
+        )
 
     def at_epochs(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The epoch each event falls in (the last epoch starting at or before it)."""
