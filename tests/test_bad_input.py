@@ -343,7 +343,7 @@ def test_odometry_that_ends_early_cuts_the_window_with_a_warning(mrclam, tmp_pat
     [
         ("back", "row(s) earlier than the row before them (the first 40 s back); sorted"),
         ("duplicate", "row(s) repeating the row before them exactly; dropped"),
-        ("conflict", "time stamp(s) repeated with other values"),
+        ("conflict", "row(s) whose time stamp repeats with other values"),
     ],
 )
 def test_rows_out_of_order_or_repeated_are_said(mrclam, tmp_path, capsys, edit, fragment):

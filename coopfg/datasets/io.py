@@ -65,6 +65,14 @@ def read_table(
     return (out, np.asarray(lines)) if with_lines else out
 
 
+def _repaired(where: str, lines: np.ndarray, what: str) -> None:
+    """One RecordingWarning for the rows at ``lines`` of ``where``, if any: count, first."""
+    if lines.size:
+        warnings.warn(
+            RecordingWarning(f"{where}:{lines[0]}: {lines.size} row(s) {what}"), stacklevel=3
+        )
+
+
 def in_time_order(
     rows: np.ndarray, lines: np.ndarray, where: str, key_columns: int = 1
 ) -> np.ndarray:
@@ -75,37 +83,16 @@ def in_time_order(
     t = rows[:, 0]
     back = np.flatnonzero(np.diff(t) < 0) + 1
     if back.size:
-        i = back[0]
-        warnings.warn(
-            RecordingWarning(
-                f"{where}:{lines[i]}: {back.size} row(s) earlier than the row before them "
-                f"(the first {t[i - 1] - t[i]:.3g} s back); sorted by time"
-            ),
-            stacklevel=2,
-        )
+        gap = t[back[0] - 1] - t[back[0]]
+        _repaired(where, lines[back], f"earlier than the row before them (the first {gap:.3g} "
+                  "s back); sorted by time")  # fmt: skip
     order = np.argsort(t, kind="stable")
     rows, lines = rows[order], lines[order]
     same_key = np.all(rows[1:, :key_columns] == rows[:-1, :key_columns], axis=1)
     exact = same_key & np.all(rows[1:] == rows[:-1], axis=1)
-    if exact.any():
-        first = lines[1:][exact][0]
-        warnings.warn(
-            RecordingWarning(
-                f"{where}:{first}: {int(exact.sum())} row(s) repeating the row before them "
-                "exactly; dropped"
-            ),
-            stacklevel=2,
-        )
-    conflict = same_key & ~exact
-    if conflict.any():
-        first = lines[1:][conflict][0]
-        warnings.warn(
-            RecordingWarning(
-                f"{where}:{first}: {int(conflict.sum())} time stamp(s) repeated with other "
-                "values; both rows kept in file order"
-            ),
-            stacklevel=2,
-        )
+    _repaired(where, lines[1:][exact], "repeating the row before them exactly; dropped")
+    _repaired(where, lines[1:][same_key & ~exact], "whose time stamp repeats with other "
+              "values; both rows kept in file order")  # fmt: skip
     return rows[np.r_[True, ~exact]]
 
 
