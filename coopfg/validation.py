@@ -120,6 +120,12 @@ def reach_scheduler(address: str, timeout: float = 10.0, option: str = "--schedu
     try:
         with Client(address, timeout=timeout):
             pass
+    except TypeError as err:  # dask's way of saying the TLS settings are missing
+        raise RequestError(
+            f"{option}: {address} needs TLS settings in dask's configuration "
+            "(distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and .key) "
+            f"({str(err).splitlines()[0]})"
+        ) from None
     except (OSError, TimeoutError, ValueError) as err:
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise RequestError(

@@ -401,3 +401,23 @@ def test_api_a_zero_covariance_is_judged_not_raised():
     m = evaluate(est, sc)
     assert np.isinf(m.anees_pos_run).all()
     assert nees_test(m.anees_pos_run, 2).verdict == "optimistic"
+
+
+def test_a_tls_address_is_accepted_and_then_reached(tmp_path, capsys):
+    # tls:// passes the address check and goes to dask, which wants its TLS settings
+    out = tmp_path / "out"
+    rc, lines = _run(["compare", "--scheduler", "tls://127.0.0.1:9", "--out", str(out)], capsys)
+    _assert_one_line(rc, lines, "--scheduler: tls://127.0.0.1:9 needs TLS settings", out)
+
+
+def test_json_results_carry_null_and_a_note_for_what_is_not_finite(tmp_path, capsys):
+    import json
+
+    from coopfg.provenance import write_json_atomic
+
+    write_json_atomic(tmp_path / "m.json", {"rmse": math.nan, "x": [1.0, math.inf], "ok": 2.0})
+    text = (tmp_path / "m.json").read_text()
+    assert json.loads(text) == {"rmse": None, "x": [1.0, None], "ok": 2.0}
+    assert "NaN" not in text and "Infinity" not in text
+    err = capsys.readouterr().err
+    assert "m.json: rmse, x[1] not finite (NaN or infinite), written as null" in err
