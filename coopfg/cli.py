@@ -42,35 +42,31 @@ def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
-def _bounded_int(lo: int, hi: int = 2**63 - 1):
-    allowed = f"a whole number >= {lo} and <= {hi}"
+def _bounded(kind: type, lo: float, hi: float, lo_open: bool = False, what: str = "a number"):
+    """An argparse type: ``kind(text)``, finite, in [lo, hi] ((lo, hi] with ``lo_open``)."""
+    fmt = (lambda v: str(v)) if kind is int else (lambda v: f"{v:g}")
+    allowed = f"{what} {'>' if lo_open else '>='} {fmt(lo)} and <= {fmt(hi)}"
 
-    def parse(text: str) -> int:
+    def parse(text: str):
         try:
-            v = int(text)
+            v = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"must be {allowed} (got {text!r})") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"must be {allowed} (got {v})")
-        return v
-
-    return parse
-
-
-def _bounded_float(lo: float, hi: float, lo_open: bool = False):
-    """A finite number in [lo, hi] ((lo, hi] with ``lo_open``)."""
-    allowed = f"a number {'>' if lo_open else '>='} {lo:g} and <= {hi:g}"
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {allowed} (got {text!r})") from None
-        if not math.isfinite(v) or v < lo or (lo_open and v == lo) or v > hi:
+        if (kind is float and not math.isfinite(v)) or v < lo or (lo_open and v == lo) or v > hi:
             raise argparse.ArgumentTypeError(f"must be {allowed} (got {text!r})")
         return v
 
     return parse
+
+
+def _bounded_int(lo: int, hi: int = 2**63 - 1):
+    """A whole number in [lo, hi]."""
+    return _bounded(int, lo, hi, what="a whole number")
+
+
+def _bounded_float(lo: float, hi: float, lo_open: bool = False):
+    """A finite number in [lo, hi] ((lo, hi] with ``lo_open``)."""
+    return _bounded(float, lo, hi, lo_open)
 
 
 #: Largest counts a request may name: runs per sweep, seeds and run indices (SeedSequence

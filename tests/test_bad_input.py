@@ -137,6 +137,7 @@ def test_settings_that_conflict_name_the_one_given(tmp_path, capsys, args, flag)
         (["--seed", "-1"], "--seed"),
         (["--seed", str(2**64)], "--seed"),
         (["--seed", "0.5"], "--seed"),
+        (["--seed", "9" * 400], "--seed"),
         (["--estimators", "bogus"], "--estimators"),
         (["--estimators", ""], "--estimators"),
         (["--estimators", "ut-sci,nope"], "--estimators"),
