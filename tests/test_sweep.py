@@ -273,3 +273,42 @@ def test_a_planted_pickle_is_never_executed(tmp_path, capsys, where):
     assert not marker.exists()
     assert "00000.npz is damaged" in capsys.readouterr().err
     assert again.runs["rmse"].equals(first.runs["rmse"])
+
+
+def test_sweep_on_a_tls_cluster(tmp_path):
+    # tls:// addresses take dask's TLS settings from its configuration: a cluster with a
+    # test certificate authority, and the same results as in this process
+    import dask
+    import trustme
+    from dask import distributed
+
+    ca = trustme.CA()
+    cert = ca.issue_cert("127.0.0.1", "localhost")
+    ca_file, pem = tmp_path / "ca.pem", tmp_path / "node.pem"
+    ca.cert_pem.write_to_path(str(ca_file))
+    cert.private_key_and_cert_chain_pem.write_to_path(str(pem))
+    security = distributed.Security(
+        tls_ca_file=str(ca_file), tls_client_cert=str(pem), tls_scheduler_cert=str(pem),
+        tls_worker_cert=str(pem), require_encryption=True,
+    )  # fmt: skip
+    cfg = ScenarioConfig(epochs=30)
+    local = mc.run_monte_carlo(cfg, FilterConfig(), ["ut-sci", "a2-only"], 8, chunk_size=4,
+                               progress=False)  # fmt: skip
+    settings = {
+        "distributed.comm.tls.ca-file": str(ca_file),
+        "distributed.comm.tls.client.cert": str(pem),
+    }
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, protocol="tls://",
+        security=security, dashboard_address=None,
+    ) as cluster, dask.config.set(settings):  # fmt: skip
+        assert cluster.scheduler_address.startswith("tls://")
+        from coopfg.validation import reach_scheduler
+
+        reach_scheduler(cluster.scheduler_address)
+        remote = mc.run_monte_carlo(
+            cfg, FilterConfig(), ["ut-sci", "a2-only"], 8, chunk_size=4, progress=False,
+            scheduler=cluster.scheduler_address, directory=tmp_path / "out",
+        )  # fmt: skip
+    cols = ["estimator", "run", "rmse", "anees_pos_run"]
+    assert local.runs[cols].equals(remote.runs[cols])
