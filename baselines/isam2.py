@@ -32,7 +32,7 @@ Levenberg-Marquardt on the full graph and its covariances equal ``gtsam.Marginal
 (tested).
 
 With ``motion="unicycle"`` the variables are ``Pose2`` and the motion factors
-``BetweenFactorPose2`` instead (:mod:`baselines.isam2_pose2`); everything else is shared.
+``BetweenFactorPose2`` instead (:mod:`coopfg.baselines.isam2_pose2`); everything else is shared.
 """
 
 from __future__ import annotations
@@ -240,7 +240,7 @@ class CVGraph:
 def graph_model(scenario: Scenario, run: int, motion: str):
     """The factor-graph form of the motion model ``motion`` for one run."""
     if motion == "unicycle":
-        from baselines.isam2_pose2 import PoseGraph
+        from coopfg.baselines.isam2_pose2 import PoseGraph
 
         return PoseGraph(scenario, run)
     return CVGraph(scenario, run)
@@ -254,7 +254,7 @@ class RunGraph:
     With ``keep_history``, ``full_graph`` and ``initial`` accumulate every factor and
     initial value handed out (for batch solvers and checks; the estimator does not need it).
     The motion model's variables and factors come from ``self.model`` (:class:`CVGraph`, or
-    :class:`baselines.isam2_pose2.PoseGraph` for the unicycle).
+    :class:`coopfg.baselines.isam2_pose2.PoseGraph` for the unicycle).
     """
 
     def __init__(

@@ -71,7 +71,7 @@ def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
     over the same factors and initial values, prebuilt: updates and the newest A2 estimate
     only, and the same plus the per-epoch marginal the estimator needs for NEES. Each is
     timed ``repeats`` times per run, interleaved, and the fastest kept (noise only adds)."""
-    from baselines.isam2 import ISAM2Settings, solve_run
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
     settings = ISAM2Settings()
@@ -104,7 +104,7 @@ def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
 def isam2_epoch_graphs(sc, r: int, settings) -> list:
     """Run ``r``'s per-epoch (factors, initial values), exactly as the estimator adds them
     (its own initial guesses), prebuilt for the bare loop."""
-    from baselines.isam2 import RunGraph, key, solve_run
+    from coopfg.baselines.isam2 import RunGraph, key, solve_run
 
     _, used, _ = solve_run(sc, r, settings, want_smoothed=False)
     g = RunGraph(sc, r, settings)
@@ -122,7 +122,7 @@ def bare_isam2_loop(graphs: list, settings, with_marginals: bool) -> np.ndarray:
     """Plain GTSAM: one ``ISAM2.update`` per epoch, then A2's newest position and velocity
     (and, ``with_marginals``, their joint marginal covariance). Returns the (K+1, 4)
     estimates, so that a test can check it does the estimator's work."""
-    from baselines.isam2 import key
+    from coopfg.baselines.isam2 import key
 
     isam = gtsam.ISAM2(settings.params())
     out = np.empty((len(graphs), 4))

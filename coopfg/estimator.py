@@ -58,14 +58,14 @@ class Estimator(ABC):
 REGISTRY: dict[str, str] = {
     "ut-sci": "coopfg.ut_sci:UTSCIFilter",
     "ut-sci-radial": "coopfg.ut_sci_radial:UTSCIRadialFilter",
-    "ut-ci": "baselines.ci:UTCIFilter",
-    "naive-ut-kf": "baselines.naive_ut_kf:NaiveUTKFFilter",
-    "naive-ekf": "baselines.naive_ekf:NaiveEKFFilter",
-    "central-ekf": "baselines.central_ekf:CentralEKF",
-    "isam2": "baselines.isam2:ISAM2Causal",
-    "isam2-smoother": "baselines.isam2:ISAM2Smoother",
-    "isam2-matched": "baselines.isam2:ISAM2Matched",
-    "a2-only": "baselines.a2_only:A2OnlyFilter",
+    "ut-ci": "coopfg.baselines.ci:UTCIFilter",
+    "naive-ut-kf": "coopfg.baselines.naive_ut_kf:NaiveUTKFFilter",
+    "naive-ekf": "coopfg.baselines.naive_ekf:NaiveEKFFilter",
+    "central-ekf": "coopfg.baselines.central_ekf:CentralEKF",
+    "isam2": "coopfg.baselines.isam2:ISAM2Causal",
+    "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
+    "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
+    "a2-only": "coopfg.baselines.a2_only:A2OnlyFilter",
 }
 
 

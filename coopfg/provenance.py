@@ -42,8 +42,9 @@ def package_versions() -> dict[str, str | None]:
 
 
 def code_roots() -> list[Path]:
-    """The installed source folders whose code computes results: coopfg and baselines."""
-    import baselines
+    """The installed source folders whose code computes results: coopfg and its baselines
+    (``coopfg.baselines``, installed from the ``baselines/`` folder)."""
+    from . import baselines
 
     return [Path(__file__).resolve().parent, Path(baselines.__file__).resolve().parent]
 

@@ -2,8 +2,8 @@
 is measured by ``coopfg bench``, never asserted in a test.)"""
 
 import numpy as np
+from coopfg.baselines.isam2 import ISAM2Settings
 
-from baselines.isam2 import ISAM2Settings
 from coopfg import bench
 from coopfg.estimator import available_estimators, make_estimator
 from coopfg.paper import pool_config

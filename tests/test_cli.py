@@ -162,3 +162,15 @@ def test_the_same_inputs_give_byte_identical_result_files(tmp_path):
     for name in results:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     assert (tmp_path / "a" / "timings.csv").exists()
+
+
+def test_baselines_install_under_the_projects_namespace(tmp_path):
+    # outside the checkout, only coopfg.baselines exists: no top-level "baselines" package
+    code = (
+        "import importlib.util as u; import coopfg.baselines.isam2 as m; "
+        "print(u.find_spec('baselines') is None, m.ISAM2Causal.name)"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=tmp_path, timeout=120)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["True", "isam2"]

@@ -6,8 +6,7 @@ import dataclasses
 import gtsam
 import numpy as np
 import pytest
-
-from baselines.isam2 import (
+from coopfg.baselines.isam2 import (
     DuplicateFactorError,
     ISAM2Settings,
     RunGraph,
@@ -16,6 +15,7 @@ from baselines.isam2 import (
     key,
     solve_run,
 )
+
 from coopfg.config import ScenarioConfig
 from coopfg.estimator import make_estimator
 from coopfg.models import ConstantVelocity
@@ -126,7 +126,8 @@ def test_huber_kernel_is_an_option(short_runs):
 
 
 def test_isam2_settings_come_from_the_filter_config(short_runs):
-    from baselines.isam2 import settings_from
+    from coopfg.baselines.isam2 import settings_from
+
     from coopfg.config import FilterConfig
 
     fc = FilterConfig(

@@ -8,9 +8,9 @@ import dataclasses
 import gtsam
 import numpy as np
 import pytest
+from coopfg.baselines.isam2 import ISAM2Settings, solve_run
+from coopfg.baselines.isam2_pose2 import body_to_world, pose_key
 
-from baselines.isam2 import ISAM2Settings, solve_run
-from baselines.isam2_pose2 import body_to_world, pose_key
 from coopfg import se2
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
 from coopfg.estimator import make_estimator

@@ -8,8 +8,8 @@ import sys
 import gtsam
 import numpy as np
 import pytest
+from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 
-from baselines.isam2 import ISAM2Settings, solve_run
 from coopfg import se2
 from coopfg.config import ConfigError, FilterConfig
 from coopfg.datasets.calibration import odometry_noise, range_errors
