@@ -1,1 +1,1 @@
-"""Baseline estimators for A2, each behind :class:`coopfg.estimator.Estimator`."""
+"""Baseline estimators for A2, each behind :class:`coopfg.estimators.base.Estimator`."""

@@ -5,7 +5,7 @@ The floor every cooperative estimator has to beat.
 
 from __future__ import annotations
 
-from coopfg.decentralized import DecentralizedFilter
+from coopfg.estimators.decentralized import DecentralizedFilter
 
 
 class A2OnlyFilter(DecentralizedFilter):

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopfg.estimator import Estimates, Estimator
-from coopfg.fusion import ekf_update, kf_update
-from coopfg.motion import joint_position_maps, motion_model
-from coopfg.ranging import joint_range_jacobian
-from coopfg.scenario import Scenario
+from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.fusion import ekf_update, kf_update
+from coopfg.estimators.ranging import joint_range_jacobian
+from coopfg.simulation.motion import joint_position_maps, motion_model
+from coopfg.simulation.scenario import Scenario
 
 
 class CentralEKF(Estimator):

@@ -10,7 +10,7 @@ covariance that ignores its reuse of A2's prior, so ``ut-ci`` can still be optim
 
 from __future__ import annotations
 
-from coopfg.ut_sci import UTSCIFilter
+from coopfg.estimators.ut_sci import UTSCIFilter
 
 
 class UTCIFilter(UTSCIFilter):

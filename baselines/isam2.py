@@ -44,8 +44,8 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
-from coopfg.estimator import Estimates, Estimator
-from coopfg.scenario import Scenario
+from coopfg.estimators.base import Estimates, Estimator
+from coopfg.simulation.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ The graph of one run::
     A2:  prior(pose2_0) - [Between] - pose2_1 - [Between] - ...   fix2_k -> PoseTranslationPrior2D
 
 ``BetweenFactorPose2(x_{k-1}, x_k, u_k, Sigma_k)`` is the odometry step of
-:class:`coopfg.motion.UnicycleModel` (error Log(u_k^-1 x_{k-1}^-1 x_k) ~ N(0, Sigma_k)),
+:class:`coopfg.simulation.motion.UnicycleModel` (error Log(u_k^-1 x_{k-1}^-1 x_k) ~ N(0, Sigma_k)),
 so the filters and the graph share one model. A fix observes a pose's translation
 (``PoseTranslationPrior2D``); the range is pose-to-pose (``RangeFactorPose2``). All are
 GTSAM's own C++ factors.
@@ -22,9 +22,9 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from coopfg import se2
-from coopfg.motion import UnicycleModel
-from coopfg.scenario import Scenario
+from coopfg.simulation import se2
+from coopfg.simulation.motion import UnicycleModel
+from coopfg.simulation.scenario import Scenario
 
 #: pose keys of A1 and A2 (the CV graph uses 'a'..'d' for Point2 variables)
 POSE_KEYS = {1: "p", 2: "q"}

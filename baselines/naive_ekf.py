@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopfg.decentralized import A2State, Broadcast, DecentralizedFilter
-from coopfg.fusion import ekf_update
-from coopfg.ranging import range_and_direction
+from coopfg.estimators.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.estimators.fusion import ekf_update
+from coopfg.estimators.ranging import range_and_direction
 
 
 class NaiveEKFFilter(DecentralizedFilter):

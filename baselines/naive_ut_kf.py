@@ -7,10 +7,10 @@ visible: the filter becomes overconfident (DESIGN section 3).
 
 from __future__ import annotations
 
-from coopfg.decentralized import A2State, Broadcast, DecentralizedFilter
-from coopfg.fusion import kf_update
-from coopfg.motion import position_map
-from coopfg.ut_sci import ut_pseudo_measurement, ut_weights
+from coopfg.estimators.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.estimators.fusion import kf_update
+from coopfg.estimators.ut_sci import ut_pseudo_measurement, ut_weights
+from coopfg.simulation.motion import position_map
 
 
 class NaiveUTKFFilter(DecentralizedFilter):

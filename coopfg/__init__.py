@@ -5,9 +5,9 @@ generator, and the metrics that say what decentralization costs in accuracy and 
 consistency.
 """
 
-from .config import ConfigError, FilterConfig, ScenarioConfig
-from .estimator import Estimates, Estimator, available_estimators, make_estimator
-from .scenario import Scenario, generate
+from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
+from coopfg.estimators.base import Estimates, Estimator, available_estimators, make_estimator
+from coopfg.simulation.scenario import Scenario, generate
 
 __version__ = "0.1.0"
 

@@ -19,9 +19,9 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from .config import ConfigError, FilterConfig, ScenarioConfig, field_help
-from .sweep import SweepMismatch
-from .validation import MAX_WORKERS, RequestError
+from coopfg.config import ConfigError, FilterConfig, ScenarioConfig, field_help
+from coopfg.runners.sweep import SweepMismatch
+from coopfg.runners.validation import MAX_WORKERS, RequestError
 
 EXIT_USAGE = 2
 
@@ -83,7 +83,7 @@ def _out_path(text: str) -> Path:
 
 
 def _estimator_list(text: str) -> list[str]:
-    from .estimator import available_estimators
+    from coopfg.estimators.base import available_estimators
 
     names = [n.strip() for n in text.split(",") if n.strip()]
     known = available_estimators()
@@ -96,7 +96,7 @@ def _estimator_list(text: str) -> list[str]:
 
 
 def _estimator_name(text: str) -> str:
-    from .estimator import available_estimators
+    from coopfg.estimators.base import available_estimators
 
     known = available_estimators()
     if text not in known:
@@ -145,8 +145,8 @@ def _configs(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .datasets.scenario import SAME_EPOCH as MIN_EVENT_GAP
-    from .estimator import available_estimators
+    from coopfg.datasets.scenario import SAME_EPOCH as MIN_EVENT_GAP
+    from coopfg.estimators.base import available_estimators
 
     names = ", ".join(available_estimators())
     p = _Parser(
@@ -175,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(cmp, ScenarioConfig, "scenario")
     _add_config_options(cmp, FilterConfig, "filters")
 
-    from .paper import CALIBRATED, DEFAULT_ESTIMATORS
+    from coopfg.runners.paper import CALIBRATED, DEFAULT_ESTIMATORS
 
     pap = sub.add_parser(
         "paper",
@@ -321,7 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_estimators_option(parser: argparse.ArgumentParser) -> None:
-    from .estimator import available_estimators
+    from coopfg.estimators.base import available_estimators
 
     names = ", ".join(available_estimators())
     parser.add_argument(
@@ -367,7 +367,7 @@ def _add_execution_options(parser, runs_default: int, out_default: str, chunk_de
 
 def _sweep_info(args, scenario_cfg, filter_cfg, wall: float, **extra) -> dict:
     """Provenance of a sweep: its settings, configuration, seed, versions, run time."""
-    from .provenance import run_info
+    from coopfg.tools.provenance import run_info
 
     return run_info(
         seed=args.seed,
@@ -386,7 +386,7 @@ def _sweep_info(args, scenario_cfg, filter_cfg, wall: float, **extra) -> dict:
 def _resolve_workers(args: argparse.Namespace, epochs: int) -> None:
     """--workers / --scheduler, checked before any work: a well-formed scheduler address
     that answers, local workers capped at the chunk count, chunks that fit in memory."""
-    from .validation import reach_scheduler, scheduler_address, sweep_size
+    from coopfg.runners.validation import reach_scheduler, scheduler_address, sweep_size
 
     if args.scheduler is not None and args.workers is not None:
         raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
@@ -405,11 +405,11 @@ def _resolve_workers(args: argparse.Namespace, epochs: int) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .estimator import make_estimator
-    from .metrics import evaluate
-    from .plotting import plot_run
-    from .provenance import run_info, write_json_atomic
-    from .scenario import generate
+    from coopfg.estimators.base import make_estimator
+    from coopfg.evaluation.metrics import evaluate
+    from coopfg.simulation.scenario import generate
+    from coopfg.tools.plotting import plot_run
+    from coopfg.tools.provenance import run_info, write_json_atomic
 
     scenario_cfg, filter_cfg = _configs(args)
     _claim_output(args)
@@ -453,9 +453,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .montecarlo import run_monte_carlo
-    from .provenance import write_json_atomic
-    from .reports import display_table, write_comparison
+    from coopfg.runners.montecarlo import run_monte_carlo
+    from coopfg.tools.provenance import write_json_atomic
+    from coopfg.tools.reports import display_table, write_comparison
 
     scenario_cfg, filter_cfg = _configs(args)
     _resolve_workers(args, scenario_cfg.epochs)
@@ -483,8 +483,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from .paper import comparison_markdown, pool_config, run_paper
-    from .provenance import write_json_atomic
+    from coopfg.runners.paper import comparison_markdown, pool_config, run_paper
+    from coopfg.tools.provenance import write_json_atomic
 
     scenario_cfg, filter_cfg = _configs(args, pool_config().to_dict())
     if "ut-sci" not in args.estimators:
@@ -567,7 +567,7 @@ PLAN_FLAGS = {
 
 def _fix_gap(args: argparse.Namespace) -> tuple[float, float]:
     """--a2-fix-gap MIN,MAX: finite seconds, a minimum gap between events <= MIN <= MAX."""
-    from .datasets.scenario import SAME_EPOCH
+    from coopfg.datasets.scenario import SAME_EPOCH
 
     allowed = f"must be MIN,MAX seconds with {SAME_EPOCH:g} <= MIN <= MAX <= 1000000"
     try:
@@ -596,14 +596,14 @@ def _outages(args: argparse.Namespace) -> tuple[tuple[float, float], ...]:
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
-    from .datasets import DatasetError
-    from .datasets.mrclam import load_mrclam, robot_name
-    from .datasets.plaza import ROBOT, beacon_name, load_plaza
-    from .datasets.scenario import DATASET_DEFAULTS, FixPlan, recorded_scenario
-    from .montecarlo import MonteCarloResult, evaluate_estimators
-    from .plotting import plot_run
-    from .provenance import run_info, write_json_atomic
-    from .reports import display_table, write_comparison
+    from coopfg.datasets import DatasetError
+    from coopfg.datasets.mrclam import load_mrclam, robot_name
+    from coopfg.datasets.plaza import ROBOT, beacon_name, load_plaza
+    from coopfg.datasets.scenario import DATASET_DEFAULTS, FixPlan, recorded_scenario
+    from coopfg.runners.montecarlo import MonteCarloResult, evaluate_estimators
+    from coopfg.tools.plotting import plot_run
+    from coopfg.tools.provenance import run_info, write_json_atomic
+    from coopfg.tools.reports import display_table, write_comparison
 
     _, filter_cfg = _configs(args)
     lo, hi = _fix_gap(args)
@@ -673,7 +673,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     timings = result.timings()
     for name in ("ut-sci", "a2-only"):
         if name in args.estimators:
-            from .estimator import make_estimator
+            from coopfg.estimators.base import make_estimator
 
             est = make_estimator(name, filter_cfg).estimate(sc.subset([0]))
             plot_run(
@@ -693,11 +693,11 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import run_bench
-    from .provenance import write_json_atomic
+    from coopfg.runners.bench import run_bench
+    from coopfg.tools.provenance import write_json_atomic
 
     if args.out is not None:
-        from .validation import output_file
+        from coopfg.runners.validation import output_file
 
         output_file(args.out)
     result = run_bench(quick=args.quick)
@@ -719,7 +719,7 @@ COMMANDS = {
 def _claim_output(args: argparse.Namespace) -> None:
     """Check (and create) the output folder before any work; remembered on ``args`` so
     that a request failing later removes what was created for it."""
-    from .validation import output_dir
+    from coopfg.runners.validation import output_dir
 
     args.claimed = output_dir(args.out)
 

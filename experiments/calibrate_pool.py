@@ -1,4 +1,4 @@
-"""The calibration behind ``coopfg.paper.CALIBRATED``: A2's fix interval and the CV density q.
+"""The calibration behind ``coopfg.runners.paper.CALIBRATED``: A2's fix interval and CV q.
 
 The paper is silent on both. This sweep runs ``ut-sci`` on the first N runs of the pool for
 each candidate pair and reports the pooled mean per-run RMSE beside the paper's 3.86 m, with
@@ -20,8 +20,8 @@ from pathlib import Path
 import pandas as pd
 
 from coopfg.config import FilterConfig
-from coopfg.montecarlo import run_monte_carlo
-from coopfg.paper import CALIBRATED, PAPER_POOLED_MEAN, TABLES, paper_table, pool_config
+from coopfg.runners.montecarlo import run_monte_carlo
+from coopfg.runners.paper import CALIBRATED, PAPER_POOLED_MEAN, TABLES, paper_table, pool_config
 
 OUT = Path(__file__).resolve().parents[1] / "reports" / "paper"
 INTERVALS = (3, 5, 8, 10)
@@ -73,7 +73,7 @@ def main() -> None:
         df.to_markdown(index=False, floatfmt=".3f"),
         "",
         f"Closest: a2_fix_interval = {int(best['a2_fix_interval'])}, q = {best['q']:g} "
-        f"(pooled mean {best['pooled_mean']:.2f} m). In use (`coopfg.paper.CALIBRATED`): "
+        f"(pooled mean {best['pooled_mean']:.2f} m). In use (`coopfg.runners.paper.CALIBRATED`): "
         f"{CALIBRATED}.",
         "",
     ]

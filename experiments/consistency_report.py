@@ -22,10 +22,10 @@ from pathlib import Path
 import pandas as pd
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimator import available_estimators
-from coopfg.montecarlo import BOUNDS, run_monte_carlo
-from coopfg.plotting import plot_anees
-from coopfg.reports import bounds_are_floors, reuse_cost_sentence
+from coopfg.estimators.base import available_estimators
+from coopfg.runners.montecarlo import BOUNDS, run_monte_carlo
+from coopfg.tools.plotting import plot_anees
+from coopfg.tools.reports import bounds_are_floors, reuse_cost_sentence
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 DECENTRALIZED = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only")
@@ -114,7 +114,7 @@ def _bounds(rows: pd.DataFrame, floors: bool) -> str:
 
 
 def _radial(rows: pd.DataFrame, res) -> str:
-    from coopfg.metrics import paired_ratio_ci
+    from coopfg.evaluation.metrics import paired_ratio_ci
 
     a, b = res.per_run("ut-sci-radial")["rmse"], res.per_run("ut-sci")["rmse"]
     r, lo, hi = paired_ratio_ci(a.to_numpy(), b.loc[a.index].to_numpy())

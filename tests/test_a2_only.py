@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from coopfg.agent1 import a1_track
 from coopfg.config import ScenarioConfig
-from coopfg.estimator import make_estimator
-from coopfg.metrics import anees_bounds, evaluate, nees
-from coopfg.scenario import generate
+from coopfg.estimators.agent1 import a1_track
+from coopfg.estimators.base import make_estimator
+from coopfg.evaluation.metrics import anees_bounds, evaluate, nees
+from coopfg.simulation.scenario import generate
 
 RUNS = 500
 LINEAR = ScenarioConfig(truth_motion="cv", epochs=200, q=0.1)

@@ -385,16 +385,16 @@ def test_api_filter_flag_must_be_a_boolean():
 
 @pytest.mark.parametrize("indices", [[0.5], [True], ["1"], [-1], []])
 def test_api_run_indices_must_be_whole_numbers(indices):
-    from coopfg.scenario import generate
+    from coopfg.simulation.scenario import generate
 
     with pytest.raises(ValueError, match="run.ind"):
         generate(ScenarioConfig(epochs=5), 0, indices)
 
 
 def test_api_a_zero_covariance_is_judged_not_raised():
-    from coopfg.estimator import make_estimator
-    from coopfg.metrics import evaluate, nees_test
-    from coopfg.scenario import generate
+    from coopfg.estimators.base import make_estimator
+    from coopfg.evaluation.metrics import evaluate, nees_test
+    from coopfg.simulation.scenario import generate
 
     sc = generate(ScenarioConfig(epochs=20), 0, range(3))
     est = make_estimator("a2-only").estimate(sc)
@@ -414,7 +414,7 @@ def test_a_tls_address_is_accepted_and_then_reached(tmp_path, capsys):
 def test_json_results_carry_null_and_a_note_for_what_is_not_finite(tmp_path, capsys):
     import json
 
-    from coopfg.provenance import write_json_atomic
+    from coopfg.tools.provenance import write_json_atomic
 
     write_json_atomic(tmp_path / "m.json", {"rmse": math.nan, "x": [1.0, math.inf], "ok": 2.0})
     text = (tmp_path / "m.json").read_text()

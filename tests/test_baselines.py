@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimator import available_estimators, make_estimator
-from coopfg.metrics import anees_bounds, evaluate, nees_test
-from coopfg.pcrlb import pcrlb_position
-from coopfg.scenario import generate
+from coopfg.estimators.base import available_estimators, make_estimator
+from coopfg.evaluation.metrics import anees_bounds, evaluate, nees_test
+from coopfg.evaluation.pcrlb import pcrlb_position
+from coopfg.simulation.scenario import generate
 
 RUNS = 200
 CV = ScenarioConfig(truth_motion="cv", epochs=100)

@@ -4,11 +4,11 @@ is measured by ``coopfg bench``, never asserted in a test.)"""
 import numpy as np
 from coopfg.baselines.isam2 import ISAM2Settings
 
-from coopfg import bench
-from coopfg.estimator import available_estimators, make_estimator
-from coopfg.paper import pool_config
-from coopfg.reference import ut_sci_reference
-from coopfg.scenario import generate
+from coopfg.estimators.base import available_estimators, make_estimator
+from coopfg.estimators.reference import ut_sci_reference
+from coopfg.runners import bench
+from coopfg.runners.paper import pool_config
+from coopfg.simulation.scenario import generate
 
 
 def test_bench_times_every_batched_estimator():

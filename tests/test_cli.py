@@ -107,7 +107,7 @@ def test_compare_writes_the_contract(tmp_path):
     assert res.returncode == 0, res.stderr
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert list(summary.columns[: len(SUMMARY_COLUMNS)]) == SUMMARY_COLUMNS
-    from coopfg.estimator import available_estimators
+    from coopfg.estimators.base import available_estimators
 
     assert list(summary["estimator"]) == [*available_estimators(), "pcrlb", "pcrlb-smoother"]
     assert (summary["runs"] == 6).all()

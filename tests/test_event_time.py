@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimator import available_estimators, make_estimator
-from coopfg.models import cv_transitions
-from coopfg.pcrlb import pcrlb_position
-from coopfg.scenario import generate
+from coopfg.estimators.base import available_estimators, make_estimator
+from coopfg.evaluation.pcrlb import pcrlb_position
+from coopfg.simulation.models import cv_transitions
+from coopfg.simulation.scenario import generate
 
 
 def blank_epochs(sc, fraction: float, seed: int = 0):

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
 
-from coopfg.fusion import ci_update, kf_update, optimal_omega, sci_logdet, sci_update
-from coopfg.models import H_POS, ConstantVelocity
+from coopfg.estimators.fusion import ci_update, kf_update, optimal_omega, sci_logdet, sci_update
+from coopfg.simulation.models import H_POS, ConstantVelocity
 
 H = H_POS
 
@@ -156,7 +156,7 @@ def test_fused_split_stays_psd(rng, prior):
 
 @pytest.mark.parametrize("case", ["split", "ci", "no_dependent_prior", "independent_obs_part"])
 def test_fast_omega_objective_equals_the_determinants(rng, case):
-    from coopfg.fusion import SCIObjective
+    from coopfg.estimators.fusion import SCIObjective
 
     x, y, Pd, Pi, Rd, Ri = _case(rng, B=30)
     if case == "ci":
@@ -192,7 +192,7 @@ def test_sci_equals_its_information_form(rng):
 def test_general_omega_derivative_and_per_run_observations(rng, n, m):
     # the general derivative (any shape) against central differences of log det P, and a
     # per-run H (B, m, n) against the same H shared
-    from coopfg.fusion import sci_logdet_derivative
+    from coopfg.estimators.fusion import sci_logdet_derivative
 
     x, y, Pd, Pi, Rd, Ri = _case(rng, B=6, n=n, m=m)
     Hs = rng.normal(size=(m, n))

@@ -17,9 +17,9 @@ from coopfg.baselines.isam2 import (
 )
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimator import make_estimator
-from coopfg.models import ConstantVelocity
-from coopfg.scenario import generate
+from coopfg.estimators.base import make_estimator
+from coopfg.simulation.models import ConstantVelocity
+from coopfg.simulation.scenario import generate
 
 SETTINGS = ISAM2Settings()
 

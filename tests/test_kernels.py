@@ -4,11 +4,11 @@ import numba  # noqa: F401  (a dependency: its absence fails this module, never 
 import numpy as np
 import pytest
 
-from coopfg.agent1 import a1_track
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimator import make_estimator
-from coopfg.paper import pool_config
-from coopfg.scenario import generate
+from coopfg.estimators.agent1 import a1_track
+from coopfg.estimators.base import make_estimator
+from coopfg.runners.paper import pool_config
+from coopfg.simulation.scenario import generate
 
 CASES = {
     "default": ScenarioConfig(epochs=150),
@@ -33,7 +33,7 @@ def test_kernel_equals_numpy_path(case, name, fuse):
 
 
 def test_a1_kernel_equals_a1_track():
-    from coopfg.kernels import a1_filter
+    from coopfg.estimators.kernels import a1_filter
 
     sc = generate(ScenarioConfig(epochs=100), 1, range(10))
     x_ref, P_ref = a1_track(sc)

@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from coopfg.metrics import anees_bounds, consistency, mean_ci, nees, nees_test, paired_ratio_ci
+from coopfg.evaluation.metrics import (
+    anees_bounds,
+    consistency,
+    mean_ci,
+    nees,
+    nees_test,
+    paired_ratio_ci,
+)
 
 
 def test_nees_closed_form(rng):

@@ -11,13 +11,13 @@ import pytest
 from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 from coopfg.baselines.isam2_pose2 import body_to_world, pose_key
 
-from coopfg import se2
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
-from coopfg.estimator import make_estimator
-from coopfg.metrics import anees_bounds, evaluate, nees_test
-from coopfg.motion import UnicycleModel, motion_model
-from coopfg.pcrlb import pcrlb_traces
-from coopfg.scenario import generate
+from coopfg.estimators.base import make_estimator
+from coopfg.evaluation.metrics import anees_bounds, evaluate, nees_test
+from coopfg.evaluation.pcrlb import pcrlb_traces
+from coopfg.simulation import se2
+from coopfg.simulation.motion import UnicycleModel, motion_model
+from coopfg.simulation.scenario import generate
 
 UNICYCLE = FilterConfig(motion="unicycle")
 
@@ -179,7 +179,7 @@ def test_motion_model_by_name(sim):
 def test_unicycle_pcrlb_is_a_floor_of_the_pooled_error(sim):
     # the simulated odometry is the model's exactly, so the bound holds: every filter's mean
     # squared error (pooled over runs and epochs) at or above it, within 3 standard errors
-    from coopfg.pcrlb import pcrlb_position
+    from coopfg.evaluation.pcrlb import pcrlb_position
 
     bound = pcrlb_position(sim, motion="unicycle")[:, 1:].mean()
     for name in ("a2-only", "central-ekf", "naive-ekf", "ut-sci", "ut-sci-radial"):

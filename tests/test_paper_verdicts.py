@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from coopfg.paper import PATH_LEVELS, verdicts
+from coopfg.runners.paper import PATH_LEVELS, verdicts
 
 
 def _pool(n, seed=0, pos_slope=2.5, path_effect=(0.0, -0.4, 0.8)):

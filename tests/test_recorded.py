@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 
-from coopfg import se2
 from coopfg.config import ConfigError, FilterConfig
 from coopfg.datasets.calibration import odometry_noise, range_errors
 from coopfg.datasets.io import Odometry, RangeEvents, Recording, Track
 from coopfg.datasets.mrclam import load_mrclam
 from coopfg.datasets.plaza import load_plaza
 from coopfg.datasets.scenario import DATASET_DEFAULTS, FixPlan, recorded_scenario
-from coopfg.estimator import make_estimator
-from coopfg.metrics import evaluate
+from coopfg.estimators.base import make_estimator
+from coopfg.evaluation.metrics import evaluate
+from coopfg.simulation import se2
 
 
 def _slice_check(sc, motion):

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimator import make_estimator
-from coopfg.reference import ut_sci_reference
-from coopfg.scenario import generate
+from coopfg.estimators.base import make_estimator
+from coopfg.estimators.reference import ut_sci_reference
+from coopfg.simulation.scenario import generate
 
 
 @pytest.mark.parametrize("name,split", [("ut-sci", True), ("ut-ci", False)])

@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from coopfg import paths
 from coopfg.config import PATHS, ConfigError, ScenarioConfig
-from coopfg.scenario import generate
+from coopfg.simulation import paths
+from coopfg.simulation.scenario import generate
 
 ARRAYS = [
     f.name

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-import coopfg.montecarlo as mc
+import coopfg.runners.montecarlo as mc
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimator import make_estimator
-from coopfg.paper import SIGMA_EDGES, pool_config, run_paper
-from coopfg.scenario import generate
-from coopfg.sweep import Sweep, SweepMismatch
+from coopfg.estimators.base import make_estimator
+from coopfg.runners.paper import SIGMA_EDGES, pool_config, run_paper
+from coopfg.runners.sweep import Sweep, SweepMismatch
+from coopfg.simulation.scenario import generate
 
 # (estimator, engine): the numba kernel loops run by run, so batch invariance is tested on the
 # numpy path too, where one batch shares every array operation
@@ -169,7 +169,7 @@ def test_a_manifest_without_chunks_is_replaced(tmp_path):
 def test_editing_an_estimator_changes_the_code_digest(tmp_path):
     import shutil
 
-    from coopfg.provenance import code_roots, source_digest
+    from coopfg.tools.provenance import code_roots, source_digest
 
     copies = []
     for root in code_roots():
@@ -183,7 +183,7 @@ def test_editing_an_estimator_changes_the_code_digest(tmp_path):
 
 
 def test_chunks_of_other_code_are_not_reused(tmp_path, monkeypatch):
-    import coopfg.sweep as sweep
+    import coopfg.runners.sweep as sweep
 
     Sweep(tmp_path, {"k": 1}, [1, 2], lambda x: x).run(progress=False)
     monkeypatch.setattr(sweep, "_code", lambda: "an edited estimator")
@@ -303,7 +303,7 @@ def test_sweep_on_a_tls_cluster(tmp_path):
         security=security, dashboard_address=None,
     ) as cluster, dask.config.set(settings):  # fmt: skip
         assert cluster.scheduler_address.startswith("tls://")
-        from coopfg.validation import reach_scheduler
+        from coopfg.runners.validation import reach_scheduler
 
         reach_scheduler(cluster.scheduler_address)
         remote = mc.run_monte_carlo(

@@ -6,7 +6,7 @@ from conftest import random_spd
 from filterpy.kalman import MerweScaledSigmaPoints
 from filterpy.kalman import unscented_transform as fp_unscented_transform
 
-from coopfg.unscented import (
+from coopfg.estimators.unscented import (
     SigmaWeights,
     augmented_prior,
     clipped_cholesky,

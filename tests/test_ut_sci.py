@@ -6,12 +6,12 @@ from conftest import random_spd
 from scipy import stats
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.decentralized import A2State, fix_update, predict
-from coopfg.estimator import make_estimator
-from coopfg.fusion import joseph, kalman_gain
-from coopfg.metrics import evaluate
-from coopfg.models import H_POS, ConstantVelocity
-from coopfg.scenario import generate
+from coopfg.estimators.base import make_estimator
+from coopfg.estimators.decentralized import A2State, fix_update, predict
+from coopfg.estimators.fusion import joseph, kalman_gain
+from coopfg.evaluation.metrics import evaluate
+from coopfg.simulation.models import H_POS, ConstantVelocity
+from coopfg.simulation.scenario import generate
 
 RUNS = 500
 

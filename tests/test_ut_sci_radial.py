@@ -5,10 +5,10 @@ variance it achieves."""
 import numpy as np
 import pytest
 
-from coopfg.decentralized import A2State, Broadcast
-from coopfg.fusion import sci_update
-from coopfg.unscented import SigmaWeights, range_pseudo_measurement
-from coopfg.ut_sci_radial import radial_observation
+from coopfg.estimators.decentralized import A2State, Broadcast
+from coopfg.estimators.fusion import sci_update
+from coopfg.estimators.unscented import SigmaWeights, range_pseudo_measurement
+from coopfg.estimators.ut_sci_radial import radial_observation
 
 B = 20_000
 SEPARATION = 40.0  # A1 at the origin, A2 at (40, 0): x is radial, y tangential

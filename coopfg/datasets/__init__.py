@@ -7,6 +7,6 @@
 A missing or malformed file raises :class:`DatasetError` naming the file and the line.
 """
 
-from .io import DatasetError, Recording, Track
+from coopfg.datasets.io import DatasetError, Recording, Track
 
 __all__ = ["DatasetError", "Recording", "Track"]

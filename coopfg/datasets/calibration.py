@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import se2
-from .io import Recording
-from .odometry import odometry_increments, true_poses
+from coopfg.datasets.io import Recording
+from coopfg.datasets.odometry import odometry_increments, true_poses
+from coopfg.simulation import se2
 
 
 def odometry_noise(rec: Recording, agent: str, gap: float) -> dict[str, np.ndarray | float]:

@@ -14,7 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import DatasetError, Odometry, RangeEvents, Recording, Track, in_time_order, read_table
+from coopfg.datasets.io import (
+    DatasetError,
+    Odometry,
+    RangeEvents,
+    Recording,
+    Track,
+    in_time_order,
+    read_table,
+)
 
 ROBOTS = (1, 2, 3, 4, 5)
 SAME_INSTANT = 1e-3  # [s]

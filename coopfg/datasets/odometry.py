@@ -1,8 +1,8 @@
 """Odometry of a recording as the unicycle model's inputs, and its noise measured against
 the ground truth.
 
-The unicycle model (:mod:`coopfg.motion`) takes, per epoch, the body-frame pose increment
-u_k = D(t_{k-1})^-1 D(t_k) of the dead-reckoned pose D (:func:`coopfg.se2.dead_reckon`:
+The unicycle model (:mod:`coopfg.simulation.motion`) takes, per epoch, the body-frame pose increment
+u_k = D(t_{k-1})^-1 D(t_k) of the dead-reckoned pose D (:func:`coopfg.simulation.se2.dead_reckon`:
 forward speed and turn rate integrated along exact arcs). Its noise densities are the
 filters' model, measured on the recordings by :mod:`coopfg.datasets.calibration`.
 """
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import se2
-from .io import Recording
+from coopfg.datasets.io import Recording
+from coopfg.simulation import se2
 
 
 def odometry_increments(rec: Recording, agent: str, t: np.ndarray) -> np.ndarray | None:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import DatasetError, Odometry, RangeEvents, Recording, Track, in_time_order
+from coopfg.datasets.io import DatasetError, Odometry, RangeEvents, Recording, Track, in_time_order
 
 ROBOT = "robot"
 

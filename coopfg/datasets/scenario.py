@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import ConfigError, ScenarioConfig
-from ..scenario import Scenario, run_rng
-from .io import DatasetError, Recording, RecordingWarning
-from .odometry import odometry_increments
+from coopfg.config import ConfigError, ScenarioConfig
+from coopfg.datasets.io import DatasetError, Recording, RecordingWarning
+from coopfg.datasets.odometry import odometry_increments
+from coopfg.simulation.scenario import Scenario, run_rng
 
 #: [s] events closer than this share an epoch (at the first one's time): a gap of a few
 #: microseconds would make the CV information (~1/dt^3) singular for the smoothers, and
@@ -116,7 +116,7 @@ MAX_EPOCHS = 1_000_000
 def _check_event_count(window: float, runs: int, plan: FixPlan) -> None:
     """Refuse a window whose synthetic fixes alone would make more epochs than the limit or
     than memory holds, naming the option that makes them."""
-    from ..validation import batch_size
+    from coopfg.runners.validation import batch_size
 
     fix1, fix2 = window / plan.a1_period, window / plan.a2_gap[0]
     name = "a1_period" if fix1 >= fix2 else "a2_gap"

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .config import ScenarioConfig
+from coopfg.config import ScenarioConfig
 
 SIGMA_LEVELS = ("0σ", "1/2σ", "σ", "3/2σ", "2σ", "5/2σ", "3σ")
 SIGMA_EDGES = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, np.inf)
@@ -335,7 +335,7 @@ def isam2_subset(runs: int, isam2_runs: int) -> np.ndarray:
 
 
 def paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size, isam2_chunk=20):
-    from .montecarlo import Job, chunk_indices
+    from coopfg.runners.montecarlo import Job, chunk_indices
 
     jobs = [
         Job(scenario, filters, seed, idx, tuple(estimators))
@@ -376,7 +376,7 @@ def reuse_by_level(
     runs: pd.DataFrame, estimator: str = "ut-sci", reference: str = "isam2"
 ) -> pd.DataFrame:
     """Per table and level: the estimator's RMSE over the reference's on the same runs."""
-    from .metrics import nees_test, paired_ratio_ci
+    from coopfg.evaluation.metrics import nees_test, paired_ratio_ci
 
     ref = runs[runs["estimator"] == reference].set_index("run")
     mine = runs[runs["estimator"] == estimator].set_index("run").loc[ref.index]
@@ -470,9 +470,9 @@ def run_paper(
     """The whole paper experiment into ``out`` (resumable); returns a short summary."""
     from pathlib import Path
 
-    from .montecarlo import run_chunk
-    from .plotting import plot_levels
-    from .sweep import Sweep
+    from coopfg.runners.montecarlo import run_chunk
+    from coopfg.runners.sweep import Sweep
+    from coopfg.tools.plotting import plot_levels
 
     out = Path(out)
     if "ut-sci" not in estimators:

@@ -14,12 +14,12 @@ import time
 import gtsam
 import numpy as np
 
-from .config import FilterConfig
-from .estimator import make_estimator
-from .montecarlo import run_monte_carlo
-from .paper import pool_config
-from .reference import ut_sci_reference
-from .scenario import generate
+from coopfg.config import FilterConfig
+from coopfg.estimators.base import make_estimator
+from coopfg.estimators.reference import ut_sci_reference
+from coopfg.runners.montecarlo import run_monte_carlo
+from coopfg.runners.paper import pool_config
+from coopfg.simulation.scenario import generate
 
 BATCHED = (
     "ut-sci",
@@ -160,7 +160,7 @@ def bench_workers(runs: int, epochs: int, chunk: int) -> dict:
 
 def machine() -> dict:
     """The machine and the software that made the figures (versions, git commit)."""
-    from .provenance import git_commit, package_versions
+    from coopfg.tools.provenance import git_commit, package_versions
 
     return {
         "cpus": os.cpu_count(),

@@ -20,11 +20,11 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from .config import PATHS, FilterConfig, ScenarioConfig
-from .estimator import make_estimator
-from .metrics import RunMetrics, consistency, evaluate, mean_ci, paired_ratio_ci
-from .pcrlb import pcrlb_traces
-from .scenario import generate
+from coopfg.config import PATHS, FilterConfig, ScenarioConfig
+from coopfg.estimators.base import make_estimator
+from coopfg.evaluation.metrics import RunMetrics, consistency, evaluate, mean_ci, paired_ratio_ci
+from coopfg.evaluation.pcrlb import pcrlb_traces
+from coopfg.simulation.scenario import generate
 
 #: Rows that carry the posterior Cramer-Rao bounds (RMSE only): filtering, smoothing.
 PCRLB = "pcrlb"
@@ -321,7 +321,7 @@ def run_monte_carlo(
     """Runs 0..runs-1 of ``seed`` through every estimator, in chunks of ``chunk_size``.
 
     With ``directory``, finished chunks are kept there and a repeated call resumes
-    (:class:`coopfg.sweep.Sweep`).
+    (:class:`coopfg.runners.sweep.Sweep`).
     """
     if runs < 1:
         raise ValueError("runs must be >= 1")
@@ -333,7 +333,7 @@ def run_monte_carlo(
     if directory is None:
         chunks = map_jobs(run_chunk, jobs, workers, scheduler, progress, weight=weight)
     else:
-        from .sweep import Sweep
+        from coopfg.runners.sweep import Sweep
 
         spec = {
             "kind": "compare",

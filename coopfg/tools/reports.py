@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .metrics import paired_ratio_ci
-from .montecarlo import BOUNDS, MATCHED, PCRLB, REFERENCE, MonteCarloResult
-from .plotting import plot_anees
+from coopfg.evaluation.metrics import paired_ratio_ci
+from coopfg.runners.montecarlo import BOUNDS, MATCHED, PCRLB, REFERENCE, MonteCarloResult
+from coopfg.tools.plotting import plot_anees
 
 #: Columns shown in the markdown / terminal table, with their headers.
 DISPLAY = {

@@ -27,9 +27,9 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from . import paths, se2
-from .config import PATHS, ScenarioConfig
-from .models import ConstantVelocity, cv_transitions
+from coopfg.config import PATHS, ScenarioConfig
+from coopfg.simulation import paths, se2
+from coopfg.simulation.models import ConstantVelocity, cv_transitions
 
 # Order of the per-run uniforms; append only, never reorder (it would change every run).
 _U_A1_CX, _U_A1_CY, _U_A1_PHASE, _U_A2_CX, _U_A2_CY, _U_A2_PHASE = range(6)
@@ -223,7 +223,7 @@ def true_heading(truth: np.ndarray) -> np.ndarray:
 
 def simulated_odometry(truth: np.ndarray, heading: np.ndarray, noise: np.ndarray) -> np.ndarray:
     """u_k = (x_{k-1}^-1 x_k) * n_k: the true pose increments with body-frame noise n_k, so
-    that x_k = x_{k-1} u_k n_k^-1, the unicycle model (:mod:`coopfg.motion`) exactly."""
+    that x_k = x_{k-1} u_k n_k^-1, the unicycle model (:mod:`coopfg.simulation.motion`) exactly."""
     poses = np.concatenate([truth[..., :2], heading[..., None]], axis=-1)
     u = se2.compose(se2.increments_between(poses), noise)
     u[:, 0] = 0.0

@@ -4,10 +4,10 @@ Every estimator propagates an agent's state through :meth:`MotionModel.transitio
 returns the predicted state and the Jacobian and process noise of the step, so the fusion
 math is the same whichever model runs:
 
-* ``cv``: state [px, py, vx, vy], linear constant-velocity model (:mod:`coopfg.models`);
+* ``cv``: state [px, py, vx, vy], linear constant-velocity model (:mod:`coopfg.simulation.models`);
 * ``unicycle``: state [px, py, theta], driven by odometry. The odometry of the step
   k-1 -> k is the body-frame pose increment u_k = [dx, dy, dtheta] (from forward speed
-  and turn rate, :func:`coopfg.se2.dead_reckon`), and
+  and turn rate, :func:`coopfg.simulation.se2.dead_reckon`), and
 
       x_k = x_{k-1} * u_k * Exp(n_k),   n_k ~ N(0, dt_k diag(q_fwd, q_lat, q_turn)),
 
@@ -28,9 +28,9 @@ from functools import cached_property
 
 import numpy as np
 
-from . import se2
-from .config import ConfigError
-from .scenario import Scenario
+from coopfg.config import ConfigError
+from coopfg.simulation import se2
+from coopfg.simulation.scenario import Scenario
 
 MOTION_MODELS = ("cv", "unicycle")
 
@@ -108,7 +108,7 @@ class MotionModel(ABC):
 
 class ConstantVelocityModel(MotionModel):
     """x = [px, py, vx, vy]; F_k, Q_k from the epoch times
-    (:func:`coopfg.models.cv_transitions`)."""
+    (:func:`coopfg.simulation.models.cv_transitions`)."""
 
     name = "cv"
     dim = 4

@@ -24,7 +24,7 @@ plus the line-of-sight part of the broadcaster's independent covariance P1_i,
 
     R_i = min(var_r + u' P1_i u, var),   R_d = var - R_i,
 
-and the update is :func:`coopfg.fusion.sci_update` with (R_d, R_i). In the pair A1 fuses
+and the update is :func:`coopfg.estimators.fusion.sci_update` with (R_d, R_i). In the pair A1 fuses
 only its own fixes, so P1_i = P1 and R_d is only the UT's second-order excess: omega goes
 to ~1 and the update is close to an EKF range update with R = var_r + u' P1 u (``naive-ekf``),
 corrected by the UT and with the split carried. In a team, where the broadcast holds
@@ -35,11 +35,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .decentralized import A2State, Broadcast, DecentralizedFilter
-from .fusion import sci_update
-from .motion import position_map
-from .ranging import range_and_direction
-from .ut_sci import ut_pseudo_measurement, ut_weights
+from coopfg.estimators.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.estimators.fusion import sci_update
+from coopfg.estimators.ranging import range_and_direction
+from coopfg.estimators.ut_sci import ut_pseudo_measurement, ut_weights
+from coopfg.simulation.motion import position_map
 
 
 def radial_observation(

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .fusion import kf_update
-from .motion import MotionModel, motion_model
-from .scenario import Scenario
+from coopfg.estimators.fusion import kf_update
+from coopfg.simulation.motion import MotionModel, motion_model
+from coopfg.simulation.scenario import Scenario
 
 
 def a1_track(scenario: Scenario, model: MotionModel | None = None) -> tuple[np.ndarray, np.ndarray]:

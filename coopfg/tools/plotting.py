@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Ellipse  # noqa: E402
 
-from .metrics import anees_bounds  # noqa: E402
+from coopfg.evaluation.metrics import anees_bounds  # noqa: E402
 
 
 def _ellipse(mean: np.ndarray, cov: np.ndarray, nsigma: float = 2.0, **kw) -> Ellipse:

@@ -5,10 +5,10 @@ On each range epoch:
 
 1. augmented mean m = [p1, p2_pred, r], covariance blockdiag(P1_pos, P2_pos, var_r);
 2. y*, P* = UT of T(s) = s_A1 + s_r (s_A2 - s_A1) / ||s_A2 - s_A1||
-   (:func:`coopfg.unscented.range_pseudo_measurement`);
+   (:func:`coopfg.estimators.unscented.range_pseudo_measurement`);
 3. SCI of A2's prior (x, Pd + Pi) with y* ~ (H x, P*), where the UT output is fully
    dependent on A2's prior: P*_d = P*, P*_i = 0 (paper: "P*_iE = 0 at any time");
-   omega minimises det(P) (:func:`coopfg.fusion.sci_update`). At t = 0, Pd = 0, so the
+   omega minimises det(P) (:func:`coopfg.estimators.fusion.sci_update`). At t = 0, Pd = 0, so the
    first update has omega -> 0, as the paper says.
 
 Measured, not assumed: y* is built from A2's *whole* prior, and across the line of sight it
@@ -16,7 +16,7 @@ carries nothing but that prior's direction (its tangential error is A2's prior e
 correlation ~0.99; ``tests/test_ut_sci_radial.py``). "P*_i = 0" does not cover it, because
 A2's Pi is reused too: the first update (Pd = 0) reports a fused tangential variance of
 about half the true one. Where the prior is tight (the exact unicycle model) the filter is
-optimistic (``reports/consistency.md``). ``ut-sci-radial`` (:mod:`coopfg.ut_sci_radial`)
+optimistic (``reports/consistency.md``). ``ut-sci-radial`` (:mod:`coopfg.estimators.ut_sci_radial`)
 keeps only the line-of-sight component. ``ut-ci`` treats everything as dependent, but CI is
 only as safe as its inputs: its input y* is itself overconfident about its independence
 from the prior, so ``ut-ci`` is not guaranteed conservative either.
@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .decentralized import A2State, Broadcast, DecentralizedFilter
-from .estimator import Estimates
-from .fusion import sci_update
-from .motion import position_map
-from .scenario import Scenario
-from .unscented import SigmaWeights, range_pseudo_measurement
+from coopfg.estimators.base import Estimates
+from coopfg.estimators.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.estimators.fusion import sci_update
+from coopfg.estimators.unscented import SigmaWeights, range_pseudo_measurement
+from coopfg.simulation.motion import position_map
+from coopfg.simulation.scenario import Scenario
 
 
 def use_kernel(engine: str) -> bool:
@@ -76,8 +76,8 @@ class UTSCIFilter(DecentralizedFilter):
         return super().estimate(scenario)
 
     def _estimate_kernel(self, sc: Scenario) -> Estimates:
-        """The same filter through :func:`coopfg.kernels.ut_filter` (compiled)."""
-        from .kernels import a1_filter, ut_filter
+        """The same filter through :func:`coopfg.estimators.kernels.ut_filter` (compiled)."""
+        from coopfg.estimators.kernels import a1_filter, ut_filter
 
         fc = self.filter_config
         F, Q = sc.transitions()

@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .motion import joint_position_maps, motion_model
-from .ranging import joint_range_jacobian
-from .scenario import Scenario
+from coopfg.estimators.ranging import joint_range_jacobian
+from coopfg.simulation.motion import joint_position_maps, motion_model
+from coopfg.simulation.scenario import Scenario
 
 
 def _info(H: np.ndarray, var: np.ndarray) -> np.ndarray:

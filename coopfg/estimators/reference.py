@@ -15,8 +15,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, unscented_transform
 from scipy.optimize import minimize_scalar
 
-from .config import FilterConfig
-from .scenario import Scenario
+from coopfg.config import FilterConfig
+from coopfg.simulation.scenario import Scenario
 
 H_POS = np.hstack([np.eye(2), np.zeros((2, 2))])
 

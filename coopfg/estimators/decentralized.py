@@ -2,7 +2,7 @@
 
 Each epoch (DESIGN section 2, the paper's Fig. "Architecture of the proposed method"):
 
-1. predict through the motion model (:mod:`coopfg.motion`, ``FilterConfig.motion``):
+1. predict through the motion model (:mod:`coopfg.simulation.motion`, ``FilterConfig.motion``):
    x = f(x); P = F P F' + Q; Pi = F Pi F' + Q (fresh process noise is independent
    information), Pd = P - Pi;
 2. an A2 fix: Joseph-form Kalman update of P *and* Pi with the same gain;
@@ -19,12 +19,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .agent1 import a1_track
-from .estimator import Estimates, Estimator
-from .fusion import joseph, kf_update
-from .motion import MotionModel, motion_model, position_map
-from .ranging import range_and_direction
-from .scenario import Scenario
+from coopfg.estimators.agent1 import a1_track
+from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.fusion import joseph, kf_update
+from coopfg.estimators.ranging import range_and_direction
+from coopfg.simulation.motion import MotionModel, motion_model, position_map
+from coopfg.simulation.scenario import Scenario
 
 
 @dataclass

@@ -44,9 +44,10 @@ def package_versions() -> dict[str, str | None]:
 def code_roots() -> list[Path]:
     """The installed source folders whose code computes results: coopfg and its baselines
     (``coopfg.baselines``, installed from the ``baselines/`` folder)."""
-    from . import baselines
+    import coopfg
+    from coopfg import baselines
 
-    return [Path(__file__).resolve().parent, Path(baselines.__file__).resolve().parent]
+    return [Path(coopfg.__file__).resolve().parent, Path(baselines.__file__).resolve().parent]
 
 
 def source_digest(roots: list[Path]) -> str:

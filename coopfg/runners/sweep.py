@@ -8,7 +8,7 @@ configuration and the code itself); a directory holding a different sweep is ref
 rather than mixed. Running the same sweep again computes only the chunks that are missing.
 
 A chunk is reused only if its bytes match the recorded checksum, it decodes, and (for a
-:class:`~coopfg.montecarlo.ChunkResult`) it holds exactly the runs its job names;
+:class:`~coopfg.runners.montecarlo.ChunkResult`) it holds exactly the runs its job names;
 otherwise a warning names it and it is recomputed. Chunks are NumPy ``.npz`` archives read
 with ``allow_pickle=False`` (plain JSON for other results), so a results folder someone
 sends you can never execute code when read: nothing in it is unpickled.
@@ -33,19 +33,19 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .montecarlo import ChunkResult, map_jobs
+from coopfg.runners.montecarlo import ChunkResult, map_jobs
 
 MANIFEST = "sweep.json"
 
 
 def _coopfg_version() -> str:
-    from . import __version__
+    from coopfg import __version__
 
     return __version__
 
 
 def _code() -> str:
-    from .provenance import code_digest
+    from coopfg.tools.provenance import code_digest
 
     return code_digest()
 

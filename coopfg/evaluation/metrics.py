@@ -34,9 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from .estimator import Estimates
-from .motion import motion_model
-from .scenario import Scenario
+from coopfg.estimators.base import Estimates
+from coopfg.simulation.motion import motion_model
+from coopfg.simulation.scenario import Scenario
 
 
 def nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:

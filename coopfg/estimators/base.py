@@ -1,6 +1,6 @@
 """The one interface every estimator implements, and the registry of estimators by name.
 
-An estimator turns a batch of runs (a :class:`~coopfg.scenario.Scenario`) into A2's state
+An estimator turns a batch of runs (a :class:`~coopfg.simulation.scenario.Scenario`) into A2's state
 estimate and covariance at every epoch. Estimators never see the truth.
 """
 
@@ -13,8 +13,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from .config import FilterConfig
-from .scenario import Scenario
+from coopfg.config import FilterConfig
+from coopfg.simulation.scenario import Scenario
 
 
 @dataclass
@@ -56,8 +56,8 @@ class Estimator(ABC):
 
 #: name -> "module:Class"; imported on first use so that the registry costs nothing.
 REGISTRY: dict[str, str] = {
-    "ut-sci": "coopfg.ut_sci:UTSCIFilter",
-    "ut-sci-radial": "coopfg.ut_sci_radial:UTSCIRadialFilter",
+    "ut-sci": "coopfg.estimators.ut_sci:UTSCIFilter",
+    "ut-sci-radial": "coopfg.estimators.ut_sci_radial:UTSCIRadialFilter",
     "ut-ci": "coopfg.baselines.ci:UTCIFilter",
     "naive-ut-kf": "coopfg.baselines.naive_ut_kf:NaiveUTKFFilter",
     "naive-ekf": "coopfg.baselines.naive_ekf:NaiveEKFFilter",

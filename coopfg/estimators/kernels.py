@@ -1,9 +1,9 @@
 """Compiled kernel of the UT filters (``ut-sci``, ``ut-ci``), one run at a time, in numba.
 
 The equations are those of the numpy path, which stays the readable reference, module by
-module: prediction and the fix update (:mod:`coopfg.decentralized`), the augmented scaled
-UT and the ray transform (:mod:`coopfg.unscented`), the det-minimising omega by bisection
-on the closed-form derivative and the SCI update in Joseph form (:mod:`coopfg.fusion`).
+module: prediction and the fix update (:mod:`coopfg.estimators.decentralized`), the augmented scaled
+UT and the ray transform (:mod:`coopfg.estimators.unscented`), the det-minimising omega by bisection
+on the closed-form derivative and the SCI update in Joseph form (:mod:`coopfg.estimators.fusion`).
 Here they are written out for 4-D states, 2-D positions and the block-diagonal augmented
 covariance, which removes numpy's per-call overhead on tiny matrices (it dominates the
 batched path). Tested equal to the numpy path to 1e-9 (``tests/test_kernels.py``).
@@ -123,7 +123,7 @@ def _solve4(A, B, X, M):
 
 @njit(cache=True)
 def _derivative(w, ci, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11, c01):
-    """d/dw log det P(w) with P*_i = 0 (see coopfg.fusion.SCIObjective.derivative)."""
+    """d/dw log det P(w) with P*_i = 0 (see coopfg.estimators.fusion.SCIObjective.derivative)."""
     t = 1.0 / w
     s = 1.0 / (1.0 - w)
     if ci:
@@ -157,7 +157,7 @@ def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
     ci = not split
     e1 = e2 = e3 = e4 = 0.0
     if split:
-        # e_k of N = Pi^-1 Pd: sums of its k x k principal minors (coopfg.fusion)
+        # e_k of N = Pi^-1 Pd: sums of its k x k principal minors (coopfg.estimators.fusion)
         _solve4(Pu, Pd, N, W[7])
         e1 = N[0, 0] + N[1, 1] + N[2, 2] + N[3, 3]
         e2 = 0.0
@@ -363,7 +363,7 @@ def ut_filter(
 
 @njit(cache=True)
 def a1_filter(x1_0, P1_0, fix1, fix_ok, var_fix, F, Q, xs, Ps):
-    """A1's Kalman filter (coopfg.agent1.a1_track) over every run: CV prediction with the
+    """A1's Kalman filter (coopfg.estimators.agent1.a1_track) over every run: CV prediction with the
     per-epoch F, Q (K+1, 4, 4), a Joseph-form position fix where ``fix_ok``; writes xs
     (R, K+1, 4), Ps (R, K+1, 4, 4)."""
     R, K1 = xs.shape[0], xs.shape[1]

@@ -1,0 +1,3 @@
+"""Evaluation: accuracy and consistency metrics (with the consistency test) and the
+posterior Cramer-Rao bounds.
+"""

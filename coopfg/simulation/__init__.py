@@ -1,0 +1,1 @@
+"""The simulated world: paths, motion models, planar poses, the scenario generator."""

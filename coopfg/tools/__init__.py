@@ -1,0 +1,1 @@
+"""Tools: tables and text of a comparison, figures, provenance of every result."""
