@@ -555,16 +555,6 @@ def _paper_argv(args: argparse.Namespace) -> list[str]:
     return argv[1:] if argv[:1] == ["paper"] else argv
 
 
-#: FixPlan fields -> the ``coopfg dataset`` options that set them.
-PLAN_FLAGS = {
-    "a1_period": "--a1-fix-period",
-    "a1_std": "--a1-fix-std",
-    "a2_std": "--a2-fix-std",
-    "a2_gap": "--a2-fix-gap",
-    "a2_outages": "--a2-outages",
-}
-
-
 def _fix_gap(args: argparse.Namespace) -> tuple[float, float]:
     """--a2-fix-gap MIN,MAX: finite seconds, a minimum gap between events <= MIN <= MAX."""
     from coopfg.datasets.scenario import SAME_EPOCH
@@ -599,7 +589,12 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from coopfg.datasets import DatasetError
     from coopfg.datasets.mrclam import load_mrclam, robot_name
     from coopfg.datasets.plaza import ROBOT, beacon_name, load_plaza
-    from coopfg.datasets.scenario import DATASET_DEFAULTS, FixPlan, recorded_scenario
+    from coopfg.datasets.scenario import (
+        DATASET_DEFAULTS,
+        PLAN_FLAGS,
+        FixPlan,
+        recorded_scenario,
+    )
     from coopfg.runners.montecarlo import MonteCarloResult, evaluate_estimators
     from coopfg.tools.plotting import plot_run
     from coopfg.tools.provenance import run_info, write_json_atomic

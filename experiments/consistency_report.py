@@ -114,10 +114,7 @@ def _bounds(rows: pd.DataFrame, floors: bool) -> str:
 
 
 def _radial(rows: pd.DataFrame, res) -> str:
-    from coopfg.evaluation.metrics import paired_ratio_ci
-
-    a, b = res.per_run("ut-sci-radial")["rmse"], res.per_run("ut-sci")["rmse"]
-    r, lo, hi = paired_ratio_ci(a.to_numpy(), b.loc[a.index].to_numpy())
+    r, lo, hi, _ = res.paired_ratio("ut-sci-radial", "ut-sci")
 
     def one(n: str) -> str:
         x = rows.loc[n]

@@ -127,7 +127,7 @@ def _check_event_count(window: float, runs: int, plan: FixPlan) -> None:
             name, f"gives {epochs:.3g} fixes in the {window:g} s window, more than the "
             f"{MAX_EPOCHS} epochs a run may have", value,
         )  # fmt: skip
-    batch_size(runs, int(epochs), {"a1_period": "--a1-fix-period", "a2_gap": "--a2-fix-gap"}[name])
+    batch_size(runs, int(epochs), PLAN_FLAGS[name])
 
 
 #: [s] the odometry may end this much before the ground truth without a warning.
@@ -192,6 +192,16 @@ def sporadic_times(t0: float, t1: float, gap: tuple[float, float], seed: int) ->
         gaps = np.r_[gaps, sched.uniform(*gap, size=block)]
     times = t0 + np.cumsum(gaps)
     return times[times <= t1]
+
+
+#: FixPlan fields whose ``coopfg dataset`` option is not the field's own name.
+PLAN_FLAGS = {
+    "a1_period": "--a1-fix-period",
+    "a1_std": "--a1-fix-std",
+    "a2_std": "--a2-fix-std",
+    "a2_gap": "--a2-fix-gap",
+    "a2_outages": "--a2-outages",
+}
 
 
 def recorded_scenario(

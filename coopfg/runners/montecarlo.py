@@ -229,21 +229,26 @@ class MonteCarloResult:
     def per_run(self, name: str) -> pd.DataFrame:
         return self.runs[self.runs["estimator"] == name].set_index("run").sort_index()
 
+    def paired_ratio(self, a: str, b: str) -> tuple[float, float, float, int]:
+        """Mean RMSE of ``a`` over that of ``b`` on their common runs, paired, with its 95%
+        interval (:func:`coopfg.evaluation.metrics.paired_ratio_ci`), and the run count."""
+        x, y = self.per_run(a)["rmse"], self.per_run(b)["rmse"]
+        common = x.index.intersection(y.index)
+        return (*paired_ratio_ci(x.loc[common].to_numpy(), y.loc[common].to_numpy()), len(common))
+
     def anees_over_time(self, name: str, which: str = "nees_pos_sum") -> np.ndarray:
         return self.epoch_sums[name][which] / self.n_runs(name)
 
     def summary(self) -> pd.DataFrame:
         """One row per estimator, the ``summary.csv`` contract (README, ``summary.md``)."""
         rows = []
-        ref = self.per_run(REFERENCE)["rmse"] if REFERENCE in self.estimators else None
         for name in self.estimators:
             d = self.per_run(name)
             N = len(d)
             mean, half = mean_ci(d["rmse"].to_numpy())
             vs = {}
-            if ref is not None:
-                common = d.index.intersection(ref.index)
-                r, lo, hi = paired_ratio_ci(d["rmse"].loc[common], ref.loc[common])
+            if REFERENCE in self.estimators:
+                r, lo, hi, _ = self.paired_ratio(name, REFERENCE)
                 vs = {"rmse_vs_isam2": r, "rmse_vs_isam2_lo": lo, "rmse_vs_isam2_hi": hi}
             row = {
                 "estimator": name,

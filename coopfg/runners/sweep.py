@@ -156,9 +156,7 @@ class Sweep:
 
     def _check_manifest(self) -> None:
         path = self.dir / MANIFEST
-        has_chunks = any((self.dir / "chunks").glob("*.npz")) or any(
-            (self.dir / "chunks").glob("*.json")
-        )
+        has_chunks = any((self.dir / "chunks").glob("*.npz"))
         self.checksums: dict[str, str] = {}
         if path.exists() and has_chunks:
             try:

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from coopfg.evaluation.metrics import paired_ratio_ci
 from coopfg.runners.montecarlo import BOUNDS, MATCHED, PCRLB, REFERENCE, MonteCarloResult
 from coopfg.tools.plotting import plot_anees
 
@@ -88,26 +87,16 @@ def paired_sentences(result: MonteCarloResult, reference: str = "a2-only") -> li
     """One sentence per cooperative estimator: its RMSE against ``reference`` on the same runs."""
     if reference not in result.estimators:
         return []
-    ref = result.per_run(reference)["rmse"]
     lines = []
     for name in result.estimators:
         if name == reference or name in BOUNDS:
             continue
-        mine = result.per_run(name)["rmse"]
-        common = mine.index.intersection(ref.index)
-        r, lo, hi = paired_ratio_ci(mine.loc[common].to_numpy(), ref.loc[common].to_numpy())
+        r, lo, hi, n = result.paired_ratio(name, reference)
         lines.append(
-            f"- `{name}`: RMSE {r:.3f}x that of `{reference}` on the same {len(common)} runs "
+            f"- `{name}`: RMSE {r:.3f}x that of `{reference}` on the same {n} runs "
             f"(95% CI {lo:.3f} to {hi:.3f})."
         )
     return lines
-
-
-def _paired(result: MonteCarloResult, a: str, b: str) -> tuple[float, float, float, int]:
-    """Paired ratio of mean RMSEs of ``a`` over ``b`` on their common runs, and the count."""
-    x, y = result.per_run(a)["rmse"], result.per_run(b)["rmse"]
-    common = x.index.intersection(y.index)
-    return (*paired_ratio_ci(x.loc[common].to_numpy(), y.loc[common].to_numpy()), len(common))
 
 
 def reuse_cost_sentence(
@@ -122,7 +111,7 @@ def reuse_cost_sentence(
         return None
     rows = summary.set_index("estimator")
     u, i = rows.loc[estimator], rows.loc[REFERENCE]
-    r, lo, hi, n = _paired(result, estimator, REFERENCE)
+    r, lo, hi, n = result.paired_ratio(estimator, REFERENCE)
     text = (
         f"Cost of information reuse: on the same {n} runs the decentralized `{estimator}` has "
         f"RMSE {u['rmse_mean']:.3f} m against {i['rmse_mean']:.3f} m for the centralized "
@@ -132,8 +121,8 @@ def reuse_cost_sentence(
     )
     if MATCHED in result.estimators:
         m = rows.loc[MATCHED]
-        rm, lom, him, _ = _paired(result, MATCHED, REFERENCE)
-        rd, lod, hid, _ = _paired(result, estimator, MATCHED)
+        rm, lom, him, _ = result.paired_ratio(MATCHED, REFERENCE)
+        rd, lod, hid, _ = result.paired_ratio(estimator, MATCHED)
         text += (
             f". The gap has two parts. The measurement set: the decentralized filters do not "
             f"fuse the range in an epoch with an A2 fix, and `isam2` without those ranges "
