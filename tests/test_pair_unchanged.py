@@ -1,0 +1,30 @@
+"""The pair stays exact (issue #9, item 2): ``coopfg compare`` on the paper's pair gives,
+bit for bit, the ``summary.csv`` and ``runs.csv`` that were committed under
+``tests/data/pair_before_teams/`` *before* teams were added (6 runs x 60 epochs of the
+default scenario, the randomized pool, CV-model truth and the unicycle model, every
+estimator). The files were written by the code of commit 3e33da6."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coopfg.cli import main
+
+BEFORE = Path(__file__).parent / "data" / "pair_before_teams"
+CASES = {
+    "default": [],
+    "pool": ["--path", "random", "--noise-levels", "pool"],
+    "cvtruth": ["--truth-motion", "cv"],
+    "unicycle": ["--motion", "unicycle"],
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_the_pair_reproduces_the_files_committed_before_teams(case, tmp_path):
+    out = tmp_path / case
+    argv = ["compare", "--runs", "6", "--epochs", "60", "--workers", "1", *CASES[case]]
+    assert main([*argv, "--out", str(out)]) in (0, None)
+    for name in ("summary.csv", "runs.csv"):
+        assert (out / name).read_bytes() == (BEFORE / case / name).read_bytes(), name
