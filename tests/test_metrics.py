@@ -99,3 +99,31 @@ def test_paired_ratio_ci(rng):
     a = 0.8 * b + rng.normal(0, 0.1, 2000)
     r, lo, hi = paired_ratio_ci(a, b)
     assert lo < 0.8 < hi and hi - lo < 0.01
+
+
+def test_a_few_diverging_runs_cannot_make_an_optimistic_filter_consistent():
+    # six runs all far above 2, one of them enormous: the t-interval covers 2 (it reaches
+    # below zero), the count of runs above 2 does not allow it (team naive-ut-kf, measured)
+    from coopfg.evaluation.metrics import nees_test
+
+    per_run = np.array([93.8, 554.5, 77.9, 165.8, 17.7, 30000.0])
+    t = nees_test(per_run, 2)
+    assert t.ci_lo < 2 < t.ci_hi
+    assert t.verdict == "optimistic"
+    # fifteen runs, fourteen far below 2 and one huge: conservative, whatever the mean says
+    low = np.r_[np.full(14, 0.2), 40.0]
+    assert nees_test(low, 2).ci_lo < 2 and nees_test(low, 2).verdict == "conservative"
+
+
+@pytest.mark.parametrize("nu", [2.0, 6.0, 50.0])
+def test_the_verdict_with_its_sign_test_keeps_its_level_on_consistent_runs(nu):
+    # per-run averages of a consistent filter: (2 / nu) chi2(nu), nu >= 2 (nu = 2: epochs
+    # fully correlated, the most skewed case); 400 trials of 40 runs. Measured over 2000
+    # trials: the sign test alone rejects 0.4-1.3%, the whole verdict 6.0-7.7% (the t-interval's
+    # own skew at nu = 2 is most of it)
+    from coopfg.evaluation.metrics import nees_test, sign_test
+
+    rng = np.random.default_rng(7)
+    samples = [2.0 / nu * rng.chisquare(nu, 40) for _ in range(400)]
+    assert sum(sign_test(v, 2) != "consistent" for v in samples) / 400 < 0.03
+    assert sum(nees_test(v, 2).verdict != "consistent" for v in samples) / 400 < 0.10

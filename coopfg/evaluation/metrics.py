@@ -19,8 +19,10 @@ random numbers) whatever the correlation across epochs:
     t-interval  a_bar -+ t_{N-1, 0.975} s / sqrt(N)
 
 ``optimistic`` when the interval lies above the NEES dimension n (the covariance is too
-small), ``conservative`` when it lies below, ``consistent`` when it covers n; with fewer than
-two runs, ``not enough runs``. Beside it, the acceptance region of a chi-square with
+small), ``conservative`` when it lies below; where it covers n, a distribution-free sign
+test on the count of runs above n (:func:`sign_test`) must not reject either, for
+``consistent`` (a few diverging runs can make the t-interval cover anything); with fewer
+than two runs, ``not enough runs``. Beside it, the acceptance region of a chi-square with
 effective degrees of freedom: each a_r is matched by moments to (n / nu) chi2(nu) with
 nu = 2 a_bar^2 / s^2, so under consistency N nu a_bar / n ~ chi2(N nu) and
 [n chi2.ppf(0.025, N nu) / (N nu), n chi2.ppf(0.975, N nu) / (N nu)] bounds a_bar
@@ -161,8 +163,30 @@ def nees_test(per_run: np.ndarray, dof: int, level: float = 0.95) -> NEESTest:
     elif ci_hi < dof:
         verdict = CONSERVATIVE
     else:
-        verdict = CONSISTENT
+        verdict = sign_test(v, dof, level)
     return NEESTest(mean, ci_lo, ci_hi, float(nu), lo, hi, verdict, N)
+
+
+def sign_test(per_run: np.ndarray, dof: int, level: float = 0.95) -> str:
+    """The distribution-free check behind a t-interval that covers n.
+
+    A few runs that diverge make the per-run averages so heavy-tailed that the t-interval
+    is uninformative (measured: a team's ``naive-ut-kf`` at ANEES 30668 with an interval
+    from -11420 to 72757). Whatever their tails, under consistency each a_r has mean n and,
+    matched to (n / nu) chi2(nu) with nu >= n (an average of correlated chi2(n) epochs
+    spreads at most as one of them does), P(a_r > n) = P(chi2(nu) > nu) lies between
+    p_lo = P(chi2(n) > n) and 1/2. So the count of runs above n is tested against a
+    binomial: above what 1/2 allows -> ``optimistic``, below what p_lo allows ->
+    ``conservative`` (one-sided, (1 - level)/2 each), ``consistent`` otherwise.
+    """
+    N = per_run.size
+    above = int((per_run > dof).sum())
+    a = (1.0 - level) / 2.0
+    if stats.binom.sf(above - 1, N, 0.5) < a:
+        return OPTIMISTIC
+    if stats.binom.cdf(above, N, float(stats.chi2.sf(dof, dof))) < a:
+        return CONSERVATIVE
+    return CONSISTENT
 
 
 @dataclass
