@@ -2,7 +2,8 @@
 bit for bit, the ``summary.csv`` and ``runs.csv`` that were committed under
 ``tests/data/pair_before_teams/`` *before* teams were added (6 runs x 60 epochs of the
 default scenario, the randomized pool, CV-model truth and the unicycle model, every
-estimator). The files were written by the code of commit 3e33da6."""
+estimator). The files were written by the code of commit 3e33da6; only their naive-ut-kf
+verdicts were rewritten since, by the sign test of ``nees_test`` (its commit says so)."""
 
 from __future__ import annotations
 

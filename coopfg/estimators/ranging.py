@@ -23,8 +23,16 @@ def range_and_direction(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.
 def joint_range_jacobian(X: np.ndarray, dim: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """Range (B,) and its Jacobian (B, 1, 2 dim) with respect to the joint state [x1, x2]
     of two agents with ``dim`` states each, position first: H = [-u', 0, u', 0]."""
-    d, u = range_and_direction(X[:, 0:2], X[:, dim : dim + 2])
-    H = np.zeros((X.shape[0], 1, 2 * dim))
-    H[:, 0, 0:2] = -u
-    H[:, 0, dim : dim + 2] = u
+    return link_range_jacobian(X, dim, 0, 1)
+
+
+def link_range_jacobian(X: np.ndarray, dim: int, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """Range ||p_b - p_a|| (B,) between agents a and b of the joint state X (B, N dim) of N
+    agents with ``dim`` states each, position first, and its Jacobian (B, 1, N dim):
+    -u' at a's position, u' at b's, u the unit vector from p_a to p_b."""
+    sa, sb = slice(a * dim, a * dim + 2), slice(b * dim, b * dim + 2)
+    d, u = range_and_direction(X[:, sa], X[:, sb])
+    H = np.zeros((X.shape[0], 1, X.shape[1]))
+    H[:, 0, sa] = -u
+    H[:, 0, sb] = u
     return d, H

@@ -18,7 +18,11 @@ math is the same whichever model runs:
 
       F = [[1, 0, -w_y], [0, 1, w_x], [0, 0, 1]],  Q = G Sigma G',  G = blockdiag(R(theta_k), 1).
 
-Both agents' position is the first two components, so a position fix is z = [I2 0] x.
+Every agent's position is the first two components, so a position fix is z = [I2 0] x.
+
+A model is bound to a pair :class:`~coopfg.simulation.scenario.Scenario` (agents 1 and 2)
+or to a :class:`~coopfg.simulation.team.TeamScenario` (agents 0..N-1); ``agent_ids`` lists
+them, and the joint methods stack every agent in that order.
 """
 
 from __future__ import annotations
@@ -51,8 +55,52 @@ def joint_position_maps(dim: int) -> tuple[np.ndarray, np.ndarray]:
     return np.hstack([H, Z]), np.hstack([Z, H])
 
 
+def agent_ids(scenario) -> tuple[int, ...]:
+    """The agents of a pair (1, 2) or of a team (0..N-1)."""
+    return (1, 2) if hasattr(scenario, "truth1") else tuple(range(scenario.agents))
+
+
+def agent_arrays(scenario, agent: int) -> dict:
+    """One agent's arrays, whether the scenario is a pair or a team: x0 (R, 4), P0, heading0
+    (R,), truth (R, K+1, 4), heading (R, K+1), odom (R, K+1, 3) (None where absent)."""
+    sc = scenario
+    if hasattr(sc, "truth1"):
+        one = agent == 1
+        return {
+            "x0": sc.x1_0 if one else sc.x2_0,
+            "P0": sc.P1_0 if one else sc.P2_0,
+            "heading0": sc.heading1_0 if one else sc.heading2_0,
+            "truth": sc.truth1 if one else sc.truth2,
+            "heading": sc.heading1 if one else sc.heading2,
+            "odom": sc.odom1 if one else sc.odom2,
+        }
+
+    def pick(a):
+        return None if a is None else a[:, agent]
+
+    return {
+        "x0": sc.x0[:, agent], "P0": sc.P0[:, agent], "heading0": pick(sc.heading0),
+        "truth": sc.truth[:, agent], "heading": pick(sc.heading), "odom": pick(sc.odom),
+    }  # fmt: skip
+
+
+def unicycle_step(x: np.ndarray, u: np.ndarray, sigma: np.ndarray) -> tuple[np.ndarray, ...]:
+    """x' = x * u, its Jacobian F and process noise Q = G Sigma G' (module docstring), for
+    poses x (R, 3), odometry increments u (R, 3) and body-frame covariance Sigma (3, 3)."""
+    x_new = se2.compose(x, u)
+    w = se2.rotate(x[:, 2], u[:, :2])
+    R = x.shape[0]
+    F = np.broadcast_to(np.eye(3), (R, 3, 3)).copy()
+    F[:, 0, 2], F[:, 1, 2] = -w[:, 1], w[:, 0]
+    G = np.zeros((R, 3, 3))
+    c, s = np.cos(x_new[:, 2]), np.sin(x_new[:, 2])
+    G[:, 0, 0], G[:, 0, 1], G[:, 1, 0], G[:, 1, 1], G[:, 2, 2] = c, -s, s, c, 1.0
+    Q = G @ sigma @ np.swapaxes(G, -1, -2)
+    return x_new, F, Q
+
+
 class MotionModel(ABC):
-    """One scenario's motion model: initial estimates, truth and steps of both agents."""
+    """One scenario's motion model: initial estimates, truth and steps of every agent."""
 
     name: str
     dim: int
@@ -61,6 +109,7 @@ class MotionModel(ABC):
 
     def __init__(self, scenario: Scenario):
         self.sc = scenario
+        self.agents = agent_ids(scenario)
 
     @property
     def H_pos(self) -> np.ndarray:
@@ -87,20 +136,22 @@ class MotionModel(ABC):
         return e
 
     def joint_initial(self) -> tuple[np.ndarray, np.ndarray]:
-        """[x1, x2] (R, 2 dim) and blockdiag(P1, P2)."""
-        (x1, P1), (x2, P2) = self.initial(1), self.initial(2)
-        n = self.dim
-        P = np.zeros((x1.shape[0], 2 * n, 2 * n))
-        P[:, :n, :n], P[:, n:, n:] = P1, P2
-        return np.concatenate([x1, x2], axis=1), P
+        """[x_a for every agent] (R, N dim) and blockdiag(P_a)."""
+        n, N = self.dim, len(self.agents)
+        parts = [self.initial(a) for a in self.agents]
+        P = np.zeros((parts[0][0].shape[0], N * n, N * n))
+        for i, (_, Pa) in enumerate(parts):
+            P[:, i * n : (i + 1) * n, i * n : (i + 1) * n] = Pa
+        return np.concatenate([x for x, _ in parts], axis=1), P
 
     def joint_transition(self, X: np.ndarray, k: int) -> tuple[np.ndarray, ...]:
-        """Both agents' step on X = [x1, x2]: (f(X), blockdiag F, blockdiag Q), (R, ...)."""
-        n, R = self.dim, X.shape[0]
+        """Every agent's step on X = [x_a, ...]: (f(X), blockdiag F, blockdiag Q), (R, ...)."""
+        n, R, N = self.dim, X.shape[0], len(self.agents)
         Xp = np.empty_like(X)
-        F = np.zeros((R, 2 * n, 2 * n))
+        F = np.zeros((R, N * n, N * n))
         Q = np.zeros_like(F)
-        for agent, s in ((1, slice(0, n)), (2, slice(n, 2 * n))):
+        for i, agent in enumerate(self.agents):
+            s = slice(i * n, (i + 1) * n)
             Xp[:, s], Fa, Qa = self.transition(X[:, s], k, agent)
             F[:, s, s], Q[:, s, s] = Fa, Qa
         return Xp, F, Q
@@ -118,11 +169,11 @@ class ConstantVelocityModel(MotionModel):
         return self.sc.transitions()
 
     def initial(self, agent: int) -> tuple[np.ndarray, np.ndarray]:
-        sc = self.sc
-        return (sc.x1_0, sc.P1_0) if agent == 1 else (sc.x2_0, sc.P2_0)
+        a = agent_arrays(self.sc, agent)
+        return a["x0"], a["P0"]
 
     def truth(self, agent: int) -> np.ndarray:
-        return self.sc.truth1 if agent == 1 else self.sc.truth2
+        return agent_arrays(self.sc, agent)["truth"]
 
     def transition(self, x: np.ndarray, k: int, agent: int) -> tuple[np.ndarray, ...]:
         F, Q = self._FQ
@@ -138,7 +189,7 @@ class UnicycleModel(MotionModel):
 
     def __init__(self, scenario: Scenario):
         super().__init__(scenario)
-        if scenario.odom1 is None or scenario.odom2 is None:
+        if any(agent_arrays(scenario, a)["odom"] is None for a in self.agents):
             raise ConfigError(
                 "motion", "'unicycle' needs odometry, which this scenario has none of", "unicycle"
             )
@@ -146,42 +197,32 @@ class UnicycleModel(MotionModel):
         density = np.array([cfg.odom_q_forward, cfg.odom_q_lateral, cfg.odom_q_turn])
         self.density = {
             a: np.full(3, STATIC_DENSITY) if a in scenario.static_agents else density
-            for a in (1, 2)
+            for a in self.agents
         }
         self.dt = np.r_[0.0, np.diff(scenario.t)]
+        self._odom: dict[int, np.ndarray] = {}
 
     def initial(self, agent: int) -> tuple[np.ndarray, np.ndarray]:
-        sc = self.sc
-        x, P, h = (
-            (sc.x1_0, sc.P1_0, sc.heading1_0) if agent == 1 else (sc.x2_0, sc.P2_0, sc.heading2_0)
-        )
+        a = agent_arrays(self.sc, agent)
+        x, P, h = a["x0"], a["P0"], a["heading0"]
         x0 = np.concatenate([x[:, :2], h[:, None]], axis=1)
         P0 = np.zeros((x.shape[0], 3, 3))
         P0[:, :2, :2] = P[:, :2, :2]
-        P0[:, 2, 2] = sc.config.init_heading_std**2
+        P0[:, 2, 2] = self.sc.config.init_heading_std**2
         return x0, P0
 
     def truth(self, agent: int) -> np.ndarray:
-        sc = self.sc
-        tr, h = (sc.truth1, sc.heading1) if agent == 1 else (sc.truth2, sc.heading2)
-        return np.concatenate([tr[..., :2], h[..., None]], axis=-1)
+        a = agent_arrays(self.sc, agent)
+        return np.concatenate([a["truth"][..., :2], a["heading"][..., None]], axis=-1)
 
     def noise(self, k: int, agent: int) -> np.ndarray:
         """Sigma_k, the body-frame covariance of step k (3, 3)."""
         return np.diag(self.density[agent] * self.dt[k])
 
     def transition(self, x: np.ndarray, k: int, agent: int) -> tuple[np.ndarray, ...]:
-        u = (self.sc.odom1 if agent == 1 else self.sc.odom2)[:, k]
-        x_new = se2.compose(x, u)
-        w = se2.rotate(x[:, 2], u[:, :2])
-        R = x.shape[0]
-        F = np.broadcast_to(np.eye(3), (R, 3, 3)).copy()
-        F[:, 0, 2], F[:, 1, 2] = -w[:, 1], w[:, 0]
-        G = np.zeros((R, 3, 3))
-        c, s = np.cos(x_new[:, 2]), np.sin(x_new[:, 2])
-        G[:, 0, 0], G[:, 0, 1], G[:, 1, 0], G[:, 1, 1], G[:, 2, 2] = c, -s, s, c, 1.0
-        Q = G @ self.noise(k, agent) @ np.swapaxes(G, -1, -2)
-        return x_new, F, Q
+        if agent not in self._odom:
+            self._odom[agent] = agent_arrays(self.sc, agent)["odom"]
+        return unicycle_step(x, self._odom[agent][:, k], self.noise(k, agent))
 
 
 def motion_model(scenario: Scenario, name: str = "cv") -> MotionModel:

@@ -1,0 +1,71 @@
+"""``central-ekf`` on a team: one EKF over every agent's joint state with every raw
+measurement, fused once.
+
+X = [x_0, ..., x_{N-1}] (each agent in the motion model's coordinates), block-diagonal
+motion model (:meth:`coopfg.simulation.motion.MotionModel.joint_transition`); each epoch:
+predict, every agent's fix (in agent order), then every usable range r_e = ||p_s - p_t|| + u
+of link e = (s, t), in link order, linearised at the current estimate,
+H = [.., -u' at t, .., u' at s, ..]. Being centralized it sees every measurement whatever
+the communication graph delivered, and it holds every cross-covariance, so it reuses
+nothing; it linearises each range once, so it can diverge where a range is short against
+the position uncertainty (the issue's close encounters). For a pair it is the pair's
+``central-ekf`` (tested equal).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coopfg.estimators.fusion import ekf_update, kf_update
+from coopfg.estimators.ranging import link_range_jacobian
+from coopfg.estimators.team import TeamEstimates, TeamEstimator
+from coopfg.simulation.motion import motion_model
+from coopfg.simulation.team import TeamScenario
+
+
+class TeamCentralEKF(TeamEstimator):
+    name = "central-ekf"
+    summary = "EKF over the whole team's joint state with every raw measurement"
+
+    def estimate(self, team: TeamScenario) -> TeamEstimates:
+        model = motion_model(team, self.filter_config.motion)
+        n, N, R, K = model.dim, team.agents, team.runs, team.epochs
+        fix_ok, rng_ok = team.usable_fix(), team.usable_ranges()
+        R_fix = (team.model_fix_std**2)[..., None, None] * np.eye(2)
+        var_r = team.model_range_std**2
+        H_fix = [np.eye(2, N * n, a * n) for a in range(N)]
+        X, P = model.joint_initial()
+        xs = np.empty((R, N, K + 1, n))
+        Ps = np.empty((R, N, K + 1, n, n))
+        nis_sum = np.zeros((R, N, K + 1))
+        nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
+
+        def store(k):
+            for a in range(N):
+                s = slice(a * n, (a + 1) * n)
+                xs[:, a, k], Ps[:, a, k] = X[:, s], P[:, s, s]
+
+        store(0)
+        for k in range(1, K + 1):
+            X, F, Q = model.joint_transition(X, k)
+            P = F @ P @ np.swapaxes(F, -1, -2) + Q
+            for a in range(N):
+                ok = fix_ok[:, a, k]
+                if ok.any():
+                    X[ok], P[ok], _ = kf_update(X[ok], P[ok], team.fix[ok, a, k], R_fix[ok, a],
+                                                H_fix[a])  # fmt: skip
+            for e, (s, t) in enumerate(team.links):
+                g = rng_ok[:, e, k]
+                if not g.any():
+                    continue
+                d, H = link_range_jacobian(X[g], n, int(t), int(s))
+                S = np.einsum("bi,bij,bj->b", H[:, 0], P[g], H[:, 0]) + var_r[g, e]
+                innov = team.ranges[g, e, k] - d
+                for a in (s, t):
+                    nis_sum[g, a, k] += innov**2 / S
+                    nis_count[g, a, k] += 1
+                X[g], P[g], _ = ekf_update(X[g], P[g], innov[:, None], H,
+                                           var_r[g, e][:, None, None])  # fmt: skip
+            store(k)
+        return TeamEstimates(self.name, xs, Ps, team.skipped_counts(), nis_sum, nis_count,
+                             motion=model.name)  # fmt: skip

@@ -1,0 +1,192 @@
+"""Estimators on teams: one interface, the registry, and the decentralized team filter.
+
+A team estimator turns a :class:`~coopfg.simulation.team.TeamScenario` into every agent's
+estimate and covariance at every epoch (:class:`TeamEstimates`). The decentralized ones
+run the pair's range rules (:mod:`coopfg.estimators.ut_sci`, :mod:`coopfg.baselines`)
+unchanged, once per agent and partner; the centralized ones hold one joint state or graph
+over the whole team (:mod:`coopfg.baselines.team_central_ekf`,
+:mod:`coopfg.baselines.team_isam2`).
+
+**Decentralized bookkeeping** (split covariance intersection for cooperative
+localization: Li & Nashashibi, "Cooperative multi-vehicle localization using split
+covariance intersection filter", IEEE ITS Magazine 2013; Wanasinghe, Mann & Gosine,
+"Decentralized cooperative localization for heterogeneous multi-robot system using split
+covariance intersection filter", CRV 2014). Every agent a keeps x_a and P_a = Pd_a + Pi_a.
+Each epoch k:
+
+1. predict: x_a = f(x_a), P_a = F P_a F' + Q, Pi_a = F Pi_a F' + Q (fresh process noise is
+   independent), Pd_a = P_a - Pi_a;
+2. own fix (linear, independent of everything): Kalman gain of P_a, Joseph update of P_a
+   and, with the same gain, of Pi_a;
+3. broadcast b_a = (x_a, P_a, Pi_a) (position blocks), the state after step 2;
+4. for every link whose range a fuses (it measured it, or the link is mutual), in the
+   order of the team's links: if a has no usable fix this epoch (the paper's rule, unless
+   ``fuse_range_with_fix``), the range is usable and b_j of the partner j reached a, fuse
+   r_aj with b_j by the estimator's rule. The partner's whole P_j enters the observation;
+   its independent part is Pi_j (``Broadcast.P1_independent``). ``ut-sci``'s
+   pseudo-measurement is built from a's own prior, so all of it is dependent:
+   Pi_a <- (I - K H) Pi_a (I - K H)' — what a fuses from a partner moves into Pd_a, and
+   is then discounted by omega in every later fusion. ``naive-ekf`` and ``naive-ut-kf``
+   treat b_j as independent of a's estimate, which it is not once j has fused a range
+   with an earlier b_a: information reuse.
+
+Broadcasts are taken after step 2, so within an epoch the order of the agents does not
+matter; the order of a's partners does (sequential fusion), and it is the order of the
+links, which relabelling the agents keeps (tested: relabelling permutes every result).
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from coopfg.config import FilterConfig
+from coopfg.estimators.base import make_estimator
+from coopfg.estimators.decentralized import A2State, Broadcast, fix_update, predict, range_nis
+from coopfg.simulation.motion import motion_model
+from coopfg.simulation.team import TeamScenario
+
+
+@dataclass
+class TeamEstimates:
+    """Every agent's estimates: x (R, N, K+1, n), P (R, N, K+1, n, n), epoch 0 the prior.
+
+    ``nis_sum``/``nis_count`` (R, N, K+1): the NIS of the ranges an agent fused in an epoch
+    (1 degree of freedom each, against the predicted positions), summed, and their number.
+    """
+
+    name: str
+    x: np.ndarray
+    P: np.ndarray
+    skipped: dict[str, int] = field(default_factory=dict)
+    nis_sum: np.ndarray | None = None
+    nis_count: np.ndarray | None = None
+    seconds: float | None = None
+    motion: str = "cv"
+
+
+class TeamEstimator(ABC):
+    """Base of every team estimator: a name, a one-line summary and :meth:`estimate`."""
+
+    name: ClassVar[str]
+    summary: ClassVar[str]
+
+    def __init__(self, filter_config: FilterConfig | None = None):
+        self.filter_config = filter_config or FilterConfig()
+
+    @abstractmethod
+    def estimate(self, team: TeamScenario) -> TeamEstimates:
+        """Every agent's estimates for every run and epoch of ``team``."""
+
+
+class DecentralizedTeamFilter(TeamEstimator):
+    """Each agent's own filter; the range rule is the pair estimator ``rule``'s
+    ``range_update`` (None: no ranges, the agent alone). Module docstring for the steps."""
+
+    rule: ClassVar[str | None]
+
+    def estimate(self, team: TeamScenario) -> TeamEstimates:
+        fc = self.filter_config
+        model = motion_model(team, fc.motion)
+        rule = make_estimator(self.rule, fc) if self.rule else None
+        R, N, K, n = team.runs, team.agents, team.epochs, model.dim
+        fix_ok, range_ok = team.usable_fix(), team.usable_ranges()
+        R_fix = (team.model_fix_std**2)[..., None, None] * np.eye(2)  # (R, N, 2, 2)
+        var_r = team.model_range_std**2  # (R, E)
+        partners = [team.partners(a) for a in range(N)]
+        states = []
+        for a in range(N):
+            x0, P0 = model.initial(a)
+            states.append(A2State(x0.copy(), P0.copy(), P0.copy()))
+        xs = np.empty((R, N, K + 1, n))
+        Ps = np.empty((R, N, K + 1, n, n))
+        nis_sum = np.zeros((R, N, K + 1))
+        nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
+        for a in range(N):
+            xs[:, a, 0], Ps[:, a, 0] = states[a].x, states[a].P
+        for k in range(1, K + 1):
+            for a in range(N):
+                st = predict(states[a], *model.transition(states[a].x, k, a))
+                f = fix_ok[:, a, k]
+                if f.any():
+                    st.put(f, fix_update(st.take(f), team.fix[f, a, k], R_fix[f, a]))
+                states[a] = st
+            if rule is not None:
+                sent = [(s.x[:, :2].copy(), s.P[:, :2, :2].copy(), s.Pi[:, :2, :2].copy())
+                        for s in states]  # fmt: skip
+                for a in range(N):
+                    for e, j in partners[a]:
+                        g = range_ok[:, e, k] & team.delivered[:, a, j, k]
+                        if not fc.fuse_range_with_fix:
+                            g &= ~fix_ok[:, a, k]
+                        if not g.any():
+                            continue
+                        p, P, Pi = sent[j]
+                        msg = Broadcast(p[g], P[g], team.ranges[g, e, k], var_r[g, e], Pi[g])
+                        prior = states[a].take(g)
+                        nis_sum[g, a, k] += range_nis(prior, msg)
+                        nis_count[g, a, k] += 1
+                        states[a].put(g, rule.range_update(prior, msg))
+            for a in range(N):
+                xs[:, a, k], Ps[:, a, k] = states[a].x, states[a].P
+        skipped = team.skipped_counts()
+        if rule is None:
+            skipped.pop("ranges")
+        return TeamEstimates(
+            self.name, xs, Ps, skipped,
+            nis_sum if rule else None, nis_count if rule else None, motion=model.name,
+        )  # fmt: skip
+
+
+def _decentralized(name: str, rule: str | None, summary: str) -> type[DecentralizedTeamFilter]:
+    return type(
+        "Team_" + name.replace("-", "_"),
+        (DecentralizedTeamFilter,),
+        {"name": name, "rule": rule, "summary": summary, "__module__": __name__},
+    )
+
+
+#: the decentralized team filters: name -> the pair estimator whose range rule they run
+DECENTRALIZED = {
+    "ut-sci": _decentralized("ut-sci", "ut-sci", "every agent: UT pseudo-measurement, split CI"),
+    "ut-sci-radial": _decentralized(
+        "ut-sci-radial", "ut-sci-radial", "every agent: line-of-sight UT pseudo-measurement, SCI"
+    ),
+    "ut-ci": _decentralized("ut-ci", "ut-ci", "every agent: UT pseudo-measurement, plain CI"),
+    "naive-ut-kf": _decentralized(
+        "naive-ut-kf", "naive-ut-kf", "every agent: UT pseudo-measurement as if independent"
+    ),
+    "naive-ekf": _decentralized(
+        "naive-ekf", "naive-ekf", "every agent: EKF range update, partner taken as independent"
+    ),
+    "solo": _decentralized("solo", None, "every agent alone: its own fixes (and odometry)"),
+}
+
+#: every team estimator by name; the centralized ones are imported on first use
+TEAM_REGISTRY: dict[str, str] = {
+    **{name: f"{__name__}:DECENTRALIZED" for name in DECENTRALIZED},
+    "central-ekf": "coopfg.baselines.team_central_ekf:TeamCentralEKF",
+    "isam2": "coopfg.baselines.team_isam2:TeamISAM2Causal",
+    "isam2-smoother": "coopfg.baselines.team_isam2:TeamISAM2Smoother",
+}
+#: the pair's name of the agent alone is 'a2-only'; on a team it is 'solo'
+TEAM_ALIASES = {"a2-only": "solo"}
+
+
+def team_estimators() -> list[str]:
+    return list(TEAM_REGISTRY)
+
+
+def make_team_estimator(name: str, filter_config: FilterConfig | None = None) -> TeamEstimator:
+    """The team estimator called ``name``; ValueError naming the known ones otherwise."""
+    name = TEAM_ALIASES.get(name, name)
+    if name not in TEAM_REGISTRY:
+        raise ValueError(f"unknown team estimator {name!r}; known: {', '.join(TEAM_REGISTRY)}")
+    if name in DECENTRALIZED:
+        return DECENTRALIZED[name](filter_config)
+    module, cls = TEAM_REGISTRY[name].split(":")
+    return getattr(importlib.import_module(module), cls)(filter_config)

@@ -1,0 +1,493 @@
+"""Teams: N >= 2 agents ranging to each other over a lossy communication graph.
+
+A team is described by a :class:`TeamSpec` (its agents, its ranging graph, its
+communication loss) and simulated by :func:`generate_team` into a :class:`TeamScenario`,
+whose arrays are indexed [run, agent, epoch, ...] (ranges: [run, link, epoch]). The pair
+of the paper is the team of two with A1 anchored every epoch and one one-way link from A2
+to A1 (:func:`pair_as_team` turns a pair :class:`~coopfg.simulation.scenario.Scenario`
+into that team, so every team estimator can be checked against the pair's).
+
+**Ranging graph.** A link (from, to) is one range measured by ``from``; ``mutual``: both
+ends fuse it (each with the other's broadcast), ``one-way``: only ``from`` does. Per link:
+a range every ``every`` epochs (random phase), lost with probability ``drop``, and only
+while the true distance is at most ``max_range``. Shorthands on the agents in order:
+``all`` every pair, ``ring`` i - i+1 and the last with the first, ``star`` the first with
+every other, ``chain`` i - i+1; each link (i, j), i < j, is measured by j.
+
+**Communication.** Each epoch every agent broadcasts its estimate; the broadcast from j to
+i is lost with probability ``comm_drop``, independently per directed link and epoch, and
+i then cannot fuse the ranges it shares with j in that epoch. Centralized estimators see
+every measurement (they are the reference of what the data allow).
+
+**Common random numbers.** Run i of seed s draws agent a's numbers from
+``SeedSequence(s, spawn_key=(i, 1, a))``, link e's from ``(i, 2, e)`` and the directed
+broadcast j -> i from ``(i, 3, j, i)``, each in a fixed order and whatever the
+configuration: a run's data depend only on (spec, config, seed, i), never on chunking,
+workers or the estimators run, and adding an agent or a link leaves the others' draws as
+they were.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from coopfg.config import PATHS, ConfigError, ScenarioConfig
+from coopfg.simulation import paths
+from coopfg.simulation.models import ConstantVelocity, cv_transitions
+from coopfg.simulation.scenario import Scenario, simulated_odometry, true_heading
+
+TEAM_PATHS = (*PATHS, "a1-rectangle", "random", "static", "cv")
+FIX_SCHEDULES = ("every", "periodic", "random", "never")
+TOPOLOGIES = ("all", "ring", "star", "chain")
+DIRECTIONS = ("mutual", "one-way")
+#: most agents a team may have (the joint state of the centralized estimators is 4 N wide)
+MAX_AGENTS = 64
+
+# per-agent uniforms, in this order (append only)
+_U_CX, _U_CY, _U_PHASE, _U_PATH, _U_FIX_PHASE, _U_OFFSET, _U_OFFSET_DIR, _U_VEL_DIR = range(8)
+_N_AGENT_UNIFORMS = 8
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent: its path, fix schedule and fix noise.
+
+    ``path``: 'circle', 'rectangle', 'donut' (the scenario's A2 path sizes), 'a1-rectangle'
+    (the pair's A1 rectangle, ``a1_rect_*``), 'random' (one of
+    the three per run), 'static' (placed uniformly at random in the area, never moving: a
+    beacon) or 'cv' (truth drawn from the CV model, starting as a circle would). With
+    ``ScenarioConfig.truth_motion='cv'`` every moving agent's truth is a CV draw.
+    ``fix``: 'every' epoch, 'periodic' every ``fix_period`` epochs (random phase),
+    'random' with probability ``fix_probability`` per epoch, or 'never'. An agent fixed
+    every epoch is an *anchor*: it starts as A1 does (truth plus its fix noise), the
+    others as A2 does (the scenario's position and velocity offsets).
+    """
+
+    name: str
+    path: str = "circle"
+    fix: str = "random"
+    fix_period: int = 10
+    fix_probability: float = 0.1
+    fix_std: float = 5.0
+    speed: float = 1.0
+
+    @property
+    def anchor(self) -> bool:
+        return self.fix == "every"
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """One ranging link: ``source`` measures the range to ``target`` (indices)."""
+
+    source: int
+    target: int
+    mutual: bool = True
+    every: int = 1
+    drop: float = 0.0
+    max_range: float = float("inf")
+
+
+@dataclass(frozen=True)
+class TeamSpec:
+    """A team: its agents, its ranging links and the broadcast loss probability."""
+
+    agents: tuple[AgentSpec, ...]
+    links: tuple[LinkSpec, ...]
+    comm_drop: float = 0.0
+
+    def __post_init__(self) -> None:
+        names = [a.name for a in self.agents]
+        if not 2 <= len(names) <= MAX_AGENTS:
+            raise ConfigError("agents", f"a team has 2 to {MAX_AGENTS} agents", len(names))
+        if len(set(names)) != len(names):
+            raise ConfigError("agents", "every agent needs its own name", names)
+        seen = set()
+        for link in self.links:
+            a, b = link.source, link.target
+            if a == b or not (0 <= a < len(names) and 0 <= b < len(names)):
+                raise ConfigError("links", "a link joins two different agents of the team",
+                                  (a, b))  # fmt: skip
+            if frozenset((a, b)) in seen:
+                raise ConfigError("links", "each pair of agents has at most one link",
+                                  (names[a], names[b]))  # fmt: skip
+            seen.add(frozenset((a, b)))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.agents)
+
+    @property
+    def anchors(self) -> np.ndarray:
+        return np.array([a.anchor for a in self.agents])
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def topology_pairs(n: int, topology: str) -> list[tuple[int, int]]:
+    """The links (source, target) of a shorthand on n agents: each (i, j), i < j, measured
+    by j (so with the anchors first, the others range to them)."""
+    if topology == "all":
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    elif topology == "ring":
+        pairs = [(i, i + 1) for i in range(n - 1)] + ([(0, n - 1)] if n > 2 else [])
+    elif topology == "star":
+        pairs = [(0, j) for j in range(1, n)]
+    elif topology == "chain":
+        pairs = [(i, i + 1) for i in range(n - 1)]
+    else:
+        raise ConfigError("topology", "must be one of " + ", ".join(TOPOLOGIES), topology)
+    return [(j, i) for i, j in pairs]
+
+
+def team_from_options(
+    config: ScenarioConfig,
+    agents: int,
+    anchors: int = 1,
+    topology: str = "all",
+    mutual: bool = True,
+    max_range: float = float("inf"),
+    comm_drop: float = 0.0,
+) -> TeamSpec:
+    """The common team of the command line (``--agents N --anchors K ...``): agents
+    A1..AN, the first K anchors fixed every epoch on A1's rectangle (``a1_*`` settings),
+    the others on ``config.path`` with A2's sporadic fixes (``a2_fix_*``)."""
+    if not 0 <= anchors <= agents:
+        raise ConfigError("anchors", f"must be between 0 and --agents ({agents})", anchors)
+    if config.a2_fix_schedule == "periodic":
+        other = {"fix": "periodic", "fix_period": config.a2_fix_interval}
+    else:
+        other = {"fix": "random", "fix_probability": 1.0 / config.a2_fix_interval}
+    specs = []
+    for i in range(agents):
+        if i < anchors:
+            specs.append(AgentSpec(f"A{i + 1}", "a1-rectangle", "every", fix_std=config.a1_fix_std,
+                                   speed=config.a1_speed))  # fmt: skip
+        else:
+            specs.append(AgentSpec(f"A{i + 1}", config.path, fix_std=config.a2_fix_std,
+                                   speed=config.a2_speed, **other))  # fmt: skip
+    links = tuple(
+        LinkSpec(s, t, mutual=mutual, max_range=max_range)
+        for s, t in topology_pairs(agents, topology)
+    )
+    return TeamSpec(tuple(specs), links, comm_drop)
+
+
+@dataclass
+class TeamScenario:
+    """Truth and measurements of R runs of a team of N agents over K epochs.
+
+    Arrays are [run, agent, epoch, ...]; ranges [run, link, epoch]; ``delivered[r, i, j, k]``
+    says whether agent i received j's broadcast of epoch k. Masks say where a measurement
+    was reported, the values hold NaN elsewhere; ``usable_*`` leave out the unusable
+    (NaN, infinite, negative) ones as for the pair.
+    """
+
+    config: ScenarioConfig
+    seed: int
+    names: tuple[str, ...]
+    anchors: np.ndarray  # (N,) bool: fixed every epoch
+    static: np.ndarray  # (N,) bool: never moves
+    links: np.ndarray  # (E, 2) int: source (measures), target
+    mutual: np.ndarray  # (E,) bool: both ends fuse the range
+    run_index: np.ndarray  # (R,)
+    t: np.ndarray  # (K+1,)
+    truth: np.ndarray  # (R, N, K+1, 4)
+    fix: np.ndarray  # (R, N, K+1, 2)
+    fix_mask: np.ndarray  # (R, N, K+1)
+    fix_std: np.ndarray  # (R, N)
+    ranges: np.ndarray  # (R, E, K+1)
+    range_mask: np.ndarray  # (R, E, K+1)
+    range_std: np.ndarray  # (R, E)
+    delivered: np.ndarray  # (R, N, N, K+1) bool
+    x0: np.ndarray  # (R, N, 4)
+    P0: np.ndarray  # (R, N, 4, 4)
+    odom: np.ndarray | None = None  # (R, N, K+1, 3) body-frame increments over (t_{k-1}, t_k]
+    heading: np.ndarray | None = None  # (R, N, K+1)
+    heading0: np.ndarray | None = None  # (R, N)
+    #: free-text provenance of a recording (file names); empty for simulations
+    source: str = ""
+    spec: dict = field(default_factory=dict)
+
+    @property
+    def runs(self) -> int:
+        return self.truth.shape[0]
+
+    @property
+    def agents(self) -> int:
+        return self.truth.shape[1]
+
+    @property
+    def epochs(self) -> int:
+        return self.truth.shape[2] - 1
+
+    @property
+    def static_agents(self) -> tuple[int, ...]:
+        return tuple(int(i) for i in np.flatnonzero(self.static))
+
+    @property
+    def model_range_std(self) -> np.ndarray:
+        return np.maximum(self.range_std, self.config.model_std_floor)
+
+    @property
+    def model_fix_std(self) -> np.ndarray:
+        return np.maximum(self.fix_std, self.config.model_std_floor)
+
+    def usable_fix(self) -> np.ndarray:
+        return self.fix_mask & np.isfinite(self.fix).all(axis=-1)
+
+    def usable_ranges(self) -> np.ndarray:
+        r = self.ranges
+        with np.errstate(invalid="ignore"):
+            return self.range_mask & np.isfinite(r) & (r >= 0)
+
+    def skipped_counts(self) -> dict[str, int]:
+        return {
+            "ranges": int((self.range_mask & ~self.usable_ranges()).sum()),
+            "fixes": int((self.fix_mask & ~self.usable_fix()).sum()),
+        }
+
+    def transitions(self) -> tuple[np.ndarray, np.ndarray]:
+        """F_k, Q_k (K+1, 4, 4) of the CV model between epoch times (as for the pair)."""
+        return cv_transitions(self.t, self.config.q)
+
+    def partners(self, agent: int) -> list[tuple[int, int]]:
+        """(link, partner) of every link whose range ``agent`` fuses, in link order."""
+        out = []
+        for e, (s, t) in enumerate(self.links):
+            if s == agent:
+                out.append((e, int(t)))
+            elif t == agent and self.mutual[e]:
+                out.append((e, int(s)))
+        return out
+
+    def subset(self, idx) -> TeamScenario:
+        """The runs ``idx`` as a team scenario of their own."""
+        values = {}
+        per_run = {"run_index", "truth", "fix", "fix_mask", "fix_std", "ranges", "range_mask",
+                   "range_std", "delivered", "x0", "P0", "odom", "heading", "heading0"}  # fmt: skip
+        for f in fields(self):
+            v = getattr(self, f.name)
+            values[f.name] = v[idx] if f.name in per_run and v is not None else v
+        return TeamScenario(**values)
+
+    def relabelled(self, order) -> TeamScenario:
+        """The same runs with agent ``order[i]`` renamed to be agent i (a permutation):
+        every per-agent array is permuted, the links renumbered (their order kept)."""
+        order = np.asarray(order)
+        inverse = np.argsort(order)
+        v = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in ("truth", "fix", "fix_mask", "fix_std", "x0", "P0", "odom", "heading",
+                     "heading0"):  # fmt: skip
+            if v[name] is not None:
+                v[name] = v[name][:, order]
+        v["delivered"] = self.delivered[:, order][:, :, order]
+        v["names"] = tuple(self.names[i] for i in order)
+        v["anchors"], v["static"] = self.anchors[order], self.static[order]
+        v["links"] = inverse[self.links]
+        return TeamScenario(**v)
+
+
+def run_streams(seed: int, run: int, n_agents: int, n_links: int):
+    """The generators of one run: per agent, per link, and per directed broadcast."""
+    def rng(*key):
+        return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run), *key)))
+
+    return (
+        [rng(1, a) for a in range(n_agents)],
+        [rng(2, e) for e in range(n_links)],
+        {(j, i): rng(3, j, i) for j in range(n_agents) for i in range(n_agents) if i != j},
+    )
+
+
+def _box_centres(u: np.ndarray, extent, area: float) -> np.ndarray:
+    half = np.asarray(extent, dtype=float) / 2
+    return half + u * (area - 2 * half)
+
+
+def _agent_path(cfg: ScenarioConfig, spec: AgentSpec, u: np.ndarray, t: np.ndarray):
+    """Position and velocity (R, K+1, 2) of one agent's geometric path (or standing still)."""
+    name = spec.path
+    ext = cfg.path_extents()
+    cxy = u[:, [_U_CX, _U_CY]]
+    if name == "random":  # one of the three per run
+        choice = np.minimum((u[:, _U_PATH] * len(PATHS)).astype(int), len(PATHS) - 1)
+        p = np.empty((u.shape[0], t.size, 2))
+        v = np.empty_like(p)
+        for i, pname in enumerate(PATHS):
+            sel = choice == i
+            if sel.any():
+                p[sel], v[sel] = _agent_path(cfg, dataclasses.replace(spec, path=pname), u[sel], t)
+        return p, v
+    if name == "static":
+        c = cxy * cfg.area
+        return np.repeat(c[:, None], t.size, axis=1), np.zeros((u.shape[0], t.size, 2))
+    if name == "a1-rectangle":
+        c = _box_centres(cxy, (cfg.a1_rect_width, cfg.a1_rect_height), cfg.area)
+        return paths.rectangle(c, u[:, _U_PHASE], t, cfg.a1_rect_width, cfg.a1_rect_height,
+                               spec.speed)  # fmt: skip
+    if name == "rectangle":
+        c = _box_centres(cxy, ext["a2_rect_width"], cfg.area)
+        return paths.rectangle(c, u[:, _U_PHASE], t, cfg.a2_rect_width, cfg.a2_rect_height,
+                               spec.speed)  # fmt: skip
+    if name == "donut":
+        c = _box_centres(cxy, ext["donut_radius"], cfg.area)
+        return paths.donut(c, u[:, _U_PHASE], t, cfg.donut_radius, cfg.donut_ripple,
+                           cfg.donut_lobes, spec.speed)  # fmt: skip
+    c = _box_centres(cxy, ext["circle_radius"], cfg.area)  # circle, and the start of 'cv'
+    return paths.circle(c, u[:, _U_PHASE], t, cfg.circle_radius, spec.speed)
+
+
+def _fix_schedule(spec: AgentSpec, u_phase: np.ndarray, u_sched: np.ndarray) -> np.ndarray:
+    K1 = u_sched.shape[1]
+    if spec.fix == "every":
+        mask = np.ones_like(u_sched, dtype=bool)
+    elif spec.fix == "periodic":
+        N = spec.fix_period
+        phase = np.minimum((u_phase * N).astype(np.int64), N - 1)
+        mask = (np.arange(K1)[None] + phase[:, None]) % N == 0
+    elif spec.fix == "random":
+        mask = u_sched < spec.fix_probability
+    else:
+        mask = np.zeros_like(u_sched, dtype=bool)
+    mask[:, 0] = False
+    return mask
+
+
+def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices) -> TeamScenario:
+    """Simulate the runs ``run_indices`` of ``seed`` for the team ``spec`` (module docstring).
+
+    Settings come from ``config`` (epochs, dt, q, area, path sizes, range noise, offsets,
+    odometry noise, truth motion); the paper's randomized noise pool is the pair's alone.
+    """
+    cfg = config
+    if cfg.noise_levels == "pool":
+        raise ConfigError("noise_levels", "'pool' is the paper's pair experiment; a team uses "
+                          "'fixed'", "pool")  # fmt: skip
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"generate_team: seed must be a whole number >= 0 (got {seed!r})")
+    idx = np.asarray(run_indices).reshape(-1)
+    if idx.size == 0 or idx.dtype.kind not in "iu" or np.any(idx < 0):
+        raise ValueError("generate_team: run indices must be whole numbers >= 0, at least one")
+    idx = idx.astype(np.int64)
+    N, E, R, K = len(spec.agents), len(spec.links), idx.size, cfg.epochs
+    u = np.empty((R, N, _N_AGENT_UNIFORMS))
+    n_fix = np.empty((R, N, K + 1, 2))
+    n_init = np.empty((R, N, 4))
+    n_proc = np.empty((R, N, K, 4))
+    u_sched = np.empty((R, N, K + 1))
+    n_odom = np.empty((R, N, K + 1, 3))
+    n_heading = np.empty((R, N))
+    n_range = np.empty((R, E, K + 1))
+    u_link = np.empty((R, E, K + 2))  # phase, then one drop uniform per epoch
+    u_comm = np.empty((R, N, N, K + 1))
+    for j, i in enumerate(idx):
+        agent_rngs, link_rngs, comm_rngs = run_streams(seed, i, N, E)
+        for a, g in enumerate(agent_rngs):
+            u[j, a] = g.random(_N_AGENT_UNIFORMS)
+            n_fix[j, a] = g.standard_normal((K + 1, 2))
+            n_init[j, a] = g.standard_normal(4)
+            n_proc[j, a] = g.standard_normal((K, 4))
+            u_sched[j, a] = g.random(K + 1)
+            n_odom[j, a] = g.standard_normal((K + 1, 3))
+            n_heading[j, a] = g.standard_normal()
+        for e, g in enumerate(link_rngs):
+            n_range[j, e] = g.standard_normal(K + 1)
+            u_link[j, e] = g.random(K + 2)
+        for (snd, rcv), g in comm_rngs.items():
+            u_comm[j, rcv, snd] = g.random(K + 1)
+
+    t = np.arange(K + 1) * cfg.dt
+    model = ConstantVelocity(cfg.dt, cfg.q)
+    L = np.linalg.cholesky(model.Q)
+    truth = np.empty((R, N, K + 1, 4))
+    for a, ag in enumerate(spec.agents):
+        p, v = _agent_path(cfg, ag, u[:, a], t)
+        truth[:, a] = np.concatenate([p, v], axis=-1)
+        if ag.path == "cv" or (cfg.truth_motion == "cv" and ag.path != "static"):
+            for k in range(K):
+                truth[:, a, k + 1] = truth[:, a, k] @ model.F.T + n_proc[:, a, k] @ L.T
+
+    fix_std = np.broadcast_to(np.array([ag.fix_std for ag in spec.agents]), (R, N)).copy()
+    fix_mask = np.stack(
+        [_fix_schedule(ag, u[:, a, _U_FIX_PHASE], u_sched[:, a])
+         for a, ag in enumerate(spec.agents)],  # fmt: skip
+        axis=1,
+    )
+    fix = np.where(fix_mask[..., None], truth[..., :2] + fix_std[..., None, None] * n_fix, np.nan)
+
+    links = np.array([(lk.source, lk.target) for lk in spec.links], dtype=np.int64).reshape(E, 2)
+    range_std = np.full((R, E), cfg.range_std)
+    ranges = np.full((R, E, K + 1), np.nan)
+    range_mask = np.zeros((R, E, K + 1), dtype=bool)
+    k = np.arange(K + 1)
+    for e, lk in enumerate(spec.links):
+        d = np.linalg.norm(truth[:, lk.source, :, :2] - truth[:, lk.target, :, :2], axis=-1)
+        phase = np.minimum((u_link[:, e, 0] * lk.every).astype(np.int64), lk.every - 1)
+        on = ((k[None] + phase[:, None]) % lk.every == 0) & (u_link[:, e, 1:] >= lk.drop)
+        on &= d <= lk.max_range
+        on[:, 0] = False
+        range_mask[:, e] = on
+        ranges[:, e] = np.where(on, d + range_std[:, e, None] * n_range[:, e], np.nan)
+    delivered = u_comm >= spec.comm_drop
+    delivered[:, np.arange(N), np.arange(N)] = True
+
+    # initial estimates: anchors as A1 (truth + its fix noise), the others as A2 (offsets)
+    x0 = np.empty((R, N, 4))
+    P0 = np.empty((R, N, 4, 4))
+    for a, ag in enumerate(spec.agents):
+        if ag.anchor:
+            sd = np.array([ag.fix_std] * 2 + [max(ag.speed / 2, cfg.model_std_floor)] * 2)
+            x0[:, a] = truth[:, a, 0] + sd * n_init[:, a]
+            P0[:, a] = np.diag(sd**2)
+        else:
+            off = np.minimum(np.floor(u[:, a, _U_OFFSET] * (cfg.pos_offset_max + 1)),
+                             cfg.pos_offset_max)  # fmt: skip
+            od, vd = 2 * np.pi * u[:, a, _U_OFFSET_DIR], 2 * np.pi * u[:, a, _U_VEL_DIR]
+            x0[:, a] = truth[:, a, 0]
+            x0[:, a, :2] += off[:, None] * np.stack([np.cos(od), np.sin(od)], -1)
+            vz = np.abs(n_init[:, a, 0])
+            vel_dir = np.stack([np.cos(vd), np.sin(vd)], -1)
+            x0[:, a, 2:] += (cfg.vel_offset_std * vz)[:, None] * vel_dir
+            P0[:, a] = np.diag([cfg.init_pos_var] * 2 + [cfg.init_vel_var] * 2)
+
+    odo_sd = np.sqrt(np.array([cfg.odom_q_forward, cfg.odom_q_lateral, cfg.odom_q_turn]) * cfg.dt)
+    heading = np.stack([true_heading(truth[:, a]) for a in range(N)], axis=1)
+    odom = np.stack(
+        [simulated_odometry(truth[:, a], heading[:, a], odo_sd * n_odom[:, a]) for a in range(N)],
+        axis=1,
+    )
+    static = np.array([ag.path == "static" for ag in spec.agents])
+    return TeamScenario(
+        config=cfg, seed=int(seed), names=spec.names, anchors=spec.anchors, static=static,
+        links=links, mutual=np.array([lk.mutual for lk in spec.links], dtype=bool).reshape(E),
+        run_index=idx, t=t, truth=truth, fix=fix, fix_mask=fix_mask, fix_std=fix_std,
+        ranges=ranges, range_mask=range_mask, range_std=range_std, delivered=delivered,
+        x0=x0, P0=P0, odom=odom, heading=heading,
+        heading0=heading[:, :, 0] + cfg.init_heading_std * n_heading, spec=spec.to_dict(),
+    )  # fmt: skip
+
+
+def pair_as_team(sc: Scenario) -> TeamScenario:
+    """The pair as the team of two it is: A1 (anchor) and A2, one one-way link from A2
+    (which measures and fuses the range) to A1, every broadcast delivered."""
+    R, K1 = sc.runs, sc.t.size
+
+    def both(a, b):
+        return None if a is None else np.stack([a, b], axis=1)
+
+    return TeamScenario(
+        config=sc.config, seed=sc.seed, names=("A1", "A2"), anchors=np.array([True, False]),
+        static=np.array([1 in sc.static_agents, 2 in sc.static_agents]),
+        links=np.array([[1, 0]]), mutual=np.array([False]), run_index=sc.run_index, t=sc.t,
+        truth=both(sc.truth1, sc.truth2), fix=both(sc.fix1, sc.fix2),
+        fix_mask=both(sc.fix1_mask, sc.fix2_mask), fix_std=both(sc.fix1_std, sc.fix2_std),
+        ranges=sc.ranges[:, None], range_mask=sc.range_mask[:, None],
+        range_std=sc.range_std[:, None], delivered=np.ones((R, 2, 2, K1), dtype=bool),
+        x0=both(sc.x1_0, sc.x2_0), P0=both(sc.P1_0, sc.P2_0), odom=both(sc.odom1, sc.odom2),
+        heading=both(sc.heading1, sc.heading2), heading0=both(sc.heading1_0, sc.heading2_0),
+    )  # fmt: skip
