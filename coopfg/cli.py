@@ -84,9 +84,10 @@ def _out_path(text: str) -> Path:
 
 def _estimator_list(text: str) -> list[str]:
     from coopfg.estimators.base import available_estimators
+    from coopfg.estimators.team import team_estimators
 
     names = [n.strip() for n in text.split(",") if n.strip()]
-    known = available_estimators()
+    known = list(dict.fromkeys([*available_estimators(), *team_estimators()]))
     bad = [n for n in names if n not in known]
     if bad or not names:
         raise argparse.ArgumentTypeError(
@@ -172,6 +173,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_execution_options(cmp, runs_default=500, out_default="out/compare", chunk_default=50)
     _add_estimators_option(cmp)
+    _add_team_options(cmp)
     _add_config_options(cmp, ScenarioConfig, "scenario")
     _add_config_options(cmp, FilterConfig, "filters")
 
@@ -332,6 +334,69 @@ def _add_estimators_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_team_options(parser: argparse.ArgumentParser) -> None:
+    from coopfg.simulation.team import MAX_AGENTS, TOPOLOGIES
+
+    team = parser.add_argument_group("teams (README, 'Teams'); without them, the paper's pair")
+    team.add_argument("--team", type=Path, default=None, metavar="FILE",
+                      help="a team written in a TOML file")
+    team.add_argument("--agents", type=_bounded_int(2, MAX_AGENTS), default=None,
+                      help=f"a team of N agents A1..AN (2 to {MAX_AGENTS})")
+    team.add_argument("--anchors", type=_bounded_int(0, MAX_AGENTS), default=None,
+                      help="how many of them (the first) get a fix every epoch (default 1)")
+    team.add_argument("--topology", choices=TOPOLOGIES, default=None,
+                      help="which pairs range: " + ", ".join(TOPOLOGIES) + " (default all)")
+    team.add_argument("--max-range", type=_bounded_float(0, 1e9, lo_open=True), default=None,
+                      help="no range beyond this true distance [m] (default: any)")
+    way = team.add_mutually_exclusive_group()
+    way.add_argument("--mutual", dest="direction", action="store_const", const="mutual",
+                     help="both ends fuse each range (default)")
+    way.add_argument("--one-way", dest="direction", action="store_const", const="one-way",
+                     help="only the agent that measured a range fuses it")
+    team.add_argument("--comm-drop", type=_bounded_float(0, 1), default=None,
+                      help="probability that a broadcast is lost, per link and epoch (default 0)")
+    parser.set_defaults(direction=None)
+
+
+def _team_spec(args: argparse.Namespace, scenario_cfg):
+    """The team of ``--team FILE`` or ``--agents N ...``; None for the pair."""
+    from coopfg.simulation.team import team_from_options
+    from coopfg.simulation.teamfile import TeamFileError, read_team_file
+
+    shaping = {"--anchors": args.anchors, "--topology": args.topology,
+               "--max-range": args.max_range, "--mutual/--one-way": args.direction,
+               "--comm-drop": args.comm_drop}  # fmt: skip
+    if args.team is not None and args.agents is not None:
+        raise UsageError(f"{args.prog}: error: --team and --agents: give one of them")
+    if args.team is not None:
+        given = [k for k, v in shaping.items() if v is not None]
+        if given:
+            raise UsageError(f"{args.prog}: error: {given[0]}: the team file says it "
+                             "(--team); give it there")  # fmt: skip
+        try:
+            return read_team_file(args.team, scenario_cfg)
+        except TeamFileError as err:
+            raise UsageError(f"{args.prog}: error: --team: {err}") from None
+    if args.agents is None:
+        given = [k for k, v in shaping.items() if v is not None]
+        if given:
+            raise UsageError(f"{args.prog}: error: {given[0]}: needs --agents N (or --team FILE)")
+        return None
+    anchors = 1 if args.anchors is None else args.anchors
+    if anchors > args.agents:
+        raise UsageError(f"{args.prog}: error: --anchors: must be <= --agents ({args.agents}) "
+                         f"(got {anchors})")  # fmt: skip
+    if scenario_cfg.noise_levels == "pool":
+        raise UsageError(f"{args.prog}: error: --noise-levels: 'pool' is the paper's pair "
+                         "experiment; a team uses 'fixed'")  # fmt: skip
+    return team_from_options(
+        scenario_cfg, args.agents, anchors, args.topology or "all",
+        (args.direction or "mutual") == "mutual",
+        float("inf") if args.max_range is None else args.max_range,
+        0.0 if args.comm_drop is None else args.comm_drop,
+    )  # fmt: skip
+
+
 def _add_execution_options(parser, runs_default: int, out_default: str, chunk_default: int) -> None:
     parser.add_argument(
         "--runs",
@@ -458,6 +523,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from coopfg.tools.reports import display_table, write_comparison
 
     scenario_cfg, filter_cfg = _configs(args)
+    team = _team_spec(args, scenario_cfg)
+    if team is not None:
+        return _compare_team(args, team, scenario_cfg, filter_cfg)
+    from coopfg.estimators.base import available_estimators
+
+    bad = [n for n in args.estimators if n not in available_estimators()]
+    if bad:
+        raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on teams only "
+                         "(--agents N or --team FILE); the pair's are "
+                         + ", ".join(available_estimators()))  # fmt: skip
     _resolve_workers(args, scenario_cfg.epochs)
     _claim_output(args)
     t0 = time.perf_counter()
@@ -479,6 +554,44 @@ def cmd_compare(args: argparse.Namespace) -> int:
     write_json_atomic(args.out / "run_info.json", info)
     print(display_table(summary, result.timings()).to_markdown(index=False))
     print(f"\n{args.runs} runs in {wall:.1f} s; wrote {args.out}/summary.csv, summary.md, nees.png")
+    return 0
+
+
+def _compare_team(args, team, scenario_cfg, filter_cfg) -> int:
+    """``coopfg compare`` on a team: every team estimator on the same runs."""
+    from coopfg.estimators.base import available_estimators
+    from coopfg.estimators.team import TEAM_ALIASES, team_estimators
+    from coopfg.runners.team import run_team_monte_carlo
+    from coopfg.tools.provenance import write_json_atomic
+    from coopfg.tools.reports import display_table
+    from coopfg.tools.team_reports import write_team_comparison
+
+    if args.estimators == available_estimators():  # not given: every team estimator
+        args.estimators = team_estimators()
+    names = [TEAM_ALIASES.get(n, n) for n in args.estimators]
+    bad = [n for n in names if n not in team_estimators()]
+    if bad:
+        raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on the pair only; "
+                         "a team's are " + ", ".join(team_estimators()))  # fmt: skip
+    args.estimators = list(dict.fromkeys(names))
+    _resolve_workers(args, scenario_cfg.epochs * len(team.agents))
+    _claim_output(args)
+    t0 = time.perf_counter()
+    result = run_team_monte_carlo(
+        team, scenario_cfg, filter_cfg, args.estimators, args.runs, seed=args.seed,
+        chunk_size=args.chunk_size, workers=args.workers, scheduler=args.scheduler,
+        progress=not args.no_progress, directory=args.out,
+    )  # fmt: skip
+    wall = time.perf_counter() - t0
+    info = _sweep_info(args, scenario_cfg, filter_cfg, wall, team=team.to_dict())
+    summary = write_team_comparison(result, args.out, info)
+    write_json_atomic(args.out / "run_info.json", info)
+    shown = summary[summary["agent"].isin(["anchors", "others", "team"])]
+    table = display_table(shown.drop(columns="agent"), result.timings())
+    table.insert(1, "agent", shown["agent"].to_numpy())
+    print(table.to_markdown(index=False))
+    print(f"\n{args.runs} runs of a team of {len(team.agents)} in {wall:.1f} s; wrote "
+          f"{args.out}/summary.csv (one row per estimator and agent), summary.md, nees.png")
     return 0
 
 

@@ -110,9 +110,8 @@ def holds_its_runs(job: Any, result: Any) -> bool:
     if not isinstance(result, ChunkResult) or not hasattr(job, "run_indices"):
         return True
     want = list(job.run_indices)
-    return all(
-        list(group["run"]) == want for _, group in result.runs.groupby("estimator", sort=False)
-    )
+    keys = ["estimator", "agent"] if "agent" in result.runs.columns else "estimator"
+    return all(list(group["run"]) == want for _, group in result.runs.groupby(keys, sort=False))
 
 
 class SweepMismatch(ValueError):

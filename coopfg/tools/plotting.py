@@ -90,6 +90,30 @@ def plot_anees(
     plt.close(fig)
 
 
+def plot_anees_panels(
+    panels: Mapping[str, Mapping[str, np.ndarray]], runs: int, dof: int, path: Path, title: str
+) -> None:
+    """:func:`plot_anees` side by side, one panel per group (e.g. anchors / others)."""
+    lo, hi = anees_bounds(dof, runs)
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.5), squeeze=False,
+                             sharey=True)  # fmt: skip
+    for ax, (group, curves) in zip(axes[0], panels.items(), strict=True):
+        for name, curve in curves.items():
+            ax.plot(np.arange(1, len(curve)), curve[1:], lw=1, label=name)
+        ax.axhspan(lo, hi, color="0.8", alpha=0.6, label=f"95% bounds ({runs} runs)")
+        ax.axhline(dof, color="0.3", lw=0.8, ls="--")
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.set_title(group)
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel(f"ANEES (position, n = {dof})")
+    axes[0][-1].legend(loc="best", fontsize=8, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def plot_levels(
     title: str,
     levels: list[str],

@@ -1,0 +1,223 @@
+"""Monte Carlo over teams: the chunks, per-agent and per-group metrics, the summary.
+
+Every team estimator runs on the same runs of a chunk (common random numbers). Metrics are
+kept per *group* of agents: each agent by its name, ``anchors`` and ``others`` (the agents
+fixed every epoch and the rest, where the team has both) and ``team`` (every agent). A
+group's per-run values pool its agents: RMSE = sqrt(mean over its agents and epochs of
+||e||^2), ANEES = the mean over its agents and epochs of the position NEES (still 2 under
+consistency), so each group's verdict is the one :func:`coopfg.evaluation.metrics.nees_test`
+gives on independent per-run values, exactly as for the pair.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from coopfg.config import FilterConfig, ScenarioConfig
+from coopfg.estimators.team import TeamEstimates, make_team_estimator
+from coopfg.evaluation.metrics import nees
+from coopfg.evaluation.team_pcrlb import team_pcrlb_traces
+from coopfg.runners.montecarlo import (
+    BOUNDS,
+    EPOCH_SUMS,
+    RUN_COLUMNS,
+    ChunkResult,
+    MonteCarloResult,
+    chunk_indices,
+    map_jobs,
+)
+from coopfg.simulation.motion import motion_model
+from coopfg.simulation.team import TeamScenario, TeamSpec, generate_team
+
+TEAM_GROUP = "team"
+
+
+@dataclass(frozen=True)
+class TeamJob:
+    """One chunk of a team sweep."""
+
+    team: TeamSpec
+    scenario: ScenarioConfig
+    filters: FilterConfig
+    seed: int
+    run_indices: tuple[int, ...]
+    estimators: tuple[str, ...]
+    pcrlb: bool = True
+
+
+def groups(team: TeamScenario) -> dict[str, list[int]]:
+    """The groups of agents reported (module docstring), in report order: anchors, others,
+    team, then every agent (an agent named like a group is refused by the team's reader)."""
+    out = {}
+    anchors = [int(a) for a in np.flatnonzero(team.anchors)]
+    others = [int(a) for a in np.flatnonzero(~team.anchors)]
+    if anchors and others:
+        out["anchors"], out["others"] = anchors, others
+    out[TEAM_GROUP] = list(range(team.agents))
+    out.update({name: [a] for a, name in enumerate(team.names)})
+    return out
+
+
+def group_metrics(est: TeamEstimates, team: TeamScenario, agents: list[int]) -> dict:
+    """Per-run values (R,) and per-epoch sums (K+1,) of one group (module docstring)."""
+    model = motion_model(team, est.motion)
+    err = np.stack([model.error(est.x[:, a], model.truth(a)) for a in agents], axis=1)
+    P = est.P[:, agents]
+    e_pos = err[..., :2]
+    dist = np.linalg.norm(e_pos, axis=-1)[:, :, 1:]  # (R, G, K)
+    nees_pos = nees(e_pos, P[..., :2, :2]).mean(axis=1)  # (R, K+1), mean over the group
+    nees_full = nees(err, P).mean(axis=1)
+    flat = dist.reshape(dist.shape[0], -1)
+    if est.nis_sum is not None:
+        nis_sum = est.nis_sum[:, agents].sum(axis=1)  # (R, K+1)
+        nis_count = est.nis_count[:, agents].sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            nis_run = nis_sum.sum(axis=1) / nis_count.sum(axis=1)
+    else:
+        nis_sum = np.zeros(dist.shape[0:1] + nees_pos.shape[1:])
+        nis_count = np.zeros_like(nis_sum, dtype=np.int64)
+        nis_run = np.full(dist.shape[0], np.nan)
+    return {
+        "rmse": np.sqrt((flat**2).mean(axis=1)),
+        "mean_error": flat.mean(axis=1),
+        "median_error": np.median(flat, axis=1),
+        "max_error": flat.max(axis=1),
+        "anees_pos_run": nees_pos[:, 1:].mean(axis=1),
+        "anees_full_run": nees_full[:, 1:].mean(axis=1),
+        "nis_run": nis_run,
+        "nees_pos_sum": nees_pos.sum(axis=0),
+        "nees_full_sum": nees_full.sum(axis=0),
+        "sq_error_sum": (np.linalg.norm(e_pos, axis=-1) ** 2).mean(axis=1).sum(axis=0),
+        "nis_sum": nis_sum.sum(axis=0),
+        "nis_count": nis_count.sum(axis=0),
+    }
+
+
+def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: FilterConfig,
+                  pcrlb: bool = True) -> ChunkResult:  # fmt: skip
+    """Every team estimator on the same runs: rows per (estimator, group, run); epoch sums
+    keyed 'estimator@group'."""
+    frames, sums, seconds, skipped = [], {}, {}, {}
+    grp = groups(team)
+    state_dim = 4
+    for name in estimators:
+        t0 = time.perf_counter()
+        est = make_team_estimator(name, filters).estimate(team)
+        seconds[name] = est.seconds if est.seconds is not None else time.perf_counter() - t0
+        skipped[name] = est.skipped
+        state_dim = est.x.shape[-1]
+        for g, agents in grp.items():
+            m = group_metrics(est, team, agents)
+            frames.append(pd.DataFrame({"estimator": name, "agent": g, "run": team.run_index,
+                                        **{c: m[c] for c in RUN_COLUMNS}}))  # fmt: skip
+            sums[f"{name}@{g}"] = {s: m[s] for s in EPOCH_SUMS}
+    if pcrlb:
+        t0 = time.perf_counter()
+        traces = team_pcrlb_traces(team, motion=filters.motion)
+        t = (time.perf_counter() - t0) / len(BOUNDS)
+        for name, bound in zip(BOUNDS, traces, strict=True):
+            seconds[name], skipped[name] = t, {}
+            for g, agents in grp.items():
+                b = bound[:, agents].mean(axis=1)  # (R, K+1)
+                rows = {c: np.full(team.runs, np.nan) for c in RUN_COLUMNS}
+                rows["rmse"] = np.sqrt(b[:, 1:].mean(axis=1))
+                frames.append(pd.DataFrame({"estimator": name, "agent": g, "run": team.run_index,
+                                            **rows}))  # fmt: skip
+                zeros = np.zeros(b.shape[1])
+                sums[f"{name}@{g}"] = {s: zeros for s in EPOCH_SUMS} | {"sq_error_sum": b.sum(0)}
+    return ChunkResult(pd.concat(frames, ignore_index=True), sums, seconds, skipped, state_dim)
+
+
+def run_team_chunk(job: TeamJob) -> ChunkResult:
+    team = generate_team(job.team, job.scenario, job.seed, job.run_indices)
+    return evaluate_team(team, job.estimators, job.filters, job.pcrlb)
+
+
+@dataclass
+class TeamResult:
+    """A team comparison: one :class:`MonteCarloResult` per group of agents."""
+
+    estimators: tuple[str, ...]
+    by_group: dict[str, MonteCarloResult]
+    runs: pd.DataFrame
+
+    @classmethod
+    def merge(cls, estimators: Sequence[str], chunks: Sequence[ChunkResult]) -> TeamResult:
+        names = [*estimators, *(b for b in BOUNDS if b in chunks[0].seconds)]
+        runs = pd.concat([c.runs for c in chunks], ignore_index=True)
+        order = {n: i for i, n in enumerate(names)}
+        group_names = list(dict.fromkeys(runs["agent"]))
+        gorder = {g: i for i, g in enumerate(group_names)}
+        runs = runs.sort_values(
+            ["estimator", "agent", "run"],
+            key=lambda c: c.map(order) if c.name == "estimator"
+            else (c.map(gorder) if c.name == "agent" else c),
+        ).reset_index(drop=True)  # fmt: skip
+        by_group = {}
+        for g in group_names:
+            sums = {n: {s: sum(c.epoch_sums[f"{n}@{g}"][s] for c in chunks) for s in EPOCH_SUMS}
+                    for n in names}  # fmt: skip
+            seconds = {n: float(sum(c.seconds[n] for c in chunks)) for n in names}
+            skipped = {n: {k: int(sum(c.skipped[n].get(k, 0) for c in chunks))
+                           for k in chunks[0].skipped[n]} for n in names}  # fmt: skip
+            rows = runs[runs["agent"] == g].drop(columns="agent").reset_index(drop=True)
+            by_group[g] = MonteCarloResult(tuple(names), rows, sums, seconds, skipped,
+                                           chunks[0].state_dim)  # fmt: skip
+        return cls(tuple(names), by_group, runs)
+
+    def summary(self) -> pd.DataFrame:
+        """``summary.csv`` of a team: the pair's columns with ``agent`` after ``estimator``,
+        one row per (estimator, group); the groups in report order."""
+        frames = []
+        for g, res in self.by_group.items():
+            s = res.summary()
+            s.insert(1, "agent", g)
+            frames.append(s)
+        df = pd.concat(frames, ignore_index=True)
+        order = {n: i for i, n in enumerate(self.estimators)}
+        return df.sort_values("estimator", key=lambda c: c.map(order), kind="stable").reset_index(
+            drop=True
+        )
+
+    def timings(self) -> pd.DataFrame:
+        return next(iter(self.by_group.values())).timings()
+
+
+def run_team_monte_carlo(
+    team: TeamSpec,
+    scenario: ScenarioConfig,
+    filters: FilterConfig,
+    estimators: Sequence[str],
+    runs: int,
+    seed: int = 0,
+    chunk_size: int = 50,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+    pcrlb: bool = True,
+    directory: Path | None = None,
+) -> TeamResult:
+    """Runs 0..runs-1 of ``seed`` of the team through every team estimator, in chunks;
+    with ``directory`` the chunks are kept and a repeated call resumes (as for the pair)."""
+    if runs < 1:
+        raise ValueError("runs must be >= 1")
+    jobs = [TeamJob(team, scenario, filters, seed, idx, tuple(estimators), pcrlb)
+            for idx in chunk_indices(runs, chunk_size)]  # fmt: skip
+    weight = lambda j: len(j.run_indices)  # noqa: E731
+    if directory is None:
+        chunks = map_jobs(run_team_chunk, jobs, workers, scheduler, progress, weight=weight)
+    else:
+        from coopfg.runners.sweep import Sweep
+
+        spec = {"kind": "team-compare", "team": team.to_dict(), "scenario": scenario.to_dict(),
+                "filters": filters.to_dict(), "seed": seed, "runs": runs, "pcrlb": pcrlb,
+                "chunk_size": chunk_size, "estimators": list(estimators)}  # fmt: skip
+        sweep = Sweep(directory, spec, jobs, run_team_chunk)
+        chunks = sweep.run(workers, scheduler, progress, weight)
+    return TeamResult.merge(estimators, chunks)

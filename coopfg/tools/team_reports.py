@@ -1,0 +1,121 @@
+"""Tables, text and figures of a team comparison (``coopfg compare --agents N`` / ``--team``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from coopfg.runners.montecarlo import BOUNDS, PCRLB, REFERENCE
+from coopfg.runners.team import TEAM_GROUP, TeamResult
+from coopfg.tools.plotting import plot_anees_panels
+from coopfg.tools.reports import (
+    COLUMN_GLOSSARY,
+    bounds_are_floors,
+    display_table,
+    warn_not_finite,
+)
+
+#: decentralized estimators whose reuse the summary puts in words, in this order
+REUSERS = ("ut-sci", "naive-ekf")
+
+
+def reuse_sentences(result: TeamResult) -> list[str]:
+    """Per group: each decentralized estimator's RMSE against the centralized ``isam2`` on
+    the same runs, and its ANEES verdict beside isam2's."""
+    lines = []
+    for g, res in result.by_group.items():
+        if REFERENCE not in res.estimators:
+            continue
+        s = res.summary().set_index("estimator")
+        parts = []
+        for name in REUSERS:
+            if name in res.estimators:
+                r, lo, hi, n = res.paired_ratio(name, REFERENCE)
+                parts.append(f"`{name}` {100 * (r - 1):+.1f}% RMSE (95% CI {100 * (lo - 1):+.1f}% "
+                             f"to {100 * (hi - 1):+.1f}%), ANEES {s.loc[name, 'anees_pos']:.2f} "
+                             f"({s.loc[name, 'verdict']})")  # fmt: skip
+        if parts:
+            i = s.loc[REFERENCE]
+            lines.append(f"- `{g}`: against `isam2` (ANEES {i['anees_pos']:.2f}, {i['verdict']}): "
+                         + "; ".join(parts) + ".")  # fmt: skip
+    return lines
+
+
+def write_team_comparison(result: TeamResult, out: Path, info: dict) -> pd.DataFrame:
+    """summary.csv (one row per estimator and group of agents), summary.md, runs.csv,
+    epochs.csv, nees.png (results: byte-identical for the same inputs) and timings.csv."""
+    out.mkdir(parents=True, exist_ok=True)
+    summary = result.summary()
+    summary.to_csv(out / "summary.csv", index=False)
+    result.timings().to_csv(out / "timings.csv", index=False)
+    for res in result.by_group.values():
+        warn_not_finite(res, out / "summary.csv")
+    result.runs.to_csv(out / "runs.csv", index=False)
+    team = result.by_group[TEAM_GROUP]
+    K1 = len(next(iter(team.epoch_sums.values()))["nees_pos_sum"])
+    epochs = pd.DataFrame({"epoch": np.arange(K1)})
+    for g, res in result.by_group.items():
+        for name in res.estimators:
+            if name not in BOUNDS:
+                epochs[f"{name}:{g}:anees_pos"] = res.anees_over_time(name, "nees_pos_sum")
+            epochs[f"{name}:{g}:rmse"] = np.sqrt(res.anees_over_time(name, "sq_error_sum"))
+    epochs.to_csv(out / "epochs.csv", index=False)
+    kinds = [g for g in ("anchors", "others") if g in result.by_group] or [TEAM_GROUP]
+    filters = [n for n in result.estimators if n not in BOUNDS]
+    n = int(summary["runs"].min())
+    plot_anees_panels(
+        {g: {name: result.by_group[g].anees_over_time(name) for name in filters} for g in kinds},
+        n, 2, out / "nees.png", f"Position ANEES over time per agent kind ({n} runs)",
+    )  # fmt: skip
+    (out / "summary.md").write_text(team_markdown(summary, result, info))
+    return summary
+
+
+def team_markdown(summary: pd.DataFrame, result: TeamResult, info: dict) -> str:
+    spec, sc = info.get("team", {}), info.get("scenario", {})
+    agents = spec.get("agents", [])
+    links = spec.get("links", [])
+    names = [a["name"] for a in agents]
+    anchors = [a["name"] for a in agents if a["fix"] == "every"]
+    mutual = sum(bool(lk["mutual"]) for lk in links)
+    lines = [
+        "# coopfg team comparison",
+        "",
+        f"{int(summary['runs'].max())} runs of {sc.get('epochs')} epochs, seed {info.get('seed')}; "
+        f"a team of {len(names)} ({', '.join(names)}), anchors (a fix every epoch): "
+        f"{', '.join(anchors) or 'none'}; {len(links)} ranging links ({mutual} mutual), "
+        f"range std {sc.get('range_std')} m; broadcasts lost with probability "
+        f"{spec.get('comm_drop', 0)}; truth `{sc.get('truth_motion')}`. Every estimator ran on "
+        "the same runs. Rows per group of agents: `anchors`, `others` and `team` pool their "
+        "agents (RMSE over their agents and epochs; ANEES the mean of their position NEES, "
+        "ideal 2); then each agent.",
+        "",
+    ]
+    for g in result.by_group:
+        rows = summary[summary["agent"] == g].drop(columns="agent")
+        lines += [f"## {g}", "", display_table(rows).to_markdown(index=False), ""]
+    lines += [COLUMN_GLOSSARY, ""]
+    reuse = reuse_sentences(result)
+    if reuse:
+        lines += ["## Cost of decentralization per agent", "",
+                  "Paired on the same runs; a decentralized filter that treats its partners' "
+                  "broadcasts as independent (`naive-ekf`) reuses information once ranges flow "
+                  "both ways, and its ANEES says so.", "", *reuse, ""]  # fmt: skip
+    if PCRLB in result.estimators:
+        floor = (
+            "Here the truth is a draw of the bound's model, so the bounds are floors: no "
+            "estimator's pooled RMSE can lie below them beyond sampling error."
+            if bounds_are_floors(info)
+            else "Here the truth is no draw of the bound's model (geometric paths, or a "
+            "recording), so it is the bound of the filters' model, which a conservative "
+            "estimator can undercut."
+        )
+        lines += [
+            "`pcrlb` / `pcrlb-smoother`: the team's posterior Cramer-Rao bound on each group's "
+            "position error, from the joint motion model of every agent with every fix and "
+            "every range counted once, for causal estimators and for smoothers. Compare it with "
+            "`pooled RMSE`, the quantity it bounds. " + floor, ""]  # fmt: skip
+    lines += ["![ANEES over time per agent kind](nees.png)", ""]
+    return "\n".join(lines)

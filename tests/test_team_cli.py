@@ -1,0 +1,104 @@
+"""``coopfg compare`` on teams, as a user runs it: options, a team file, the summary's
+agent column, resuming, and bad teams (one line naming the field, exit status 2)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from coopfg.cli import main
+from coopfg.config import ScenarioConfig
+from coopfg.simulation.teamfile import TeamFileError, read_team_file
+
+EXAMPLE = Path(__file__).parent / "data" / "teams" / "three_robots.toml"
+SMALL = ["--runs", "4", "--epochs", "40", "--workers", "1", "--no-progress"]
+
+
+@pytest.fixture(autouse=True)
+def _in_a_scratch_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+
+
+def test_compare_on_a_team_of_options_writes_rows_per_agent_and_group(tmp_path):
+    out = tmp_path / "team"
+    argv = ["compare", "--agents", "4", "--topology", "ring", "--mutual", "--comm-drop", "0.2"]
+    assert main([*argv, *SMALL, "--out", str(out)]) == 0
+    s = pd.read_csv(out / "summary.csv")
+    assert list(s.columns[:3]) == ["estimator", "agent", "runs"]
+    assert set(s["agent"]) == {"anchors", "others", "team", "A1", "A2", "A3", "A4"}
+    assert {"solo", "central-ekf", "isam2", "pcrlb"} <= set(s["estimator"])
+    for f in ("summary.md", "nees.png", "runs.csv", "epochs.csv", "timings.csv", "run_info.json"):
+        assert (out / f).exists(), f
+    # the same command again reuses every chunk and gives the same bytes
+    first = (out / "summary.csv").read_bytes()
+    assert main([*argv, *SMALL, "--out", str(out)]) == 0
+    assert (out / "summary.csv").read_bytes() == first
+
+
+def test_compare_on_a_team_file(tmp_path):
+    out = tmp_path / "file"
+    assert main(["compare", "--team", str(EXAMPLE), *SMALL, "--out", str(out)]) == 0
+    s = pd.read_csv(out / "summary.csv")
+    assert {"beacon", "rover", "scout"} <= set(s["agent"])
+    team = read_team_file(EXAMPLE, ScenarioConfig())
+    scout_beacon = [lk for lk in team.links if {lk.source, lk.target} == {0, 2}]
+    assert len(scout_beacon) == 1 and not scout_beacon[0].mutual and scout_beacon[0].every == 2
+    assert team.comm_drop == 0.1 and team.agents[0].path == "static"
+
+
+BAD_FILES = {
+    "agent = 3": "agent: a team has 2 to",
+    '[[agent]]\nname = "a"\n[[agent]]\nname = "a"\n[ranging]\ntopology = "all"': "agent[2].name",
+    '[[agent]]\nname = "a"\nfix = "often"\n[[agent]]\nname = "b"': "agent[1].fix: must be one of",
+    '[[agent]]\nname = "a"\nfix_std = -1\n[[agent]]\nname = "b"': "agent[1].fix_std: must be",
+    '[[agent]]\nname = "a"\ncolour = 1\n[[agent]]\nname = "b"': "agent[1].colour: unknown field",
+    '[[agent]]\nname = "a"\n[[agent]]\nname = "b"': "ranging: the team has no link",
+    '[[agent]]\nname = "a"\n[[agent]]\nname = "b"\n[ranging]\ntopology = "mesh"':
+        "ranging.topology: must be one of all, ring, star, chain",
+    '[[agent]]\nname = "a"\n[[agent]]\nname = "b"\n[[ranging.link]]\nfrom = "a"\nto = "c"':
+        "ranging.link[1].to: must name an agent",
+    '[[agent]]\nname = "a"\n[[agent]]\nname = "b"\n[ranging]\ntopology = "all"\ndrop = 1':
+        "ranging.drop: must be a number >= 0 and < 1",
+    '[[agent]]\nname = "a"\n[[agent]]\nname = "b"\n[ranging]\ntopology = "all"\n'
+    "comm_drop = 2": "ranging.comm_drop: unknown field",
+    "[[agent]\nname = 1": "not valid TOML",
+}
+
+
+@pytest.mark.parametrize("text", list(BAD_FILES), ids=range(len(BAD_FILES)))
+def test_a_bad_team_file_gets_one_line_naming_the_field(text, tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(TeamFileError, match=BAD_FILES[text].replace("[", r"\[").replace("]", r"\]")):
+        read_team_file(path, ScenarioConfig())
+    assert main(["compare", "--team", str(path), *SMALL, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(path) in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+BAD_OPTIONS = [
+    (["--agents", "1"], "--agents"),
+    (["--agents", "65"], "--agents"),
+    (["--agents", "3", "--anchors", "4"], "--anchors"),
+    (["--anchors", "2"], "--anchors: needs --agents"),
+    (["--agents", "3", "--topology", "mesh"], "--topology"),
+    (["--agents", "3", "--comm-drop", "1.5"], "--comm-drop"),
+    (["--agents", "3", "--max-range", "0"], "--max-range"),
+    (["--agents", "3", "--mutual", "--one-way"], "--one-way"),
+    (["--agents", "3", "--team", "x.toml"], "--team and --agents"),
+    (["--team", "missing.toml"], "no such file"),
+    (["--agents", "3", "--estimators", "isam2-matched"], "--estimators"),
+    (["--estimators", "solo"], "--estimators: 'solo' runs on teams only"),
+    (["--agents", "3", "--noise-levels", "pool"], "--noise-levels"),
+]
+
+
+@pytest.mark.parametrize("argv,needle", BAD_OPTIONS, ids=[" ".join(a) for a, _ in BAD_OPTIONS])
+def test_bad_team_options_get_one_line(argv, needle, tmp_path, capsys):
+    assert main(["compare", *argv, *SMALL, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and err.count("\n") == 0 and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
