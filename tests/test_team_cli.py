@@ -3,6 +3,7 @@ agent column, resuming, and bad teams (one line naming the field, exit status 2)
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pandas as pd
@@ -71,7 +72,7 @@ BAD_FILES = {
 def test_a_bad_team_file_gets_one_line_naming_the_field(text, tmp_path, capsys):
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    with pytest.raises(TeamFileError, match=BAD_FILES[text].replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(TeamFileError, match=re.escape(BAD_FILES[text])):
         read_team_file(path, ScenarioConfig())
     assert main(["compare", "--team", str(path), *SMALL, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
