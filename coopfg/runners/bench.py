@@ -2,7 +2,9 @@
 
 Machines here are shared and noisy, so what counts are the ratios within one run:
 batched ``ut-sci`` against the per-run filterpy reference loop, the iSAM2 estimator against
-a bare GTSAM loop over the same graphs, two local workers against one on the same sweep.
+a bare GTSAM loop over the same graphs, two local workers against one on the same sweep;
+for teams, the decentralized filters' cost per agent-range-update against the pair's, and
+team iSAM2 (8 agents, all-to-all) against a bare GTSAM loop.
 """
 
 from __future__ import annotations
@@ -135,6 +137,74 @@ def bare_isam2_loop(graphs: list, settings, with_marginals: bool) -> np.ndarray:
     return out
 
 
+def _team(agents: int, epochs: int, runs: int):
+    from coopfg.config import ScenarioConfig
+    from coopfg.simulation.team import generate_team, team_from_options
+
+    cfg = ScenarioConfig(epochs=epochs, truth_motion="cv", range_std=2.0)
+    return generate_team(team_from_options(cfg, agents, 1, "all", True), cfg, 0, range(runs))
+
+
+def bench_team_filters(runs: int, epochs: int, agents: int = 4) -> dict:
+    """Seconds per agent-range-update of the decentralized team filters (a team of
+    ``agents``, one anchor, mutual all-to-all ranging) against the pair's per update, on the
+    pair's numpy path (the same arithmetic) and on its compiled kernel (its default)."""
+    from coopfg.estimators.team import make_team_estimator
+
+    team = _team(agents, epochs, runs)
+    pair = generate(pool_config(epochs=epochs), 0, range(runs))
+    pair_updates = int((pair.usable_ranges() & ~pair.usable_fix2()).sum())
+    out = {"agents": agents, "runs": runs, "epochs": epochs}
+    for name in ("ut-sci", "naive-ekf"):
+        est, dt = _timed(make_team_estimator(name, FilterConfig()).estimate, team)
+        per_team = dt / int(est.nis_count.sum())
+        row = {"team_us_per_update": 1e6 * per_team}
+        for engine in ("numpy", "auto"):
+            pe = make_estimator(name, FilterConfig(engine=engine))
+            pe.estimate(pair.subset([0]))
+            _, dp = _timed(pe.estimate, pair)
+            row[f"pair_{engine}_us_per_update"] = 1e6 * dp / pair_updates
+            row[f"team_over_pair_{engine}"] = per_team / (dp / pair_updates)
+        out[name] = row
+    return out
+
+
+def bench_team_isam2(runs: int, epochs: int, agents: int = 8, repeats: int = 2) -> dict:
+    """Team iSAM2 (graph building, updates, every agent's newest state and marginal) against
+    a bare GTSAM loop over the same prebuilt graphs doing the same updates, newest states and
+    marginals; fastest of ``repeats`` per run."""
+    from coopfg.baselines.isam2 import ISAM2Settings
+    from coopfg.baselines.team_isam2 import TeamRunGraph, solve_team_run
+
+    team = _team(agents, epochs, runs)
+    settings = ISAM2Settings()
+    best = {"estimator": 0.0, "bare": 0.0}
+    for r in range(runs):
+        _, used, _ = solve_team_run(team, r, settings, want_smoothed=False, keep_history=True)
+        g = TeamRunGraph(team, r, settings)
+        m = g.model
+        graphs = [g.epoch(k, [m.state(used.initial, a, k) for a in range(agents)])
+                  for k in range(epochs + 1)]  # fmt: skip
+
+        def bare(graphs=graphs, m=m):
+            isam = gtsam.ISAM2(settings.params())
+            for k, (graph, values) in enumerate(graphs):
+                isam.update(graph, values)
+                for a in range(agents):
+                    m.covariance(isam, a, k, m.newest(isam, a, k))
+
+        times = {n: [] for n in best}
+        for _ in range(repeats):
+            times["estimator"].append(_timed(solve_team_run, team, r, settings, False)[1])
+            times["bare"].append(_timed(bare)[1])
+        for n in best:
+            best[n] += min(times[n])
+    return {"agents": agents, "runs": runs, "epochs": epochs, "repeats": repeats,
+            "estimator_s_per_run": best["estimator"] / runs,
+            "bare_gtsam_loop_s_per_run": best["bare"] / runs,
+            "estimator_over_bare": best["estimator"] / best["bare"]}  # fmt: skip
+
+
 def bench_workers(runs: int, epochs: int, chunk: int) -> dict:
     """The same sweep (ut-sci on the pool) on one and on two local worker processes."""
     cfg = pool_config(epochs=epochs)
@@ -178,6 +248,10 @@ def run_bench(quick: bool = False) -> dict:
     unicycle = bench_batched(250 // scale, 400, motion="unicycle")
     reference = bench_reference(max(1, 4 // scale), 400)
     isam2 = bench_isam2(max(1, 4 // scale), 400)
+    teams = {
+        "decentralized": bench_team_filters(200 // scale, 400),
+        "isam2_8_agents": bench_team_isam2(max(1, 2 // scale), 400 // scale),
+    }
     # big enough that process start-up (imports, loading the compiled kernel) is amortised
     workers = bench_workers(8000 // scale, 400, 1000 // scale)
     ref = reference["filterpy_loop_ut_sci"]["steps_per_s"]
@@ -195,6 +269,7 @@ def run_bench(quick: bool = False) -> dict:
         "estimators_unicycle": unicycle,
         "reference": reference,
         "isam2": isam2,
+        "teams": teams,
         "sweep": workers,
         "ratios": ratios,
         "machine": machine(),
