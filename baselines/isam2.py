@@ -320,9 +320,10 @@ class RunGraph:
 
 @dataclass
 class ISAM2Solution:
-    """Causal (after each epoch's update) and smoothed (after the last) A2 estimates."""
+    """Causal (after each epoch's update) and smoothed (after the last) estimates: A2's
+    (R, K+1, n) for the pair, every agent's (R, N, K+1, n) for a team."""
 
-    causal_x: np.ndarray  # (R, K+1, 4)
+    causal_x: np.ndarray
     causal_P: np.ndarray
     smoothed_x: np.ndarray
     smoothed_P: np.ndarray
@@ -434,12 +435,15 @@ def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
 _cache: dict[str, object] = {}
 
 
-def _cached_solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
-    ref = _cache.get("scenario")
-    if ref is not None and ref() is sc and _cache.get("settings") == settings:
+def cached_solve(solver, runs, settings: ISAM2Settings) -> ISAM2Solution:
+    """``solver(runs, settings)`` (:func:`solve`, or the team's), reused while the same
+    runs object and settings come back."""
+    ref = _cache.get("runs")
+    if (ref is not None and ref() is runs and _cache.get("settings") == settings
+            and _cache.get("solver") is solver):  # fmt: skip
         return _cache["solution"]  # type: ignore[return-value]
-    sol = solve(sc, settings)
-    _cache.update(scenario=weakref.ref(sc), settings=settings, solution=sol)
+    sol = solver(runs, settings)
+    _cache.update(runs=weakref.ref(runs), settings=settings, solver=solver, solution=sol)
     return sol
 
 
@@ -466,7 +470,7 @@ class _ISAM2Estimator(Estimator):
         return scenario
 
     def estimate(self, scenario: Scenario) -> Estimates:
-        sol = _cached_solve(self.measurements(scenario), settings_from(self.filter_config))
+        sol = cached_solve(solve, self.measurements(scenario), settings_from(self.filter_config))
         return Estimates(
             self.name,
             getattr(sol, f"{self.part}_x"),

@@ -20,8 +20,7 @@ batch Levenberg-Marquardt on the full graph (tested, states and marginals).
 from __future__ import annotations
 
 import time
-import weakref
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import gtsam
 import numpy as np
@@ -29,6 +28,8 @@ from coopfg.baselines.isam2 import (
     CVBlocks,
     DuplicateFactorError,
     ISAM2Settings,
+    ISAM2Solution,
+    cached_solve,
     cv_factor,
     cv_information,
     gaussian_prior,
@@ -213,17 +214,6 @@ class TeamRunGraph:
         return graph, values
 
 
-@dataclass
-class TeamISAM2Solution:
-    causal_x: np.ndarray  # (R, N, K+1, n)
-    causal_P: np.ndarray
-    smoothed_x: np.ndarray
-    smoothed_P: np.ndarray
-    update_seconds: float
-    causal_seconds: float
-    smoothed_seconds: float
-
-
 def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
                    want_smoothed: bool = True, keep_history: bool = False):  # fmt: skip
     """iSAM2 over run r of ``team``: (causal x, P, smoothed x, P, seconds...), the graph, iSAM2."""
@@ -277,30 +267,18 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
 
 
-def solve_team(team: TeamScenario, settings: ISAM2Settings) -> TeamISAM2Solution:
+def solve_team(team: TeamScenario, settings: ISAM2Settings) -> ISAM2Solution:
     runs = [solve_team_run(team, r, settings)[0] for r in range(team.runs)]
     cx, cP, sx, sP, tu, tc, ts = zip(*runs, strict=True)
-    return TeamISAM2Solution(np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP),
-                             sum(tu), sum(tc), sum(ts))  # fmt: skip
-
-
-_cache: dict[str, object] = {}
-
-
-def _cached_solve(team: TeamScenario, settings: ISAM2Settings) -> TeamISAM2Solution:
-    ref = _cache.get("team")
-    if ref is not None and ref() is team and _cache.get("settings") == settings:
-        return _cache["solution"]  # type: ignore[return-value]
-    sol = solve_team(team, settings)
-    _cache.update(team=weakref.ref(team), settings=settings, solution=sol)
-    return sol
+    return ISAM2Solution(np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP),
+                         sum(tu), sum(tc), sum(ts))  # fmt: skip
 
 
 class _TeamISAM2(TeamEstimator):
     part: str
 
     def estimate(self, team: TeamScenario) -> TeamEstimates:
-        sol = _cached_solve(team, settings_from(self.filter_config))
+        sol = cached_solve(solve_team, team, settings_from(self.filter_config))
         return TeamEstimates(
             self.name, getattr(sol, f"{self.part}_x"), getattr(sol, f"{self.part}_P"),
             team.skipped_counts(),

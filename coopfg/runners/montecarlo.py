@@ -334,21 +334,27 @@ def run_monte_carlo(
         Job(scenario, filters, seed, idx, tuple(estimators), pcrlb)
         for idx in chunk_indices(runs, chunk_size)
     ]
+    spec = {
+        "kind": "compare",
+        "scenario": scenario.to_dict(),
+        "filters": filters.to_dict(),
+        "seed": seed,
+        "runs": runs,
+        "chunk_size": chunk_size,
+        "estimators": list(estimators),
+        "pcrlb": pcrlb,
+    }
+    chunks = run_jobs(run_chunk, jobs, spec, directory, workers, scheduler, progress)
+    return MonteCarloResult.merge(estimators, chunks)
+
+
+def run_jobs(fn: Callable, jobs: Sequence, spec: dict, directory: Path | None, workers: int,
+             scheduler: str | None, progress: bool) -> list:  # fmt: skip
+    """``fn`` over the chunk jobs (each with ``run_indices``): in memory, or, with
+    ``directory``, as a resumable :class:`coopfg.runners.sweep.Sweep` described by ``spec``."""
     weight = lambda j: len(j.run_indices)  # noqa: E731
     if directory is None:
-        chunks = map_jobs(run_chunk, jobs, workers, scheduler, progress, weight=weight)
-    else:
-        from coopfg.runners.sweep import Sweep
+        return map_jobs(fn, jobs, workers, scheduler, progress, weight=weight)
+    from coopfg.runners.sweep import Sweep
 
-        spec = {
-            "kind": "compare",
-            "scenario": scenario.to_dict(),
-            "filters": filters.to_dict(),
-            "seed": seed,
-            "runs": runs,
-            "chunk_size": chunk_size,
-            "estimators": list(estimators),
-            "pcrlb": pcrlb,
-        }
-        chunks = Sweep(directory, spec, jobs, run_chunk).run(workers, scheduler, progress, weight)
-    return MonteCarloResult.merge(estimators, chunks)
+    return Sweep(directory, spec, jobs, fn).run(workers, scheduler, progress, weight)

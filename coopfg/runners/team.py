@@ -30,7 +30,7 @@ from coopfg.runners.montecarlo import (
     ChunkResult,
     MonteCarloResult,
     chunk_indices,
-    map_jobs,
+    run_jobs,
 )
 from coopfg.simulation.motion import motion_model
 from coopfg.simulation.team import TeamScenario, TeamSpec, generate_team
@@ -209,15 +209,8 @@ def run_team_monte_carlo(
         raise ValueError("runs must be >= 1")
     jobs = [TeamJob(team, scenario, filters, seed, idx, tuple(estimators), pcrlb)
             for idx in chunk_indices(runs, chunk_size)]  # fmt: skip
-    weight = lambda j: len(j.run_indices)  # noqa: E731
-    if directory is None:
-        chunks = map_jobs(run_team_chunk, jobs, workers, scheduler, progress, weight=weight)
-    else:
-        from coopfg.runners.sweep import Sweep
-
-        spec = {"kind": "team-compare", "team": team.to_dict(), "scenario": scenario.to_dict(),
-                "filters": filters.to_dict(), "seed": seed, "runs": runs, "pcrlb": pcrlb,
-                "chunk_size": chunk_size, "estimators": list(estimators)}  # fmt: skip
-        sweep = Sweep(directory, spec, jobs, run_team_chunk)
-        chunks = sweep.run(workers, scheduler, progress, weight)
+    spec = {"kind": "team-compare", "team": team.to_dict(), "scenario": scenario.to_dict(),
+            "filters": filters.to_dict(), "seed": seed, "runs": runs, "pcrlb": pcrlb,
+            "chunk_size": chunk_size, "estimators": list(estimators)}  # fmt: skip
+    chunks = run_jobs(run_team_chunk, jobs, spec, directory, workers, scheduler, progress)
     return TeamResult.merge(estimators, chunks)
