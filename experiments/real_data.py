@@ -158,7 +158,7 @@ def tables(done: dict, motion: str) -> tuple[pd.DataFrame, pd.DataFrame, pd.Data
 
 
 #: How a verdict is marked beside its ANEES in the report's tables.
-MARK = {"optimistic": "↑", "conservative": "↓", "consistent": "✓"}
+MARK = {"optimistic": "↑", "conservative": "↓", "consistent": "✓", "mixed": "↕"}
 
 
 def model_tables(

@@ -110,8 +110,8 @@ def test_a_few_diverging_runs_cannot_make_an_optimistic_filter_consistent():
     t = nees_test(per_run, 2)
     assert t.ci_lo < 2 < t.ci_hi
     assert t.verdict == "optimistic"
-    # fifteen runs, fourteen far below 2 and one huge: conservative, whatever the mean says
-    low = np.r_[np.full(14, 0.2), 40.0]
+    # fifteen runs, fourteen far below 2 and one large: conservative (the mean is below 2)
+    low = np.r_[np.full(14, 0.2), 20.0]
     assert nees_test(low, 2).ci_lo < 2 and nees_test(low, 2).verdict == "conservative"
 
 
@@ -127,3 +127,13 @@ def test_the_verdict_with_its_sign_test_keeps_its_level_on_consistent_runs(nu):
     samples = [2.0 / nu * rng.chisquare(nu, 40) for _ in range(400)]
     assert sum(sign_test(v, 2) != "consistent" for v in samples) / 400 < 0.03
     assert sum(nees_test(v, 2).verdict != "consistent" for v in samples) / 400 < 0.10
+
+
+def test_most_runs_conservative_and_a_few_diverged_is_mixed():
+    # 40 runs at ANEES 1.2 and 3 that diverged: the mean is above 2, most runs below
+    from coopfg.evaluation.metrics import nees_test
+
+    per_run = np.r_[np.full(37, 1.2), 40.0, 60.0, 30.0]
+    t = nees_test(per_run, 2)
+    assert t.ci_lo < 2 < t.ci_hi and t.mean > 2
+    assert t.verdict == "mixed"

@@ -21,8 +21,10 @@ random numbers) whatever the correlation across epochs:
 ``optimistic`` when the interval lies above the NEES dimension n (the covariance is too
 small), ``conservative`` when it lies below; where it covers n, a distribution-free sign
 test on the count of runs above n (:func:`sign_test`) must not reject either, for
-``consistent`` (a few diverging runs can make the t-interval cover anything); with fewer
-than two runs, ``not enough runs``. Beside it, the acceptance region of a chi-square with
+``consistent`` (a few diverging runs can make the t-interval cover anything); where the sign
+test rejects towards the side opposite to the mean (most runs conservative, the mean above n
+from a few that diverged), ``mixed``; with fewer than two runs, ``not enough runs``.
+Beside it, the acceptance region of a chi-square with
 effective degrees of freedom: each a_r is matched by moments to (n / nu) chi2(nu) with
 nu = 2 a_bar^2 / s^2, so under consistency N nu a_bar / n ~ chi2(N nu) and
 [n chi2.ppf(0.025, N nu) / (N nu), n chi2.ppf(0.975, N nu) / (N nu)] bounds a_bar
@@ -108,11 +110,12 @@ def paired_ratio_ci(
 
 
 #: The verdicts of :func:`nees_test`.
-OPTIMISTIC, CONSISTENT, CONSERVATIVE, TOO_FEW = (
+OPTIMISTIC, CONSISTENT, CONSERVATIVE, TOO_FEW, MIXED = (
     "optimistic",
     "consistent",
     "conservative",
     "not enough runs",
+    "mixed",
 )
 
 
@@ -164,6 +167,11 @@ def nees_test(per_run: np.ndarray, dof: int, level: float = 0.95) -> NEESTest:
         verdict = CONSERVATIVE
     else:
         verdict = sign_test(v, dof, level)
+        # most runs on one side of n, the mean on the other: a few runs the other way
+        # dominate it (measured: a team's central-ekf, conservative in most runs, ANEES 4.3
+        # from a few that diverged). Neither single word would be honest.
+        if (verdict == CONSERVATIVE and mean > dof) or (verdict == OPTIMISTIC and mean < dof):
+            verdict = MIXED
     return NEESTest(mean, ci_lo, ci_hi, float(nu), lo, hi, verdict, N)
 
 
