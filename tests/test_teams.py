@@ -198,3 +198,21 @@ def test_bad_teams_name_the_field():
         TeamSpec((a, AgentSpec("b")), (LinkSpec(0, 0),))
     with pytest.raises(ConfigError, match="anchors"):
         team_from_options(ScenarioConfig(), 3, anchors=4)
+
+
+def test_a_unicycle_team_runs_every_estimator_and_stays_finite():
+    # odometry-driven: every agent's simulated odometry, the Pose2 team graph; with no
+    # communication every decentralized filter is the agent alone
+    team = _team(n=4, anchors=1, topology="ring", epochs=30, runs=2)
+    fc = FilterConfig(engine="numpy", motion="unicycle")
+    solo = make_team_estimator("solo", fc).estimate(team)
+    silent = dataclasses.replace(team, delivered=np.zeros_like(team.delivered))
+    for name in team_estimators():
+        est = make_team_estimator(name, fc).estimate(team)
+        assert est.x.shape == (2, 4, 31, 3)
+        assert np.isfinite(est.x).all() and np.isfinite(est.P).all(), name
+        if name in DECENTRALIZED:
+            alone = make_team_estimator(name, fc).estimate(silent)
+            np.testing.assert_array_equal(alone.x, solo.x, err_msg=name)
+    f, s = team_pcrlb_traces(team, motion="unicycle")
+    assert f.shape == (2, 4, 31) and np.all(s <= f + 1e-9)
