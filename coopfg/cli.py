@@ -82,18 +82,26 @@ def _out_path(text: str) -> Path:
     return Path(text)
 
 
-def _estimator_list(text: str) -> list[str]:
+def _estimator_list(text: str, teams: bool = False) -> list[str]:
+    """A comma-separated list of the pair's estimators (with ``teams``, of the team's too;
+    the command then checks each against the mode it runs in)."""
     from coopfg.estimators.base import available_estimators
     from coopfg.estimators.team import team_estimators
 
     names = [n.strip() for n in text.split(",") if n.strip()]
-    known = list(dict.fromkeys([*available_estimators(), *team_estimators()]))
+    known = available_estimators()
+    if teams:
+        known = list(dict.fromkeys([*known, *team_estimators()]))
     bad = [n for n in names if n not in known]
     if bad or not names:
         raise argparse.ArgumentTypeError(
             f"must be a comma-separated list of {', '.join(known)} (got {text!r})"
         )
     return list(dict.fromkeys(names))
+
+
+def _pair_or_team_estimator_list(text: str) -> list[str]:
+    return _estimator_list(text, teams=True)
 
 
 def _estimator_name(text: str) -> str:
@@ -172,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="every estimator on the same runs: summary.csv/.md, nees.png"
     )
     _add_execution_options(cmp, runs_default=500, out_default="out/compare", chunk_default=50)
-    _add_estimators_option(cmp)
+    _add_estimators_option(cmp, teams=True)
     _add_team_options(cmp)
     _add_config_options(cmp, ScenarioConfig, "scenario")
     _add_config_options(cmp, FilterConfig, "filters")
@@ -322,10 +330,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _add_estimators_option(parser: argparse.ArgumentParser) -> None:
+def _add_estimators_option(parser: argparse.ArgumentParser, teams: bool = False) -> None:
+    """``--estimators``; with ``teams`` (compare) the default is resolved by the command:
+    every pair estimator, or every team estimator for a team."""
     from coopfg.estimators.base import available_estimators
+    from coopfg.estimators.team import team_estimators
 
     names = ", ".join(available_estimators())
+    if teams:
+        parser.add_argument(
+            "--estimators",
+            type=_pair_or_team_estimator_list,
+            default=None,
+            help=f"comma-separated subset of {names} (default: all); on a team, of "
+            + ", ".join(team_estimators()),
+        )
+        return
     parser.add_argument(
         "--estimators",
         type=_estimator_list,
@@ -528,6 +548,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return _compare_team(args, team, scenario_cfg, filter_cfg)
     from coopfg.estimators.base import available_estimators
 
+    args.estimators = args.estimators or available_estimators()
     bad = [n for n in args.estimators if n not in available_estimators()]
     if bad:
         raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on teams only "
@@ -559,16 +580,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _compare_team(args, team, scenario_cfg, filter_cfg) -> int:
     """``coopfg compare`` on a team: every team estimator on the same runs."""
-    from coopfg.estimators.base import available_estimators
     from coopfg.estimators.team import TEAM_ALIASES, team_estimators
     from coopfg.runners.team import run_team_monte_carlo
     from coopfg.tools.provenance import write_json_atomic
     from coopfg.tools.reports import display_table
     from coopfg.tools.team_reports import write_team_comparison
 
-    if args.estimators == available_estimators():  # not given: every team estimator
-        args.estimators = team_estimators()
-    names = [TEAM_ALIASES.get(n, n) for n in args.estimators]
+    names = [TEAM_ALIASES.get(n, n) for n in args.estimators or team_estimators()]
     bad = [n for n in names if n not in team_estimators()]
     if bad:
         raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on the pair only; "

@@ -103,3 +103,12 @@ def test_bad_team_options_get_one_line(argv, needle, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert needle in err and err.count("\n") == 0 and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_pair_only_commands_refuse_team_estimators_with_one_line(tmp_path, capsys):
+    argv = ["paper", "--estimators", "ut-sci,solo", "--runs", "4", "--isam2-runs", "1",
+            "--epochs", "20", "--workers", "1", "--out", str(tmp_path / "p")]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--estimators" in err and "'ut-sci,solo'" in err and err.count("\n") == 0
+    assert not (tmp_path / "p").exists()
