@@ -166,9 +166,8 @@ DECENTRALIZED = {
     "solo": _decentralized("solo", None, "every agent alone: its own fixes (and odometry)"),
 }
 
-#: every team estimator by name; the centralized ones are imported on first use
-TEAM_REGISTRY: dict[str, str] = {
-    **{name: f"{__name__}:DECENTRALIZED" for name in DECENTRALIZED},
+#: the centralized team estimators, name -> "module:Class", imported on first use
+CENTRALIZED: dict[str, str] = {
     "central-ekf": "coopfg.baselines.team_central_ekf:TeamCentralEKF",
     "isam2": "coopfg.baselines.team_isam2:TeamISAM2Causal",
     "isam2-smoother": "coopfg.baselines.team_isam2:TeamISAM2Smoother",
@@ -178,15 +177,17 @@ TEAM_ALIASES = {"a2-only": "solo"}
 
 
 def team_estimators() -> list[str]:
-    return list(TEAM_REGISTRY)
+    """Every team estimator's name: the decentralized ones, then the centralized."""
+    return [*DECENTRALIZED, *CENTRALIZED]
 
 
 def make_team_estimator(name: str, filter_config: FilterConfig | None = None) -> TeamEstimator:
     """The team estimator called ``name``; ValueError naming the known ones otherwise."""
     name = TEAM_ALIASES.get(name, name)
-    if name not in TEAM_REGISTRY:
-        raise ValueError(f"unknown team estimator {name!r}; known: {', '.join(TEAM_REGISTRY)}")
     if name in DECENTRALIZED:
         return DECENTRALIZED[name](filter_config)
-    module, cls = TEAM_REGISTRY[name].split(":")
+    if name not in CENTRALIZED:
+        known = ", ".join(team_estimators())
+        raise ValueError(f"unknown team estimator {name!r}; known: {known}")
+    module, cls = CENTRALIZED[name].split(":")
     return getattr(importlib.import_module(module), cls)(filter_config)
