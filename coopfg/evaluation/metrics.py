@@ -216,37 +216,63 @@ class RunMetrics:
 
 
 def evaluate(est: Estimates, scenario: Scenario) -> RunMetrics:
-    """All metrics of one estimator on one batch of runs."""
+    """All metrics of one estimator on one batch of runs (A2's estimates)."""
     model = motion_model(scenario, est.motion)
     err = model.error(est.x, model.truth(2))  # (R, K+1, n)
-    e_pos = err[..., :2]
-    dist = np.linalg.norm(e_pos, axis=-1)[:, 1:]
-    nees_pos = nees(e_pos, est.P[..., :2, :2])
-    nees_full = nees(err, est.P)
+    nis_sum = nis_count = None
     if est.nis is not None:
-        nis = est.nis
-        has = np.isfinite(nis)
-        nis_sum = np.where(has, nis, 0.0).sum(axis=0)
-        nis_count = has.sum(axis=0)
-        with np.errstate(invalid="ignore"):
-            nis_run = np.where(has, nis, 0.0).sum(axis=1) / has.sum(axis=1)
+        has = np.isfinite(est.nis)
+        nis_sum, nis_count = np.where(has, est.nis, 0.0)[:, None], has[:, None]
+    return pooled_metrics(
+        err[:, None, :, :2],
+        nees(err[..., :2], est.P[..., :2, :2])[:, None],
+        nees(err, est.P)[:, None],
+        nis_sum,
+        nis_count,
+    )
+
+
+def pooled_metrics(
+    e_pos: np.ndarray,
+    nees_pos: np.ndarray,
+    nees_full: np.ndarray,
+    nis_sum: np.ndarray | None = None,
+    nis_count: np.ndarray | None = None,
+) -> RunMetrics:
+    """The metrics of G agents pooled (G = 1: one agent, as for the pair's A2).
+
+    ``e_pos`` (R, G, K+1, 2) position errors; ``nees_pos``, ``nees_full`` (R, G, K+1);
+    ``nis_sum``, ``nis_count`` (R, G, K+1) the NIS of the ranges fused in each epoch and
+    their number (None: the estimator fuses no ranges). Per run: RMSE over the agents and
+    epochs 1..K, mean/median/max error, the time-averaged NEES of the agents' mean NEES
+    (ideal: the dimension, whatever G); per epoch: sums over the runs of the agents' means.
+    """
+    dist = np.linalg.norm(e_pos, axis=-1)[:, :, 1:]  # (R, G, K)
+    flat = dist.reshape(dist.shape[0], -1)
+    pos = nees_pos.mean(axis=1)  # (R, K+1)
+    full = nees_full.mean(axis=1)
+    if nis_sum is not None:
+        per_epoch, count = nis_sum.sum(axis=1), nis_count.sum(axis=1)  # (R, K+1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            nis_run = per_epoch.sum(axis=1) / count.sum(axis=1)
+        nis_epoch, nis_n = per_epoch.sum(axis=0), count.sum(axis=0)
     else:
-        K1 = err.shape[1]
-        nis_sum, nis_count = np.zeros(K1), np.zeros(K1, dtype=int)
-        nis_run = np.full(err.shape[0], np.nan)
+        nis_epoch = np.zeros(pos.shape[1])
+        nis_n = np.zeros(pos.shape[1], dtype=int)
+        nis_run = np.full(pos.shape[0], np.nan)
     return RunMetrics(
-        rmse=np.sqrt((dist**2).mean(axis=1)),
-        mean_error=dist.mean(axis=1),
-        median_error=np.median(dist, axis=1),
-        max_error=dist.max(axis=1),
-        anees_pos_run=nees_pos[:, 1:].mean(axis=1),
-        anees_full_run=nees_full[:, 1:].mean(axis=1),
+        rmse=np.sqrt((flat**2).mean(axis=1)),
+        mean_error=flat.mean(axis=1),
+        median_error=np.median(flat, axis=1),
+        max_error=flat.max(axis=1),
+        anees_pos_run=pos[:, 1:].mean(axis=1),
+        anees_full_run=full[:, 1:].mean(axis=1),
         nis_run=nis_run,
-        nees_pos_sum=nees_pos.sum(axis=0),
-        nees_full_sum=nees_full.sum(axis=0),
-        sq_error_sum=(np.linalg.norm(e_pos, axis=-1) ** 2).sum(axis=0),
-        nis_sum=nis_sum,
-        nis_count=nis_count,
+        nees_pos_sum=pos.sum(axis=0),
+        nees_full_sum=full.sum(axis=0),
+        sq_error_sum=(np.linalg.norm(e_pos, axis=-1) ** 2).mean(axis=1).sum(axis=0),
+        nis_sum=nis_epoch,
+        nis_count=nis_n,
     )
 
 

@@ -21,7 +21,7 @@ import pandas as pd
 
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.team import TeamEstimates, make_team_estimator
-from coopfg.evaluation.metrics import nees
+from coopfg.evaluation.metrics import RunMetrics, nees, pooled_metrics
 from coopfg.evaluation.team_pcrlb import team_pcrlb_traces
 from coopfg.runners.montecarlo import (
     BOUNDS,
@@ -64,39 +64,21 @@ def groups(team: TeamScenario) -> dict[str, list[int]]:
     return out
 
 
-def group_metrics(est: TeamEstimates, team: TeamScenario, agents: list[int]) -> dict:
-    """Per-run values (R,) and per-epoch sums (K+1,) of one group (module docstring)."""
+def agent_errors(est: TeamEstimates, team: TeamScenario) -> dict[str, np.ndarray]:
+    """Every agent's position error (R, N, K+1, 2), position and full-state NEES
+    (R, N, K+1), computed once per estimator; groups take their agents' slices."""
     model = motion_model(team, est.motion)
-    err = np.stack([model.error(est.x[:, a], model.truth(a)) for a in agents], axis=1)
-    P = est.P[:, agents]
-    e_pos = err[..., :2]
-    dist = np.linalg.norm(e_pos, axis=-1)[:, :, 1:]  # (R, G, K)
-    nees_pos = nees(e_pos, P[..., :2, :2]).mean(axis=1)  # (R, K+1), mean over the group
-    nees_full = nees(err, P).mean(axis=1)
-    flat = dist.reshape(dist.shape[0], -1)
-    if est.nis_sum is not None:
-        nis_sum = est.nis_sum[:, agents].sum(axis=1)  # (R, K+1)
-        nis_count = est.nis_count[:, agents].sum(axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            nis_run = nis_sum.sum(axis=1) / nis_count.sum(axis=1)
-    else:
-        nis_sum = np.zeros(dist.shape[0:1] + nees_pos.shape[1:])
-        nis_count = np.zeros_like(nis_sum, dtype=np.int64)
-        nis_run = np.full(dist.shape[0], np.nan)
-    return {
-        "rmse": np.sqrt((flat**2).mean(axis=1)),
-        "mean_error": flat.mean(axis=1),
-        "median_error": np.median(flat, axis=1),
-        "max_error": flat.max(axis=1),
-        "anees_pos_run": nees_pos[:, 1:].mean(axis=1),
-        "anees_full_run": nees_full[:, 1:].mean(axis=1),
-        "nis_run": nis_run,
-        "nees_pos_sum": nees_pos.sum(axis=0),
-        "nees_full_sum": nees_full.sum(axis=0),
-        "sq_error_sum": (np.linalg.norm(e_pos, axis=-1) ** 2).mean(axis=1).sum(axis=0),
-        "nis_sum": nis_sum.sum(axis=0),
-        "nis_count": nis_count.sum(axis=0),
-    }
+    err = np.stack([model.error(est.x[:, a], model.truth(a)) for a in range(team.agents)], 1)
+    return {"e_pos": err[..., :2], "nees_pos": nees(err[..., :2], est.P[..., :2, :2]),
+            "nees_full": nees(err, est.P)}  # fmt: skip
+
+
+def group_metrics(est: TeamEstimates, errors: dict, agents: list[int]) -> RunMetrics:
+    """Per-run values (R,) and per-epoch sums (K+1,) of one group (module docstring)."""
+    nis = {} if est.nis_sum is None else {"nis_sum": est.nis_sum[:, agents],
+                                          "nis_count": est.nis_count[:, agents]}  # fmt: skip
+    return pooled_metrics(*(errors[k][:, agents] for k in ("e_pos", "nees_pos", "nees_full")),
+                          **nis)  # fmt: skip
 
 
 def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: FilterConfig,
@@ -112,11 +94,12 @@ def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: Filter
         seconds[name] = est.seconds if est.seconds is not None else time.perf_counter() - t0
         skipped[name] = est.skipped
         state_dim = est.x.shape[-1]
+        errors = agent_errors(est, team)
         for g, agents in grp.items():
-            m = group_metrics(est, team, agents)
+            m = group_metrics(est, errors, agents)
             frames.append(pd.DataFrame({"estimator": name, "agent": g, "run": team.run_index,
-                                        **{c: m[c] for c in RUN_COLUMNS}}))  # fmt: skip
-            sums[f"{name}@{g}"] = {s: m[s] for s in EPOCH_SUMS}
+                                        **{c: getattr(m, c) for c in RUN_COLUMNS}}))  # fmt: skip
+            sums[f"{name}@{g}"] = {s: getattr(m, s) for s in EPOCH_SUMS}
     if pcrlb:
         t0 = time.perf_counter()
         traces = team_pcrlb_traces(team, motion=filters.motion)
