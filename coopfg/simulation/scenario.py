@@ -178,29 +178,32 @@ def run_rng(seed: int, run_index: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run_index),)))
 
 
-def _box_centres(u: np.ndarray, extent: tuple[float, float], area: float) -> np.ndarray:
+def box_centres(u: np.ndarray, extent: tuple[float, float], area: float) -> np.ndarray:
     """Map uniforms (R, 2) to centres that keep a path of size ``extent`` inside the area."""
     half = np.asarray(extent) / 2
     return half + u * (area - 2 * half)
 
 
-def _a2_path(cfg: ScenarioConfig, name: str, u: np.ndarray, t: np.ndarray):
+def geometric_path(cfg: ScenarioConfig, name: str, centre_u: np.ndarray, phase: np.ndarray,
+                   t: np.ndarray, speed: float):  # fmt: skip
+    """Position and velocity (R, K+1, 2) of the path ``name`` ('circle', 'rectangle',
+    'donut' with A2's sizes, or 'a1-rectangle', A1's), its centre from the uniforms
+    ``centre_u`` (R, 2) kept inside the area, its start from ``phase`` (R,)."""
     ext = cfg.path_extents()
+    if name == "a1-rectangle":
+        c = box_centres(centre_u, (cfg.a1_rect_width, cfg.a1_rect_height), cfg.area)
+        return paths.rectangle(c, phase, t, cfg.a1_rect_width, cfg.a1_rect_height, speed)
     if name == "circle":
-        c = _box_centres(u[:, [_U_A2_CX, _U_A2_CY]], ext["circle_radius"], cfg.area)
-        return paths.circle(c, u[:, _U_A2_PHASE], t, cfg.circle_radius, cfg.a2_speed)
+        c = box_centres(centre_u, ext["circle_radius"], cfg.area)
+        return paths.circle(c, phase, t, cfg.circle_radius, speed)
     if name == "rectangle":
-        c = _box_centres(u[:, [_U_A2_CX, _U_A2_CY]], ext["a2_rect_width"], cfg.area)
-        return paths.rectangle(
-            c, u[:, _U_A2_PHASE], t, cfg.a2_rect_width, cfg.a2_rect_height, cfg.a2_speed
-        )
-    c = _box_centres(u[:, [_U_A2_CX, _U_A2_CY]], ext["donut_radius"], cfg.area)
-    return paths.donut(
-        c, u[:, _U_A2_PHASE], t, cfg.donut_radius, cfg.donut_ripple, cfg.donut_lobes, cfg.a2_speed
-    )
+        c = box_centres(centre_u, ext["a2_rect_width"], cfg.area)
+        return paths.rectangle(c, phase, t, cfg.a2_rect_width, cfg.a2_rect_height, speed)
+    c = box_centres(centre_u, ext["donut_radius"], cfg.area)
+    return paths.donut(c, phase, t, cfg.donut_radius, cfg.donut_ripple, cfg.donut_lobes, speed)
 
 
-def _cv_truth(x0: np.ndarray, noise: np.ndarray, model: ConstantVelocity) -> np.ndarray:
+def cv_truth(x0: np.ndarray, noise: np.ndarray, model: ConstantVelocity) -> np.ndarray:
     """x_{k+1} = F x_k + w_k with w_k = chol(Q) n_k; x0 (R, 4), noise (R, K, 4)."""
     L = np.linalg.cholesky(model.Q)
     out = np.empty((x0.shape[0], noise.shape[1] + 1, 4))
@@ -276,9 +279,8 @@ def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
     t = np.arange(K + 1) * cfg.dt
     model = ConstantVelocity(cfg.dt, cfg.q)
     # --- truth ---
-    c1 = _box_centres(u[:, [_U_A1_CX, _U_A1_CY]], (cfg.a1_rect_width, cfg.a1_rect_height), cfg.area)
-    p1, v1 = paths.rectangle(
-        c1, u[:, _U_A1_PHASE], t, cfg.a1_rect_width, cfg.a1_rect_height, cfg.a1_speed
+    p1, v1 = geometric_path(
+        cfg, "a1-rectangle", u[:, [_U_A1_CX, _U_A1_CY]], u[:, _U_A1_PHASE], t, cfg.a1_speed
     )
     path_idx = np.minimum((u[:, _U_PATH] * len(PATHS)).astype(np.int64), len(PATHS) - 1)
     if cfg.path != "random":
@@ -288,12 +290,14 @@ def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
     for pi, name in enumerate(PATHS):
         sel = path_idx == pi
         if sel.any():
-            p2[sel], v2[sel] = _a2_path(cfg, name, u[sel], t)
+            p2[sel], v2[sel] = geometric_path(
+                cfg, name, u[sel][:, [_U_A2_CX, _U_A2_CY]], u[sel, _U_A2_PHASE], t, cfg.a2_speed
+            )
     truth1 = np.concatenate([p1, v1], axis=-1)
     truth2 = np.concatenate([p2, v2], axis=-1)
     if cfg.truth_motion == "cv":
-        truth1 = _cv_truth(truth1[:, 0], n_proc1, model)
-        truth2 = _cv_truth(truth2[:, 0], n_proc2, model)
+        truth1 = cv_truth(truth1[:, 0], n_proc1, model)
+        truth2 = cv_truth(truth2[:, 0], n_proc2, model)
 
     # --- noise levels ---
     pool = cfg.noise_levels == "pool"

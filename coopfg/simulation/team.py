@@ -35,9 +35,14 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from coopfg.config import PATHS, ConfigError, ScenarioConfig
-from coopfg.simulation import paths
 from coopfg.simulation.models import ConstantVelocity, cv_transitions
-from coopfg.simulation.scenario import Scenario, simulated_odometry, true_heading
+from coopfg.simulation.scenario import (
+    Scenario,
+    cv_truth,
+    geometric_path,
+    simulated_odometry,
+    true_heading,
+)
 
 TEAM_PATHS = (*PATHS, "a1-rectangle", "random", "static", "cv")
 FIX_SCHEDULES = ("every", "periodic", "random", "never")
@@ -304,15 +309,9 @@ def run_streams(seed: int, run: int, n_agents: int, n_links: int):
     )
 
 
-def _box_centres(u: np.ndarray, extent, area: float) -> np.ndarray:
-    half = np.asarray(extent, dtype=float) / 2
-    return half + u * (area - 2 * half)
-
-
 def _agent_path(cfg: ScenarioConfig, spec: AgentSpec, u: np.ndarray, t: np.ndarray):
     """Position and velocity (R, K+1, 2) of one agent's geometric path (or standing still)."""
-    name = spec.path
-    ext = cfg.path_extents()
+    name = "circle" if spec.path == "cv" else spec.path
     cxy = u[:, [_U_CX, _U_CY]]
     if name == "random":  # one of the three per run
         choice = np.minimum((u[:, _U_PATH] * len(PATHS)).astype(int), len(PATHS) - 1)
@@ -326,20 +325,7 @@ def _agent_path(cfg: ScenarioConfig, spec: AgentSpec, u: np.ndarray, t: np.ndarr
     if name == "static":
         c = cxy * cfg.area
         return np.repeat(c[:, None], t.size, axis=1), np.zeros((u.shape[0], t.size, 2))
-    if name == "a1-rectangle":
-        c = _box_centres(cxy, (cfg.a1_rect_width, cfg.a1_rect_height), cfg.area)
-        return paths.rectangle(c, u[:, _U_PHASE], t, cfg.a1_rect_width, cfg.a1_rect_height,
-                               spec.speed)  # fmt: skip
-    if name == "rectangle":
-        c = _box_centres(cxy, ext["a2_rect_width"], cfg.area)
-        return paths.rectangle(c, u[:, _U_PHASE], t, cfg.a2_rect_width, cfg.a2_rect_height,
-                               spec.speed)  # fmt: skip
-    if name == "donut":
-        c = _box_centres(cxy, ext["donut_radius"], cfg.area)
-        return paths.donut(c, u[:, _U_PHASE], t, cfg.donut_radius, cfg.donut_ripple,
-                           cfg.donut_lobes, spec.speed)  # fmt: skip
-    c = _box_centres(cxy, ext["circle_radius"], cfg.area)  # circle, and the start of 'cv'
-    return paths.circle(c, u[:, _U_PHASE], t, cfg.circle_radius, spec.speed)
+    return geometric_path(cfg, name, cxy, u[:, _U_PHASE], t, spec.speed)  # 'cv' starts as a circle
 
 
 def _fix_schedule(spec: AgentSpec, u_phase: np.ndarray, u_sched: np.ndarray) -> np.ndarray:
@@ -403,14 +389,12 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
 
     t = np.arange(K + 1) * cfg.dt
     model = ConstantVelocity(cfg.dt, cfg.q)
-    L = np.linalg.cholesky(model.Q)
     truth = np.empty((R, N, K + 1, 4))
     for a, ag in enumerate(spec.agents):
         p, v = _agent_path(cfg, ag, u[:, a], t)
         truth[:, a] = np.concatenate([p, v], axis=-1)
         if ag.path == "cv" or (cfg.truth_motion == "cv" and ag.path != "static"):
-            for k in range(K):
-                truth[:, a, k + 1] = truth[:, a, k] @ model.F.T + n_proc[:, a, k] @ L.T
+            truth[:, a] = cv_truth(truth[:, a, 0], n_proc[:, a], model)
 
     fix_std = np.broadcast_to(np.array([ag.fix_std for ag in spec.agents]), (R, N)).copy()
     fix_mask = np.stack(
