@@ -38,8 +38,11 @@ def test_the_pair_as_a_team_gives_the_pair_estimators_results(motion):
     sc = generate(ScenarioConfig(epochs=60, path="donut"), 3, range(4))
     team = pair_as_team(sc)
     fc = FilterConfig(engine="numpy", motion=motion)
-    for name in ["ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only",
-                 "central-ekf", "isam2", "isam2-smoother"]:  # fmt: skip
+    # the pair's decentralized filters and central-ekf run the pair through the team code
+    # itself, so they are checked against files the old pair code wrote
+    # (test_pair_unchanged) and the filterpy reference loop (test_reference); the iSAM2
+    # graphs are separate codes
+    for name in ["isam2", "isam2-smoother"]:
         pair = make_estimator(name, fc).estimate(sc)
         teamed = make_team_estimator(name, fc).estimate(team)
         exact = not name.startswith("isam2") or motion == "unicycle"

@@ -1,6 +1,8 @@
-"""The decentralized A2 filter loop shared by every estimator that runs on A2 alone.
+"""The decentralized filter loop shared by every estimator that runs on each agent alone:
+:func:`filter_agents` runs every agent of a team (:mod:`coopfg.estimators.team` writes the
+bookkeeping out), and the pair's A2 is agent 1 of the pair run as a team of two.
 
-Each epoch (DESIGN section 2, the paper's Fig. "Architecture of the proposed method"):
+For A2, each epoch (DESIGN section 2, the paper's Fig. "Architecture of the proposed method"):
 
 1. predict through the motion model (:mod:`coopfg.simulation.motion`, ``FilterConfig.motion``):
    x = f(x); P = F P F' + Q; Pi = F Pi F' + Q (fresh process noise is independent
@@ -19,12 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coopfg.estimators.agent1 import a1_track
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.fusion import joseph, kf_update
 from coopfg.estimators.ranging import range_and_direction
 from coopfg.simulation.motion import MotionModel, motion_model, position_map
 from coopfg.simulation.scenario import Scenario
+from coopfg.simulation.team import TeamScenario, pair_as_team
 
 
 @dataclass
@@ -92,44 +94,77 @@ class DecentralizedFilter(Estimator):
         raise NotImplementedError
 
     def estimate(self, scenario: Scenario) -> Estimates:
-        fc = self.filter_config
-        model = self.motion(scenario)
-        R, K, n = scenario.runs, scenario.epochs, model.dim
-        x1, P1 = a1_track(scenario, model) if self.uses_ranges else (None, None)
-        R_fix = (scenario.model_fix2_std**2)[:, None, None] * np.eye(2)
-        var_r = scenario.model_range_std**2
-        fix_ok = scenario.usable_fix2()
-        range_ok = scenario.usable_ranges()
-        x0, P0 = model.initial(2)
-        st = A2State(x0.copy(), P0.copy(), P0.copy())
-        xs = np.empty((R, K + 1, n))
-        Ps = np.empty((R, K + 1, n, n))
-        nis = np.full((R, K + 1), np.nan)
-        xs[:, 0], Ps[:, 0] = st.x, st.P
-        for k in range(1, K + 1):
-            st = predict(st, *model.transition(st.x, k, 2))
-            f = fix_ok[:, k]
-            if f.any():
-                st.put(f, fix_update(st.take(f), scenario.fix2[f, k], R_fix[f]))
-            if self.uses_ranges:
-                g = range_ok[:, k] if fc.fuse_range_with_fix else range_ok[:, k] & ~f
-                if g.any():
-                    msg = Broadcast(x1[g, k, :2], P1[g, k, :2, :2], scenario.ranges[g, k], var_r[g])
-                    prior = st.take(g)
-                    nis[g, k] = range_nis(prior, msg)
-                    st.put(g, self.range_update(prior, msg))
-            xs[:, k], Ps[:, k] = st.x, st.P
+        """A2's estimates: the pair run as the team of two it is (A1 anchored, one one-way
+        link from A2), through the one agents' loop :func:`filter_agents`."""
+        team = pair_as_team(scenario)
+        model = self.motion(team)
+        rule = self if self.uses_ranges else None
+        xs, Ps, nis_sum, nis_count = filter_agents(
+            team, model, rule, self.filter_config.fuse_range_with_fix
+        )
         skipped = scenario.skipped_counts()
-        if not self.uses_ranges:
+        nis = None
+        if self.uses_ranges:
+            nis = np.where(nis_count[:, 1] > 0, nis_sum[:, 1], np.nan)
+        else:
             skipped.pop("ranges")
             skipped.pop("fix1")
-        return Estimates(
-            self.name, xs, Ps, skipped, nis if self.uses_ranges else None, motion=model.name
-        )
+        return Estimates(self.name, xs[:, 1], Ps[:, 1], skipped, nis, motion=model.name)
 
-    def motion(self, scenario: Scenario) -> MotionModel:
+    def motion(self, scenario) -> MotionModel:
         """The motion model the configuration chooses, bound to ``scenario``."""
         return motion_model(scenario, self.filter_config.motion)
+
+
+def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_fix: bool):
+    """Every agent's decentralized filter over the runs of ``team`` (the steps are in
+    :mod:`coopfg.estimators.team`); ``rule.range_update(state, msg)`` fuses one range with
+    the partner's broadcast (None: no ranges, every agent alone).
+
+    Returns x (R, N, K+1, n), P (R, N, K+1, n, n) and, per agent and epoch, the sum of the
+    NIS of the ranges it fused and their number (R, N, K+1).
+    """
+    R, N, K, n = team.runs, team.agents, team.epochs, model.dim
+    fix_ok, range_ok = team.usable_fix(), team.usable_ranges()
+    R_fix = (team.model_fix_std**2)[..., None, None] * np.eye(2)  # (R, N, 2, 2)
+    var_r = team.model_range_std**2  # (R, E)
+    partners = [team.partners(a) for a in range(N)]
+    states = []
+    for a in range(N):
+        x0, P0 = model.initial(a)
+        states.append(A2State(x0.copy(), P0.copy(), P0.copy()))
+    xs = np.empty((R, N, K + 1, n))
+    Ps = np.empty((R, N, K + 1, n, n))
+    nis_sum = np.zeros((R, N, K + 1))
+    nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
+    for a in range(N):
+        xs[:, a, 0], Ps[:, a, 0] = states[a].x, states[a].P
+    for k in range(1, K + 1):
+        for a in range(N):
+            st = predict(states[a], *model.transition(states[a].x, k, a))
+            f = fix_ok[:, a, k]
+            if f.any():
+                st.put(f, fix_update(st.take(f), team.fix[f, a, k], R_fix[f, a]))
+            states[a] = st
+        if rule is not None:
+            sent = [(s.x[:, :2].copy(), s.P[:, :2, :2].copy(), s.Pi[:, :2, :2].copy())
+                    for s in states]  # fmt: skip
+            for a in range(N):
+                for e, j in partners[a]:
+                    g = range_ok[:, e, k] & team.delivered[:, a, j, k]
+                    if not fuse_range_with_fix:
+                        g &= ~fix_ok[:, a, k]
+                    if not g.any():
+                        continue
+                    p, P, Pi = sent[j]
+                    msg = Broadcast(p[g], P[g], team.ranges[g, e, k], var_r[g, e], Pi[g])
+                    prior = states[a].take(g)
+                    nis_sum[g, a, k] += range_nis(prior, msg)
+                    nis_count[g, a, k] += 1
+                    states[a].put(g, rule.range_update(prior, msg))
+        for a in range(N):
+            xs[:, a, k], Ps[:, a, k] = states[a].x, states[a].P
+    return xs, Ps, nis_sum, nis_count
 
 
 def range_nis(prior: A2State, msg: Broadcast) -> np.ndarray:

@@ -363,9 +363,9 @@ def ut_filter(
 
 @njit(cache=True)
 def a1_filter(x1_0, P1_0, fix1, fix_ok, var_fix, F, Q, xs, Ps):
-    """A1's Kalman filter (coopfg.estimators.agent1.a1_track) over every run: CV prediction with the
-    per-epoch F, Q (K+1, 4, 4), a Joseph-form position fix where ``fix_ok``; writes xs
-    (R, K+1, 4), Ps (R, K+1, 4, 4)."""
+    """A1's Kalman filter (its numpy path: coopfg.estimators.agent1.a1_track) over every
+    run: CV prediction with the per-epoch F, Q (K+1, 4, 4), a Joseph-form position fix
+    where ``fix_ok``; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4)."""
     R, K1 = xs.shape[0], xs.shape[1]
     K = np.empty((4, 2))
     W = np.empty((3, 4, 4))

@@ -46,7 +46,7 @@ import numpy as np
 
 from coopfg.config import FilterConfig
 from coopfg.estimators.base import make_estimator
-from coopfg.estimators.decentralized import A2State, Broadcast, fix_update, predict, range_nis
+from coopfg.estimators.decentralized import filter_agents
 from coopfg.simulation.motion import motion_model
 from coopfg.simulation.team import TeamScenario
 
@@ -93,53 +93,12 @@ class DecentralizedTeamFilter(TeamEstimator):
         fc = self.filter_config
         model = motion_model(team, fc.motion)
         rule = make_estimator(self.rule, fc) if self.rule else None
-        R, N, K, n = team.runs, team.agents, team.epochs, model.dim
-        fix_ok, range_ok = team.usable_fix(), team.usable_ranges()
-        R_fix = (team.model_fix_std**2)[..., None, None] * np.eye(2)  # (R, N, 2, 2)
-        var_r = team.model_range_std**2  # (R, E)
-        partners = [team.partners(a) for a in range(N)]
-        states = []
-        for a in range(N):
-            x0, P0 = model.initial(a)
-            states.append(A2State(x0.copy(), P0.copy(), P0.copy()))
-        xs = np.empty((R, N, K + 1, n))
-        Ps = np.empty((R, N, K + 1, n, n))
-        nis_sum = np.zeros((R, N, K + 1))
-        nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
-        for a in range(N):
-            xs[:, a, 0], Ps[:, a, 0] = states[a].x, states[a].P
-        for k in range(1, K + 1):
-            for a in range(N):
-                st = predict(states[a], *model.transition(states[a].x, k, a))
-                f = fix_ok[:, a, k]
-                if f.any():
-                    st.put(f, fix_update(st.take(f), team.fix[f, a, k], R_fix[f, a]))
-                states[a] = st
-            if rule is not None:
-                sent = [(s.x[:, :2].copy(), s.P[:, :2, :2].copy(), s.Pi[:, :2, :2].copy())
-                        for s in states]  # fmt: skip
-                for a in range(N):
-                    for e, j in partners[a]:
-                        g = range_ok[:, e, k] & team.delivered[:, a, j, k]
-                        if not fc.fuse_range_with_fix:
-                            g &= ~fix_ok[:, a, k]
-                        if not g.any():
-                            continue
-                        p, P, Pi = sent[j]
-                        msg = Broadcast(p[g], P[g], team.ranges[g, e, k], var_r[g, e], Pi[g])
-                        prior = states[a].take(g)
-                        nis_sum[g, a, k] += range_nis(prior, msg)
-                        nis_count[g, a, k] += 1
-                        states[a].put(g, rule.range_update(prior, msg))
-            for a in range(N):
-                xs[:, a, k], Ps[:, a, k] = states[a].x, states[a].P
+        xs, Ps, nis_sum, nis_count = filter_agents(team, model, rule, fc.fuse_range_with_fix)
         skipped = team.skipped_counts()
         if rule is None:
             skipped.pop("ranges")
-        return TeamEstimates(
-            self.name, xs, Ps, skipped,
-            nis_sum if rule else None, nis_count if rule else None, motion=model.name,
-        )  # fmt: skip
+            nis_sum = nis_count = None
+        return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count, motion=model.name)
 
 
 def _decentralized(name: str, rule: str | None, summary: str) -> type[DecentralizedTeamFilter]:
