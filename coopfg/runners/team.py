@@ -142,16 +142,16 @@ class TeamResult:
             key=lambda c: c.map(order) if c.name == "estimator"
             else (c.map(gorder) if c.name == "agent" else c),
         ).reset_index(drop=True)  # fmt: skip
-        by_group = {}
-        for g in group_names:
-            sums = {n: {s: sum(c.epoch_sums[f"{n}@{g}"][s] for c in chunks) for s in EPOCH_SUMS}
-                    for n in names}  # fmt: skip
-            seconds = {n: float(sum(c.seconds[n] for c in chunks)) for n in names}
-            skipped = {n: {k: int(sum(c.skipped[n].get(k, 0) for c in chunks))
-                           for k in chunks[0].skipped[n]} for n in names}  # fmt: skip
-            rows = runs[runs["agent"] == g].drop(columns="agent").reset_index(drop=True)
-            by_group[g] = MonteCarloResult(tuple(names), rows, sums, seconds, skipped,
-                                           chunks[0].state_dim)  # fmt: skip
+        # each group through the pair's own reduction, its rows and sums as the pair's
+        by_group = {
+            g: MonteCarloResult.merge(estimators, [
+                ChunkResult(c.runs[c.runs["agent"] == g].drop(columns="agent"),
+                            {n: c.epoch_sums[f"{n}@{g}"] for n in names},
+                            c.seconds, c.skipped, c.state_dim)
+                for c in chunks
+            ])
+            for g in group_names
+        }  # fmt: skip
         return cls(tuple(names), by_group, runs)
 
     def summary(self) -> pd.DataFrame:

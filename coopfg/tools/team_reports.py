@@ -21,14 +21,14 @@ from coopfg.tools.reports import (
 REUSERS = ("ut-sci", "naive-ekf")
 
 
-def reuse_sentences(result: TeamResult) -> list[str]:
+def reuse_sentences(result: TeamResult, summary: pd.DataFrame) -> list[str]:
     """Per group: each decentralized estimator's RMSE against the centralized ``isam2`` on
-    the same runs, and its ANEES verdict beside isam2's."""
+    the same runs, and its ANEES verdict beside isam2's (from ``summary``, the team's)."""
     lines = []
     for g, res in result.by_group.items():
         if REFERENCE not in res.estimators:
             continue
-        s = res.summary().set_index("estimator")
+        s = summary[summary["agent"] == g].set_index("estimator")
         parts = []
         for name in REUSERS:
             if name in res.estimators:
@@ -97,7 +97,7 @@ def team_markdown(summary: pd.DataFrame, result: TeamResult, info: dict) -> str:
         rows = summary[summary["agent"] == g].drop(columns="agent")
         lines += [f"## {g}", "", display_table(rows).to_markdown(index=False), ""]
     lines += [COLUMN_GLOSSARY, ""]
-    reuse = reuse_sentences(result)
+    reuse = reuse_sentences(result, summary)
     if reuse:
         lines += ["## Cost of decentralization per agent", "",
                   "Paired on the same runs; a decentralized filter that treats its partners' "
