@@ -94,6 +94,7 @@ BAD_OPTIONS = [
     (["--agents", "3", "--estimators", "isam2-matched"], "--estimators"),
     (["--estimators", "solo"], "--estimators: 'solo' runs on teams only"),
     (["--agents", "3", "--noise-levels", "pool"], "--noise-levels"),
+    (["--team", str(EXAMPLE), "--noise-levels", "pool"], "--noise-levels"),
 ]
 
 
