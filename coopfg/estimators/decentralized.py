@@ -98,17 +98,15 @@ class DecentralizedFilter(Estimator):
         link from A2), through the one agents' loop :func:`filter_agents`."""
         team = pair_as_team(scenario)
         model = self.motion(team)
-        rule = self if self.uses_ranges else None
-        xs, Ps, nis_sum, nis_count = filter_agents(
-            team, model, rule, self.filter_config.fuse_range_with_fix
-        )
+        fuse = self.filter_config.fuse_range_with_fix
         skipped = scenario.skipped_counts()
-        nis = None
-        if self.uses_ranges:
-            nis = np.where(nis_count[:, 1] > 0, nis_sum[:, 1], np.nan)
-        else:
+        if not self.uses_ranges:  # A2 alone: A1 is not needed
+            xs, Ps, _, _ = filter_agents(team, model, None, fuse, agents=[1])
             skipped.pop("ranges")
             skipped.pop("fix1")
+            return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, None, motion=model.name)
+        xs, Ps, nis_sum, nis_count = filter_agents(team, model, self, fuse)
+        nis = np.where(nis_count[:, 1] > 0, nis_sum[:, 1], np.nan)
         return Estimates(self.name, xs[:, 1], Ps[:, 1], skipped, nis, motion=model.name)
 
     def motion(self, scenario) -> MotionModel:
@@ -116,37 +114,42 @@ class DecentralizedFilter(Estimator):
         return motion_model(scenario, self.filter_config.motion)
 
 
-def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_fix: bool):
+def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_fix: bool,
+                  agents: list[int] | None = None):  # fmt: skip
     """Every agent's decentralized filter over the runs of ``team`` (the steps are in
     :mod:`coopfg.estimators.team`); ``rule.range_update(state, msg)`` fuses one range with
-    the partner's broadcast (None: no ranges, every agent alone).
+    the partner's broadcast (None: no ranges, every agent alone, and then ``agents`` may
+    name the only ones to filter, e.g. the pair's A2 alone).
 
     Returns x (R, N, K+1, n), P (R, N, K+1, n, n) and, per agent and epoch, the sum of the
-    NIS of the ranges it fused and their number (R, N, K+1).
+    NIS of the ranges it fused and their number (R, N, K+1), N the agents filtered.
     """
-    R, N, K, n = team.runs, team.agents, team.epochs, model.dim
+    if agents is not None and rule is not None:
+        raise ValueError("filter_agents: with ranges every agent is filtered (broadcasts)")
+    ids = list(range(team.agents)) if agents is None else list(agents)
+    R, N, K, n = team.runs, len(ids), team.epochs, model.dim
     fix_ok, range_ok = team.usable_fix(), team.usable_ranges()
     R_fix = (team.model_fix_std**2)[..., None, None] * np.eye(2)  # (R, N, 2, 2)
     var_r = team.model_range_std**2  # (R, E)
-    partners = [team.partners(a) for a in range(N)]
+    partners = [team.partners(a) for a in ids]
     states = []
-    for a in range(N):
+    for a in ids:
         x0, P0 = model.initial(a)
         states.append(A2State(x0.copy(), P0.copy(), P0.copy()))
     xs = np.empty((R, N, K + 1, n))
     Ps = np.empty((R, N, K + 1, n, n))
     nis_sum = np.zeros((R, N, K + 1))
     nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
-    for a in range(N):
-        xs[:, a, 0], Ps[:, a, 0] = states[a].x, states[a].P
+    for i in range(N):
+        xs[:, i, 0], Ps[:, i, 0] = states[i].x, states[i].P
     for k in range(1, K + 1):
-        for a in range(N):
-            st = predict(states[a], *model.transition(states[a].x, k, a))
+        for i, a in enumerate(ids):
+            st = predict(states[i], *model.transition(states[i].x, k, a))
             f = fix_ok[:, a, k]
             if f.any():
                 st.put(f, fix_update(st.take(f), team.fix[f, a, k], R_fix[f, a]))
-            states[a] = st
-        if rule is not None:
+            states[i] = st
+        if rule is not None:  # every agent is filtered: i == a
             sent = [(s.x[:, :2].copy(), s.P[:, :2, :2].copy(), s.Pi[:, :2, :2].copy())
                     for s in states]  # fmt: skip
             for a in range(N):
@@ -162,8 +165,8 @@ def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_
                     nis_sum[g, a, k] += range_nis(prior, msg)
                     nis_count[g, a, k] += 1
                     states[a].put(g, rule.range_update(prior, msg))
-        for a in range(N):
-            xs[:, a, k], Ps[:, a, k] = states[a].x, states[a].P
+        for i in range(N):
+            xs[:, i, k], Ps[:, i, k] = states[i].x, states[i].P
     return xs, Ps, nis_sum, nis_count
 
 
