@@ -100,6 +100,25 @@ def _estimator_list(text: str, teams: bool = False) -> list[str]:
     return list(dict.fromkeys(names))
 
 
+def _name_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"must be comma-separated agent names (got {text!r})")
+    return names
+
+
+def _robot_list(text: str) -> list[int]:
+    try:
+        robots = [int(n) for n in text.split(",")]
+    except ValueError:
+        robots = []
+    if not robots or len(set(robots)) != len(robots):
+        raise argparse.ArgumentTypeError(
+            f"must be different robot numbers, comma-separated, e.g. 1,2,3 (got {text!r})"
+        )
+    return robots
+
+
 def _pair_or_team_estimator_list(text: str) -> list[str]:
     return _estimator_list(text, teams=True)
 
@@ -219,16 +238,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     dsub = ds.add_subparsers(dest="dataset", required=True, metavar="DATASET")
     mr = dsub.add_parser(
-        "mrclam", help="UTIAS MR.CLAM: two of its robots, camera ranges between them"
+        "mrclam", help="UTIAS MR.CLAM: two of its robots (--a1, --a2) or a team (--agents)"
     )
     mr.add_argument("--root", type=Path, required=True, help="directory of an MR.CLAM dataset")
     mr.add_argument(
-        "--a1", type=_bounded_int(1, 10**9), required=True, help="robot in A1's role (1-5)"
+        "--a1", type=_bounded_int(1, 10**9), default=None, help="robot in A1's role (1-5)"
     )
     mr.add_argument(
-        "--a2", type=_bounded_int(1, 10**9), required=True, help="robot in A2's role (1-5)"
+        "--a2", type=_bounded_int(1, 10**9), default=None, help="robot in A2's role (1-5)"
     )
-    pl = dsub.add_parser("plaza", help="a Plaza range-only dataset shipped with gtsam")
+    mr.add_argument("--agents", type=_robot_list, default=None,
+                    help="a team of these robots, e.g. 1,2,3,4,5 (instead of --a1/--a2)")
+    mr.add_argument("--anchors", type=_robot_list, default=None,
+                    help="with --agents: the robots that get a fix every --a1-fix-period "
+                    "(default: the first; the others get A2's sporadic fixes)")
+    pl = dsub.add_parser(
+        "plaza", help="a Plaza range-only dataset shipped with gtsam: the pair, or the team "
+        "with its beacons (--beacons)"
+    )  # fmt: skip
     pl.add_argument("--name", default="Plaza1", help="dataset name (default Plaza1)")
     pl.add_argument(
         "--beacon",
@@ -236,7 +263,37 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="beacon in A1's role (default: the one with the most ranges)",
     )
-    for d, out in ((mr, "out/mrclam"), (pl, "out/plaza")):
+    pl.add_argument("--beacons", default=None, metavar="all|ID,ID",
+                    help="a team: the robot and these beacons (or all), each a static anchor")
+    ev = dsub.add_parser(
+        "events", help="any recording in the generic events format (README, 'Recordings')"
+    )
+    ev.add_argument("--root", type=Path, required=True,
+                    help="directory with truth.csv, ranges.csv [odometry, fixes, agents].csv")
+    ev.add_argument("--agents", type=_name_list, default=None,
+                    help="these agents, comma-separated (default: all)")
+    ev.add_argument("--anchors", type=_name_list, default=None,
+                    help="the agents that get a fix every --a1-fix-period (default: the "
+                    "static ones and those whose recorded fixes come that often, else the "
+                    "first); with fixes.csv the fixes are the recorded ones")
+    ex = dsub.add_parser(
+        "export", help="write a recording (mrclam, plaza or events) in the events format"
+    )
+    ex.add_argument("source", choices=("mrclam", "plaza", "events"), help="what to export")
+    ex.add_argument("--root", type=Path, default=None, help="the MR.CLAM or events directory")
+    ex.add_argument("--name", default="Plaza1", help="the Plaza dataset (default Plaza1)")
+    ex.add_argument("--agents", type=_robot_list, default=None,
+                    help="mrclam: the robots (default: all five)")
+    ex.add_argument("--out", type=_out_path, required=True, help="the directory to write")
+    for d in (mr, pl, ev):
+        d.add_argument("--mutual", dest="direction", action="store_const", const="mutual",
+                       help="a team: both ends fuse each range (default)")
+        d.add_argument("--one-way", dest="direction", action="store_const", const="one-way",
+                       help="a team: only the agent that measured a range fuses it")
+        d.add_argument("--comm-drop", type=_bounded_float(0, 1), default=None,
+                       help="a team: probability that a broadcast is lost (default 0)")
+        d.add_argument("--no-progress", action="store_true", help="no progress bar (a team)")
+    for d, out in ((mr, "out/mrclam"), (pl, "out/plaza"), (ev, "out/events")):
         d.add_argument("--out", type=_out_path, default=Path(out), help="output directory")
         d.add_argument(
             "--runs",
@@ -314,14 +371,15 @@ def build_parser() -> argparse.ArgumentParser:
                 help=f"unicycle model: odometry {name} noise density [{unit}] "
                 "(default: measured on the dataset, see reports/real_data.md)",
             )
-        d.set_defaults(cfg_motion="unicycle")
+        if d is not ev:
+            d.set_defaults(cfg_motion="unicycle")
         d.description = (
             "Here --motion defaults to unicycle (the recording's odometry drives every "
-            "estimator); the sensor models the "
-            "filters are told default to the ones measured on the dataset "
+            "estimator; for events, where every moving agent has odometry, else cv); the "
+            "sensor models the filters are told default to the ones measured on the dataset "
             "(reports/real_data/calibration.md)."
         )
-        _add_estimators_option(d)
+        _add_estimators_option(d, teams=True)
         _add_config_options(d, FilterConfig, "filters")
 
     ben = sub.add_parser("bench", help="throughput of every estimator, as one JSON object")
@@ -546,14 +604,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     team = _team_spec(args, scenario_cfg)
     if team is not None:
         return _compare_team(args, team, scenario_cfg, filter_cfg)
-    from coopfg.estimators.base import available_estimators
-
-    args.estimators = args.estimators or available_estimators()
-    bad = [n for n in args.estimators if n not in available_estimators()]
-    if bad:
-        raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on teams only "
-                         "(--agents N or --team FILE); the pair's are "
-                         + ", ".join(available_estimators()))  # fmt: skip
+    args.estimators = _pair_estimators(args)
     _resolve_workers(args, scenario_cfg.epochs)
     _claim_output(args)
     t0 = time.perf_counter()
@@ -580,18 +631,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _compare_team(args, team, scenario_cfg, filter_cfg) -> int:
     """``coopfg compare`` on a team: every team estimator on the same runs."""
-    from coopfg.estimators.team import TEAM_ALIASES, team_estimators
     from coopfg.runners.team import run_team_monte_carlo
     from coopfg.tools.provenance import write_json_atomic
     from coopfg.tools.reports import display_table
     from coopfg.tools.team_reports import write_team_comparison
 
-    names = [TEAM_ALIASES.get(n, n) for n in args.estimators or team_estimators()]
-    bad = [n for n in names if n not in team_estimators()]
-    if bad:
-        raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on the pair only; "
-                         "a team's are " + ", ".join(team_estimators()))  # fmt: skip
-    args.estimators = list(dict.fromkeys(names))
+    args.estimators = _team_estimators(args)
     _resolve_workers(args, scenario_cfg.epochs * len(team.agents))
     _claim_output(args)
     t0 = time.perf_counter()
@@ -716,21 +761,112 @@ def _outages(args: argparse.Namespace) -> tuple[tuple[float, float], ...]:
     return out  # type: ignore[return-value]
 
 
+def _team_mode(args: argparse.Namespace) -> bool:
+    """Whether ``coopfg dataset`` runs a team (--agents, --beacons, events) or the pair."""
+    team = args.dataset == "events" or getattr(args, "agents", None) is not None \
+        or getattr(args, "beacons", None) is not None  # fmt: skip
+    if args.dataset == "mrclam":
+        if team and (args.a1 is not None or args.a2 is not None):
+            raise UsageError(f"{args.prog}: error: --agents and --a1/--a2: give one of them")
+        if not team and (args.a1 is None or args.a2 is None):
+            raise UsageError(f"{args.prog}: error: --a1 and --a2 (a pair) or --agents (a team) "
+                             "are required")  # fmt: skip
+        if not team and args.anchors is not None:
+            raise UsageError(f"{args.prog}: error: --anchors: needs --agents (a team)")
+    if args.dataset == "plaza" and team and args.beacon is not None:
+        raise UsageError(f"{args.prog}: error: --beacon and --beacons: give one of them")
+    if not team:
+        for flag, value in (("--mutual/--one-way", args.direction),
+                            ("--comm-drop", args.comm_drop)):  # fmt: skip
+            if value is not None:
+                raise UsageError(f"{args.prog}: error: {flag}: for a team (--agents, --beacons)")
+    return team
+
+
+def _recording(args: argparse.Namespace):
+    """The recording ``coopfg dataset`` asks for, and the team's agents and anchors (None for
+    the pair: then the pair's A1 and A2 names)."""
+    from coopfg.datasets.events import read_events
+    from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team, robot_name
+    from coopfg.datasets.plaza import ROBOT, beacon_name, load_plaza
+
+    if args.dataset == "mrclam":
+        if args.agents is None:
+            rec = load_mrclam(args.root, args.a1, args.a2)
+            return rec, robot_name(args.a1), robot_name(args.a2)
+        anchors = args.anchors if args.anchors is not None else args.agents[:1]
+        extra = [k for k in anchors if k not in args.agents]
+        if extra:
+            raise UsageError(f"{args.prog}: error: --anchors: robot {extra[0]} is not one of "
+                             f"--agents {','.join(map(str, args.agents))}")  # fmt: skip
+        rec = load_mrclam_team(args.root, args.agents)
+        return rec, [robot_name(k) for k in args.agents], [robot_name(k) for k in anchors]
+    if args.dataset == "plaza":
+        rec = load_plaza(args.name)
+        if args.beacons is None:
+            counts = {k[0]: len(v.t) for k, v in rec.ranges.items()}
+            best = max(counts, key=counts.get)
+            return rec, beacon_name(args.beacon) if args.beacon is not None else best, ROBOT
+        beacons = sorted(rec.static, key=lambda b: int(b[len("beacon"):]))
+        if args.beacons != "all":
+            try:
+                chosen = [beacon_name(int(b)) for b in args.beacons.split(",")]
+            except ValueError:
+                chosen = [""]
+            bad = [b for b in chosen if b not in rec.static]
+            if bad or len(set(chosen)) != len(chosen):
+                raise UsageError(f"{args.prog}: error: --beacons: must be all or different "
+                                 f"beacon ids of {', '.join(b[6:] for b in beacons)} "
+                                 f"(got {args.beacons!r})")  # fmt: skip
+            beacons = chosen
+        return rec, [ROBOT, *beacons], beacons
+    rec = read_events(args.root)
+    agents = args.agents if args.agents is not None else list(rec.tracks)
+    if args.anchors is not None:
+        return rec, agents, args.anchors
+
+    import numpy as np
+
+    def fixed_often(a: str) -> bool:  # recorded fixes, on median at least one a period
+        f = rec.fixes.get(a)
+        return f is not None and f.t.size > 1 and np.median(np.diff(f.t)) <= args.a1_fix_period
+    anchors = [a for a in agents if a in rec.static or fixed_often(a)]
+    return rec, agents, anchors or agents[:1]
+
+
+def _dataset_motion(args: argparse.Namespace, rec, agents) -> list[str]:
+    """Events: --motion unicycle where every moving agent has odometry, else cv (said)."""
+    if args.dataset != "events":
+        return []
+    lacking = [a for a in agents if a not in rec.static and a not in rec.odometry]
+    if getattr(args, "cfg_motion", None) == "unicycle" and lacking:
+        raise UsageError(f"{args.prog}: error: --motion: 'unicycle' needs odometry.csv rows "
+                         f"for every moving agent; {lacking[0]} has none")  # fmt: skip
+    if not hasattr(args, "cfg_motion"):
+        args.cfg_motion = "cv" if lacking else "unicycle"
+    if args.cfg_motion == "cv":
+        why = f"no odometry of {', '.join(lacking)}" if lacking else "--motion cv"
+        return [f"the CV model runs ({why}): --motion cv"]
+    return []
+
+
 def cmd_dataset(args: argparse.Namespace) -> int:
     from coopfg.datasets import DatasetError
-    from coopfg.datasets.mrclam import load_mrclam, robot_name
-    from coopfg.datasets.plaza import ROBOT, beacon_name, load_plaza
     from coopfg.datasets.scenario import (
         DATASET_DEFAULTS,
         PLAN_FLAGS,
         FixPlan,
         recorded_scenario,
     )
-    from coopfg.runners.montecarlo import MonteCarloResult, evaluate_estimators
-    from coopfg.tools.plotting import plot_run
-    from coopfg.tools.provenance import run_info, write_json_atomic
-    from coopfg.tools.reports import display_table, write_comparison
 
+    if args.dataset == "export":
+        return _dataset_export(args)
+    team = _team_mode(args)
+    try:
+        rec, a1, a2 = _recording(args)
+    except DatasetError as err:
+        raise UsageError(f"{args.prog}: error: {err}") from None
+    said = _dataset_motion(args, rec, a1 if team else [])
     _, filter_cfg = _configs(args)
     lo, hi = _fix_gap(args)
     outages = _outages(args)
@@ -749,17 +885,17 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         a2_outages=outages,
         **sensors,
     )
+    if team:
+        for line in said:
+            print(f"coopfg dataset: {line}", file=sys.stderr)
+        return _dataset_team(args, rec, a1, a2, plan, filter_cfg, said)
+    from coopfg.runners.montecarlo import MonteCarloResult, evaluate_estimators
+    from coopfg.tools.plotting import plot_run
+    from coopfg.tools.provenance import run_info, write_json_atomic
+    from coopfg.tools.reports import display_table, write_comparison
+
+    args.estimators = _pair_estimators(args)
     try:
-        if args.dataset == "mrclam":
-            rec = load_mrclam(args.root, args.a1, args.a2)
-            a1, a2 = robot_name(args.a1), robot_name(args.a2)
-        else:
-            rec = load_plaza(args.name)
-            counts = {k[0]: len(v.t) for k, v in rec.ranges.items()}
-            a1 = (
-                beacon_name(args.beacon) if args.beacon is not None else max(counts, key=counts.get)
-            )
-            a2 = ROBOT
         sc = recorded_scenario(rec, a1, a2, args.runs, args.seed, plan, args.start, args.duration)
     except DatasetError as err:
         raise UsageError(f"{args.prog}: error: {err}") from None
@@ -815,6 +951,116 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         f"\n{rec.name}: {a1} as A1, {a2} as A2, {sc.epochs} event epochs over "
         f"{sc.t[-1] - sc.t[0]:.0f} s, {args.runs} runs in {wall:.1f} s; wrote {args.out}"
     )
+    return 0
+
+
+def _pair_estimators(args: argparse.Namespace) -> list[str]:
+    """--estimators of the pair (default: every pair estimator), team-only names refused."""
+    from coopfg.estimators.base import available_estimators
+
+    names = args.estimators or available_estimators()
+    bad = [n for n in names if n not in available_estimators()]
+    if bad:
+        raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on teams only "
+                         "(--agents N or --team FILE); the pair's are "
+                         + ", ".join(available_estimators()))  # fmt: skip
+    return names
+
+
+def _team_estimators(args: argparse.Namespace) -> list[str]:
+    """--estimators of a team (default: every team estimator), pair-only names refused."""
+    from coopfg.estimators.team import TEAM_ALIASES, team_estimators
+
+    names = [TEAM_ALIASES.get(n, n) for n in args.estimators or team_estimators()]
+    bad = [n for n in names if n not in team_estimators()]
+    if bad:
+        raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on the pair only; "
+                         "a team's are " + ", ".join(team_estimators()))  # fmt: skip
+    return list(dict.fromkeys(names))
+
+
+def _dataset_team(args, rec, agents, anchors, plan, filter_cfg, said) -> int:
+    """``coopfg dataset`` on a team of a recording: every team estimator on the same runs."""
+    from coopfg.datasets import DatasetError
+    from coopfg.datasets.recorded_team import recorded_team
+    from coopfg.datasets.scenario import PLAN_FLAGS
+    from coopfg.estimators.team import make_team_estimator
+    from coopfg.runners.team import evaluate_recorded_team
+    from coopfg.tools.plotting import plot_team_run
+    from coopfg.tools.provenance import run_info, write_json_atomic
+    from coopfg.tools.reports import display_table
+    from coopfg.tools.team_reports import write_team_comparison
+
+    args.estimators = _team_estimators(args)
+    try:
+        sc = recorded_team(rec, agents, anchors, args.runs, args.seed, plan, args.start,
+                           args.duration, (args.direction or "mutual") == "mutual",
+                           args.comm_drop or 0.0)  # fmt: skip
+    except DatasetError as err:
+        raise UsageError(f"{args.prog}: error: {err}") from None
+    except ConfigError as err:
+        flag = PLAN_FLAGS.get(err.name, _flag(err.name.replace("comm_drop", "comm-drop")))
+        raise UsageError(f"{args.prog}: error: {err.with_name(flag)}") from None
+    workers = min(os.cpu_count() or 1, args.runs)
+    t0 = time.perf_counter()
+    result = evaluate_recorded_team(sc, filter_cfg, args.estimators, workers,
+                                    progress=not args.no_progress)  # fmt: skip
+    wall = time.perf_counter() - t0
+    info = run_info(
+        dataset=rec.name, agents=list(sc.names), anchors=list(anchors), runs=args.runs,
+        seed=args.seed, start=args.start, duration=args.duration, epochs=sc.epochs,
+        window_s=float(sc.t[-1] - sc.t[0]), fixes={n: int(sc.fix_mask[0, a].sum())
+                                                   for a, n in enumerate(sc.names)},
+        fix_plan=plan.__dict__, filters=filter_cfg.to_dict(), notes=[*rec.notes, *said],
+        wall_seconds=wall, team=sc.spec,
+        scenario={"epochs": sc.epochs, "path": rec.name, "range_std": plan.range_std,
+                  "a2_fix_std": plan.a2_std, "a2_fix_interval": f"{plan.a2_gap[0]:g}-"
+                  f"{plan.a2_gap[1]:g} s", "truth_motion": "recorded"},
+    )  # fmt: skip
+    summary = write_team_comparison(result, args.out, info)
+    write_json_atomic(args.out / "run_info.json", info)
+    if "ut-sci" in args.estimators:
+        est = make_team_estimator("ut-sci", filter_cfg).estimate(sc.subset([0]))
+        plot_team_run(sc.subset([0]), est, 0, args.out / "trajectory_ut-sci.png",
+                      f"ut-sci on {rec.name}, run 0", ellipse_every=max(1, sc.epochs // 25))
+    shown = summary[summary["agent"].isin(["anchors", "others", "team"])]
+    table = display_table(shown.drop(columns="agent"), result.timings())
+    table.insert(1, "agent", shown["agent"].to_numpy())
+    print(table.to_markdown(index=False))
+    links = ", ".join(f"{lk['source']}-{lk['target']}" + ("" if lk["mutual"] else " (one-way)")
+                      for lk in sc.spec["links"])  # fmt: skip
+    print(f"\n{rec.name}: a team of {sc.agents} ({', '.join(sc.names)}; anchors "
+          f"{', '.join(anchors) or 'none'}), links {links}; {sc.epochs} event epochs over "
+          f"{sc.t[-1] - sc.t[0]:.0f} s, motion {filter_cfg.motion}, {args.runs} runs in "
+          f"{wall:.1f} s; wrote {args.out}")  # fmt: skip
+    return 0
+
+
+def _dataset_export(args: argparse.Namespace) -> int:
+    """``coopfg dataset export``: a recording written in the events format."""
+    from coopfg.datasets import DatasetError
+    from coopfg.datasets.events import read_events, write_events
+    from coopfg.datasets.mrclam import ROBOTS, load_mrclam_team
+    from coopfg.datasets.plaza import load_plaza
+
+    if args.source in ("mrclam", "events") and args.root is None:
+        raise UsageError(f"{args.prog}: error: --root: the {args.source} directory is required")
+    if args.source != "mrclam" and args.agents is not None:
+        raise UsageError(f"{args.prog}: error: --agents: for mrclam only")
+    _claim_output(args)
+    try:
+        if args.source == "mrclam":
+            rec = load_mrclam_team(args.root, args.agents or ROBOTS)
+        elif args.source == "plaza":
+            rec = load_plaza(args.name)
+        else:
+            rec = read_events(args.root)
+    except DatasetError as err:
+        raise UsageError(f"{args.prog}: error: {err}") from None
+    files = write_events(rec, args.out)
+    print(f"{rec.name}: {len(rec.tracks)} agents, "
+          f"{sum(len(e.t) for e in rec.ranges.values())} ranges; wrote "
+          + ", ".join(str(f) for f in files))  # fmt: skip
     return 0
 
 

@@ -151,8 +151,23 @@ class RangeEvents:
 
 
 @dataclass
+class Fixes:
+    """Recorded position fixes of one agent: times (n,), positions (n, 2), std (n,) [m]."""
+
+    t: np.ndarray
+    xy: np.ndarray
+    std: np.ndarray
+
+
+#: names a recording's agent may not have: the groups a team's results are reported under
+GROUP_NAMES = ("anchors", "others", "team")
+
+
+@dataclass
 class Recording:
-    """What a loader returns: truth tracks, odometry and the ranges between a pair."""
+    """What a loader returns: every agent's truth track, the odometry of those that have it,
+    the ranges between pairs of agents (keyed by the pair, each event naming who measured
+    it), the static agents (beacons whose position is known) and, where recorded, fixes."""
 
     name: str
     tracks: dict[str, Track]
@@ -160,6 +175,25 @@ class Recording:
     ranges: dict[tuple[str, str], RangeEvents] = field(default_factory=dict)
     static: set[str] = field(default_factory=set)
     notes: list[str] = field(default_factory=list)
+    fixes: dict[str, Fixes] = field(default_factory=dict)
+
+    def restricted(self, agents: list[str]) -> Recording:
+        """The same recording with only ``agents`` (in that order) and what is theirs."""
+        missing = [a for a in agents if a not in self.tracks]
+        if missing:
+            raise DatasetError(
+                f"{self.name}: no agent {missing[0]!r} (has {', '.join(self.tracks)})"
+            )
+        keep = set(agents)
+        return Recording(
+            name=self.name,
+            tracks={a: self.tracks[a] for a in agents},
+            odometry={a: o for a, o in self.odometry.items() if a in keep},
+            ranges={k: v for k, v in self.ranges.items() if set(k) <= keep},
+            static=self.static & keep,
+            notes=list(self.notes),
+            fixes={a: f for a, f in self.fixes.items() if a in keep},
+        )
 
     def pair_ranges(self, a: str, b: str) -> RangeEvents:
         """The ranges between agents ``a`` and ``b``, stored under either order."""

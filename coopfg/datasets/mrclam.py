@@ -1,5 +1,5 @@
 """UTIAS MR.CLAM (Leung, Halpern, Barfoot, Liu, IJRR 30(8), 2011): any directory in its
-format, any pair of its robots. See ``shared/data/README.md`` for the format and citation.
+format, any pair or team of its robots. See ``shared/data/README.md`` for the format and citation.
 
 Inter-robot ranges are the rows of ``RobotK_Measurement.dat`` whose barcode is the other
 robot's. Both directions are merged (range is symmetric), each direction first
@@ -10,6 +10,7 @@ the same instant (within 1 ms) the first is kept, so every event has its own tim
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -53,9 +54,14 @@ def read_odometry(root: Path, k: int) -> Odometry:
     return Odometry(rows[:, 0], rows[:, 1], rows[:, 2], source=str(path))
 
 
-def _ranges_seen(root: Path, observer: int, target_barcode: int) -> np.ndarray:
+def _measurements(root: Path, observer: int) -> np.ndarray:
+    """Every row (time, barcode, range, bearing) of ``observer``'s measurement file."""
     path = root / f"Robot{observer}_Measurement.dat"
-    rows = _timed_rows(path, 4, "time, barcode, range, bearing", key_columns=2)
+    return _timed_rows(path, 4, "time, barcode, range, bearing", key_columns=2)
+
+
+def _ranges_seen(rows: np.ndarray, target_barcode: int) -> np.ndarray:
+    """(time, range) of the rows whose barcode is ``target_barcode``, repeats dropped."""
     mine = rows[rows[:, 1] == target_barcode]
     if mine.shape[0] > 1:
         repeat = np.r_[False, mine[1:, 2] == mine[:-1, 2]]
@@ -76,29 +82,42 @@ def merge_ranges(a: np.ndarray, b: np.ndarray, names: tuple[str, str]) -> RangeE
 
 def load_mrclam(root: str | Path, a1: int, a2: int) -> Recording:
     """Truth, odometry and the merged ranges of robots ``a1`` and ``a2`` under ``root``."""
+    if a1 == a2:
+        raise DatasetError(f"robot {a1}: a1 and a2 must be two different robots")
+    rec = load_mrclam_team(root, (a1, a2))
+    rec.name = f"mrclam:{Path(root).name}:{a1}-{a2}"
+    return rec
+
+
+def load_mrclam_team(root: str | Path, robots: Sequence[int] = ROBOTS) -> Recording:
+    """Truth, odometry and the merged ranges of every pair of ``robots`` (in that order:
+    the ranges of robots i and j, i listed first, are stored under (robot i, robot j))."""
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(f"{root}: no such directory (an MR.CLAM dataset)")
-    for k in (a1, a2):
+    for k in robots:
         if k not in ROBOTS:
             raise DatasetError(f"robot {k}: MR.CLAM robots are 1 to 5")
-    if a1 == a2:
-        raise DatasetError(f"robot {a1}: a1 and a2 must be two different robots")
+    if len(set(robots)) != len(robots) or len(robots) < 2:
+        raise DatasetError(f"robots {list(robots)}: give two or more different robots")
     barcodes = read_barcodes(root)
-    for k in (a1, a2):
+    for k in robots:
         if k not in barcodes:
             raise DatasetError(f"{root / 'Barcodes.dat'}: no barcode for subject {k}")
-    n1, n2 = robot_name(a1), robot_name(a2)
-    seen_by_1 = _ranges_seen(root, a1, barcodes[a2])
-    seen_by_2 = _ranges_seen(root, a2, barcodes[a1])
-    ranges = merge_ranges(seen_by_1, seen_by_2, (n1, n2))
+    rows = {k: _measurements(root, k) for k in robots}
+    ranges, notes = {}, []
+    for i, a in enumerate(robots):
+        for b in robots[i + 1:]:
+            na, nb = robot_name(a), robot_name(b)
+            seen_by_a = _ranges_seen(rows[a], barcodes[b])
+            seen_by_b = _ranges_seen(rows[b], barcodes[a])
+            ranges[(na, nb)] = merge_ranges(seen_by_a, seen_by_b, (na, nb))
+            notes.append(f"{len(seen_by_a)} ranges seen by {na}, {len(seen_by_b)} by {nb} after "
+                         f"de-duplication; {len(ranges[(na, nb)].t)} merged events")  # fmt: skip
     return Recording(
-        name=f"mrclam:{root.name}:{a1}-{a2}",
-        tracks={n1: read_track(root, a1), n2: read_track(root, a2)},
-        odometry={n1: read_odometry(root, a1), n2: read_odometry(root, a2)},
-        ranges={(n1, n2): ranges},
-        notes=[
-            f"{len(seen_by_1)} ranges seen by {n1}, {len(seen_by_2)} by {n2} after de-duplication; "
-            f"{len(ranges.t)} merged events"
-        ],
+        name=f"mrclam:{root.name}:{','.join(map(str, robots))}",
+        tracks={robot_name(k): read_track(root, k) for k in robots},
+        odometry={robot_name(k): read_odometry(root, k) for k in robots},
+        ranges=ranges,
+        notes=notes,
     )

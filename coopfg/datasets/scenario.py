@@ -56,6 +56,14 @@ DATASET_DEFAULTS = {
         "range_std": 0.6,
         "range_scale": 1.07,
     },
+    # a recording in the events format: nothing measured on it yet, FixPlan's own defaults
+    "events": {
+        "odom_q_forward": 4e-3,
+        "odom_q_lateral": 2e-4,
+        "odom_q_turn": 3e-3,
+        "range_std": 0.1,
+        "range_scale": 1.0,
+    },
 }
 
 
@@ -181,11 +189,13 @@ def _plausible_ranges(
     return t[~bad], r[~bad]
 
 
-def sporadic_times(t0: float, t1: float, gap: tuple[float, float], seed: int) -> np.ndarray:
+def sporadic_times(
+    t0: float, t1: float, gap: tuple[float, float], seed: int, stream: tuple[int, ...] = ()
+) -> np.ndarray:
     """Times in (t0, t1] whose gaps are uniform in ``gap`` (A2's fixes): one schedule per
-    seed, the same for every run. Drawn in blocks: the same numbers, in the same order, as
-    drawing one gap at a time until the window is passed."""
-    sched = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31,)))
+    seed (and ``stream``: a team's agent), the same for every run. Drawn in blocks: the same
+    numbers, in the same order, as drawing one gap at a time until the window is passed."""
+    sched = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2**31, *stream)))
     block = max(16, int((t1 - t0) / gap[0]) + 2)
     gaps = sched.uniform(*gap, size=block)
     while t0 + gaps.sum() <= t1:
@@ -204,6 +214,71 @@ PLAN_FLAGS = {
 }
 
 
+def recorded_window(
+    rec: Recording, runs: int, plan: FixPlan, start: float, duration: float | None
+) -> tuple[float, float]:
+    """The window [t0, t1] of ``rec`` that ``start`` and ``duration`` [s] ask for, checked
+    (each bad value named), with a warning where the odometry cuts it short."""
+    span = rec.t1 - rec.t0
+    if not (np.isfinite(start) and start >= 0):
+        raise ConfigError("start", "must be a finite number of seconds >= 0", start)
+    if duration is not None and not (np.isfinite(duration) and duration > 0):
+        raise ConfigError("duration", "must be a finite number of seconds > 0", duration)
+    if start >= span:
+        raise ConfigError(
+            "start", f"must be < {span:g} s, the length of the recording {rec.name}", start
+        )
+    t0 = rec.t0 + start
+    t1 = rec.t1 if duration is None else min(rec.t1, t0 + duration)
+    _warn_odometry_end(rec, t0, t1, duration)
+    _check_event_count(t1 - t0, runs, plan)
+    return t0, t1
+
+
+def periodic_times(t0: float, t1: float, period: float) -> np.ndarray:
+    """t0 + period, t0 + 2 period, ... up to t1 (an anchor's fixes)."""
+    return t0 + period * np.arange(1, int((t1 - t0) / period) + 1)
+
+
+def event_epochs(events: np.ndarray, duration: float | None) -> np.ndarray:
+    """The epochs of a recorded window: its events (start first) in time order, those closer
+    than SAME_EPOCH to the one before sharing its epoch (at the first one's time)."""
+    events = np.sort(events)
+    t = events[np.r_[True, np.diff(events) >= SAME_EPOCH]]
+    if t.size - 1 > MAX_EPOCHS:
+        raise ConfigError(
+            "duration", f"gives {t.size - 1} event epochs, more than the {MAX_EPOCHS} a run may "
+            "have: choose a shorter window", duration,
+        )  # fmt: skip
+    if t.size < 2:
+        raise ConfigError(
+            "duration", "must hold at least one range or fix after the window's start", duration
+        )
+    return t
+
+
+def epoch_of(t: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The epoch each event time falls in: the last epoch starting at or before it."""
+    return np.searchsorted(t, times + 1e-12, side="right") - 1
+
+
+def recorded_config(plan: FixPlan, t: np.ndarray) -> ScenarioConfig:
+    """The scenario settings the estimators are told on a recorded window with epochs ``t``."""
+    return ScenarioConfig(
+        epochs=t.size - 1,
+        dt=float(min(max(np.median(np.diff(t)), 1e-3), 60.0)),
+        q=plan.q,
+        range_std=plan.range_std,
+        a1_fix_std=plan.a1_std,
+        a2_fix_std=plan.a2_std,
+        model_std_floor=min(plan.a1_std, plan.range_std, 0.05),
+        odom_q_forward=plan.odom_q_forward,
+        odom_q_lateral=plan.odom_q_lateral,
+        odom_q_turn=plan.odom_q_turn,
+        init_heading_std=plan.init_heading_std,
+    )
+
+
 def recorded_scenario(
     rec: Recording,
     a1: str,
@@ -220,44 +295,21 @@ def recorded_scenario(
     for name in (a1, a2):
         if name not in rec.tracks:
             raise DatasetError(f"{rec.name}: no agent {name!r} (has {', '.join(rec.tracks)})")
-    span = rec.t1 - rec.t0
-    if not (np.isfinite(start) and start >= 0):
-        raise ConfigError("start", "must be a finite number of seconds >= 0", start)
-    if duration is not None and not (np.isfinite(duration) and duration > 0):
-        raise ConfigError("duration", "must be a finite number of seconds > 0", duration)
-    if start >= span:
-        raise ConfigError(
-            "start", f"must be < {span:g} s, the length of the recording {rec.name}", start
-        )
-    t0 = rec.t0 + start
-    t1 = rec.t1 if duration is None else min(rec.t1, t0 + duration)
-    _warn_odometry_end(rec, t0, t1, duration)
-    _check_event_count(t1 - t0, runs, plan)
+    t0, t1 = recorded_window(rec, runs, plan, start, duration)
     ev = rec.pair_ranges(a1, a2)
     in_window = (ev.t > t0) & (ev.t <= t1)
     range_t, range_r = ev.t[in_window], ev.r[in_window] / plan.range_scale
     range_t, range_r = _plausible_ranges(rec, a1, a2, range_t, range_r)
-    fix1_t = t0 + plan.a1_period * np.arange(1, int((t1 - t0) / plan.a1_period) + 1)
+    fix1_t = periodic_times(t0, t1, plan.a1_period)
     fix2_t = sporadic_times(t0, t1, plan.a2_gap, seed)
     for start, end in plan.a2_outages:
         fix2_t = fix2_t[(fix2_t < t0 + start) | (fix2_t > t0 + end)]
-    events = np.sort(np.r_[t0, range_t, fix1_t, fix2_t])
-    first = np.r_[True, np.diff(events) >= SAME_EPOCH]  # cluster events closer than SAME_EPOCH
-    t = events[first]
+    t = event_epochs(np.r_[t0, range_t, fix1_t, fix2_t], duration)
     K1 = t.size
-    if K1 - 1 > MAX_EPOCHS:
-        raise ConfigError(
-            "duration", f"gives {K1 - 1} event epochs, more than the {MAX_EPOCHS} a run may "
-            "have: choose a shorter window", duration,
-        )  # fmt: skip
-    if K1 < 2:
-        raise ConfigError(
-            "duration", "must hold at least one range or fix after the window's start", duration
-        )
 
     def at_epochs(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The epoch each event falls in (the last epoch starting at or before it)."""
-        idx = np.searchsorted(t, times + 1e-12, side="right") - 1
+        idx = epoch_of(t, times)
         mask = np.zeros(K1, dtype=bool)
         mask[idx] = True
         return mask, idx
@@ -293,20 +345,7 @@ def recorded_scenario(
         x1_0[i] = truth1[0] + sd1 * rng.standard_normal(4)
         x2_0[i] = truth2[0] + sd2 * rng.standard_normal(4)
         heading_err[i] = plan.init_heading_std * rng.standard_normal(2)
-    gaps_all = np.diff(t)
-    config = ScenarioConfig(
-        epochs=K1 - 1,
-        dt=float(min(max(np.median(gaps_all), 1e-3), 60.0)),
-        q=plan.q,
-        range_std=plan.range_std,
-        a1_fix_std=plan.a1_std,
-        a2_fix_std=plan.a2_std,
-        model_std_floor=min(plan.a1_std, plan.range_std, 0.05),
-        odom_q_forward=plan.odom_q_forward,
-        odom_q_lateral=plan.odom_q_lateral,
-        odom_q_turn=plan.odom_q_turn,
-        init_heading_std=plan.init_heading_std,
-    )
+    config = recorded_config(plan, t)
     heading1 = rec.tracks[a1].heading_at(t)
     heading2 = rec.tracks[a2].heading_at(t)
 

@@ -197,3 +197,31 @@ def run_team_monte_carlo(
             "chunk_size": chunk_size, "estimators": list(estimators)}  # fmt: skip
     chunks = run_jobs(run_team_chunk, jobs, spec, directory, workers, scheduler, progress)
     return TeamResult.merge(estimators, chunks)
+
+
+@dataclass(frozen=True)
+class RecordedTeamJob:
+    """Some runs of a recorded team (the scenario itself: a recording is not re-simulated)."""
+
+    team: TeamScenario
+    filters: FilterConfig
+    estimators: tuple[str, ...]
+
+    @property
+    def run_indices(self) -> tuple[int, ...]:
+        return tuple(int(i) for i in self.team.run_index)
+
+
+def _evaluate_recorded(job: RecordedTeamJob) -> ChunkResult:
+    return evaluate_team(job.team, job.estimators, job.filters, pcrlb=True)
+
+
+def evaluate_recorded_team(team: TeamScenario, filters: FilterConfig, estimators: Sequence[str],
+                           workers: int = 1, progress: bool = True) -> TeamResult:  # fmt: skip
+    """Every team estimator on the runs of a recorded team, a few runs per task over
+    ``workers`` processes (results do not depend on the split)."""
+    size = max(1, -(-team.runs // (4 * workers)))
+    jobs = [RecordedTeamJob(team.subset(np.asarray(idx)), filters, tuple(estimators))
+            for idx in chunk_indices(team.runs, size)]  # fmt: skip
+    chunks = run_jobs(_evaluate_recorded, jobs, {}, None, min(workers, len(jobs)), None, progress)
+    return TeamResult.merge(estimators, chunks)

@@ -68,6 +68,34 @@ def plot_run(scenario, est, run: int, path: Path, title: str, ellipse_every: int
     )
 
 
+def plot_team_run(team, est, run: int, path: Path, title: str, ellipse_every: int = 20) -> None:
+    """Every agent of one run of a team: truth (solid), the estimate (dashed) with 2-sigma
+    ellipses, static agents (beacons) as triangles, anchors named in the legend."""
+    fig, ax = plt.subplots(figsize=(8, 7))
+    colors = plt.get_cmap("tab10")
+    for a, name in enumerate(team.names):
+        c = colors(a % 10)
+        truth, x, P = team.truth[run, a], est.x[run, a], est.P[run, a]
+        kind = " (anchor)" if team.anchors[a] else ""
+        if team.static[a]:
+            ax.plot(truth[0, 0], truth[0, 1], "^", color=c, ms=9, label=f"{name} (static){kind}")
+            continue
+        ax.plot(truth[:, 0], truth[:, 1], color=c, lw=1.5, label=f"{name} truth{kind}")
+        ax.plot(x[:, 0], x[:, 1], "--", color=c, lw=0.9)
+        for k in range(0, len(x), ellipse_every):
+            ax.add_patch(_ellipse(x[k, :2], P[k, :2, :2], color=c, lw=0.6, alpha=0.6))
+    ax.plot([], [], "--", color="k", lw=0.9, label="estimate, 2-sigma ellipses")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def plot_anees(
     curves: Mapping[str, np.ndarray], runs: int, dof: int, path: Path, title: str, t=None
 ) -> None:

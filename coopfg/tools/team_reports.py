@@ -78,16 +78,35 @@ def team_markdown(summary: pd.DataFrame, result: TeamResult, info: dict) -> str:
     agents = spec.get("agents", [])
     links = spec.get("links", [])
     names = [a["name"] for a in agents]
-    anchors = [a["name"] for a in agents if a["fix"] == "every"]
+    anchors = [a["name"] for a in agents if a.get("anchor", a["fix"] == "every")]
     mutual = sum(bool(lk["mutual"]) for lk in links)
+    runs = int(summary["runs"].max())
+    if "dataset" in info:
+        plan = info.get("fix_plan", {})
+        static = [a["name"] for a in agents if a.get("static")]
+        recorded = any(a["fix"] == "recorded" for a in agents)
+        fixes = ("fixes: the recorded ones (fixes.csv)" if recorded else
+                 f"fixes synthesised from the truth: anchors every {plan.get('a1_period')} s "
+                 f"(std {plan.get('a1_std')} m), the others sporadically, gaps "
+                 f"{sc.get('a2_fix_interval')} (std {plan.get('a2_std')} m)")  # fmt: skip
+        head = (f"Recording `{info['dataset']}`, {info.get('window_s', 0):.0f} s from "
+                f"{info.get('start', 0):g} s: {sc.get('epochs')} event epochs, {runs} runs "
+                f"(differing in {'the initial errors' if recorded else 'fix noise and initial errors'}"
+                f"), seed {info.get('seed')}; a team of "
+                f"{len(names)} ({', '.join(names)}), anchors {', '.join(anchors) or 'none'}, "
+                f"static {', '.join(static) or 'none'}; {fixes}; {len(links)} ranging links "
+                f"({mutual} mutual) with the recorded ranges, range std told "
+                f"{sc.get('range_std')} m; motion model `{info.get('filters', {}).get('motion')}`.")
+    else:
+        head = (f"{runs} runs of {sc.get('epochs')} epochs, seed {info.get('seed')}; "
+                f"a team of {len(names)} ({', '.join(names)}), anchors (a fix every epoch): "
+                f"{', '.join(anchors) or 'none'}; {len(links)} ranging links ({mutual} mutual), "
+                f"range std {sc.get('range_std')} m; broadcasts lost with probability "
+                f"{spec.get('comm_drop', 0)}; truth `{sc.get('truth_motion')}`.")
     lines = [
         "# coopfg team comparison",
         "",
-        f"{int(summary['runs'].max())} runs of {sc.get('epochs')} epochs, seed {info.get('seed')}; "
-        f"a team of {len(names)} ({', '.join(names)}), anchors (a fix every epoch): "
-        f"{', '.join(anchors) or 'none'}; {len(links)} ranging links ({mutual} mutual), "
-        f"range std {sc.get('range_std')} m; broadcasts lost with probability "
-        f"{spec.get('comm_drop', 0)}; truth `{sc.get('truth_motion')}`. Every estimator ran on "
+        head + " Every estimator ran on "
         "the same runs. Rows per group of agents: `anchors`, `others` and `team` pool their "
         "agents (RMSE over their agents and epochs; ANEES the mean of their position NEES, "
         "ideal 2); then each agent.",

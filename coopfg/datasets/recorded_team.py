@@ -1,0 +1,213 @@
+"""A recording as a team: a :class:`~coopfg.simulation.team.TeamScenario` whose epochs are
+the recorded events, for every team estimator (``coopfg dataset mrclam --agents ...``,
+``dataset plaza --beacons all``, ``dataset events``).
+
+As for the pair (:mod:`coopfg.datasets.scenario`): the epochs are the window's events
+(every recorded range between two of the agents and every fix), events closer than
+``SAME_EPOCH`` sharing one; the ranges are the recorded ones (divided by the plan's
+``range_scale``, implausibly long ones dropped with a warning); fixes are synthesised from
+the truth unless the recording has its own (``fixes.csv``). The *anchors* get a fix every
+``a1_period`` seconds with ``a1_std`` (A1's settings), the others sporadic ones with gaps
+uniform in ``a2_gap`` and ``a2_std`` (A2's), none in the ``a2_outages``. Anchors start as
+A1 does (truth plus fix noise), the others as A2 does (``init_pos_std``).
+
+**Ranging links.** One link per pair of agents with recorded ranges. ``mutual`` (the
+default): both ends fuse every range of the pair, whoever measured it, with the other's
+broadcast. ``one-way``: the ranges each agent measured form its own link, fused by it only.
+A static agent (a beacon, position known) fuses nothing: its links are one-way from the
+moving agent, carrying every range of the pair; two static agents get no link. At most one
+range per link and epoch is kept (the first).
+
+**Common random numbers.** Run i's numbers for an agent come from
+``SeedSequence(seed, spawn_key=(i, 1, c))`` and its sporadic fix schedule from
+``(2**31, c)``, with c = crc32 of the agent's name, and the broadcast j -> i from
+``(i, 3, c_j, c_i)``: an agent's draws do not depend on which other agents are in the team.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Sequence
+
+import numpy as np
+
+from coopfg.config import ConfigError
+from coopfg.datasets.io import DatasetError, Recording
+from coopfg.datasets.odometry import odometry_increments
+from coopfg.datasets.scenario import (
+    FixPlan,
+    _plausible_ranges,
+    epoch_of,
+    event_epochs,
+    periodic_times,
+    recorded_config,
+    recorded_window,
+    sporadic_times,
+)
+from coopfg.simulation.team import TeamScenario
+
+
+def agent_key(name: str) -> int:
+    """The random-stream key of an agent: the same in every team it is part of."""
+    return zlib.crc32(name.encode("utf-8"))
+
+
+def _links(rec: Recording, names: list[str], mutual: bool) -> list[tuple[int, int, bool, str]]:
+    """(source, target, mutual, who) per link (module docstring); ``who`` selects the
+    events: '' every event of the pair, else only those measured by that agent."""
+    index = {a: i for i, a in enumerate(names)}
+    out = []
+    for (a, b), ev in rec.ranges.items():
+        i, j = sorted((index[a], index[b]))
+        sa, sb = names[i] in rec.static, names[j] in rec.static
+        if sa and sb:
+            continue
+        if sa or sb:
+            moving = j if sa else i
+            out.append((moving, i if sa else j, False, ""))
+        elif mutual:
+            out.append((j, i, True, ""))
+        else:
+            for who, other in ((j, i), (i, j)):
+                if np.any(ev.source == names[who]):
+                    out.append((who, other, False, names[who]))
+    return sorted(out, key=lambda lk: (min(lk[:2]), max(lk[:2]), lk[0]))
+
+
+def recorded_team(
+    rec: Recording,
+    agents: Sequence[str] | None = None,
+    anchors: Sequence[str] = (),
+    runs: int = 10,
+    seed: int = 0,
+    plan: FixPlan | None = None,
+    start: float = 0.0,
+    duration: float | None = None,
+    mutual: bool = True,
+    comm_drop: float = 0.0,
+) -> TeamScenario:
+    """The window [t0 + start, t0 + start + duration] of ``rec`` with ``agents`` (default:
+    all, in the recording's order) as ``runs`` runs of a team (module docstring)."""
+    plan = plan or FixPlan()
+    plan.validate()
+    names = list(rec.tracks if agents is None else agents)
+    if len(set(names)) != len(names):
+        raise ConfigError("agents", "every agent at most once", ",".join(names))
+    if len(names) < 2:
+        raise ConfigError("agents", "a team needs two or more agents", ",".join(names))
+    for a in [*names, *anchors]:
+        if a not in rec.tracks:
+            raise DatasetError(f"{rec.name}: no agent {a!r} (has {', '.join(rec.tracks)})")
+    bad = [a for a in anchors if a not in names]
+    if bad:
+        raise ConfigError("anchors", "must be agents of the team", bad[0])
+    if not 0 <= comm_drop <= 1:
+        raise ConfigError("comm_drop", "must be a probability in [0, 1]", comm_drop)
+    rec = rec.restricted(names)
+    links = _links(rec, names, mutual)
+    if not links:
+        raise DatasetError(f"{rec.name}: no ranges between two of the agents {', '.join(names)}")
+    t0, t1 = recorded_window(rec, runs, plan, start, duration)
+    N, E = len(names), len(links)
+    anchor = np.array([a in anchors for a in names])
+    static = np.array([a in rec.static for a in names])
+
+    link_events = []
+    for source, target, _, who in links:
+        ev = rec.pair_ranges(names[source], names[target])
+        keep = (ev.t > t0) & (ev.t <= t1)
+        if who:
+            keep &= ev.source == who
+        t, r = _plausible_ranges(rec, names[source], names[target], ev.t[keep],
+                                 ev.r[keep] / plan.range_scale)  # fmt: skip
+        link_events.append((t, r))
+    fix_times, fix_std = [], np.empty(N)
+    for a, name in enumerate(names):
+        if rec.fixes:
+            # the recorded fixes; the filters are told one std per agent: the RMS of its rows'
+            f = rec.fixes.get(name)
+            sel = np.zeros(0, bool) if f is None else (f.t > t0) & (f.t <= t1)
+            fix_times.append(f.t[sel] if sel.any() else np.zeros(0))
+            fix_std[a] = np.sqrt(np.mean(f.std[sel] ** 2)) if sel.any() else (
+                plan.a1_std if anchor[a] else plan.a2_std)  # fmt: skip
+        elif anchor[a]:
+            fix_times.append(periodic_times(t0, t1, plan.a1_period))
+            fix_std[a] = plan.a1_std
+        else:
+            ft = sporadic_times(t0, t1, plan.a2_gap, seed, stream=(agent_key(name),))
+            for s, e in plan.a2_outages:
+                ft = ft[(ft < t0 + s) | (ft > t0 + e)]
+            fix_times.append(ft)
+            fix_std[a] = plan.a2_std
+    t = event_epochs(np.concatenate([[t0], *(ft for ft, _ in link_events), *fix_times]),
+                     duration)  # fmt: skip
+    K1 = t.size
+
+    ranges = np.full((E, K1), np.nan)
+    for e, (rt, rr) in enumerate(link_events):
+        idx, first = np.unique(epoch_of(t, rt), return_index=True)  # the first per epoch
+        ranges[e, idx] = rr[first]
+    fix_mask = np.zeros((N, K1), dtype=bool)
+    recorded_fix = np.full((N, K1, 2), np.nan)
+    for a, ft in enumerate(fix_times):
+        idx, first = np.unique(epoch_of(t, ft), return_index=True)
+        fix_mask[a, idx] = True
+        if rec.fixes and names[a] in rec.fixes:
+            f = rec.fixes[names[a]]
+            sel = (f.t > t0) & (f.t <= t1)
+            recorded_fix[a, idx] = f.xy[sel][first]
+    truth = np.stack([rec.tracks[n].at(t) for n in names])
+    heading = np.stack([rec.tracks[n].heading_at(t) for n in names])
+    odom = [odometry_increments(rec, n, t) for n in names]
+    odom = None if any(o is None for o in odom) else np.stack(odom)
+
+    R = runs
+    fix = np.full((R, N, K1, 2), np.nan)
+    x0 = np.empty((R, N, 4))
+    P0 = np.empty((R, N, 4, 4))
+    heading0 = np.empty((R, N))
+    delivered = np.ones((R, N, N, K1), dtype=bool)
+    for a, name in enumerate(names):
+        pos_sd = plan.a1_std if anchor[a] else plan.init_pos_std
+        sd = np.array([pos_sd] * 2 + [plan.init_vel_std] * 2)
+        P0[:, a] = np.diag(sd**2)
+        for i in range(R):
+            rng = np.random.default_rng(
+                np.random.SeedSequence(seed, spawn_key=(i, 1, agent_key(name))))
+            noise = fix_std[a] * rng.standard_normal((K1, 2))
+            fix[i, a] = np.where(fix_mask[a, :, None], recorded_fix[a] if rec.fixes
+                                 else truth[a, :, :2] + noise, np.nan)  # fmt: skip
+            x0[i, a] = truth[a, 0] + sd * rng.standard_normal(4)
+            heading0[i, a] = heading[a, 0] + plan.init_heading_std * rng.standard_normal()
+    if comm_drop > 0:
+        for i in range(R):
+            for j, nj in enumerate(names):
+                for a, na in enumerate(names):
+                    if a != j:
+                        rng = np.random.default_rng(np.random.SeedSequence(
+                            seed, spawn_key=(i, 3, agent_key(nj), agent_key(na))))  # fmt: skip
+                        delivered[i, a, j] = rng.random(K1) >= comm_drop
+    range_mask = np.isfinite(ranges)
+    spec = {
+        "agents": [{"name": n, "anchor": bool(anchor[a]), "static": bool(static[a]),
+                    "fix": "recorded" if rec.fixes else ("every" if anchor[a] else "sporadic")}
+                   for a, n in enumerate(names)],
+        "links": [{"source": names[s], "target": names[g], "mutual": m,
+                   "ranges": int(range_mask[e].sum())}
+                  for e, (s, g, m, _) in enumerate(links)],
+        "comm_drop": comm_drop,
+    }  # fmt: skip
+
+    def per_run(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else np.broadcast_to(a, (R, *a.shape)).copy()
+
+    return TeamScenario(
+        config=recorded_config(plan, t), seed=int(seed), names=tuple(names), anchors=anchor,
+        static=static, links=np.array([lk[:2] for lk in links]).reshape(E, 2),
+        mutual=np.array([lk[2] for lk in links], dtype=bool), run_index=np.arange(R), t=t,
+        truth=per_run(truth), fix=fix, fix_mask=per_run(fix_mask),
+        fix_std=np.broadcast_to(fix_std, (R, N)).copy(), ranges=per_run(ranges),
+        range_mask=per_run(range_mask), range_std=np.full((R, E), plan.range_std),
+        delivered=delivered, x0=x0, P0=P0, odom=per_run(odom), heading=per_run(heading),
+        heading0=heading0, source=rec.name, spec=spec,
+    )  # fmt: skip
