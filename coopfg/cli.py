@@ -862,14 +862,15 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     if args.dataset == "export":
         return _dataset_export(args)
     team = _team_mode(args)
+    _configs(args)  # every option checked before the recording is read
+    lo, hi = _fix_gap(args)
+    outages = _outages(args)
     try:
         rec, a1, a2 = _recording(args)
     except DatasetError as err:
         raise UsageError(f"{args.prog}: error: {err}") from None
     said = _dataset_motion(args, rec, a1 if team else [])
     _, filter_cfg = _configs(args)
-    lo, hi = _fix_gap(args)
-    outages = _outages(args)
     sensors = {
         k: v if getattr(args, k) is None else getattr(args, k)
         for k, v in DATASET_DEFAULTS[args.dataset].items()

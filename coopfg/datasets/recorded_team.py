@@ -18,7 +18,8 @@ A static agent (a beacon, position known) fuses nothing: its links are one-way f
 moving agent, carrying every range of the pair; two static agents get no link. At most one
 range per link and epoch is kept (the first).
 
-**Common random numbers.** Run i's numbers for an agent come from
+**Common random numbers.** Run i's numbers for an agent (initial position and velocity
+error, heading error, then one fix noise per fix time) come from
 ``SeedSequence(seed, spawn_key=(i, 1, c))`` and its sporadic fix schedule from
 ``(2**31, c)``, with c = crc32 of the agent's name, and the broadcast j -> i from
 ``(i, 3, c_j, c_i)``: an agent's draws do not depend on which other agents are in the team.
@@ -149,8 +150,10 @@ def recorded_team(
         ranges[e, idx] = rr[first]
     fix_mask = np.zeros((N, K1), dtype=bool)
     recorded_fix = np.full((N, K1, 2), np.nan)
+    fix_epochs = []
     for a, ft in enumerate(fix_times):
-        idx, first = np.unique(epoch_of(t, ft), return_index=True)
+        idx, first = np.unique(epoch_of(t, ft), return_index=True)  # the first per epoch
+        fix_epochs.append((idx, first))
         fix_mask[a, idx] = True
         if rec.fixes and names[a] in rec.fixes:
             f = rec.fixes[names[a]]
@@ -174,11 +177,14 @@ def recorded_team(
         for i in range(R):
             rng = np.random.default_rng(
                 np.random.SeedSequence(seed, spawn_key=(i, 1, agent_key(name))))
-            noise = fix_std[a] * rng.standard_normal((K1, 2))
-            fix[i, a] = np.where(fix_mask[a, :, None], recorded_fix[a] if rec.fixes
-                                 else truth[a, :, :2] + noise, np.nan)  # fmt: skip
             x0[i, a] = truth[a, 0] + sd * rng.standard_normal(4)
             heading0[i, a] = heading[a, 0] + plan.init_heading_std * rng.standard_normal()
+            if rec.fixes:
+                fix[i, a] = recorded_fix[a]
+            else:  # one draw per fix time: the same noise whatever the team's other events
+                idx, first = fix_epochs[a]
+                noise = fix_std[a] * rng.standard_normal((fix_times[a].size, 2))
+                fix[i, a, idx] = truth[a, idx, :2] + noise[first]
     if comm_drop > 0:
         for i in range(R):
             for j, nj in enumerate(names):

@@ -89,10 +89,10 @@ def team_markdown(summary: pd.DataFrame, result: TeamResult, info: dict) -> str:
                  f"fixes synthesised from the truth: anchors every {plan.get('a1_period')} s "
                  f"(std {plan.get('a1_std')} m), the others sporadically, gaps "
                  f"{sc.get('a2_fix_interval')} (std {plan.get('a2_std')} m)")  # fmt: skip
+        differ = "the initial errors" if recorded else "fix noise and initial errors"
         head = (f"Recording `{info['dataset']}`, {info.get('window_s', 0):.0f} s from "
                 f"{info.get('start', 0):g} s: {sc.get('epochs')} event epochs, {runs} runs "
-                f"(differing in {'the initial errors' if recorded else 'fix noise and initial errors'}"
-                f"), seed {info.get('seed')}; a team of "
+                f"(differing in {differ}), seed {info.get('seed')}; a team of "
                 f"{len(names)} ({', '.join(names)}), anchors {', '.join(anchors) or 'none'}, "
                 f"static {', '.join(static) or 'none'}; {fixes}; {len(links)} ranging links "
                 f"({mutual} mutual) with the recorded ranges, range std told "

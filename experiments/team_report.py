@@ -1,0 +1,252 @@
+"""Teams through every team estimator, simulated and recorded, into ``reports/teams.md`` and
+``reports/teams/<case>/``.
+
+    python experiments/team_report.py [--runs 40] [--recorded-runs 10] [--force]
+
+Simulated: teams of 2, 4 and 8 agents, all-to-all and ring, one and two anchors, on the
+geometric paths and with CV-model truth (mutual ranging, the default scenario otherwise).
+Recorded: MR.CLAM dataset 7 with all five robots (robot 1 the anchor, then robots 1 and 2)
+and Plaza1 with its four beacons as static anchors. Each case is one ``coopfg`` command,
+listed in the report; a case whose ``summary.csv`` exists is read back (``--force`` reruns).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from coopfg.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data" / "mrclam7"
+OUT = ROOT / "reports" / "teams"
+REPORT = ROOT / "reports" / "teams.md"
+#: MR.CLAM's window: iSAM2 over five robots ranging to each other costs ~37 s per run of
+#: 300 s (1542 event epochs, measured), growing faster than the window
+MRCLAM_WINDOW = ("--start", "0", "--duration", "300")
+#: the estimators in the order the tables show them
+ORDER = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "solo",
+         "central-ekf", "isam2", "isam2-smoother", "pcrlb", "pcrlb-smoother")  # fmt: skip
+#: the files of a case kept in reports/teams/<case>/ (epochs.csv and the sweep's chunks are
+#: megabytes each; the command remakes them)
+KEEP = {"summary.csv", "summary.md", "runs.csv", "timings.csv", "run_info.json", "nees.png",
+        "trajectory_ut-sci.png", "SECONDS"}
+MARK = {"optimistic": "↑", "conservative": "↓", "consistent": "✓", "mixed": "↕"}
+
+
+def simulated_cases(runs: int) -> list[tuple[str, list[str]]]:
+    cases = []
+    for n in (2, 4, 8):
+        for topology in ("all", "ring"):
+            if n == 2 and topology == "ring":
+                continue  # the ring of two is its one link
+            for anchors in (1, 2):
+                if n == 2 and anchors == 2:
+                    continue  # two anchors of two leave no agent to localize
+                for truth in ("paths", "cv"):
+                    argv = ["compare", "--agents", str(n), "--topology", topology, "--mutual",
+                            "--anchors", str(anchors), "--runs", str(runs)]  # fmt: skip
+                    if truth == "cv":
+                        argv += ["--truth-motion", "cv"]
+                    cases.append((f"n{n}_{topology}_a{anchors}_{truth}", argv))
+    return cases
+
+
+def recorded_cases(runs: int) -> list[tuple[str, list[str]]]:
+    mr = ["dataset", "mrclam", "--root", str(DATA), "--agents", "1,2,3,4,5", *MRCLAM_WINDOW]
+    return [
+        ("mrclam_5robots_1anchor", [*mr, "--anchors", "1", "--runs", str(runs)]),
+        ("mrclam_5robots_2anchors", [*mr, "--anchors", "1,2", "--runs", str(runs)]),
+        ("plaza1_4beacons", ["dataset", "plaza", "--name", "Plaza1", "--beacons", "all",
+                             "--runs", str(runs)]),  # fmt: skip
+    ]
+
+
+def run_case(name: str, argv: list[str], force: bool) -> dict:
+    out = OUT / name
+    if force or not (out / "summary.csv").exists():
+        t0 = time.perf_counter()
+        if main([*argv, "--out", str(out), "--no-progress"]) != 0:
+            raise SystemExit(f"{name} failed")
+        (out / "SECONDS").write_text(f"{time.perf_counter() - t0:.0f}\n")
+        for path in out.iterdir():  # what is committed: the summary, the runs, the figures
+            if path.name not in KEEP:
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+    shown = " ".join("../shared/data/mrclam7" if c == str(DATA) else c for c in argv)
+    return {
+        "summary": pd.read_csv(out / "summary.csv"),
+        "timings": pd.read_csv(out / "timings.csv").set_index("estimator"),
+        "info": json.loads((out / "run_info.json").read_text()),
+        "line": f"- `{name}` ({float((out / 'SECONDS').read_text()):.0f} s): "
+        f"`coopfg {shown} --out reports/teams/{name}`",
+    }
+
+
+def group_table(done: dict, group: str, column: str, fmt: str = ".3f") -> pd.DataFrame:
+    """One value per case (rows) and estimator (columns) for one group of agents."""
+    rows = {}
+    for name, d in done.items():
+        s = d["summary"]
+        s = s[s["agent"] == group].set_index("estimator")
+        if s.empty:
+            continue
+        rows[name] = {e: f"{s.loc[e, column]:{fmt}}" for e in ORDER if e in s.index}
+    return pd.DataFrame(rows).T
+
+
+def anees_table(done: dict, group: str) -> pd.DataFrame:
+    rows = {}
+    for name, d in done.items():
+        s = d["summary"]
+        s = s[s["agent"] == group].set_index("estimator").dropna(subset=["anees_pos"])
+        rows[name] = {
+            e: f"{s.loc[e, 'anees_pos']:.3g} [{s.loc[e, 'anees_pos_ci_lo']:.3g}, "
+            f"{s.loc[e, 'anees_pos_ci_hi']:.3g}] {MARK[s.loc[e, 'verdict']]}"
+            for e in ORDER if e in s.index
+        }
+    return pd.DataFrame(rows).T
+
+
+def seconds_table(done: dict) -> pd.DataFrame:
+    return pd.DataFrame({
+        name: {e: f"{d['timings'].loc[e, 'seconds_per_run']:.3g}" for e in ORDER
+               if e in d["timings"].index}
+        for name, d in done.items()
+    }).T  # fmt: skip
+
+
+def cell(d: dict, estimator: str, group: str, column: str):
+    s = d["summary"]
+    return s[(s["estimator"] == estimator) & (s["agent"] == group)][column].iloc[0]
+
+
+def value(d: dict, estimator: str, group: str, column: str) -> float:
+    return float(cell(d, estimator, group, column))
+
+
+def reading(sim: dict, rec: dict) -> list[str]:
+    """What the tables say about information reuse, in numbers taken from them."""
+    def span(values):
+        return f"{min(values):.2f}-{max(values):.2f}"
+
+    pair = [d for n, d in sim.items() if n.startswith("n2_")]
+    teams = {n: d for n, d in sim.items() if not n.startswith("n2_")}
+    naive_pair = [value(d, "naive-ekf", "others", "anees_pos") for d in pair]
+    naive_team = [value(d, "naive-ekf", "others", "anees_pos") for d in teams.values()]
+    optimistic = sum(cell(d, "naive-ekf", "others", "verdict") == "optimistic"
+                     for d in teams.values())  # fmt: skip
+    by_size = {}
+    for n, d in teams.items():
+        by_size.setdefault(n.split("_")[0], []).append(value(d, "naive-ekf", "others",
+                                                             "anees_pos"))  # fmt: skip
+    sizes = "; ".join(f"{k[1:]} agents {span(v)}" for k, v in sorted(by_size.items()))
+    sci = [value(d, "ut-sci", "others", "anees_pos") for d in sim.values()]
+    sci_cost = [value(d, "ut-sci", "others", "rmse_mean") / value(d, "isam2", "others",
+                                                                   "rmse_mean")
+                for d in sim.values()]  # fmt: skip
+    naive_cost = [value(d, "naive-ekf", "others", "rmse_mean") / value(d, "isam2", "others",
+                                                                       "rmse_mean")
+                  for d in sim.values()]  # fmt: skip
+    isam2 = [value(d, "isam2", "others", "anees_pos") for d in sim.values()]
+    solo_gain = [value(d, "solo", "others", "rmse_mean") / value(d, "ut-sci", "others",
+                                                                  "rmse_mean")
+                 for d in sim.values()]  # fmt: skip
+    lines = [
+        f"- **Information reuse is born when estimates flow both ways.** In the team of two "
+        f"(one anchor, one other) the anchor never needs its partner, so the naive EKF's "
+        f"prior and the broadcast it fuses are nearly independent: its ANEES for the "
+        f"non-anchor is {span(naive_pair)}. With mutual ranging among 4 and 8 agents the "
+        f"non-anchors fuse each other's estimates, which already hold what they sent: the "
+        f"naive EKF's ANEES is {span(naive_team)} ({sizes}), optimistic in {optimistic} of "
+        f"{len(teams)} team cases.",
+        f"- **Split CI pays for consistency in accuracy.** `ut-sci` stays at or below the "
+        f"state dimension (ANEES {span(sci)} over every simulated case) at {span(sci_cost)}x "
+        f"the RMSE of the centralized `isam2`; the naive EKF, which is not consistent, is "
+        f"{span(naive_cost)}x. `ut-sci` is {span(solo_gain)}x better than each agent alone "
+        f"(`solo`).",
+        f"- **The centralized benchmark.** `isam2` over the whole team has ANEES "
+        f"{span(isam2)} for the non-anchors; where its verdict is not consistent the "
+        f"per-run values behind it are in each case's `runs.csv` (issue #9 records the "
+        f"causal iSAM2's mode lock on range-only teams).",
+    ]
+    for name, d in rec.items():
+        lines.append(
+            f"- `{name}`: naive EKF ANEES {value(d, 'naive-ekf', 'others', 'anees_pos'):.3g} "
+            f"({cell(d, 'naive-ekf', 'others', 'verdict')}), "
+            f"`ut-sci` {value(d, 'ut-sci', 'others', 'anees_pos'):.3g}, `isam2` "
+            f"{value(d, 'isam2', 'others', 'anees_pos'):.3g}; RMSE of the non-anchors "
+            f"`ut-sci` {value(d, 'ut-sci', 'others', 'rmse_mean'):.3f} m, `naive-ekf` "
+            f"{value(d, 'naive-ekf', 'others', 'rmse_mean'):.3f} m, `solo` "
+            f"{value(d, 'solo', 'others', 'rmse_mean'):.3f} m, `isam2` "
+            f"{value(d, 'isam2', 'others', 'rmse_mean'):.3f} m."
+        )
+    return lines
+
+
+CAPTION = (
+    "Position ANEES of the group (ideal 2) [95% CI] and the verdict (↑ optimistic, "
+    "✓ consistent, ↓ conservative, ↕ mixed: the sign test on the per-run values disagrees "
+    "with the mean; README, 'The consistency verdict')."
+)
+
+
+def section(title: str, done: dict, note: str) -> list[str]:
+    lines = [f"## {title}", "", note, ""]
+    for group, what in (("others", "the non-anchors"), ("anchors", "the anchors")):
+        lines += [f"Mean per-run RMSE of {what} [m]:", "",
+                  group_table(done, group, "rmse_mean").to_markdown(), ""]  # fmt: skip
+    lines += [f"Non-anchors: {CAPTION}", "", anees_table(done, "others").to_markdown(), "",
+              "Seconds per run (a team's run, all agents):", "",
+              seconds_table(done).to_markdown(), ""]  # fmt: skip
+    return lines
+
+
+def main_report() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=40, help="runs per simulated case")
+    ap.add_argument("--recorded-runs", type=int, default=10, help="runs per recorded case")
+    ap.add_argument("--force", action="store_true", help="rerun cases already there")
+    args = ap.parse_args()
+    OUT.mkdir(parents=True, exist_ok=True)
+    sim = {n: run_case(n, a, args.force) for n, a in simulated_cases(args.runs)}
+    rec = {n: run_case(n, a, args.force) for n, a in recorded_cases(args.recorded_runs)}
+    info = next(iter(sim.values()))["info"]
+    lines = [
+        "# Teams: the cost of decentralization and of information reuse",
+        "",
+        "Written by `experiments/team_report.py`; every case below is one `coopfg` command "
+        "(listed at the end) whose full output is in `reports/teams/<case>/`. Cases are named "
+        "`n<agents>_<topology>_a<anchors>_<truth>`: `paths` the geometric paths (anchors on "
+        "A1's rectangle, the others on the scenario's path), `cv` truth drawn from the CV "
+        "model; every range mutual (both ends fuse it), anchors fixed every epoch, the others "
+        "the pair's sporadic fixes. Versions: " + ", ".join(
+            f"{k} {v}" for k, v in info.get("versions", {}).items()) + ".",
+        "",
+        "## What the numbers show",
+        "",
+        *reading(sim, rec),
+        "",
+        *section("Simulated teams", sim, f"{args.runs} runs per case, "
+                 f"{info['scenario']['epochs']} epochs, range std "
+                 f"{info['scenario']['range_std']} m."),
+        *section("Recorded teams", rec, "MR.CLAM dataset 7, all five robots, the first "
+                 f"{MRCLAM_WINDOW[-1]} s (one anchor, then two), and Plaza1 with its robot and "
+                 "four beacons (static anchors; they fuse nothing, so nothing flows back to "
+                 f"the robot twice): recorded ranges, synthesised fixes, {args.recorded_runs} "
+                 "runs differing in the fix noise and initial errors, unicycle model."),
+        "## Commands",
+        "",
+        *(d["line"] for d in {**sim, **rec}.values()),
+        "",
+    ]  # fmt: skip
+    REPORT.write_text("\n".join(lines))
+    print(f"wrote {REPORT}")
+
+
+if __name__ == "__main__":
+    main_report()
