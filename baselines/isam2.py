@@ -69,6 +69,14 @@ class ISAM2Settings:
     #: between a grid and the same grid without its blank epochs; 0.04 m with 3, 1e-11 with
     #: 10 iterations, which reach the MAP of the graph so far).
     iterations: int = 1
+    #: On a team (:mod:`coopfg.baselines.team_isam2`): after those ``iterations``, further
+    #: updates while the last one relinearized a variable, up to this many in all (1: none).
+    #: Mutual range-only teams need them: with one Gauss-Newton step per epoch the causal
+    #: estimate of 1 of 40 runs of a 4-agent test team diverged to 1 km while the MAP of the
+    #: graph so far stayed within 10 m (measured: pooled RMSE of the non-anchors 48.9 m with
+    #: one step, 3.58 m with this rule, 3.59 m with 10 fixed updates, at 1.4x and 1.6x the
+    #: time of one step). The pair keeps ``iterations`` alone, its numbers unchanged.
+    team_iterations: int = 20
     #: Huber threshold (in standard deviations) for the range factors; None: plain Gaussian.
     huber_k: float | None = None
     #: iSAM2 leaves variables whose step is below the relinearization threshold at a stale
@@ -454,6 +462,7 @@ def settings_from(fc) -> ISAM2Settings:
         pose_relinearize_threshold=fc.isam2_pose_relinearize_threshold,
         relinearize_skip=fc.isam2_relinearize_skip,
         iterations=fc.isam2_iterations,
+        team_iterations=max(fc.isam2_team_iterations, fc.isam2_iterations),
         huber_k=fc.isam2_huber_k or None,
         motion=fc.motion,
     )

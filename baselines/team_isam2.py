@@ -214,6 +214,19 @@ class TeamRunGraph:
         return graph, values
 
 
+def settle(isam: gtsam.ISAM2, graph, values, settings: ISAM2Settings) -> int:
+    """One epoch's updates: the new factors and values, ``settings.iterations`` updates in
+    all, then more while the last relinearized a variable, up to ``team_iterations``
+    (ISAM2Settings). Returns the number of updates."""
+    result = isam.update(graph, values)
+    n = 1
+    while n < settings.iterations or (n < settings.team_iterations
+                                      and result.getVariablesRelinearized() > 0):  # fmt: skip
+        result = isam.update()
+        n += 1
+    return n
+
+
 def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
                    want_smoothed: bool = True, keep_history: bool = False):  # fmt: skip
     """iSAM2 over run r of ``team``: (causal x, P, smoothed x, P, seconds...), the graph, iSAM2."""
@@ -236,9 +249,7 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     for k in range(K + 1):
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
-        isam.update(graph, values)
-        for _ in range(settings.iterations - 1):
-            isam.update()
+        settle(isam, graph, values, settings)
         newest = [m.newest(isam, a, k) for a in range(N)]
         if k < K:
             # initial values of epoch k+1: the prediction of the newest estimate; for an

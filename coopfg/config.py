@@ -374,6 +374,16 @@ class FilterConfig(_Validated):
             hi=100,
         ),
     )
+    isam2_team_iterations: int = field(
+        default=20,
+        metadata=_spec(
+            "iSAM2 on a team: up to this many updates per epoch, stopping after one that "
+            "relinearizes nothing (1: only --isam2-iterations; one step diverges on mutual "
+            "range-only teams)",
+            lo=1,
+            hi=100,
+        ),
+    )
     isam2_huber_k: float = field(
         default=0.0,
         metadata=_spec(

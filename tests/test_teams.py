@@ -37,7 +37,9 @@ NUMPY = FilterConfig(engine="numpy")
 def test_the_pair_as_a_team_gives_the_pair_estimators_results(motion):
     sc = generate(ScenarioConfig(epochs=60, path="donut"), 3, range(4))
     team = pair_as_team(sc)
-    fc = FilterConfig(engine="numpy", motion=motion)
+    # the team's iSAM2 updating as the pair's does (one update per epoch): the pair keeps
+    # its one Gauss-Newton step, teams settle each epoch (ISAM2Settings.team_iterations)
+    fc = FilterConfig(engine="numpy", motion=motion, isam2_team_iterations=1)
     # the pair's decentralized filters and central-ekf run the pair through the team code
     # itself, so they are checked against files the old pair code wrote
     # (test_pair_unchanged) and the filterpy reference loop (test_reference); the iSAM2
@@ -148,9 +150,9 @@ def test_no_estimator_is_significantly_below_the_team_pcrlb(mutual_team):
         assert upper >= 0, (name, d.mean())
 
 
-@pytest.mark.xfail(strict=True, reason="known defect (issue #9 note): causal iSAM2 locks into "
-                   "a wrong mode of the range-only posterior in 1 of these 40 runs")
 def test_isam2_is_at_or_below_every_decentralized_estimator(mutual_team):
+    # with one Gauss-Newton step per epoch the causal iSAM2 of run 19 diverged to 1 km (its
+    # pooled RMSE 48.9 m); settling each epoch (ISAM2Settings.team_iterations) fixed it
     team, est = mutual_team
     rmse = {name: _others(team, e)[2] for name, e in est.items()}
     for name in DECENTRALIZED:

@@ -189,7 +189,10 @@ def bench_team_isam2(runs: int, epochs: int, agents: int = 8, repeats: int = 2) 
         def bare(graphs=graphs, m=m):
             isam = gtsam.ISAM2(settings.params())
             for k, (graph, values) in enumerate(graphs):
-                isam.update(graph, values)
+                # the estimator's updates per epoch: more while one relinearizes anything
+                result, n = isam.update(graph, values), 1
+                while n < settings.team_iterations and result.getVariablesRelinearized() > 0:
+                    result, n = isam.update(), n + 1
                 for a in range(agents):
                     m.covariance(isam, a, k, m.newest(isam, a, k))
 
