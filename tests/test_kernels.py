@@ -62,3 +62,30 @@ def test_coincident_agents_in_the_kernel():
     sc.ranges[:, 1] = 0.0
     est = make_estimator("ut-sci", FilterConfig(engine="numba")).estimate(sc)
     assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))
+
+
+@pytest.mark.parametrize("name", ["ut-sci", "ut-ci"])
+@pytest.mark.parametrize("fuse", [False, True])
+def test_team_kernel_equals_the_numpy_agents_loop(name, fuse):
+    """The compiled team filter against filter_agents (the numpy path): every agent's x, P
+    and the NIS of every range it fused, on a team with one-way and mutual links, lost
+    broadcasts, anchors fixed every epoch and sporadic fixes."""
+    from coopfg.estimators.team import make_team_estimator
+    from coopfg.simulation.team import AgentSpec, LinkSpec, TeamSpec, generate_team
+
+    cfg = ScenarioConfig(epochs=80, truth_motion="cv", range_std=2.0)
+    agents = (AgentSpec("a", "a1-rectangle", "every", fix_std=0.5),
+              AgentSpec("b", "circle", "random", fix_probability=0.1),
+              AgentSpec("c", "donut", "periodic", fix_period=7),
+              AgentSpec("d", "cv", "never"))  # fmt: skip
+    links = (LinkSpec(1, 0), LinkSpec(2, 1, mutual=False), LinkSpec(3, 2, drop=0.3),
+             LinkSpec(3, 0, every=2), LinkSpec(2, 0))  # fmt: skip
+    team = generate_team(TeamSpec(agents, links, comm_drop=0.25), cfg, 5, range(12))
+    numpy = make_team_estimator(name, FilterConfig(engine="numpy", fuse_range_with_fix=fuse))
+    compiled = make_team_estimator(name, FilterConfig(engine="numba", fuse_range_with_fix=fuse))
+    a, b = numpy.estimate(team), compiled.estimate(team)
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(b.P, a.P, rtol=0, atol=1e-8)
+    np.testing.assert_array_equal(b.nis_count, a.nis_count)
+    assert a.nis_count.sum() > 100
+    np.testing.assert_allclose(b.nis_sum, a.nis_sum, rtol=1e-9, atol=1e-9)

@@ -1,4 +1,5 @@
-"""Compiled kernel of the UT filters (``ut-sci``, ``ut-ci``), one run at a time, in numba.
+"""Compiled kernels of the UT filters (``ut-sci``, ``ut-ci``; the pair's and every agent's of
+a team), one run at a time, in numba.
 
 The equations are those of the numpy path, which stays the readable reference, module by
 module: prediction and the fix update (:mod:`coopfg.estimators.decentralized`), the augmented scaled
@@ -234,6 +235,83 @@ def _fix_update(x, P, zx, zy, Rf, K, W):
 
 
 @njit(cache=True)
+def _ut_range_update(x, P, Pi, p1x, p1y, P1, r, vr, Wm, Wc, gamma2, split, iterations,
+                     sig, Y, W, L, K, y, Py, Pb, zero2):  # fmt: skip
+    """One range r (variance vr) to a partner at (p1x, p1y) with position covariance P1
+    (2, 2): its NIS against the predicted positions (returned), then the UT pseudo-measurement
+    y*, P* of the augmented [p1, p2, r] and the SCI (or CI) update of x, P, Pi in place.
+    The rest are scratch: sig (S, 5), Y (S, 2), W (8, 4, 4), L (5, 5, zero off the blocks),
+    K (4, 2), y (2,), Py, Pb (2, 2), zero2 (2, 2, zeros)."""
+    S = Wm.shape[0]
+    # NIS of the range against the predicted positions
+    dx, dy = x[0] - p1x, x[1] - p1y
+    dist = math.hypot(dx, dy)
+    if dist > COINCIDENT_EPS:
+        hx, hy = dx / dist, dy / dist
+    else:
+        hx, hy = 1.0, 0.0
+    s_r = (
+        hx * (P[0, 0] * hx + P[0, 1] * hy)
+        + hy * (P[1, 0] * hx + P[1, 1] * hy)
+        + hx * (P1[0, 0] * hx + P1[0, 1] * hy)
+        + hy * (P1[1, 0] * hx + P1[1, 1] * hy)
+        + vr
+    )
+    nis = (r - dist) ** 2 / s_r
+    # sigma points of m = [p1, p2, r], C = blockdiag(P1, P2, var_r)
+    m = (p1x, p1y, x[0], x[1], r)
+    l1 = _chol2(
+        gamma2 * P1[0, 0],
+        gamma2 * 0.5 * (P1[0, 1] + P1[1, 0]),
+        gamma2 * P1[1, 1],
+    )
+    l2 = _chol2(gamma2 * P[0, 0], gamma2 * 0.5 * (P[0, 1] + P[1, 0]), gamma2 * P[1, 1])
+    lr = math.sqrt(gamma2 * vr)
+    L[0, 0] = l1[0]
+    L[1, 0] = l1[1]
+    L[1, 1] = l1[2]
+    L[2, 2] = l2[0]
+    L[3, 2] = l2[1]
+    L[3, 3] = l2[2]
+    L[4, 4] = lr
+    for j in range(5):
+        sig[0, j] = m[j]
+    for i in range(5):
+        for j in range(5):
+            sig[1 + i, j] = m[j] + L[j, i]
+            sig[6 + i, j] = m[j] - L[j, i]
+    # T(s) = s_A1 + s_r (s_A2 - s_A1) / ||s_A2 - s_A1||, coincident-safe
+    cx, cy = sig[0, 2] - sig[0, 0], sig[0, 3] - sig[0, 1]
+    cd = math.hypot(cx, cy)
+    if cd > COINCIDENT_EPS:
+        ux0, uy0 = cx / cd, cy / cd
+    else:
+        ux0, uy0 = 1.0, 0.0
+    for s in range(S):
+        ddx, ddy = sig[s, 2] - sig[s, 0], sig[s, 3] - sig[s, 1]
+        dd = math.hypot(ddx, ddy)
+        if dd > COINCIDENT_EPS:
+            ux, uy = ddx / dd, ddy / dd
+        else:
+            ux, uy = ux0, uy0
+        Y[s, 0] = sig[s, 0] + sig[s, 4] * ux
+        Y[s, 1] = sig[s, 1] + sig[s, 4] * uy
+    y[0] = y[1] = 0.0
+    for s in range(S):
+        y[0] += Wm[s] * Y[s, 0]
+        y[1] += Wm[s] * Y[s, 1]
+    Py[0, 0] = Py[0, 1] = Py[1, 1] = 0.0
+    for s in range(S):
+        e0, e1 = Y[s, 0] - y[0], Y[s, 1] - y[1]
+        Py[0, 0] += Wc[s] * e0 * e0
+        Py[0, 1] += Wc[s] * e0 * e1
+        Py[1, 1] += Wc[s] * e1 * e1
+    Py[1, 0] = Py[0, 1]
+    _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2)
+    return nis
+
+
+@njit(cache=True)
 def ut_filter(
     x2_0,
     P2_0,
@@ -290,75 +368,86 @@ def ut_filter(
                 _fix_update(x, P, fix2[r, k, 0], fix2[r, k, 1], Rf, K, W)
                 _joseph_pos(Pi, K, Rf, Pi, W)  # the same gain on the independent part
             if range_ok[r, k] and (fuse_with_fix or not fix):
-                p1x, p1y = x1[r, k, 0], x1[r, k, 1]
-                vr = var_r[r]
-                # NIS of the range against the predicted positions
-                dx, dy = x[0] - p1x, x[1] - p1y
-                dist = math.hypot(dx, dy)
-                if dist > COINCIDENT_EPS:
-                    hx, hy = dx / dist, dy / dist
-                else:
-                    hx, hy = 1.0, 0.0
-                s_r = (
-                    hx * (P[0, 0] * hx + P[0, 1] * hy)
-                    + hy * (P[1, 0] * hx + P[1, 1] * hy)
-                    + hx * (P1[r, k, 0, 0] * hx + P1[r, k, 0, 1] * hy)
-                    + hy * (P1[r, k, 1, 0] * hx + P1[r, k, 1, 1] * hy)
-                    + vr
-                )
-                nis[r, k] = (ranges[r, k] - dist) ** 2 / s_r
-                # sigma points of m = [p1, p2, r], C = blockdiag(P1, P2, var_r)
-                m = (p1x, p1y, x[0], x[1], ranges[r, k])
-                l1 = _chol2(
-                    gamma2 * P1[r, k, 0, 0],
-                    gamma2 * 0.5 * (P1[r, k, 0, 1] + P1[r, k, 1, 0]),
-                    gamma2 * P1[r, k, 1, 1],
-                )
-                l2 = _chol2(gamma2 * P[0, 0], gamma2 * 0.5 * (P[0, 1] + P[1, 0]), gamma2 * P[1, 1])
-                lr = math.sqrt(gamma2 * vr)
-                L[0, 0] = l1[0]
-                L[1, 0] = l1[1]
-                L[1, 1] = l1[2]
-                L[2, 2] = l2[0]
-                L[3, 2] = l2[1]
-                L[3, 3] = l2[2]
-                L[4, 4] = lr
-                for j in range(5):
-                    sig[0, j] = m[j]
-                for i in range(5):
-                    for j in range(5):
-                        sig[1 + i, j] = m[j] + L[j, i]
-                        sig[6 + i, j] = m[j] - L[j, i]
-                # T(s) = s_A1 + s_r (s_A2 - s_A1) / ||s_A2 - s_A1||, coincident-safe
-                cx, cy = sig[0, 2] - sig[0, 0], sig[0, 3] - sig[0, 1]
-                cd = math.hypot(cx, cy)
-                if cd > COINCIDENT_EPS:
-                    ux0, uy0 = cx / cd, cy / cd
-                else:
-                    ux0, uy0 = 1.0, 0.0
-                for s in range(S):
-                    ddx, ddy = sig[s, 2] - sig[s, 0], sig[s, 3] - sig[s, 1]
-                    dd = math.hypot(ddx, ddy)
-                    if dd > COINCIDENT_EPS:
-                        ux, uy = ddx / dd, ddy / dd
-                    else:
-                        ux, uy = ux0, uy0
-                    Y[s, 0] = sig[s, 0] + sig[s, 4] * ux
-                    Y[s, 1] = sig[s, 1] + sig[s, 4] * uy
-                y[0] = y[1] = 0.0
-                for s in range(S):
-                    y[0] += Wm[s] * Y[s, 0]
-                    y[1] += Wm[s] * Y[s, 1]
-                Py[0, 0] = Py[0, 1] = Py[1, 1] = 0.0
-                for s in range(S):
-                    e0, e1 = Y[s, 0] - y[0], Y[s, 1] - y[1]
-                    Py[0, 0] += Wc[s] * e0 * e0
-                    Py[0, 1] += Wc[s] * e0 * e1
-                    Py[1, 1] += Wc[s] * e1 * e1
-                Py[1, 0] = Py[0, 1]
-                _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2)
+                nis[r, k] = _ut_range_update(
+                    x, P, Pi, x1[r, k, 0], x1[r, k, 1], P1[r, k], ranges[r, k], var_r[r], Wm, Wc,
+                    gamma2, split, iterations, sig, Y, W, L, K, y, Py, Pb, zero2,
+                )  # fmt: skip
             xs[r, k] = x
             Ps[r, k] = P
+
+
+@njit(cache=True)
+def team_ut_filter(
+    x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr, part_link,
+    part_agent, F, Q, Wm, Wc, gamma2, split, fuse_with_fix, iterations, xs, Ps, nis_sum,
+    nis_count,
+):  # fmt: skip
+    """Every agent's UT filter of a team over every run (its numpy path:
+    coopfg.estimators.decentralized.filter_agents with the ut-sci / ut-ci rule). Per epoch:
+    every agent predicts and takes its fix; the broadcasts (position and its covariance)
+    are taken; then each agent a fuses the ranges of its partners part_agent[m] over links
+    part_link[m], m in part_ptr[a]:part_ptr[a+1] (TeamScenario.partners' order), where the
+    range is usable, the partner's broadcast delivered, and (unless fuse_with_fix) a has no
+    fix this epoch. Arrays as TeamScenario's: x0 (R, N, 4), fix (R, N, K+1, 2), ranges
+    (R, E, K+1), delivered (R, N, N, K+1); writes xs, Ps, nis_sum, nis_count."""
+    R, N, K1 = xs.shape[0], xs.shape[1], xs.shape[2]
+    S = Wm.shape[0]
+    x = np.empty((N, 4))
+    P = np.empty((N, 4, 4))
+    Pi = np.empty((N, 4, 4))
+    sent_p = np.empty((N, 2))
+    sent_P = np.empty((N, 2, 2))
+    K = np.empty((4, 2))
+    sig = np.empty((S, 5))
+    Y = np.empty((S, 2))
+    W = np.empty((8, 4, 4))
+    L = np.zeros((5, 5))
+    xn = np.empty(4)
+    y = np.empty(2)
+    Py = np.empty((2, 2))
+    Pb = np.empty((2, 2))
+    zero2 = np.zeros((2, 2))
+    Rf = np.zeros((2, 2))
+    for r in range(R):
+        for a in range(N):
+            x[a] = x0[r, a]
+            P[a] = P0[r, a]
+            Pi[a] = P0[r, a]
+            xs[r, a, 0] = x[a]
+            Ps[r, a, 0] = P[a]
+        for k in range(1, K1):
+            for a in range(N):
+                # predict: x = F x, P = F P F' + Q, Pi = F Pi F' + Q; then the fix
+                _predict(x[a], P[a], F[k], Q[k], xn, W[0])
+                _aba_t(F[k], Pi[a], Pi[a], W[0])
+                for i in range(4):
+                    for j in range(4):
+                        Pi[a, i, j] += Q[k, i, j]
+                if fix_ok[r, a, k]:
+                    Rf[0, 0] = Rf[1, 1] = var_fix[r, a]
+                    _fix_update(x[a], P[a], fix[r, a, k, 0], fix[r, a, k, 1], Rf, K, W)
+                    _joseph_pos(Pi[a], K, Rf, Pi[a], W)
+            for a in range(N):
+                sent_p[a, 0], sent_p[a, 1] = x[a, 0], x[a, 1]
+                for i in range(2):
+                    for j in range(2):
+                        sent_P[a, i, j] = P[a, i, j]
+            for a in range(N):
+                if fix_ok[r, a, k] and not fuse_with_fix:
+                    continue
+                for m in range(part_ptr[a], part_ptr[a + 1]):
+                    e, j = part_link[m], part_agent[m]
+                    if not (range_ok[r, e, k] and delivered[r, a, j, k]):
+                        continue
+                    nis_sum[r, a, k] += _ut_range_update(
+                        x[a], P[a], Pi[a], sent_p[j, 0], sent_p[j, 1], sent_P[j],
+                        ranges[r, e, k], var_r[r, e], Wm, Wc, gamma2, split, iterations, sig,
+                        Y, W, L, K, y, Py, Pb, zero2,
+                    )
+                    nis_count[r, a, k] += 1
+            for a in range(N):
+                xs[r, a, k] = x[a]
+                Ps[r, a, k] = P[a]
 
 
 @njit(cache=True)

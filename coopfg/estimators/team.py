@@ -93,7 +93,9 @@ class DecentralizedTeamFilter(TeamEstimator):
         fc = self.filter_config
         model = motion_model(team, fc.motion)
         rule = make_estimator(self.rule, fc) if self.rule else None
-        xs, Ps, nis_sum, nis_count = filter_agents(team, model, rule, fc.fuse_range_with_fix)
+        compiled = getattr(rule, "team_kernel", lambda team: None)(team)
+        xs, Ps, nis_sum, nis_count = compiled or filter_agents(team, model, rule,
+                                                               fc.fuse_range_with_fix)
         skipped = team.skipped_counts()
         if rule is None:
             skipped.pop("ranges")

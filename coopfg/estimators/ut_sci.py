@@ -115,6 +115,34 @@ class UTSCIFilter(DecentralizedFilter):
         )
         return Estimates(self.name, xs, Ps, sc.skipped_counts(), nis)
 
+    def team_kernel(self, team) -> tuple[np.ndarray, ...] | None:
+        """Every agent of ``team`` through :func:`coopfg.estimators.kernels.team_ut_filter`
+        (compiled): x, P, NIS sums and counts as :func:`~coopfg.estimators.decentralized.\
+filter_agents` returns them; None where the numpy path runs (not the CV model, or no numba)."""
+        fc = self.filter_config
+        if fc.motion != "cv" or not use_kernel(fc.engine):
+            return None
+        from coopfg.estimators.kernels import team_ut_filter
+
+        R, N, K = team.runs, team.agents, team.epochs
+        F, Q = team.transitions()
+        w = ut_weights(fc)
+        partners = [team.partners(a) for a in range(N)]
+        ptr = np.cumsum([0] + [len(p) for p in partners]).astype(np.int64)
+        link = np.array([e for p in partners for e, _ in p], dtype=np.int64)
+        agent = np.array([j for p in partners for _, j in p], dtype=np.int64)
+        xs, Ps = np.empty((R, N, K + 1, 4)), np.empty((R, N, K + 1, 4, 4))
+        nis_sum = np.zeros((R, N, K + 1))
+        nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
+        team_ut_filter(
+            team.x0, team.P0, np.where(np.isfinite(team.fix), team.fix, 0.0), team.usable_fix(),
+            team.model_fix_std**2, np.where(np.isfinite(team.ranges), team.ranges, 0.0),
+            team.usable_ranges(), team.model_range_std**2, team.delivered, ptr, link, agent,
+            F, Q, w.Wm, w.Wc, w.n + w.lam, self.split, fc.fuse_range_with_fix,
+            fc.omega_iterations, xs, Ps, nis_sum, nis_count,
+        )  # fmt: skip
+        return xs, Ps, nis_sum, nis_count
+
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))
         zero_m = np.zeros_like(Py)

@@ -146,17 +146,20 @@ def _team(agents: int, epochs: int, runs: int):
 
 
 def bench_team_filters(runs: int, epochs: int, agents: int = 4) -> dict:
-    """Seconds per agent-range-update of the decentralized team filters (a team of
-    ``agents``, one anchor, mutual all-to-all ranging) against the pair's per update, on the
-    pair's numpy path (the same arithmetic) and on its compiled kernel (its default)."""
+    """Seconds per agent-range-update of the decentralized team filters with their default
+    engine (compiled for ut-sci and ut-ci; a team of ``agents``, one anchor, mutual
+    all-to-all ranging) against the pair's per update, on the pair's numpy path and on its
+    default engine (the compiled kernel where there is one)."""
     from coopfg.estimators.team import make_team_estimator
 
     team = _team(agents, epochs, runs)
     pair = generate(pool_config(epochs=epochs), 0, range(runs))
     pair_updates = int((pair.usable_ranges() & ~pair.usable_fix2()).sum())
     out = {"agents": agents, "runs": runs, "epochs": epochs}
-    for name in ("ut-sci", "naive-ekf"):
-        est, dt = _timed(make_team_estimator(name, FilterConfig()).estimate, team)
+    for name in ("ut-sci", "ut-ci", "naive-ekf"):
+        te = make_team_estimator(name, FilterConfig())
+        te.estimate(team.subset([0]))  # compiled (or loaded from numba's cache) before timing
+        est, dt = _timed(te.estimate, team)
         per_team = dt / int(est.nis_count.sum())
         row = {"team_us_per_update": 1e6 * per_team}
         for engine in ("numpy", "auto"):
