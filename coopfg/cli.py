@@ -286,12 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="mrclam: the robots (default: all five)")
     ex.add_argument("--out", type=_out_path, required=True, help="the directory to write")
     for d in (mr, pl, ev):
-        d.add_argument("--mutual", dest="direction", action="store_const", const="mutual",
-                       help="a team: both ends fuse each range (default)")
-        d.add_argument("--one-way", dest="direction", action="store_const", const="one-way",
-                       help="a team: only the agent that measured a range fuses it")
-        d.add_argument("--comm-drop", type=_bounded_float(0, 1), default=None,
-                       help="a team: probability that a broadcast is lost (default 0)")
+        _add_link_options(d, "a team: ")
         d.add_argument("--no-progress", action="store_true", help="no progress bar (a team)")
     for d, out in ((mr, "out/mrclam"), (pl, "out/plaza"), (ev, "out/events")):
         d.add_argument("--out", type=_out_path, default=Path(out), help="output directory")
@@ -426,14 +421,20 @@ def _add_team_options(parser: argparse.ArgumentParser) -> None:
                       help="which pairs range: " + ", ".join(TOPOLOGIES) + " (default all)")
     team.add_argument("--max-range", type=_bounded_float(0, 1e9, lo_open=True), default=None,
                       help="no range beyond this true distance [m] (default: any)")
-    way = team.add_mutually_exclusive_group()
-    way.add_argument("--mutual", dest="direction", action="store_const", const="mutual",
-                     help="both ends fuse each range (default)")
-    way.add_argument("--one-way", dest="direction", action="store_const", const="one-way",
-                     help="only the agent that measured a range fuses it")
-    team.add_argument("--comm-drop", type=_bounded_float(0, 1), default=None,
-                      help="probability that a broadcast is lost, per link and epoch (default 0)")
+    _add_link_options(team)
     parser.set_defaults(direction=None)
+
+
+def _add_link_options(group, prefix: str = "") -> None:
+    """--mutual | --one-way (dest ``direction``) and --comm-drop, on a parser or a group."""
+    way = group.add_mutually_exclusive_group()
+    way.add_argument("--mutual", dest="direction", action="store_const", const="mutual",
+                     help=prefix + "both ends fuse each range (default)")
+    way.add_argument("--one-way", dest="direction", action="store_const", const="one-way",
+                     help=prefix + "only the agent that measured a range fuses it")
+    group.add_argument("--comm-drop", type=_bounded_float(0, 1), default=None,
+                       help=prefix + "probability that a broadcast is lost, per link and epoch "
+                       "(default 0)")
 
 
 def _team_spec(args: argparse.Namespace, scenario_cfg):

@@ -235,6 +235,15 @@ def _fix_update(x, P, zx, zy, Rf, K, W):
 
 
 @njit(cache=True)
+def _ut_scratch(S):
+    """The scratch arrays of :func:`_ut_range_update` for S sigma points (its docstring):
+    K, sig, Y, W, L, xn (4,), y, Py, Pb, zero2."""
+    return (np.empty((4, 2)), np.empty((S, 5)), np.empty((S, 2)), np.empty((8, 4, 4)),
+            np.zeros((5, 5)), np.empty(4), np.empty(2), np.empty((2, 2)), np.empty((2, 2)),
+            np.zeros((2, 2)))  # fmt: skip
+
+
+@njit(cache=True)
 def _ut_range_update(x, P, Pi, p1x, p1y, P1, r, vr, Wm, Wc, gamma2, split, iterations,
                      sig, Y, W, L, K, y, Py, Pb, zero2):  # fmt: skip
     """One range r (variance vr) to a partner at (p1x, p1y) with position covariance P1
@@ -346,16 +355,7 @@ def ut_filter(
         xs[r, 0] = x
         Ps[r, 0] = P
         Rf = np.eye(2) * var_fix[r]
-        K = np.empty((4, 2))
-        sig = np.empty((S, 5))
-        Y = np.empty((S, 2))
-        W = np.empty((8, 4, 4))
-        L = np.zeros((5, 5))
-        xn = np.empty(4)
-        y = np.empty(2)
-        Py = np.empty((2, 2))
-        Pb = np.empty((2, 2))
-        zero2 = np.zeros((2, 2))
+        K, sig, Y, W, L, xn, y, Py, Pb, zero2 = _ut_scratch(S)
         for k in range(1, K1):
             # predict: x = F x, P = F P F' + Q, Pi = F Pi F' + Q
             _predict(x, P, F[k], Q[k], xn, W[0])
@@ -397,16 +397,7 @@ def team_ut_filter(
     Pi = np.empty((N, 4, 4))
     sent_p = np.empty((N, 2))
     sent_P = np.empty((N, 2, 2))
-    K = np.empty((4, 2))
-    sig = np.empty((S, 5))
-    Y = np.empty((S, 2))
-    W = np.empty((8, 4, 4))
-    L = np.zeros((5, 5))
-    xn = np.empty(4)
-    y = np.empty(2)
-    Py = np.empty((2, 2))
-    Pb = np.empty((2, 2))
-    zero2 = np.zeros((2, 2))
+    K, sig, Y, W, L, xn, y, Py, Pb, zero2 = _ut_scratch(S)
     Rf = np.zeros((2, 2))
     for r in range(R):
         for a in range(N):

@@ -43,11 +43,16 @@ def plot_trajectory(
     for k in range(0, len(x2), ellipse_every):
         ax.add_patch(_ellipse(x2[k, :2], P2[k, :2, :2], color="tab:red", lw=0.8, alpha=0.7))
     ax.plot([], [], color="tab:red", lw=0.8, label="2-sigma ellipse")
+    _save_map(fig, ax, title, path, legend_size=8)
+
+
+def _save_map(fig, ax, title: str, path: Path, legend_size: int) -> None:
+    """A plan view in metres, equal axes, its legend and grid, written to ``path``."""
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="best", fontsize=legend_size)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -85,15 +90,7 @@ def plot_team_run(team, est, run: int, path: Path, title: str, ellipse_every: in
         for k in range(0, len(x), ellipse_every):
             ax.add_patch(_ellipse(x[k, :2], P[k, :2, :2], color=c, lw=0.6, alpha=0.6))
     ax.plot([], [], "--", color="k", lw=0.9, label="estimate, 2-sigma ellipses")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(title)
-    ax.legend(loc="best", fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save_map(fig, ax, title, path, legend_size=7)
 
 
 def plot_anees(
