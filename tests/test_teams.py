@@ -221,3 +221,22 @@ def test_a_unicycle_team_runs_every_estimator_and_stays_finite():
             np.testing.assert_array_equal(alone.x, solo.x, err_msg=name)
     f, s = team_pcrlb_traces(team, motion="unicycle")
     assert f.shape == (2, 4, 31) and np.all(s <= f + 1e-9)
+
+
+@pytest.mark.parametrize("make, field", [
+    (lambda: AgentSpec("a", fix_std=-1.0), "fix_std"),
+    (lambda: AgentSpec("a", path="spiral"), "path"),
+    (lambda: AgentSpec("a", fix="sometimes"), "fix"),
+    (lambda: AgentSpec("a", fix_period=0), "fix_period"),
+    (lambda: AgentSpec("a", fix_probability=0.0), "fix_probability"),
+    (lambda: AgentSpec("a", speed=float("nan")), "speed"),
+    (lambda: LinkSpec(1, 0, every=2.5), "every"),
+    (lambda: LinkSpec(1, 0, drop=1.0), "drop"),
+    (lambda: LinkSpec(1, 0, max_range=0.0), "max_range"),
+    (lambda: TeamSpec((AgentSpec("a"), AgentSpec("b")), (LinkSpec(1, 0),), comm_drop=2.0),
+     "comm_drop"),
+])  # fmt: skip
+def test_specs_built_in_python_are_checked_as_the_team_file_is(make, field):
+    with pytest.raises(ConfigError) as err:
+        make()
+    assert err.value.name == field

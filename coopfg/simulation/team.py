@@ -79,9 +79,32 @@ class AgentSpec:
     fix_std: float = 5.0
     speed: float = 1.0
 
+    def __post_init__(self) -> None:
+        """The ranges the team file and the options allow (ConfigError names the field)."""
+        if self.path not in TEAM_PATHS:
+            raise ConfigError("path", "must be one of " + ", ".join(TEAM_PATHS), self.path)
+        if self.fix not in FIX_SCHEDULES:
+            raise ConfigError("fix", "must be one of " + ", ".join(FIX_SCHEDULES), self.fix)
+        _check("fix_period", self.fix_period, 1, 1_000_000, integer=True)
+        _check("fix_probability", self.fix_probability, 0, 1, lo_open=True)
+        _check("fix_std", self.fix_std, 0, 10_000)
+        _check("speed", self.speed, 0, 100)
+
     @property
     def anchor(self) -> bool:
         return self.fix == "every"
+
+
+def _check(name: str, v, lo: float, hi: float, integer: bool = False,
+           lo_open: bool = False, hi_open: bool = False) -> None:  # fmt: skip
+    """ConfigError unless lo <= v <= hi (open where said), a whole number if ``integer``."""
+    kind = "a whole number" if integer else "a number"
+    allowed = (f"must be {kind} {'>' if lo_open else '>='} {lo:g} and "
+               f"{'<' if hi_open else '<='} {hi:g}")  # fmt: skip
+    ok = isinstance(v, (int, np.integer)) if integer else isinstance(v, (int, float, np.number))
+    if isinstance(v, bool) or not ok or not (lo <= v <= hi) or (lo_open and v == lo) \
+            or (hi_open and v == hi):  # fmt: skip
+        raise ConfigError(name, allowed, v)
 
 
 @dataclass(frozen=True)
@@ -95,6 +118,11 @@ class LinkSpec:
     drop: float = 0.0
     max_range: float = float("inf")
 
+    def __post_init__(self) -> None:
+        _check("every", self.every, 1, 1_000_000, integer=True)
+        _check("drop", self.drop, 0, 1, hi_open=True)
+        _check("max_range", self.max_range, 0, float("inf"), lo_open=True)
+
 
 @dataclass(frozen=True)
 class TeamSpec:
@@ -106,6 +134,7 @@ class TeamSpec:
 
     def __post_init__(self) -> None:
         names = [a.name for a in self.agents]
+        _check("comm_drop", self.comm_drop, 0, 1)
         if not 2 <= len(names) <= MAX_AGENTS:
             raise ConfigError("agents", f"a team has 2 to {MAX_AGENTS} agents", len(names))
         if len(set(names)) != len(names):

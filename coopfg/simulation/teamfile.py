@@ -125,8 +125,8 @@ def team_from_dict(doc: dict, config: ScenarioConfig) -> TeamSpec:
             fix_probability=float(_number(f"{w}.fix_probability",
                                           t.get("fix_probability", 1.0 / config.a2_fix_interval),
                                           0, 1, lo_open=True)),
-            fix_std=float(_number(f"{w}.fix_std", t.get("fix_std", config.a2_fix_std), 0, 10_000,
-                                  lo_open=True)),
+            fix_std=float(_number(f"{w}.fix_std", t.get("fix_std", config.a2_fix_std), 0,
+                                  10_000)),  # 0 as the options allow: the model's std floor
             speed=float(_number(f"{w}.speed", t.get("speed", config.a2_speed), 0, 100)),
         ))  # fmt: skip
     index = {a.name: i for i, a in enumerate(agents)}
