@@ -50,7 +50,8 @@ def simulated_cases(runs: int) -> list[tuple[str, list[str]]]:
                     continue  # two anchors of two leave no agent to localize
                 for truth in ("paths", "cv"):
                     argv = ["compare", "--agents", str(n), "--topology", topology, "--mutual",
-                            "--anchors", str(anchors), "--runs", str(runs)]  # fmt: skip
+                            "--anchors", str(anchors), "--runs", str(runs),
+                            "--chunk-size", str(max(1, runs // 4))]  # fmt: skip
                     if truth == "cv":
                         argv += ["--truth-motion", "cv"]
                     cases.append((f"n{n}_{topology}_a{anchors}_{truth}", argv))
