@@ -288,3 +288,27 @@ def test_bad_dataset_requests_end_in_one_line(tmp_path, capsys, argv, message):
     lines = capsys.readouterr().err.strip().splitlines()
     err = [line for line in lines if not line.startswith("coopfg: warning:")]  # the data's own
     assert len(err) == 1 and message in err[0], lines
+
+
+def test_dataset_mrclam_runs_a_team_of_its_robots(mrclam_root, tmp_path, capsys):
+    out = tmp_path / "mr"
+    argv = ["dataset", "mrclam", "--root", str(mrclam_root), "--agents", "1,2,3",
+            "--anchors", "1,3", "--estimators", "ut-sci,naive-ekf,isam2", "--out", str(out),
+            *SHORT]  # fmt: skip
+    assert main(argv) == 0
+    s = pd.read_csv(out / "summary.csv")
+    anchors = s[(s["agent"] == "anchors") & (s["estimator"] == "isam2")]
+    assert len(anchors) == 1 and {"robot1", "robot2", "robot3"} <= set(s["agent"])
+    printed = capsys.readouterr().out
+    assert "a team of 3 (robot1, robot2, robot3; anchors robot1, robot3)" in printed
+
+
+def test_dataset_plaza_runs_its_robot_and_beacons(tmp_path, capsys):
+    out = tmp_path / "pz"
+    argv = ["dataset", "plaza", "--beacons", "all", "--estimators", "ut-sci,solo",
+            "--out", str(out), *SHORT]  # fmt: skip
+    assert main(argv) == 0
+    s = pd.read_csv(out / "summary.csv")
+    # four static anchors and the robot: the robot is the only other
+    assert {"anchors", "others", "robot"} <= set(s["agent"])
+    assert "(one-way)" in capsys.readouterr().out
