@@ -82,6 +82,7 @@ def run_case(name: str, argv: list[str], force: bool) -> dict:
     return {
         "summary": pd.read_csv(out / "summary.csv"),
         "timings": pd.read_csv(out / "timings.csv").set_index("estimator"),
+        "runs": pd.read_csv(out / "runs.csv"),
         "info": json.loads((out / "run_info.json").read_text()),
         "line": f"- `{name}` ({float((out / 'SECONDS').read_text()):.0f} s): "
         f"`coopfg {shown} --out reports/teams/{name}`",
@@ -130,61 +131,102 @@ def value(d: dict, estimator: str, group: str, column: str) -> float:
     return float(cell(d, estimator, group, column))
 
 
+def verdict_counts(done: dict, estimator: str, group: str = "others") -> str:
+    """'optimistic in 3, consistent in 10, ... of 18' over the cases, in words."""
+    counts: dict[str, int] = {}
+    for d in done.values():
+        v = cell(d, estimator, group, "verdict")
+        counts[v] = counts.get(v, 0) + 1
+    order = ("optimistic", "mixed", "consistent", "conservative")
+    return ", ".join(f"{v} in {counts[v]}" for v in order if v in counts) + f" of {len(done)}"
+
+
+def why_not_consistent(done: dict, estimators) -> list[str]:
+    """For each case where a centralized estimator's verdict is mixed or optimistic: the
+    per-run ANEES of the non-anchors behind it (median, the worst runs), from runs.csv."""
+    out = []
+    for name, d in done.items():
+        for e in estimators:
+            verdict = cell(d, e, "others", "verdict")
+            if verdict not in ("mixed", "optimistic"):
+                continue
+            runs = d["runs"]
+            v = runs[(runs["estimator"] == e) & (runs["agent"] == "others")]["anees_pos_run"]
+            worst = v.sort_values(ascending=False).head(3)
+            out.append(f"  - `{name}`, `{e}` {verdict}: per-run ANEES median {v.median():.2f}, "
+                       f"{int((v > 2).sum())} of {v.size} runs above 2, the worst "
+                       + ", ".join(f"{x:.3g}" for x in worst) + ".")  # fmt: skip
+    return out
+
+
 def reading(sim: dict, rec: dict) -> list[str]:
     """What the tables say about information reuse, in numbers taken from them."""
     def span(values):
         return f"{min(values):.2f}-{max(values):.2f}"
 
-    pair = [d for n, d in sim.items() if n.startswith("n2_")]
+    def ratio(d, a, b, column="rmse_mean"):
+        return value(d, a, "others", column) / value(d, b, "others", column)
+
+    def anees(done, e):  # the non-anchors' ANEES over the cases
+        return span([value(d, e, "others", "anees_pos") for d in done.values()])
+
+    def cost(e, of="isam2"):  # RMSE of e over that of ``of``, over the simulated cases
+        return span([ratio(d, e, of) for d in sim.values()])
+
+    pair = {n: d for n, d in sim.items() if n.startswith("n2_")}
     teams = {n: d for n, d in sim.items() if not n.startswith("n2_")}
-    naive_pair = [value(d, "naive-ekf", "others", "anees_pos") for d in pair]
-    naive_team = [value(d, "naive-ekf", "others", "anees_pos") for d in teams.values()]
-    optimistic = sum(cell(d, "naive-ekf", "others", "verdict") == "optimistic"
-                     for d in teams.values())  # fmt: skip
-    by_size = {}
+    by_size: dict[str, list[float]] = {}
     for n, d in teams.items():
-        by_size.setdefault(n.split("_")[0], []).append(value(d, "naive-ekf", "others",
-                                                             "anees_pos"))  # fmt: skip
-    sizes = "; ".join(f"{k[1:]} agents {span(v)}" for k, v in sorted(by_size.items()))
-    sci = [value(d, "ut-sci", "others", "anees_pos") for d in sim.values()]
-    sci_cost = [value(d, "ut-sci", "others", "rmse_mean") / value(d, "isam2", "others",
-                                                                   "rmse_mean")
-                for d in sim.values()]  # fmt: skip
-    naive_cost = [value(d, "naive-ekf", "others", "rmse_mean") / value(d, "isam2", "others",
-                                                                       "rmse_mean")
-                  for d in sim.values()]  # fmt: skip
-    isam2 = [value(d, "isam2", "others", "anees_pos") for d in sim.values()]
-    solo_gain = [value(d, "solo", "others", "rmse_mean") / value(d, "ut-sci", "others",
-                                                                  "rmse_mean")
-                 for d in sim.values()]  # fmt: skip
+        by_size.setdefault(n.split("_")[0][1:], []).append(value(d, "naive-ekf", "others",
+                                                                 "anees_pos"))  # fmt: skip
+    sizes = "; ".join(f"{k} agents {span(v)}" for k, v in sorted(by_size.items(), key=lambda
+                                                                  kv: int(kv[0])))  # fmt: skip
+    floor = [ratio(d, "isam2", "pcrlb") for d in sim.values()]
+    cv = {n: d for n, d in sim.items() if n.endswith("_cv")}
+    paths = {n: d for n, d in sim.items() if n.endswith("_paths")}
     lines = [
-        f"- **Information reuse is born when estimates flow both ways.** In the team of two "
-        f"(one anchor, one other) the anchor never needs its partner, so the naive EKF's "
-        f"prior and the broadcast it fuses are nearly independent: its ANEES for the "
-        f"non-anchor is {span(naive_pair)}. With mutual ranging among 4 and 8 agents the "
-        f"non-anchors fuse each other's estimates, which already hold what they sent: the "
-        f"naive EKF's ANEES is {span(naive_team)} ({sizes}), optimistic in {optimistic} of "
-        f"{len(teams)} team cases.",
-        f"- **Split CI pays for consistency in accuracy.** `ut-sci` stays at or below the "
-        f"state dimension (ANEES {span(sci)} over every simulated case) at {span(sci_cost)}x "
-        f"the RMSE of the centralized `isam2`; the naive EKF, which is not consistent, is "
-        f"{span(naive_cost)}x. `ut-sci` is {span(solo_gain)}x better than each agent alone "
-        f"(`solo`).",
-        f"- **The centralized benchmark.** `isam2` over the whole team has ANEES "
-        f"{span(isam2)} for the non-anchors; where its verdict is not consistent the "
-        f"per-run values behind it are in each case's `runs.csv` (issue #9 records the "
-        f"causal iSAM2's mode lock on range-only teams).",
+        "- **Information reuse is born when estimates flow both ways.** In the team of two "
+        "(one anchor, one other) the anchor needs nothing from its partner, so the naive "
+        "EKF's prior and the broadcast it fuses are nearly independent: its ANEES for the "
+        f"non-anchor is {anees(pair, 'naive-ekf')}"
+        f" ({verdict_counts(pair, 'naive-ekf')}). With mutual ranging among 4 and 8 agents "
+        "the non-anchors fuse each other's estimates, which already hold what they sent: "
+        f"its ANEES is {sizes} ({verdict_counts(teams, 'naive-ekf')}). `naive-ut-kf`, which "
+        "also reuses its own prior inside the UT pseudo-measurement, is optimistic by orders "
+        f"of magnitude ({verdict_counts(sim, 'naive-ut-kf')}).",
+        f"- **Split CI pays for consistency in accuracy.** `ut-sci`: "
+        f"{verdict_counts(sim, 'ut-sci')} simulated cases, at {cost('ut-sci')}x the RMSE of "
+        f"the centralized `isam2` and {cost('solo', 'ut-sci')}x better than each agent alone "
+        f"(`solo`); `ut-ci` (CI: all of its prior taken as dependent, which only enlarges "
+        f"its covariance): {verdict_counts(sim, 'ut-ci')}, at "
+        f"{cost('ut-ci')}x. The naive EKF is closer to `isam2` ({cost('naive-ekf')}x) "
+        "because it claims information it does not have. `ut-sci-radial` keeps only the "
+        f"line-of-sight part of the pseudo-measurement: {verdict_counts(sim, 'ut-sci-radial')}"
+        " — on mutual teams it too becomes optimistic, since its partners' broadcasts carry "
+        "its own earlier information.",
+        f"- **The centralized benchmark.** With CV truth (the filters' model) `isam2` is "
+        f"{verdict_counts(cv, 'isam2')} and `central-ekf` {verdict_counts(cv, 'central-ekf')}; "
+        f"on the geometric paths `isam2` is {verdict_counts(paths, 'isam2')} and "
+        f"`central-ekf` {verdict_counts(paths, 'central-ekf')} (there the truth is no draw "
+        "of the CV model the filters are told, so the verdict is that of the model's fit, and "
+        "the bound is that of the filters' model). `isam2`'s RMSE is "
+        f"{span(floor)}x the team PCRLB's. Where a verdict is mixed or optimistic, the "
+        "per-run values behind it:",
+        *why_not_consistent(sim, ("central-ekf", "isam2")),
     ]
     for name, d in rec.items():
         lines.append(
-            f"- `{name}`: naive EKF ANEES {value(d, 'naive-ekf', 'others', 'anees_pos'):.3g} "
-            f"({cell(d, 'naive-ekf', 'others', 'verdict')}), "
-            f"`ut-sci` {value(d, 'ut-sci', 'others', 'anees_pos'):.3g}, `isam2` "
-            f"{value(d, 'isam2', 'others', 'anees_pos'):.3g}; RMSE of the non-anchors "
-            f"`ut-sci` {value(d, 'ut-sci', 'others', 'rmse_mean'):.3f} m, `naive-ekf` "
-            f"{value(d, 'naive-ekf', 'others', 'rmse_mean'):.3f} m, `solo` "
+            f"- `{name}`: non-anchors' RMSE `ut-sci` "
+            f"{value(d, 'ut-sci', 'others', 'rmse_mean'):.3f} m, "
+            f"`naive-ekf` {value(d, 'naive-ekf', 'others', 'rmse_mean'):.3f} m, `solo` "
             f"{value(d, 'solo', 'others', 'rmse_mean'):.3f} m, `isam2` "
-            f"{value(d, 'isam2', 'others', 'rmse_mean'):.3f} m."
+            f"{value(d, 'isam2', 'others', 'rmse_mean'):.3f} m; ANEES `naive-ekf` "
+            f"{value(d, 'naive-ekf', 'others', 'anees_pos'):.3g} "
+            f"({cell(d, 'naive-ekf', 'others', 'verdict')}), `ut-sci` "
+            f"{value(d, 'ut-sci', 'others', 'anees_pos'):.3g} "
+            f"({cell(d, 'ut-sci', 'others', 'verdict')}), `isam2` "
+            f"{value(d, 'isam2', 'others', 'anees_pos'):.3g} "
+            f"({cell(d, 'isam2', 'others', 'verdict')})."
         )
     return lines
 
