@@ -77,6 +77,13 @@ class ISAM2Settings:
     #: one step, 3.58 m with this rule, 3.59 m with 10 fixed updates, at 1.4x and 1.6x the
     #: time of one step). The pair keeps ``iterations`` alone, its numbers unchanged.
     team_iterations: int = 20
+    #: ``pose_relinearize_threshold`` on a team. Settling each epoch at 0.01 relinearized
+    #: thousands of poses per epoch on MR.CLAM's five robots (measured, 200 s windows, 2 runs:
+    #: 515 s against 38 s at 0.1 from 600 s, the non-anchors' RMSE 0.516 m both, ANEES
+    #: 2.1-2.3 both; from 0 s 0.387 m against 0.355 m; Plaza1's team from 300 s 0.30 m both,
+    #: 2.3x faster), and its cost per epoch grew 7x from the first half of the window to the
+    #: second (1.9x at 0.1).
+    team_pose_relinearize_threshold: float = 0.1
     #: Huber threshold (in standard deviations) for the range factors; None: plain Gaussian.
     huber_k: float | None = None
     #: iSAM2 leaves variables whose step is below the relinearization threshold at a stale
@@ -92,13 +99,10 @@ class ISAM2Settings:
     #: the motion model (``FilterConfig.motion``): 'cv' or 'unicycle' (Pose2 graph)
     motion: str = "cv"
 
-    def params(self, factorization: str | None = None) -> gtsam.ISAM2Params:
+    def params(self, factorization: str | None = None, team: bool = False) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
-        p.setRelinearizeThreshold(
-            self.pose_relinearize_threshold
-            if self.motion == "unicycle"
-            else self.relinearize_threshold
-        )
+        pose = self.team_pose_relinearize_threshold if team else self.pose_relinearize_threshold
+        p.setRelinearizeThreshold(pose if self.motion == "unicycle" else self.relinearize_threshold)
         p.relinearizeSkip = self.relinearize_skip
         kind = factorization or self.factorization
         p.setFactorization("QR" if kind == "qr" else "CHOLESKY")
@@ -463,6 +467,7 @@ def settings_from(fc) -> ISAM2Settings:
         relinearize_skip=fc.isam2_relinearize_skip,
         iterations=fc.isam2_iterations,
         team_iterations=max(fc.isam2_team_iterations, fc.isam2_iterations),
+        team_pose_relinearize_threshold=fc.isam2_team_pose_relinearize_threshold,
         huber_k=fc.isam2_huber_k or None,
         motion=fc.motion,
     )

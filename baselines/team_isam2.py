@@ -242,7 +242,7 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     N, K = team.agents, team.epochs
     g = TeamRunGraph(team, r, settings, keep_history)
     m = g.model
-    isam = gtsam.ISAM2(settings.params())
+    isam = gtsam.ISAM2(settings.params(team=True))
     cx, cP = np.empty((N, K + 1, m.dim)), np.empty((N, K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
     guess = [m.initial(a)[0].copy() for a in range(N)]

@@ -362,6 +362,17 @@ class FilterConfig(_Validated):
             hi=1000,
         ),
     )
+    isam2_team_pose_relinearize_threshold: float = field(
+        default=0.1,
+        metadata=_spec(
+            "iSAM2 on a team with the unicycle model: relinearize a pose whose step exceeds "
+            "this (each epoch settles, so a coarser threshold than the pair's costs nothing "
+            "in accuracy)",
+            lo=0,
+            lo_open=True,
+            hi=1000,
+        ),
+    )
     isam2_relinearize_skip: int = field(
         default=1, metadata=_spec("iSAM2: check for relinearization every n updates", lo=1, hi=1000)
     )

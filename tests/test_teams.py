@@ -39,7 +39,8 @@ def test_the_pair_as_a_team_gives_the_pair_estimators_results(motion):
     team = pair_as_team(sc)
     # the team's iSAM2 updating as the pair's does (one update per epoch): the pair keeps
     # its one Gauss-Newton step, teams settle each epoch (ISAM2Settings.team_iterations)
-    fc = FilterConfig(engine="numpy", motion=motion, isam2_team_iterations=1)
+    fc = FilterConfig(engine="numpy", motion=motion, isam2_team_iterations=1,
+                      isam2_team_pose_relinearize_threshold=0.01)  # the pair's threshold
     # the pair's decentralized filters and central-ekf run the pair through the team code
     # itself, so they are checked against files the old pair code wrote
     # (test_pair_unchanged) and the filterpy reference loop (test_reference); the iSAM2

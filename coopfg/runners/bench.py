@@ -190,7 +190,7 @@ def bench_team_isam2(runs: int, epochs: int, agents: int = 8, repeats: int = 2) 
                   for k in range(epochs + 1)]  # fmt: skip
 
         def bare(graphs=graphs, m=m):
-            isam = gtsam.ISAM2(settings.params())
+            isam = gtsam.ISAM2(settings.params(team=True))
             for k, (graph, values) in enumerate(graphs):
                 # the estimator's updates per epoch: more while one relinearizes anything
                 result, n = isam.update(graph, values), 1
