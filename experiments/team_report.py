@@ -214,6 +214,20 @@ def reading(sim: dict, rec: dict) -> list[str]:
         "per-run values behind it:",
         *why_not_consistent(sim, ("central-ekf", "isam2")),
     ]
+    mr = {n: d for n, d in rec.items() if n.startswith("mrclam")}
+    beacons = {n: d for n, d in rec.items() if n.startswith("plaza")}
+    if mr and beacons:
+        lines.append(
+            "- **On the recordings.** Where the robots range to each other both ways "
+            f"(MR.CLAM), the naive EKF's ANEES is {anees(mr, 'naive-ekf')} "
+            f"({verdict_counts(mr, 'naive-ekf')}): information reuse on real ranges. Where "
+            "the partners are static beacons that fuse nothing (Plaza1), nothing comes back "
+            "twice: the naive EKF's RMSE is "
+            f"{span([ratio(d, 'naive-ekf', 'isam2') for d in beacons.values()])}x `isam2`'s, "
+            f"its ANEES {anees(beacons, 'naive-ekf')} ({verdict_counts(beacons, 'naive-ekf')}). "
+            f"`isam2` on MR.CLAM: {verdict_counts(mr, 'isam2')} (ANEES {anees(mr, 'isam2')}; "
+            "the recordings' odometry bias is not in any model, issue #11)."
+        )
     for name, d in rec.items():
         lines.append(
             f"- `{name}`: non-anchors' RMSE `ut-sci` "
