@@ -144,7 +144,7 @@ def _check_agents(table: Table, column: str, known: dict[str, int]) -> None:
 
 def _per_agent(table: Table, agent: str, columns: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
     """The rows of ``agent`` as (n, columns) with time first, in time order (repairs said)."""
-    sel = np.array([a == agent for a in table.names["agent"]])
+    sel = np.asarray(table.names["agent"], dtype=object) == agent
     rows = np.stack([table.numbers[c][sel] for c in columns], axis=1)
     lines = table.lines[sel]
     return in_time_order(rows, lines, str(table.path)), lines
@@ -230,13 +230,16 @@ def read_events(root: str | Path) -> Recording:
     for i, (a, b) in enumerate(zip(src, dst, strict=True)):
         if a == b:
             raise DatasetError(f"{ranges_table.where(i)}: a range from {a!r} to itself")
-    pair_of = [tuple(sorted((a, b), key=known.get)) for a, b in zip(src, dst, strict=True)]
+    i = np.array([known[a] for a in src], dtype=np.int64)
+    j = np.array([known[b] for b in dst], dtype=np.int64)
+    first, second = np.minimum(i, j), np.maximum(i, j)  # the pair, in the team's order
+    pair_id = first * len(order) + second
     ranges: dict[tuple[str, str], RangeEvents] = {}
-    for pair in sorted(set(pair_of), key=lambda p: (known[p[0]], known[p[1]])):
-        sel = np.array([p == pair for p in pair_of])
-        measured_by_first = np.array([s == pair[0] for s in src])[sel].astype(float)
+    for pid in np.unique(pair_id):  # ascending: pairs in the team's order
+        sel = pair_id == pid
+        pair = (order[pid // len(order)], order[pid % len(order)])
         rows = np.stack([ranges_table.numbers["time"][sel], ranges_table.numbers["range"][sel],
-                         measured_by_first], axis=1)  # fmt: skip
+                         (i[sel] == first[sel]).astype(float)], axis=1)  # fmt: skip
         rows = in_time_order(rows, ranges_table.lines[sel], str(ranges_table.path))
         source = np.where(rows[:, 2] == 1, pair[0], pair[1])
         ranges[pair] = RangeEvents(rows[:, 0], rows[:, 1], source)
