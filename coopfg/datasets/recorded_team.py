@@ -45,7 +45,7 @@ from coopfg.datasets.scenario import (
     recorded_window,
     sporadic_times,
 )
-from coopfg.simulation.team import TeamScenario
+from coopfg.simulation.team import TeamScenario, check_number
 
 
 def agent_key(name: str) -> int:
@@ -102,8 +102,7 @@ def recorded_team(
     bad = [a for a in anchors if a not in names]
     if bad:
         raise ConfigError("anchors", "must be agents of the team", bad[0])
-    if not 0 <= comm_drop <= 1:
-        raise ConfigError("comm_drop", "must be a probability in [0, 1]", comm_drop)
+    check_number("comm_drop", comm_drop, 0, 1)
     rec = rec.restricted(names)
     links = _links(rec, names, mutual)
     if not links:

@@ -85,18 +85,18 @@ class AgentSpec:
             raise ConfigError("path", "must be one of " + ", ".join(TEAM_PATHS), self.path)
         if self.fix not in FIX_SCHEDULES:
             raise ConfigError("fix", "must be one of " + ", ".join(FIX_SCHEDULES), self.fix)
-        _check("fix_period", self.fix_period, 1, 1_000_000, integer=True)
-        _check("fix_probability", self.fix_probability, 0, 1, lo_open=True)
-        _check("fix_std", self.fix_std, 0, 10_000)
-        _check("speed", self.speed, 0, 100)
+        check_number("fix_period", self.fix_period, 1, 1_000_000, integer=True)
+        check_number("fix_probability", self.fix_probability, 0, 1, lo_open=True)
+        check_number("fix_std", self.fix_std, 0, 10_000)
+        check_number("speed", self.speed, 0, 100)
 
     @property
     def anchor(self) -> bool:
         return self.fix == "every"
 
 
-def _check(name: str, v, lo: float, hi: float, integer: bool = False,
-           lo_open: bool = False, hi_open: bool = False) -> None:  # fmt: skip
+def check_number(name: str, v, lo: float, hi: float, integer: bool = False,
+                 lo_open: bool = False, hi_open: bool = False) -> None:  # fmt: skip
     """ConfigError unless lo <= v <= hi (open where said), a whole number if ``integer``."""
     kind = "a whole number" if integer else "a number"
     allowed = (f"must be {kind} {'>' if lo_open else '>='} {lo:g} and "
@@ -119,9 +119,9 @@ class LinkSpec:
     max_range: float = float("inf")
 
     def __post_init__(self) -> None:
-        _check("every", self.every, 1, 1_000_000, integer=True)
-        _check("drop", self.drop, 0, 1, hi_open=True)
-        _check("max_range", self.max_range, 0, float("inf"), lo_open=True)
+        check_number("every", self.every, 1, 1_000_000, integer=True)
+        check_number("drop", self.drop, 0, 1, hi_open=True)
+        check_number("max_range", self.max_range, 0, float("inf"), lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -134,7 +134,7 @@ class TeamSpec:
 
     def __post_init__(self) -> None:
         names = [a.name for a in self.agents]
-        _check("comm_drop", self.comm_drop, 0, 1)
+        check_number("comm_drop", self.comm_drop, 0, 1)
         if not 2 <= len(names) <= MAX_AGENTS:
             raise ConfigError("agents", f"a team has 2 to {MAX_AGENTS} agents", len(names))
         if len(set(names)) != len(names):

@@ -39,7 +39,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from coopfg.config import ScenarioConfig
+from coopfg.config import ConfigError, ScenarioConfig
 from coopfg.simulation.team import (
     DIRECTIONS,
     FIX_SCHEDULES,
@@ -49,6 +49,7 @@ from coopfg.simulation.team import (
     AgentSpec,
     LinkSpec,
     TeamSpec,
+    check_number,
     topology_pairs,
 )
 
@@ -64,14 +65,11 @@ class TeamFileError(ValueError):
 
 def _number(where: str, v: Any, lo: float, hi: float, *, integer: bool = False,
             lo_open: bool = False, hi_open: bool = False) -> float:  # fmt: skip
-    kind = "a whole number" if integer else "a number"
-    ok_type = isinstance(v, int) if integer else isinstance(v, (int, float))
-    lo_txt, hi_txt = (">" if lo_open else ">="), ("<" if hi_open else "<=")
-    allowed = f"must be {kind} {lo_txt} {lo:g} and {hi_txt} {hi:g}"
-    if isinstance(v, bool) or not ok_type or (isinstance(v, float) and math.isnan(v)):
-        raise TeamFileError(f"{where}: {allowed} (got {v!r})")
-    if v < lo or (lo_open and v == lo) or v > hi or (hi_open and v == hi):
-        raise TeamFileError(f"{where}: {allowed} (got {v!r})")
+    """``v`` if it is a number in the range (the specs' own check), else TeamFileError."""
+    try:
+        check_number(where, v, lo, hi, integer=integer, lo_open=lo_open, hi_open=hi_open)
+    except ConfigError as err:
+        raise TeamFileError(str(err)) from None
     return v
 
 
