@@ -28,5 +28,7 @@ class CentralEKF(Estimator):
 
         est = TeamCentralEKF(self.filter_config).estimate(pair_as_team(scenario))
         nis = np.where(est.nis_count[:, 1] > 0, est.nis_sum[:, 1], np.nan)
-        return Estimates(self.name, est.x[:, 1], est.P[:, 1], scenario.skipped_counts(), nis,
+        rejected = {k: v for k, v in est.skipped.items() if k == "ranges_rejected"}
+        skipped = {**scenario.skipped_counts(), **rejected}
+        return Estimates(self.name, est.x[:, 1], est.P[:, 1], skipped, nis,
                          motion=est.motion)  # fmt: skip

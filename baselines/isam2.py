@@ -45,6 +45,7 @@ import gtsam
 import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.simulation.scenario import Scenario
 
 
@@ -98,6 +99,11 @@ class ISAM2Settings:
     factorization: str = "auto"
     #: the motion model (``FilterConfig.motion``): 'cv' or 'unicycle' (Pose2 graph)
     motion: str = "cv"
+    #: the outlier gate (``FilterConfig.range_gate``, :mod:`coopfg.estimators.gate`): a
+    #: range whose NIS against iSAM2's estimate and joint marginal of the two poses, before
+    #: it is added, exceeds the chi-square(1) quantile of this probability stays out of the
+    #: graph (0: every range goes in)
+    range_gate: float = 0.0
 
     def params(self, factorization: str | None = None, team: bool = False) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
@@ -244,6 +250,9 @@ class CVGraph:
         pk, vk = AGENT_KEYS[agent]
         return np.concatenate([est.atPoint2(key(pk, k)), est.atPoint2(key(vk, k))])
 
+    def position_key(self, agent: int, k: int) -> int:
+        return key(AGENT_KEYS[agent][0], k)
+
     def a2_covariance(self, solver, k: int, x2: np.ndarray) -> np.ndarray:
         """A2's covariance at epoch k from an ISAM2 or a Marginals object."""
         return solver.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix()
@@ -256,6 +265,30 @@ def graph_model(scenario: Scenario, run: int, motion: str):
 
         return PoseGraph(scenario, run)
     return CVGraph(scenario, run)
+
+
+def predicted_range_nis(isam: gtsam.ISAM2, model, k: int, a: int, b: int, r: float,
+                        var_r: float) -> float:  # fmt: skip
+    """The NIS of a range r between agents a and b at epoch k against iSAM2's current
+    estimate and the joint marginal of their positions (the cross-covariance included), as
+    :mod:`coopfg.estimators.gate` defines it; for Pose2 variables the body-frame marginal is
+    turned into the world frame first (:mod:`coopfg.baselines.isam2_pose2`)."""
+    xa, xb = model.newest(isam, a, k), model.newest(isam, b, k)
+    J = isam.jointMarginalCovariance([model.position_key(a, k), model.position_key(b, k)])
+    J = J.fullMatrix()
+    n = J.shape[0] // 2
+    if n == 3:
+        from coopfg.baselines.isam2_pose2 import body_to_world
+
+        T = np.zeros((6, 6))
+        T[:3, :3], T[3:, 3:] = body_to_world(xa[2]), body_to_world(xb[2])
+        J = T @ J @ T.T
+    d = xb[:2] - xa[:2]
+    dist = float(np.hypot(*d))
+    h = d / dist if dist > 1e-9 else np.array([1.0, 0.0])
+    Pa, Pb, Pab = J[:2, :2], J[n:n + 2, n:n + 2], J[:2, n:n + 2]
+    S = float(h @ (Pa + Pb - Pab - Pab.T) @ h) + var_r
+    return (r - dist) ** 2 / S
 
 
 class RunGraph:
@@ -288,6 +321,8 @@ class RunGraph:
                 gtsam.noiseModel.mEstimator.Huber.Create(settings.huber_k), noise
             )
         self.range_noise = noise
+        self.gate = nis_threshold(settings.range_gate)
+        self.rejected = 0
         self.seen: set[tuple] = set()
         self.keep_history = keep_history
         self.full_graph = gtsam.NonlinearFactorGraph()
@@ -323,11 +358,26 @@ class RunGraph:
         if k > 0:
             for label, factor in model.transitions(k):
                 self._add(graph, label, factor)
-        if self.range_ok[k]:
+        if self.range_ok[k] and not np.isfinite(self.gate):
             self._add(graph, ("range", k), model.range(k, float(sc.ranges[r, k]), self.range_noise))
         if self.keep_history:
             self.initial.insert(values)
         return graph, values
+
+    def gated_range(self, k: int, isam: gtsam.ISAM2) -> gtsam.NonlinearFactorGraph | None:
+        """With the gate on: epoch k's range as a graph of its own if its NIS against iSAM2's
+        estimate (the epoch's other factors already in) passes the gate; None (counted in
+        ``rejected`` if there was one) otherwise."""
+        if not (self.range_ok[k] and np.isfinite(self.gate)):
+            return None
+        r = float(self.sc.ranges[self.r, k])
+        var_r = float(self.sc.model_range_std[self.r]) ** 2
+        if predicted_range_nis(isam, self.model, k, 1, 2, r, var_r) > self.gate:
+            self.rejected += 1
+            return None
+        graph = gtsam.NonlinearFactorGraph()
+        self._add(graph, ("range", k), self.model.range(k, r, self.range_noise))
+        return graph
 
 
 @dataclass
@@ -342,6 +392,8 @@ class ISAM2Solution:
     update_seconds: float
     causal_seconds: float  # marginals after each update
     smoothed_seconds: float  # estimate and marginals after the last update
+    #: ranges the gate kept out of the graphs (every run)
+    rejected: int = 0
 
 
 def smoothed(isam: gtsam.ISAM2, tolerance: float) -> tuple[gtsam.Values, gtsam.Marginals]:
@@ -404,6 +456,9 @@ def solve_run(
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
         isam.update(graph, values)
+        held = g.gated_range(k, isam)
+        if held is not None:
+            isam.update(held, gtsam.Values())
         for _ in range(settings.iterations - 1):
             isam.update()
         newest = m.newest(isam, 2, k)
@@ -435,10 +490,11 @@ def solve_run(
 
 def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
     """iSAM2 over every run of ``sc`` (one graph per run)."""
-    runs = [solve_run(sc, r, settings, keep_history=False)[0] for r in range(sc.runs)]
-    cx, cP, sx, sP, tu, tc, ts = zip(*runs, strict=True)
+    runs = [solve_run(sc, r, settings, keep_history=False) for r in range(sc.runs)]
+    cx, cP, sx, sP, tu, tc, ts = zip(*(out for out, _, _ in runs), strict=True)
     return ISAM2Solution(
-        np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP), sum(tu), sum(tc), sum(ts)
+        np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP), sum(tu), sum(tc), sum(ts),
+        rejected=sum(g.rejected for _, g, _ in runs),
     )
 
 
@@ -470,6 +526,7 @@ def settings_from(fc) -> ISAM2Settings:
         team_pose_relinearize_threshold=fc.isam2_team_pose_relinearize_threshold,
         huber_k=fc.isam2_huber_k or None,
         motion=fc.motion,
+        range_gate=fc.range_gate,
     )
 
 
@@ -489,7 +546,8 @@ class _ISAM2Estimator(Estimator):
             self.name,
             getattr(sol, f"{self.part}_x"),
             getattr(sol, f"{self.part}_P"),
-            scenario.skipped_counts(),
+            {**scenario.skipped_counts(),
+             **rejected_entry(nis_threshold(self.filter_config.range_gate), sol.rejected)},
             seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"),
             motion=self.filter_config.motion,
         )

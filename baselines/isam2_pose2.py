@@ -102,6 +102,9 @@ class PoseGraph:
     def state(self, est: gtsam.Values, agent: int, k: int) -> np.ndarray:
         return as_vector(est.atPose2(pose_key(agent, k)))
 
+    def position_key(self, agent: int, k: int) -> int:
+        return pose_key(agent, k)
+
     def a2_covariance(self, solver, k: int, x2: np.ndarray) -> np.ndarray:
         T = body_to_world(x2[2])
         return T @ solver.marginalCovariance(pose_key(2, k)) @ T.T

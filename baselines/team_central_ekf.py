@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopfg.estimators.fusion import ekf_update, kf_update
+from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.ranging import link_range_jacobian
 from coopfg.estimators.team import TeamEstimates, TeamEstimator
 from coopfg.simulation.motion import motion_model
@@ -39,6 +40,8 @@ class TeamCentralEKF(TeamEstimator):
         Ps = np.empty((R, N, K + 1, n, n))
         nis_sum = np.zeros((R, N, K + 1))
         nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
+        gate = nis_threshold(self.filter_config.range_gate)
+        rejected = 0
 
         def store(k):
             for a in range(N):
@@ -61,11 +64,20 @@ class TeamCentralEKF(TeamEstimator):
                 d, H = link_range_jacobian(X[g], n, int(t), int(s))
                 S = np.einsum("bi,bij,bj->b", H[:, 0], P[g], H[:, 0]) + var_r[g, e]
                 innov = team.ranges[g, e, k] - d
+                passed = innov**2 / S <= gate  # the one outlier policy (estimators.gate)
+                if not passed.all():
+                    rejected += int((~passed).sum())
+                    g = g.copy()
+                    g[np.flatnonzero(g)[~passed]] = False
+                    if not g.any():
+                        continue
+                    d, H, S, innov = d[passed], H[passed], S[passed], innov[passed]
                 for a in (s, t):
                     nis_sum[g, a, k] += innov**2 / S
                     nis_count[g, a, k] += 1
                 X[g], P[g], _ = ekf_update(X[g], P[g], innov[:, None], H,
                                            var_r[g, e][:, None, None])  # fmt: skip
             store(k)
-        return TeamEstimates(self.name, xs, Ps, team.skipped_counts(), nis_sum, nis_count,
+        skipped = {**team.skipped_counts(), **rejected_entry(gate, rejected)}
+        return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
                              motion=model.name)  # fmt: skip

@@ -33,11 +33,13 @@ from coopfg.baselines.isam2 import (
     cv_factor,
     cv_information,
     gaussian_prior,
+    predicted_range_nis,
     settings_from,
     smoothed,
 )
 from coopfg.baselines.isam2_pose2 import as_pose, as_vector, body_to_world
 
+from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.team import TeamEstimates, TeamEstimator
 from coopfg.simulation import se2
 from coopfg.simulation.motion import motion_model
@@ -65,6 +67,8 @@ class TeamCVGraph:
 
     def vel(self, a: int, k: int) -> int:
         return gtsam.symbol("v", a * self.K1 + k)
+
+    position_key = pos
 
     def initial(self, a: int) -> tuple[np.ndarray, np.ndarray]:
         return self.team.x0[self.r, a], self.team.P0[self.r, a]
@@ -113,6 +117,8 @@ class TeamPoseGraph:
 
     def key(self, a: int, k: int) -> int:
         return gtsam.symbol("y", a * self.K1 + k)
+
+    position_key = key
 
     def initial(self, a: int) -> tuple[np.ndarray, np.ndarray]:
         return self._initial[a]
@@ -175,6 +181,8 @@ class TeamRunGraph:
                 noise = gtsam.noiseModel.Robust.Create(
                     gtsam.noiseModel.mEstimator.Huber.Create(settings.huber_k), noise)  # fmt: skip
             self.range_noise.append(noise)
+        self.gate = nis_threshold(settings.range_gate)
+        self.rejected = 0
         self.seen: set[tuple] = set()
         self.keep_history = keep_history
         self.full_graph, self.initial = gtsam.NonlinearFactorGraph(), gtsam.Values()
@@ -204,14 +212,36 @@ class TeamRunGraph:
         if k > 0:
             for label, factor in m.transitions(k):
                 self._add(graph, label, factor)
-        for e, (s, t) in enumerate(team.links):
-            if self.range_ok[e, k]:
-                r_ek = float(team.ranges[r, e, k])
-                factor = m.range(k, int(s), int(t), r_ek, self.range_noise[e])
-                self._add(graph, ("range", e, k), factor)
+        if not np.isfinite(self.gate):
+            for e in np.flatnonzero(self.range_ok[:, k]):
+                self._add_range(graph, e, k)
         if self.keep_history:
             self.initial.insert(values)
         return graph, values
+
+    def _add_range(self, graph, e: int, k: int) -> None:
+        s, t = self.team.links[e]
+        factor = self.model.range(k, int(s), int(t), float(self.team.ranges[self.r, e, k]),
+                                  self.range_noise[e])  # fmt: skip
+        self._add(graph, ("range", e, k), factor)
+
+    def gated_ranges(self, k: int, isam: gtsam.ISAM2):
+        """With the gate on: epoch k's ranges whose NIS against iSAM2's estimate (the epoch's
+        other factors already in) passes the gate, as a graph (the others counted in
+        ``rejected``); None with the gate off."""
+        if not np.isfinite(self.gate):
+            return None
+        graph = gtsam.NonlinearFactorGraph()
+        var_r = self.team.model_range_std[self.r] ** 2
+        for e in np.flatnonzero(self.range_ok[:, k]):
+            s, t = self.team.links[e]
+            nis = predicted_range_nis(isam, self.model, k, int(t), int(s),
+                                      float(self.team.ranges[self.r, e, k]), float(var_r[e]))
+            if nis > self.gate:
+                self.rejected += 1
+            else:
+                self._add_range(graph, e, k)
+        return graph
 
 
 def settle(isam: gtsam.ISAM2, graph, values, settings: ISAM2Settings) -> int:
@@ -249,6 +279,9 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     for k in range(K + 1):
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
+        if np.isfinite(g.gate):  # the epoch without its ranges, then those that pass
+            isam.update(graph, values)
+            graph, values = g.gated_ranges(k, isam), gtsam.Values()
         settle(isam, graph, values, settings)
         newest = [m.newest(isam, a, k) for a in range(N)]
         if k < K:
@@ -279,10 +312,11 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
 
 
 def solve_team(team: TeamScenario, settings: ISAM2Settings) -> ISAM2Solution:
-    runs = [solve_team_run(team, r, settings)[0] for r in range(team.runs)]
-    cx, cP, sx, sP, tu, tc, ts = zip(*runs, strict=True)
+    runs = [solve_team_run(team, r, settings) for r in range(team.runs)]
+    cx, cP, sx, sP, tu, tc, ts = zip(*(out for out, _, _ in runs), strict=True)
     return ISAM2Solution(np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP),
-                         sum(tu), sum(tc), sum(ts))  # fmt: skip
+                         sum(tu), sum(tc), sum(ts),
+                         rejected=sum(g.rejected for _, g, _ in runs))  # fmt: skip
 
 
 class _TeamISAM2(TeamEstimator):
@@ -292,7 +326,8 @@ class _TeamISAM2(TeamEstimator):
         sol = cached_solve(solve_team, team, settings_from(self.filter_config))
         return TeamEstimates(
             self.name, getattr(sol, f"{self.part}_x"), getattr(sol, f"{self.part}_P"),
-            team.skipped_counts(),
+            {**team.skipped_counts(),
+             **rejected_entry(nis_threshold(self.filter_config.range_gate), sol.rejected)},
             seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"),
             motion=self.filter_config.motion,
         )  # fmt: skip

@@ -173,6 +173,7 @@ def _configs(
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from coopfg.datasets.scenario import RECORDING_RANGE_GATE
     from coopfg.datasets.scenario import SAME_EPOCH as MIN_EVENT_GAP
     from coopfg.estimators.base import available_estimators
 
@@ -366,13 +367,25 @@ def build_parser() -> argparse.ArgumentParser:
                 help=f"unicycle model: odometry {name} noise density [{unit}] "
                 "(default: measured on the dataset, see reports/real_data.md)",
             )
+        d.add_argument(
+            "--sensor-models", default="measured", metavar="measured|family|FILE",
+            help="the range and odometry models the filters are told: measured on this "
+            "recording against its truth (default; written to calibration.json/.md), the "
+            "dataset family's documented defaults, or a saved calibration.json (measured on "
+            "another recording); --range-std, --range-scale and --odom-q-* override them",
+        )  # fmt: skip
+        d.add_argument("--calibrate-only", action="store_true",
+                       help="measure the sensor models, write calibration.json/.md to --out "
+                       "and run no estimator")  # fmt: skip
+        d.set_defaults(cfg_range_gate=RECORDING_RANGE_GATE)
         if d is not ev:
             d.set_defaults(cfg_motion="unicycle")
         d.description = (
             "Here --motion defaults to unicycle (the recording's odometry drives every "
             "estimator; for events, where every moving agent has odometry, else cv); the "
-            "sensor models the filters are told default to the ones measured on the dataset "
-            "(reports/real_data/calibration.md)."
+            "sensor models the filters are told are measured on the recording at hand "
+            f"(--sensor-models); the outlier gate is on (--range-gate {RECORDING_RANGE_GATE:g}; "
+            "0 turns it off)."
         )
         _add_estimators_option(d, teams=True)
         _add_config_options(d, FilterConfig, "filters")
@@ -853,12 +866,7 @@ def _dataset_motion(args: argparse.Namespace, rec, agents) -> list[str]:
 
 def cmd_dataset(args: argparse.Namespace) -> int:
     from coopfg.datasets import DatasetError
-    from coopfg.datasets.scenario import (
-        DATASET_DEFAULTS,
-        PLAN_FLAGS,
-        FixPlan,
-        recorded_scenario,
-    )
+    from coopfg.datasets.scenario import PLAN_FLAGS, FixPlan, recorded_scenario
 
     if args.dataset == "export":
         return _dataset_export(args)
@@ -866,17 +874,19 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     _configs(args)  # every option checked before the recording is read
     lo, hi = _fix_gap(args)
     outages = _outages(args)
+    _check_sensor_models(args)
     try:
         rec, a1, a2 = _recording(args)
     except DatasetError as err:
         raise UsageError(f"{args.prog}: error: {err}") from None
     said = _dataset_motion(args, rec, a1 if team else [])
     _, filter_cfg = _configs(args)
-    sensors = {
-        k: v if getattr(args, k) is None else getattr(args, k)
-        for k, v in DATASET_DEFAULTS[args.dataset].items()
-    }
+    rec, models, model_notes = _sensor_models(args, rec, a1 if team else [a1, a2], hi)
+    said += model_notes
     _claim_output(args)
+    if args.calibrate_only:
+        _write_calibration(args, models)
+        return 0
     plan = FixPlan(
         a1_period=args.a1_fix_period,
         a1_std=args.a1_fix_std,
@@ -885,11 +895,11 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         q=args.q,
         init_heading_std=args.init_heading_std,
         a2_outages=outages,
-        **sensors,
+        sensors=models,
     )
+    for line in said:
+        print(f"coopfg dataset: {line}", file=sys.stderr)
     if team:
-        for line in said:
-            print(f"coopfg dataset: {line}", file=sys.stderr)
         return _dataset_team(args, rec, a1, a2, plan, filter_cfg, said)
     from coopfg.runners.montecarlo import MonteCarloResult, evaluate_estimators
     from coopfg.tools.plotting import plot_run
@@ -904,6 +914,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     except ConfigError as err:
         flag = PLAN_FLAGS.get(err.name, _flag(err.name))
         raise UsageError(f"{args.prog}: error: {err.with_name(flag)}") from None
+    _write_calibration(args, plan.sensors)
     t0 = time.perf_counter()
     chunk = evaluate_estimators(sc, args.estimators, filter_cfg, pcrlb=True)
     result = MonteCarloResult.merge(args.estimators, [chunk])
@@ -920,14 +931,14 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         window_s=float(sc.t[-1] - sc.t[0]),
         ranges=int(sc.range_mask[0].sum()),
         a2_fixes=int(sc.fix2_mask[0].sum()),
-        fix_plan=plan.__dict__,
+        fix_plan=plan.to_dict(),
         filters=filter_cfg.to_dict(),
-        notes=rec.notes,
+        notes=[*rec.notes, *said],
         wall_seconds=wall,
         scenario={
             "epochs": sc.epochs,
             "path": rec.name,
-            "range_std": plan.range_std,
+            "range_std": float(sc.range_std[0]),
             "a2_fix_std": plan.a2_std,
             "a2_fix_interval": f"{lo:g}-{hi:g} s",
         },
@@ -954,6 +965,65 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         f"{sc.t[-1] - sc.t[0]:.0f} s, {args.runs} runs in {wall:.1f} s; wrote {args.out}"
     )
     return 0
+
+
+def _sensor_models(args: argparse.Namespace, rec, agents: list[str], horizon: float):
+    """The recording with its truth headings aligned to the odometry, the sensor models
+    ``--sensor-models`` asks for (explicit options applied over them) and notes to print."""
+    from coopfg.datasets import DatasetError
+    from coopfg.datasets.calibration import SensorModels, align_headings, calibrate
+    from coopfg.datasets.scenario import DATASET_DEFAULTS
+
+    choice = args.sensor_models
+    rec, offsets, notes = align_headings(rec, agents)
+    try:
+        if choice == "measured":
+            models = calibrate(rec, agents, horizon, offsets)
+        elif choice == "family":
+            d = DATASET_DEFAULTS[args.dataset]
+            models = SensorModels.uniform(
+                d["range_std"], d["range_scale"],
+                (d["odom_q_forward"], d["odom_q_lateral"], d["odom_q_turn"]),
+                f"the {args.dataset} family's defaults",
+            )  # fmt: skip
+        else:
+            path = Path(choice)
+            models = SensorModels.read(path)
+            notes.append(f"sensor models from {path} ({models.source})")
+    except DatasetError as err:
+        raise UsageError(f"{args.prog}: error: {err}") from None
+    density = (args.odom_q_forward, args.odom_q_lateral, args.odom_q_turn)
+    models = models.overridden(args.range_std, args.range_scale, density)
+    return rec, models, notes
+
+
+def _check_sensor_models(args: argparse.Namespace) -> None:
+    """--sensor-models and --calibrate-only, before the recording is read."""
+    choice = args.sensor_models
+    if args.calibrate_only and choice != "measured":
+        raise UsageError(f"{args.prog}: error: --calibrate-only: measures the models; not with "
+                         f"--sensor-models {choice}")  # fmt: skip
+    if choice not in ("measured", "family") and not Path(choice).is_file():
+        raise UsageError(f"{args.prog}: error: --sensor-models: must be measured, family or a "
+                         f"calibration.json file (no file {choice})")  # fmt: skip
+
+
+def _write_calibration(args: argparse.Namespace, models) -> None:
+    """calibration.json (the models, as ``--sensor-models FILE`` reads them) and
+    calibration.md into the output folder; with --calibrate-only also run_info.json."""
+    from coopfg.tools.provenance import run_info, write_json_atomic
+
+    write_json_atomic(args.out / "calibration.json", models.to_dict())
+    (args.out / "calibration.md").write_text(models.markdown())
+    if args.calibrate_only:
+        info = run_info(dataset=args.dataset, sensor_models=models.to_dict(),
+                        horizon_s=models.horizon)  # fmt: skip
+        write_json_atomic(args.out / "run_info.json", info)
+        pooled = models.ranges["*"]
+        print(f"{models.source}: ranges told {pooled.told_std:.3g} m (pooled; "
+              f"{len(models.ranges) - 1} pairs of their own), odometry densities of "
+              f"{len(models.odometry) - 1} agents; wrote {args.out / 'calibration.json'} and "
+              "calibration.md")  # fmt: skip
 
 
 def _pair_estimators(args: argparse.Namespace) -> list[str]:
@@ -1003,6 +1073,7 @@ def _dataset_team(args, rec, agents, anchors, plan, filter_cfg, said) -> int:
     except ConfigError as err:
         flag = PLAN_FLAGS.get(err.name, _flag(err.name.replace("comm_drop", "comm-drop")))
         raise UsageError(f"{args.prog}: error: {err.with_name(flag)}") from None
+    _write_calibration(args, plan.sensors)
     workers = min(os.cpu_count() or 1, args.runs)
     t0 = time.perf_counter()
     result = evaluate_recorded_team(sc, filter_cfg, args.estimators, workers,
@@ -1013,9 +1084,10 @@ def _dataset_team(args, rec, agents, anchors, plan, filter_cfg, said) -> int:
         seed=args.seed, start=args.start, duration=args.duration, epochs=sc.epochs,
         window_s=float(sc.t[-1] - sc.t[0]), fixes={n: int(sc.fix_mask[0, a].sum())
                                                    for a, n in enumerate(sc.names)},
-        fix_plan=plan.__dict__, filters=filter_cfg.to_dict(), notes=[*rec.notes, *said],
+        fix_plan=plan.to_dict(), filters=filter_cfg.to_dict(), notes=[*rec.notes, *said],
         wall_seconds=wall, team=sc.spec,
-        scenario={"epochs": sc.epochs, "path": rec.name, "range_std": plan.range_std,
+        scenario={"epochs": sc.epochs, "path": rec.name,
+                  "range_std": plan.sensor_models().ranges["*"].told_std,
                   "a2_fix_std": plan.a2_std, "a2_fix_interval": f"{plan.a2_gap[0]:g}-"
                   f"{plan.a2_gap[1]:g} s", "truth_motion": "recorded"},
     )  # fmt: skip

@@ -401,6 +401,16 @@ class FilterConfig(_Validated):
             "iSAM2: Huber threshold of the range factors in sigmas (0: Gaussian)", lo=0, hi=100
         ),
     )
+    range_gate: float = field(
+        default=0.0,
+        metadata=_spec(
+            "outlier gate of every estimator and the graph: a range whose NIS against the "
+            "prediction exceeds the chi-square(1) quantile of this probability is rejected "
+            "and counted (0: off; coopfg dataset: 0.999)",
+            lo=0,
+            hi=0.999999,
+        ),
+    )
     omega_iterations: int = field(
         default=40,
         metadata=_spec(

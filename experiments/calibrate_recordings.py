@@ -1,114 +1,128 @@
-"""Measure the sensor models the filters are told on the recordings, against ground truth:
-odometry noise densities (unicycle model) and the range error model, into
-``reports/real_data/calibration.md``.
+"""Measure the sensor models on the recordings against their ground truth, with a check on
+data the calibration did not see, into ``reports/real_data/calibration.md``.
 
     python experiments/calibrate_recordings.py
 
-The values in ``coopfg.datasets.scenario.DATASET_DEFAULTS`` were chosen from this table
-(odometry densities of the 5 s windows, rounded up to about twice, but MR.CLAM's forward
-density from the 60 s windows; Plaza's range scale).
+For each recording (MR.CLAM dataset 7's five robots, Plaza1, Plaza2): the models
+``coopfg dataset --sensor-models measured`` tells the filters
+(:func:`coopfg.datasets.calibration.calibrate` on the whole recording), then the held-out
+check: calibrate on the first half, measure on the second (and the other way round) the
+mean position NEES of dead reckoning over the 120 s gaps under the densities of the other
+half (ideal 2) and the std of the corrected ranges against the one the filters are told
+(ideal ratio 1); and the leave-robots-out check on MR.CLAM: each robot's dead reckoning under
+the pooled densities of the other four.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from coopfg.datasets.calibration import odometry_noise, range_errors
-from coopfg.datasets.mrclam import load_mrclam, robot_name
-from coopfg.datasets.plaza import ROBOT, load_plaza
-from coopfg.datasets.scenario import DATASET_DEFAULTS
+from coopfg.datasets.calibration import (
+    POOLED,
+    align_headings,
+    calibrate,
+    dead_reckoning_nees,
+    pair_distances,
+)
+from coopfg.datasets.mrclam import load_mrclam_team, robot_name
+from coopfg.datasets.plaza import load_plaza
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "mrclam7"
 OUT = ROOT / "reports" / "real_data" / "calibration.md"
-WINDOWS = (1.0, 5.0, 20.0, 60.0)
+HORIZON = 120.0
 
 
-def odometry_table() -> pd.DataFrame:
+def recordings():
+    warnings.simplefilter("ignore")
+    yield "MR.CLAM 7", load_mrclam_team(DATA, [1, 2, 3, 4, 5])
+    yield "Plaza1", load_plaza("Plaza1")
+    yield "Plaza2", load_plaza("Plaza2")
+
+
+def held_out(label: str, rec) -> list[dict]:
+    """Calibrate on one half, check on the other, both ways."""
+    rec, _, _ = align_headings(rec, list(rec.tracks))
+    mid = 0.5 * (rec.t0 + rec.t1)
+    halves = {"first": rec.between(rec.t0, mid), "second": rec.between(mid, rec.t1)}
     rows = []
-    cases = [(load_mrclam(DATA, k, 4 if k != 4 else 1), robot_name(k)) for k in (1, 2, 3)]
-    cases.append((load_plaza("Plaza1"), ROBOT))
-    for rec, agent in cases:
-        for gap in WINDOWS:
-            o = odometry_noise(rec, agent, gap)
-            rows.append(
-                {
-                    "recording": rec.name.split(":")[0],
-                    "agent": agent,
-                    "window [s]": gap,
-                    "q_forward [m²/s]": o["density"][0],
-                    "q_lateral [m²/s]": o["density"][1],
-                    "q_turn [rad²/s]": o["density"][2],
-                    "forward bias [m/s]": o["bias_per_s"][0],
-                    "turn bias [rad/s]": o["bias_per_s"][2],
-                    "true speed [m/s]": o["speed"],
-                }
-            )
-    return pd.DataFrame(rows)
+    for fit, check in (("first", "second"), ("second", "first")):
+        models = calibrate(halves[fit], horizon=HORIZON, heading_offsets={})
+        test = halves[check]
+        for agent in [a for a in test.odometry if a not in test.static]:
+            nees = dead_reckoning_nees(test, agent, models.density(agent), HORIZON)
+            same = calibrate(test, [a for a in test.tracks], HORIZON, {}).density(agent)
+            rows.append({"recording": label, "fitted on": fit, "checked on": check,
+                         "what": f"{agent} dead reckoning",
+                         "held-out": float(nees.mean()),
+                         "same half": float(dead_reckoning_nees(test, agent, same,
+                                                                HORIZON).mean()),
+                         "ideal": 2.0})  # fmt: skip
+        for key in [k for k in models.ranges if k != POOLED]:
+            a, b = key.split("-")
+            d, r = pair_distances(test, a, b)
+            m = models.range_model(a, b)
+            res = m.correct(r) - d
+            dev = np.abs(res - np.median(res))
+            inl = dev <= 4 * 1.4826 * np.median(dev)
+            rows.append({"recording": label, "fitted on": fit, "checked on": check,
+                         "what": f"{key} range std / told", "held-out":
+                         float(res[inl].std() / m.told_std),
+                         "same half": float(calibrate(test, [a, b], HORIZON, {})
+                                            .range_model(a, b).std / m.std),
+                         "ideal": 1.0})  # fmt: skip
+    return rows
 
 
-def range_table() -> pd.DataFrame:
+def leave_robots_out(rec) -> list[dict]:
+    """Each MR.CLAM robot's dead reckoning under the pooled densities of the other four."""
     rows = []
-    for a1, a2 in ((1, 2), (1, 3), (2, 3)):
-        rec = load_mrclam(DATA, a1, a2)
-        rows.append(
-            {"pair": f"MR.CLAM {a1}-{a2}", **range_errors(rec, robot_name(a1), robot_name(a2))}
-        )
-    rec = load_plaza("Plaza1")
-    for beacon, robot in rec.ranges:
-        rows.append({"pair": f"Plaza1 {beacon}", **range_errors(rec, beacon, robot)})
-    return pd.DataFrame(rows)
+    robots = [robot_name(k) for k in range(1, 6)]
+    for agent in robots:
+        others = calibrate(rec, [r for r in robots if r != agent], HORIZON, {})
+        own = calibrate(rec, [agent] + [r for r in robots if r != agent][:1], HORIZON, {})
+        rows.append({
+            "robot": agent,
+            "NEES, models of the other four": float(dead_reckoning_nees(
+                rec, agent, others.odometry[POOLED].density, HORIZON).mean()),
+            "NEES, its own models": float(dead_reckoning_nees(
+                rec, agent, own.density(agent), HORIZON).mean()),
+        })  # fmt: skip
+    return rows
 
 
 def main() -> None:
-    odo, rng = odometry_table(), range_table()
-    chosen = pd.DataFrame(DATASET_DEFAULTS).T
     text = [
-        "# Sensor models on the recordings, measured against the ground truth",
-        "",
-        "Written by `python experiments/calibrate_recordings.py`. The filters are told the "
-        "values of the last table (`coopfg.datasets.scenario.DATASET_DEFAULTS`, each "
-        "overridable on the `coopfg dataset` command line).",
-        "",
-        "## Odometry: body-frame error of the dead-reckoned increment over each window",
-        "",
-        "Density = variance of the error per second of window (the unicycle model's "
-        "white-noise density, if the error were white); bias = its mean per second. "
-        "MR.CLAM robots 1-3 (A1/A2 of the report), Plaza1's robot.",
-        "",
-        odo.to_markdown(index=False, floatfmt=".3g"),
-        "",
-        "Reading: MR.CLAM's turn density is about the same over every window "
-        "(1.2-3.5e-3 rad²/s: a random walk of the heading, 2-3.4 deg per sqrt(s)); the "
-        "odometry over-reports the distance by about 0.005 m/s at speeds of 0.05 m/s (a "
-        "~9% wheel-scale error), which grows the forward density with the window. The "
-        "lateral density grows with the window because the heading error turns forward "
-        "motion sideways; within the filters' epochs (mostly under 1 s) it is small. "
-        "Plaza's heading error is zero to rounding: its ground-truth heading is the "
-        "odometry's own, so its turn density cannot be measured here (1e-4 rad²/s, a "
-        "0.01 rad/sqrt(s) random walk, is assumed); its distance error is larger than "
-        "MR.CLAM's (a robot at 1 m/s). Chosen: the 5 s densities rounded up to about twice, except "
-        "MR.CLAM's forward density, taken from the 60 s windows (the scale of the gaps "
-        "between A2's fixes) so that the wheel-scale bias is covered: with 5e-4, A2's own "
-        "filter on MR.CLAM 2->1 had ANEES 16, with 4e-3 4.7 (5 runs each).",
-        "",
-        "## Ranges: r = offset + (1 + scale error) d + e against the true distance d",
-        "",
-        rng.to_markdown(index=False, floatfmt=".3g"),
-        "",
-        "Reading: MR.CLAM's camera ranges are unbiased to a few centimetres with a std of "
-        "0.09-0.11 m. Plaza1's UWB ranges read about 7% long (scale error 0.068-0.071 for "
-        "every beacon, offset within 0.1 m): a 2.6-2.9 m mean error at the robot's typical "
-        "distances, which no noise model should be asked to absorb; divided by 1.07 their "
-        "residual std is 0.53-0.56 m.",
-        "",
-        "## Chosen (per dataset family)",
-        "",
-        chosen.to_markdown(floatfmt=".3g"),
-        "",
-    ]
+        "# Sensor models on the recordings, measured against the ground truth", "",
+        "Written by `python experiments/calibrate_recordings.py`. `coopfg dataset` measures "
+        "these on the recording at hand by default (`--sensor-models measured`, written to "
+        "`calibration.json`/`.md` beside the results); the method is in the docstring of "
+        "`coopfg.datasets.calibration`.", "",
+    ]  # fmt: skip
+    checks, lro = [], []
+    for label, rec in recordings():
+        models = calibrate(rec, horizon=HORIZON)
+        body = models.markdown().split("\n", 2)[2]
+        text += [f"## {label}", "", body.replace("## ", "### "), ""]
+        checks += held_out(label, rec)
+        if label.startswith("MR.CLAM"):
+            lro = leave_robots_out(rec)
+    text += [
+        "## Held out: calibrated on one half, checked on the other", "",
+        "Dead reckoning: mean position NEES over 120 s windows of the checked half, under the "
+        "densities fitted on the other half (`held-out`) and on the checked half itself "
+        "(`same half`); ideal 2. Ranges: std of the corrected ranges of the checked half "
+        "(inliers) over the std the filters are told; ideal 1.", "",
+        pd.DataFrame(checks).to_markdown(index=False, floatfmt=".2f"), "",
+        "## Leave robots out (MR.CLAM 7)", "",
+        "Each robot's dead-reckoning NEES over 120 s under the pooled densities of the other "
+        "four robots, and under its own; ideal 2.", "",
+        pd.DataFrame(lro).to_markdown(index=False, floatfmt=".2f"), "",
+    ]  # fmt: skip
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text("\n".join(text))
     print(f"wrote {OUT}")

@@ -11,7 +11,7 @@ import pytest
 from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 
 from coopfg.config import ConfigError, FilterConfig
-from coopfg.datasets.calibration import odometry_noise, range_errors
+from coopfg.datasets.calibration import calibrate
 from coopfg.datasets.io import Odometry, RangeEvents, Recording, Track
 from coopfg.datasets.mrclam import load_mrclam
 from coopfg.datasets.plaza import load_plaza
@@ -92,12 +92,13 @@ def _toy_recording(scale_error: float, offset: float) -> Recording:
 
 def test_calibration_recovers_a_known_sensor_model():
     rec = _toy_recording(0.07, 0.2)
-    fit = range_errors(rec, "beacon", "robot")
-    assert fit["scale_error"] == pytest.approx(0.07, abs=1e-3)
-    assert fit["offset"] == pytest.approx(0.2, abs=0.02)
-    odo = odometry_noise(rec, "robot", 1.0)
-    assert np.all(odo["density"] < 1e-8) and np.all(np.abs(odo["bias_per_s"]) < 1e-4)
-    assert odo["speed"] == pytest.approx(0.5, rel=1e-3)
+    m = calibrate(rec)
+    fit = m.range_model("beacon", "robot")
+    assert fit.scale == pytest.approx(1.07, abs=1e-3)
+    assert fit.offset == pytest.approx(0.2, abs=0.02)
+    odo = m.odometry["robot"]
+    assert np.all(np.array(odo.white_density[:2]) < 1e-7)
+    assert np.all(np.abs(odo.bias_per_s) < 1e-4)
 
 
 def test_events_become_epochs_in_time_order():
@@ -134,7 +135,10 @@ def test_dataset_command_on_plaza(tmp_path):
     info = json.loads((tmp_path / "run_info.json").read_text())
     # recordings bring odometry: the unicycle model and the measured sensor models by default
     assert info["filters"]["motion"] == "unicycle"
-    assert info["fix_plan"]["range_scale"] == DATASET_DEFAULTS["plaza"]["range_scale"]
+    # Plaza's UWB ranges read 7% long: the measured scale of every beacon
+    told = info["fix_plan"]["sensors"]["ranges"]
+    assert all(m["scale"] == pytest.approx(1.07, abs=0.005) for m in told.values())
+    assert (tmp_path / "calibration.json").is_file() and (tmp_path / "calibration.md").is_file()
 
 
 @pytest.mark.parametrize(

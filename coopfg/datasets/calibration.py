@@ -1,49 +1,497 @@
 """The sensor models the filters are told on a recording, measured against its ground truth.
 
-The densities of the odometry noise and the error model of the ranges are choices that the
-estimators' results depend on; measuring them here makes those choices numbers with a
-source (``experiments/calibrate_recordings.py`` writes them to
-``reports/real_data/calibration.md``), not taste.
+``coopfg dataset --sensor-models measured`` (the default) runs :func:`calibrate` on the
+recording at hand before the estimators; ``--sensor-models FILE`` reuses a saved
+``calibration.json`` (calibrate on one recording, run on another). What is measured:
+
+Ranges, per pair of agents (a beacon is an agent): the fit r = offset + scale d + e of the
+recorded ranges r against the true distance d, by least squares trimmed of outliers (a
+residual beyond ``OUTLIER_SIGMAS`` robust standard deviations, 1.4826 MAD, is left out and
+counted, and the fit repeated until the inliers stop changing). The estimators see
+(r - offset) / scale and are told std(e) / scale. A pair with fewer than
+``MIN_RANGES`` ranges uses the pooled fit over every pair (entry ``*``).
+
+Heading convention, per agent: the truth heading is compared with the direction the true
+positions travel while the odometry drives (forward, or backward when it reverses), over
+samples faster than ``MOVING_SPEED``; where their circular mean differs by more than
+``HEADING_OFFSET_MIN`` (Plaza2's truth heading points backwards: pi), that offset is added
+to the truth heading before anything else, so the filters start from a heading their
+odometry agrees with.
+
+Odometry, per agent: the body-frame error n = u^-1 (x_{k-1}^-1 x_k) of the dead-reckoned
+increment u over successive ``SHORT_WINDOW`` windows gives the white-noise densities
+q0 = var(n) / window [fwd, lat, turn] and the bias b = mean(n) / window (a turn-rate bias
+is heading drift; a forward bias a wheel-scale error). White noise fitted on short windows
+under-represents a bias, whose error grows with the square of the time: over a gap of T
+seconds between fixes the error of a component has the second moment q0 T + b^2 T^2, so the
+filters are told q = q0 + b^2 T with T the longest gap between fixes (``horizon``): the
+white noise that has the same spread at the end of that gap. Then the check: the mean
+position NEES of dead reckoning from the true pose over windows of T seconds under q
+(:func:`dead_reckoning_nees`); where it still exceeds its 2 degrees of freedom, every
+density is multiplied by that excess, the inflation (the covariance of dead reckoning from
+a known pose is linear in q, so this makes the mean NEES 2 exactly). A recording without
+drift keeps q0 up to the small b^2 T term.
+
+Where the truth cannot measure a quantity it is said, and a documented default used: a
+heading truth that is the odometry's own (Plaza: their increments agree to rounding) leaves
+the turn density unmeasured (``FALLBACK_TURN_DENSITY``, before the inflation, which the
+position truth still measures).
 """
 
 from __future__ import annotations
 
+import json
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
 import numpy as np
 
-from coopfg.datasets.io import Recording
+from coopfg.datasets.io import DatasetError, Recording
 from coopfg.datasets.odometry import odometry_increments, true_poses
 from coopfg.simulation import se2
+from coopfg.simulation.motion import unicycle_step
+
+#: the entry every pair or agent without its own falls back to
+POOLED = "*"
+FORMAT = "coopfg-sensor-models"
+VERSION = 1
+#: a range residual beyond this many robust standard deviations is an outlier of the fit
+OUTLIER_SIGMAS = 4.0
+#: fewer ranges than this between two agents: their pair uses the pooled fit
+MIN_RANGES = 30
+#: [s] windows of the white-noise odometry densities
+SHORT_WINDOW = 1.0
+#: [s] the step of the dead-reckoning NEES propagation
+NEES_STEP = 1.0
+#: [rad^2/s] the turn density where the heading truth cannot measure it (a 0.01 rad/sqrt(s)
+#: random walk)
+FALLBACK_TURN_DENSITY = 1e-4
+#: [rad] an rms turn error below this over the short windows: the heading truth is the
+#: odometry's own
+UNMEASURABLE_TURN = 1e-9
+#: no density below this (a component the truth shows no error in)
+DENSITY_FLOOR = 1e-8
+#: [m/s] samples of a track faster than this tell its direction of travel
+MOVING_SPEED = 0.05
+#: [rad] a truth heading further than this from the direction of travel is offset
+HEADING_OFFSET_MIN = 0.5
 
 
-def odometry_noise(rec: Recording, agent: str, gap: float) -> dict[str, np.ndarray | float]:
-    """The body-frame error n_k = u_k^-1 (x_{k-1}^-1 x_k) of the odometry over successive
-    windows of ``gap`` seconds: its variance per second (the densities [fwd, lat, turn] of
-    the model, if the error were white), its mean per second (a bias, e.g. a wheel-scale
-    error) and the true mean speed."""
-    t = np.arange(rec.t0, rec.t1, gap)
+@dataclass(frozen=True)
+class RangeModel:
+    """r = offset + scale d + e, e ~ N(0, std^2): the estimators see (r - offset) / scale."""
+
+    scale: float = 1.0
+    offset: float = 0.0
+    std: float = 0.1
+    count: int = 0
+    outliers: int = 0
+
+    def correct(self, r: np.ndarray) -> np.ndarray:
+        return (np.asarray(r, float) - self.offset) / self.scale
+
+    @property
+    def told_std(self) -> float:
+        """The std of the corrected ranges, what the filters are told."""
+        return self.std / self.scale
+
+
+@dataclass(frozen=True)
+class OdometryModel:
+    """The densities [fwd m^2/s, lat m^2/s, turn rad^2/s] the filters are told, and how."""
+
+    density: tuple[float, float, float]
+    white_density: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    inflation: float = 1.0
+    bias_per_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turn_measured: bool = True
+    windows: int = 0
+    #: [rad] added to the truth heading (its convention against the odometry's)
+    heading_offset: float = 0.0
+    #: the mean position NEES of dead reckoning over the horizon under q0 + b^2 T
+    horizon_nees: float = 0.0
+
+
+@dataclass(frozen=True)
+class SensorModels:
+    """Range models per pair and odometry models per agent, each with a pooled entry."""
+
+    ranges: dict[str, RangeModel]
+    odometry: dict[str, OdometryModel]
+    horizon: float = 120.0
+    source: str = ""
+    notes: tuple[str, ...] = ()
+
+    def range_model(self, a: str, b: str) -> RangeModel:
+        return self.ranges.get(pair_key(a, b), self.ranges[POOLED])
+
+    def odometry_model(self, agent: str) -> OdometryModel:
+        return self.odometry.get(agent, self.odometry[POOLED])
+
+    def density(self, agent: str) -> tuple[float, float, float]:
+        return self.odometry_model(agent).density
+
+    def heading_offset(self, agent: str) -> float:
+        """[rad] to add to ``agent``'s truth heading (0 for an agent without its own entry:
+        a convention is a property of a recording, not of a family)."""
+        m = self.odometry.get(agent)
+        return 0.0 if m is None else m.heading_offset
+
+    @classmethod
+    def uniform(cls, range_std: float, range_scale: float, density, source: str) -> SensorModels:
+        """One model for every pair and agent (a dataset family's documented defaults)."""
+        return cls({POOLED: RangeModel(scale=range_scale, std=range_std * range_scale)},
+                   {POOLED: OdometryModel(tuple(float(q) for q in density))},
+                   source=source)  # fmt: skip
+
+    def overridden(self, range_std=None, range_scale=None, density=(None, None, None)):
+        """Every entry with the values given on the command line in place of the measured
+        ones (a range scale given replaces the fit: offset 0)."""
+
+        def rng(m: RangeModel) -> RangeModel:
+            scale = m.scale if range_scale is None else range_scale
+            offset = m.offset if range_scale is None else 0.0
+            std = m.told_std if range_std is None else range_std
+            return replace(m, scale=scale, offset=offset, std=std * scale)
+
+        def odo(m: OdometryModel) -> OdometryModel:
+            q = tuple(old if new is None else float(new)
+                      for old, new in zip(m.density, density, strict=True))  # fmt: skip
+            return replace(m, density=q)
+
+        return replace(self, ranges={k: rng(m) for k, m in self.ranges.items()},
+                       odometry={k: odo(m) for k, m in self.odometry.items()})  # fmt: skip
+
+    # --- files ---
+    def to_dict(self) -> dict:
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "source": self.source,
+            "horizon_s": self.horizon,
+            "ranges": {k: asdict(m) for k, m in self.ranges.items()},
+            "odometry": {k: asdict(m) for k, m in self.odometry.items()},
+            "notes": list(self.notes),
+        }
+
+    @classmethod
+    def read(cls, path: Path) -> SensorModels:
+        """A saved ``calibration.json``; DatasetError naming the file and line or key."""
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as err:
+            raise DatasetError(f"{path}: cannot read ({err.strerror or err})") from None
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise DatasetError(f"{path}:{err.lineno}: not JSON ({err.msg})") from None
+        return _parse(d, str(path))
+
+    def markdown(self) -> str:
+        """The models as the tables of ``calibration.md``."""
+        import pandas as pd
+
+        rng = pd.DataFrame([{"pair": k, "ranges": m.count, "outliers": m.outliers,
+                             "offset [m]": m.offset, "scale": m.scale, "std [m]": m.std,
+                             "told std [m]": m.told_std}
+                            for k, m in self.ranges.items()])  # fmt: skip
+        odo = pd.DataFrame([{"agent": k, "windows": m.windows,
+                             "q0 fwd": m.white_density[0], "q0 lat": m.white_density[1],
+                             "q0 turn": m.white_density[2], "inflation": m.inflation,
+                             "q fwd [m²/s]": m.density[0], "q lat [m²/s]": m.density[1],
+                             "q turn [rad²/s]": m.density[2],
+                             "fwd bias [m/s]": m.bias_per_s[0],
+                             "turn bias [rad/s]": m.bias_per_s[2],
+                             "turn measured": "yes" if m.turn_measured else "no (fallback)",
+                             "heading offset [rad]": m.heading_offset,
+                             "DR NEES": m.horizon_nees}
+                            for k, m in self.odometry.items()])  # fmt: skip
+        lines = [
+            f"# Sensor models of {self.source}", "",
+            "Measured against the recording's ground truth by `coopfg.datasets.calibration` "
+            "(its docstring has the method); `*` is the pooled entry a pair or agent without "
+            "its own uses. The estimators see (r - offset) / scale and are told the last "
+            "std column; the odometry densities are q = inflation x (q0 + bias² T), T = "
+            f"{self.horizon:g} s the longest gap between fixes; `DR NEES` is the mean position "
+            "NEES of dead reckoning over T under q0 + bias² T, the inflation what brings it "
+            "to 2 where it is above.", "",
+            "## Ranges: r = offset + scale d + e", "",
+            rng.to_markdown(index=False, floatfmt=".4g"), "",
+            "## Odometry densities", "",
+            odo.to_markdown(index=False, floatfmt=".3g"), "",
+        ]  # fmt: skip
+        if self.notes:
+            lines += ["## Notes", "", *(f"- {n}" for n in self.notes), ""]
+        return "\n".join(lines)
+
+
+def pair_key(a: str, b: str) -> str:
+    return "-".join(sorted((a, b)))
+
+
+# --- measurement -------------------------------------------------------------------------
+
+
+def range_fit(d: np.ndarray, r: np.ndarray) -> RangeModel:
+    """The trimmed least-squares fit r = offset + scale d + e (module docstring); scale is
+    fixed at 1 where the distances do not vary enough to tell it from the offset."""
+    d, r = np.asarray(d, float), np.asarray(r, float)
+    fit_scale = d.size >= 3 and float(np.ptp(d)) >= 1.0
+    inliers = np.ones(d.size, bool)
+    offset, scale = 0.0, 1.0
+    for _ in range(20):
+        if fit_scale:
+            scale, offset = np.polyfit(d[inliers], r[inliers], 1)
+        else:
+            offset = float(np.mean(r[inliers] - d[inliers]))
+        res = r - offset - scale * d
+        sigma = 1.4826 * np.median(np.abs(res - np.median(res)))
+        new = np.abs(res) <= OUTLIER_SIGMAS * max(sigma, 1e-6)
+        if np.array_equal(new, inliers):
+            break
+        inliers = new
+    std = float(res[inliers].std()) if inliers.sum() > 1 else float(np.abs(res).max())
+    return RangeModel(scale=float(scale), offset=float(offset), std=max(std, 1e-3),
+                      count=int(d.size), outliers=int((~inliers).sum()))  # fmt: skip
+
+
+def pair_distances(rec: Recording, a: str, b: str) -> tuple[np.ndarray, np.ndarray]:
+    """The true distances and the recorded ranges between ``a`` and ``b``, inside the span
+    every moving agent has truth, without the ranges no estimator sees (not finite,
+    negative, longer than ``Recording.range_limit``)."""
+    ev = rec.pair_ranges(a, b)
+    with np.errstate(invalid="ignore"):
+        keep = np.isfinite(ev.r) & (ev.r >= 0) & (ev.r <= rec.range_limit()[0])
+    keep &= (ev.t >= rec.t0) & (ev.t <= rec.t1)
+    t, r = ev.t[keep], ev.r[keep]
+    d = np.linalg.norm(rec.tracks[a].at(t)[:, :2] - rec.tracks[b].at(t)[:, :2], axis=1)
+    return d, r
+
+
+def odometry_error(rec: Recording, agent: str, window: float) -> np.ndarray:
+    """n = u^-1 (x_{k-1}^-1 x_k) over successive ``window`` windows (n, 3)."""
+    t = np.arange(rec.t0, rec.t1, window)
     u = odometry_increments(rec, agent, t)[1:]
     truth = se2.increments_between(true_poses(rec, agent, t))[1:]
-    n = se2.between(u, truth)
-    return {
-        "density": n.var(axis=0) / gap,
-        "bias_per_s": n.mean(axis=0) / gap,
-        "speed": float(np.linalg.norm(truth[:, :2], axis=1).mean() / gap),
-    }
+    return se2.between(u, truth)
 
 
-def range_errors(rec: Recording, a1: str, a2: str) -> dict[str, float]:
-    """The recorded ranges between ``a1`` and ``a2`` against the true distance d: a fit
-    r = offset + (1 + scale_error) d + e, the std of e, and the plain mean and std of r - d."""
-    ev = rec.pair_ranges(a1, a2)
-    d = np.linalg.norm(rec.tracks[a1].at(ev.t)[:, :2] - rec.tracks[a2].at(ev.t)[:, :2], axis=1)
-    e = ev.r - d
-    slope, offset = np.polyfit(d, e, 1)
-    return {
-        "count": int(e.size),
-        "mean": float(e.mean()),
-        "std": float(e.std()),
-        "offset": float(offset),
-        "scale_error": float(slope),
-        "fit_std": float((e - offset - slope * d).std()),
-        "distance_mean": float(d.mean()),
-    }
+def dead_reckoning_nees(rec: Recording, agent: str, density, horizon: float,
+                        stride: float | None = None) -> np.ndarray:  # fmt: skip
+    """The position NEES (2 dof) of dead reckoning over windows of ``horizon`` seconds
+    starting every ``stride`` (default horizon / 8): each window starts at the true pose with
+    zero covariance and is propagated through the odometry in ``NEES_STEP`` steps by the
+    filters' own unicycle step, Sigma = diag(density) dt."""
+    stride = stride or horizon / 8
+    steps = max(1, int(round(horizon / NEES_STEP)))
+    step = horizon / steps
+    starts = np.arange(rec.t0, rec.t1 - horizon + 1e-9, stride)
+    if starts.size == 0:
+        return np.zeros(0)
+    grid = starts[:, None] + step * np.arange(steps + 1)  # (W, steps+1)
+    u = np.stack([odometry_increments(rec, agent, g) for g in grid])  # (W, steps+1, 3)
+    truth = np.stack([true_poses(rec, agent, g) for g in grid])
+    x = truth[:, 0].copy()
+    P = np.zeros((x.shape[0], 3, 3))
+    sigma = np.diag(np.asarray(density, float) * step)
+    for k in range(1, steps + 1):
+        x, F, Q = unicycle_step(x, u[:, k], sigma)
+        P = F @ P @ np.swapaxes(F, -1, -2) + Q
+    e = truth[:, -1, :2] - x[:, :2]
+    return np.einsum("wi,wij,wj->w", e, np.linalg.inv(P[:, :2, :2]), e)
+
+
+def heading_offset(rec: Recording, agent: str) -> float:
+    """The offset from the truth heading to the direction the true positions travel while
+    the odometry drives forward (module docstring); 0 below ``HEADING_OFFSET_MIN``."""
+    track, od = rec.tracks[agent], rec.odometry[agent]
+    t = np.arange(rec.t0, rec.t1, 0.5)
+    xy = track.at(t)[:, :2]
+    step = np.diff(xy, axis=0)
+    mid = t[:-1] + 0.25
+    v = np.interp(mid, od.t, od.v)
+    moving = (np.linalg.norm(step, axis=1) / 0.5 > MOVING_SPEED) & (np.abs(v) > MOVING_SPEED)
+    if moving.sum() < 10:
+        return 0.0
+    travel = np.arctan2(step[:, 1], step[:, 0]) + np.where(v < 0, np.pi, 0.0)
+    diff = (travel - track.heading_at(mid))[moving]
+    offset = float(np.arctan2(np.sin(diff).mean(), np.cos(diff).mean()))
+    return offset if abs(offset) > HEADING_OFFSET_MIN else 0.0
+
+
+def with_heading_offsets(rec: Recording, offsets: dict[str, float]) -> Recording:
+    """``rec`` with ``offsets[agent]`` added to those agents' truth headings."""
+    from dataclasses import replace as dc_replace
+
+    tracks = dict(rec.tracks)
+    for a, off in offsets.items():
+        if off:
+            tr = tracks[a]
+            tracks[a] = dc_replace(tr, heading=np.unwrap(tr.heading) + off)
+    return dc_replace(rec, tracks=tracks)
+
+
+def odometry_model(rec: Recording, agents: list[str], horizon: float,
+                   offset: float = 0.0) -> tuple[OdometryModel, list[str]]:  # fmt: skip
+    """The odometry model of ``agents`` pooled (one agent: its own), and notes; ``rec``'s
+    headings already corrected by their offsets (``offset`` is recorded)."""
+    notes = []
+    who = ", ".join(agents)
+    n = np.concatenate([odometry_error(rec, a, SHORT_WINDOW) for a in agents])
+    q0 = n.var(axis=0) / SHORT_WINDOW
+    bias = n.mean(axis=0) / SHORT_WINDOW
+    rms_turn = float(np.sqrt(np.mean(n[:, 2] ** 2)))
+    turn_measured = rms_turn > UNMEASURABLE_TURN
+    if not turn_measured:
+        q0[2], bias[2] = FALLBACK_TURN_DENSITY, 0.0
+        notes.append(f"{who}: the heading truth is the odometry's own (turn error "
+                     f"{rms_turn:.1e} rad rms), so the turn density cannot be measured: the "
+                     f"documented default {FALLBACK_TURN_DENSITY:g} rad²/s is used")  # fmt: skip
+    q0 = np.maximum(q0, DENSITY_FLOOR)
+    q = q0 + bias**2 * horizon
+    nees = np.concatenate([dead_reckoning_nees(rec, a, q, horizon) for a in agents])
+    mean_nees = float(nees.mean()) if nees.size else 0.0
+    inflation = max(1.0, mean_nees / 2.0)
+    if nees.size == 0:
+        notes.append(f"{who}: the window is shorter than the {horizon:g} s horizon, so the "
+                     "densities are not checked against dead reckoning")  # fmt: skip
+    elif inflation > 1.0:
+        notes.append(f"{who}: dead reckoning over {horizon:g} s had mean position NEES "
+                     f"{mean_nees:.2f} under q0 + b²T; every density inflated by "
+                     f"{inflation:.2f}")  # fmt: skip
+    return OdometryModel(
+        density=tuple(float(v) for v in inflation * q),
+        white_density=tuple(float(v) for v in q0), inflation=inflation,
+        bias_per_s=tuple(float(b) for b in bias), turn_measured=turn_measured,
+        windows=int(nees.size), heading_offset=float(offset), horizon_nees=mean_nees,
+    ), notes  # fmt: skip
+
+
+def align_headings(rec: Recording, agents: list[str]):
+    """``rec`` with each agent's truth heading offset to its odometry's convention
+    (:func:`heading_offset`), the offsets and a note for each one applied."""
+    offsets = {a: heading_offset(rec, a) for a in agents
+               if a not in rec.static and a in rec.odometry}  # fmt: skip
+    notes = [f"{a}: its truth heading is {off:+.3f} rad from the direction its odometry "
+             "drives: added to the truth heading" for a, off in offsets.items() if off]  # fmt: skip
+    return with_heading_offsets(rec, offsets), offsets, notes
+
+
+def calibrate(rec: Recording, agents: list[str] | None = None, horizon: float = 120.0,
+              heading_offsets: dict[str, float] | None = None) -> SensorModels:  # fmt: skip
+    """The sensor models of ``agents`` (default: all) measured on ``rec`` (module docstring):
+    one range model per pair with ranges, one odometry model per moving agent with odometry,
+    and the pooled entries. ``heading_offsets``: those already added to ``rec``'s truth
+    headings (:func:`align_headings`; None: measured and added here)."""
+    names = list(rec.tracks if agents is None else agents)
+    notes: list[str] = []
+    if heading_offsets is None:
+        rec, heading_offsets, notes = align_headings(rec, names)
+    else:
+        notes = [f"{a}: its truth heading is {off:+.3f} rad from the direction its odometry "
+                 "drives: added to the truth heading" for a, off in heading_offsets.items() if off]
+    span = rec.t1 - rec.t0
+    if span < 2 * horizon:
+        horizon = span / 2
+        notes.append(f"the recording spans {span:.0f} s: dead-reckoning horizon {horizon:.0f} s")
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]
+             if ((a, b) in rec.ranges or (b, a) in rec.ranges)
+             and pair_distances(rec, a, b)[0].size]  # fmt: skip
+    if not pairs:
+        raise DatasetError(f"{rec.name}: no ranges between two of {', '.join(names)} to "
+                           "calibrate on")
+    data = {p: pair_distances(rec, *p) for p in pairs}
+    ranges = {POOLED: range_fit(np.concatenate([d for d, _ in data.values()]),
+                                np.concatenate([r for _, r in data.values()]))}  # fmt: skip
+    for (a, b), (d, r) in data.items():
+        if d.size >= MIN_RANGES:
+            ranges[pair_key(a, b)] = range_fit(d, r)
+        else:
+            notes.append(f"{a}-{b}: {d.size} ranges (< {MIN_RANGES}): the pooled fit is used")
+    moving = [a for a in names if a not in rec.static and a in rec.odometry]
+    odometry: dict[str, OdometryModel] = {}
+    if moving:
+        odometry[POOLED], said = odometry_model(rec, moving, horizon)
+        notes += said if len(moving) > 1 else []
+        for a in moving:
+            odometry[a], said = odometry_model(rec, [a], horizon, heading_offsets.get(a, 0.0))
+            notes += said
+    else:
+        from coopfg.datasets.scenario import DATASET_DEFAULTS
+
+        d = DATASET_DEFAULTS["events"]
+        q = (d["odom_q_forward"], d["odom_q_lateral"], d["odom_q_turn"])
+        odometry[POOLED] = OdometryModel(q, turn_measured=False)
+        notes.append("no agent has odometry: the events defaults stand for the odometry model")
+    return SensorModels(ranges, odometry, horizon=float(horizon),
+                        source=f"{rec.name} ({', '.join(names)})", notes=tuple(notes))  # fmt: skip
+
+
+# --- reading a saved calibration ---------------------------------------------------------
+
+
+def _number(v, where: str, lo: float, lo_open: bool = True) -> float:
+    ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    if not ok or v < lo or (lo_open and v == lo):
+        raise DatasetError(f"{where}: must be a finite number {'>' if lo_open else '>='} "
+                           f"{lo:g} (got {v!r})")  # fmt: skip
+    return float(v)
+
+
+def _parse(d, where: str) -> SensorModels:
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise DatasetError(f"{where}: not a coopfg calibration (no \"format\": \"{FORMAT}\")")
+    if d.get("version") != VERSION:
+        raise DatasetError(f"{where}: version {d.get('version')!r}; this coopfg reads {VERSION}")
+    out: dict[str, dict] = {}
+    for part in ("ranges", "odometry"):
+        entries = d.get(part)
+        if not isinstance(entries, dict) or POOLED not in entries:
+            raise DatasetError(f"{where}: {part}: must be an object with a pooled {POOLED!r} entry")
+        out[part] = {}
+        for name, e in entries.items():
+            at = f"{where}: {part}.{name}"
+            if not isinstance(e, dict):
+                raise DatasetError(f"{at}: must be an object")
+            if part == "ranges":
+                out[part][name] = RangeModel(
+                    scale=_number(e.get("scale"), f"{at}.scale", 0.0),
+                    offset=_number(e.get("offset"), f"{at}.offset", -math.inf, False),
+                    std=_number(e.get("std"), f"{at}.std", 0.0),
+                    count=int(_number(e.get("count", 0), f"{at}.count", 0, False)),
+                    outliers=int(_number(e.get("outliers", 0), f"{at}.outliers", 0, False)),
+                )
+            else:
+                q = e.get("density")
+                if not isinstance(q, list) or len(q) != 3:
+                    raise DatasetError(f"{at}.density: must be [forward, lateral, turn] "
+                                       f"(got {q!r})")  # fmt: skip
+                q = tuple(_number(v, f"{at}.density", 0.0) for v in q)
+                white = e.get("white_density", [0, 0, 0])
+                bias = e.get("bias_per_s", [0, 0, 0])
+                for key, v in (("white_density", white), ("bias_per_s", bias)):
+                    if not isinstance(v, list) or len(v) != 3:
+                        raise DatasetError(f"{at}.{key}: must be three numbers (got {v!r})")
+                out[part][name] = OdometryModel(
+                    density=q,
+                    white_density=tuple(_number(v, f"{at}.white_density", 0, False)
+                                        for v in white),
+                    inflation=_number(e.get("inflation", 1.0), f"{at}.inflation", 0.0),
+                    bias_per_s=tuple(_number(v, f"{at}.bias_per_s", -math.inf, False)
+                                     for v in bias),
+                    turn_measured=bool(e.get("turn_measured", True)),
+                    windows=int(_number(e.get("windows", 0), f"{at}.windows", 0, False)),
+                    heading_offset=_number(e.get("heading_offset", 0.0), f"{at}.heading_offset",
+                                           -math.inf, False),
+                    horizon_nees=_number(e.get("horizon_nees", 0.0), f"{at}.horizon_nees", 0,
+                                         False),
+                )  # fmt: skip
+    notes = d.get("notes", [])
+    if not isinstance(notes, list) or not all(isinstance(n, str) for n in notes):
+        raise DatasetError(f"{where}: notes: must be a list of strings")
+    return SensorModels(out["ranges"], out["odometry"],
+                        horizon=_number(d.get("horizon_s", 120.0), f"{where}: horizon_s", 0.0),
+                        source=str(d.get("source", "")), notes=tuple(notes))  # fmt: skip
+

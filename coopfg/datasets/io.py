@@ -96,6 +96,11 @@ def in_time_order(
     return rows[np.r_[True, ~exact]]
 
 
+#: A range longer than this factor times the diagonal of the area every agent's truth
+#: covers, plus RANGE_MARGIN, cannot be a distance between two of them.
+RANGE_SLACK, RANGE_MARGIN = 1.5, 10.0
+
+
 @dataclass
 class Track:
     """Ground truth of one agent: times (n,), positions (n, 2), headings (n,) [rad]."""
@@ -195,6 +200,35 @@ class Recording:
             fixes={a: f for a, f in self.fixes.items() if a in keep},
         )
 
+    def between(self, t0: float, t1: float) -> Recording:
+        """The same recording between times ``t0`` and ``t1`` only (the moving agents'
+        truth and odometry, ranges and fixes; a static agent stays as it is): to calibrate
+        on one part of a recording and check on another."""
+
+        def cut(t):
+            return (t >= t0) & (t <= t1)
+
+        def track(name, tr):
+            if name in self.static:
+                return tr
+            k = cut(tr.t)
+            return Track(tr.t[k], tr.xy[k], tr.heading[k])
+
+        def odo(o):
+            k = cut(o.t)
+            return Odometry(o.t[k], o.v[k], o.w[k], o.source)
+
+        return Recording(
+            name=f"{self.name}[{t0 - self.t0:.0f}-{t1 - self.t0:.0f} s]",
+            tracks={n: track(n, tr) for n, tr in self.tracks.items()},
+            odometry={n: odo(o) for n, o in self.odometry.items()},
+            ranges={k: RangeEvents(e.t[cut(e.t)], e.r[cut(e.t)], e.source[cut(e.t)])
+                    for k, e in self.ranges.items()},
+            static=set(self.static), notes=list(self.notes),
+            fixes={n: Fixes(f.t[cut(f.t)], f.xy[cut(f.t)], f.std[cut(f.t)])
+                   for n, f in self.fixes.items()},
+        )  # fmt: skip
+
     def pair_ranges(self, a: str, b: str) -> RangeEvents:
         """The ranges between agents ``a`` and ``b``, stored under either order."""
         for key in ((a, b), (b, a)):
@@ -215,3 +249,11 @@ class Recording:
 
     def truth_end(self) -> float:
         return min(tr.t[-1] for n, tr in self.tracks.items() if n not in self.static)
+
+    def range_limit(self) -> tuple[float, float]:
+        """The longest range that can be a distance between two agents here, and the
+        diagonal of the area every agent's truth covers: RANGE_SLACK x diagonal +
+        RANGE_MARGIN (a corrupted value such as 1e6 m is longer)."""
+        xy = np.concatenate([tr.xy for tr in self.tracks.values()])
+        diagonal = float(np.hypot(*(xy.max(axis=0) - xy.min(axis=0))))
+        return RANGE_SLACK * diagonal + RANGE_MARGIN, diagonal

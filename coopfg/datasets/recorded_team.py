@@ -112,14 +112,16 @@ def recorded_team(
     anchor = np.array([a in anchors for a in names])
     static = np.array([a in rec.static for a in names])
 
+    models = plan.sensor_models()
+    link_models = [models.range_model(names[s], names[g]) for s, g, _, _ in links]
     link_events = []
-    for source, target, _, who in links:
+    for (source, target, _, who), model in zip(links, link_models, strict=True):
         ev = rec.pair_ranges(names[source], names[target])
         keep = (ev.t > t0) & (ev.t <= t1)
         if who:
             keep &= ev.source == who
         t, r = _plausible_ranges(rec, names[source], names[target], ev.t[keep],
-                                 ev.r[keep] / plan.range_scale)  # fmt: skip
+                                 model.correct(ev.r[keep]))  # fmt: skip
         link_events.append((t, r))
     fix_times, fix_std = [], np.empty(N)
     for a, name in enumerate(names):
@@ -207,12 +209,15 @@ def recorded_team(
         return None if a is None else np.broadcast_to(a, (R, *a.shape)).copy()
 
     return TeamScenario(
-        config=recorded_config(plan, t), seed=int(seed), names=tuple(names), anchors=anchor,
+        config=recorded_config(plan, t, [m.told_std for m in link_models]), seed=int(seed),
+        names=tuple(names), anchors=anchor,
         static=static, links=np.array([lk[:2] for lk in links]).reshape(E, 2),
         mutual=np.array([lk[2] for lk in links], dtype=bool), run_index=np.arange(R), t=t,
         truth=per_run(truth), fix=fix, fix_mask=per_run(fix_mask),
         fix_std=np.broadcast_to(fix_std, (R, N)).copy(), ranges=per_run(ranges),
-        range_mask=per_run(range_mask), range_std=np.full((R, E), plan.range_std),
+        range_mask=per_run(range_mask), range_std=np.broadcast_to([m.told_std for m in link_models],
+                                                      (R, E)).copy(),
         delivered=delivered, x0=x0, P0=P0, odom=per_run(odom), heading=per_run(heading),
         heading0=heading0, source=rec.name, spec=spec,
+        odom_density=tuple(models.density(n) for n in names),
     )  # fmt: skip

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from coopfg.config import ConfigError, ScenarioConfig
-from coopfg.datasets.io import DatasetError, Recording, RecordingWarning
+from coopfg.datasets.calibration import POOLED, SensorModels
+from coopfg.datasets.io import RANGE_MARGIN, RANGE_SLACK, DatasetError, Recording, RecordingWarning
 from coopfg.datasets.odometry import odometry_increments
 from coopfg.simulation.scenario import Scenario, run_rng
 
@@ -88,6 +89,24 @@ class FixPlan:
     init_heading_std: float = 0.1  # [rad] A2's and A1's initial heading error
     #: the recorded ranges are divided by this before any estimator sees them (calibration)
     range_scale: float = 1.0
+    #: the sensor models per pair and agent (:mod:`coopfg.datasets.calibration`); None: the
+    #: fields above for every pair and agent
+    sensors: SensorModels | None = None
+
+    def to_dict(self) -> dict:
+        """The plan as plain values (for run_info.json)."""
+        d = {k: v for k, v in self.__dict__.items() if k != "sensors"}
+        d["sensors"] = None if self.sensors is None else self.sensors.to_dict()
+        return d
+
+    def sensor_models(self) -> SensorModels:
+        """The models the filters are told: ``sensors``, or one built from the fields."""
+        if self.sensors is not None:
+            return self.sensors
+        return SensorModels.uniform(
+            self.range_std, self.range_scale,
+            (self.odom_q_forward, self.odom_q_lateral, self.odom_q_turn), "FixPlan",
+        )  # fmt: skip
 
     def validate(self) -> None:
         for name in (
@@ -115,6 +134,11 @@ class FixPlan:
                 raise ConfigError(
                     "a2_outages", "must be START-END windows with 0 <= START < END", self.a2_outages
                 )
+
+
+#: The outlier gate's probability on recordings (``FilterConfig.range_gate``, the
+#: ``coopfg dataset`` default; simulations run without a gate unless asked).
+RECORDING_RANGE_GATE = 0.999
 
 
 #: Most event epochs one recorded window may have (ScenarioConfig's epoch limit).
@@ -162,19 +186,12 @@ def _warn_odometry_end(rec: Recording, t0: float, t1: float, duration: float | N
     )
 
 
-#: A range longer than this factor times the diagonal of the area every agent's truth
-#: covers, plus RANGE_MARGIN, cannot be a distance between two of them.
-RANGE_SLACK, RANGE_MARGIN = 1.5, 10.0
-
-
 def _plausible_ranges(
     rec: Recording, a1: str, a2: str, t: np.ndarray, r: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """The ranges that can be distances inside the recorded area: longer ones (a corrupted
     value such as 1e6 m) are dropped with a warning, so every estimator sees the same set."""
-    xy = np.concatenate([tr.xy for tr in rec.tracks.values()])
-    diagonal = float(np.hypot(*(xy.max(axis=0) - xy.min(axis=0))))
-    limit = RANGE_SLACK * diagonal + RANGE_MARGIN
+    limit, diagonal = rec.range_limit()
     bad = r > limit
     if bad.any():
         warnings.warn(
@@ -262,19 +279,24 @@ def epoch_of(t: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.searchsorted(t, times + 1e-12, side="right") - 1
 
 
-def recorded_config(plan: FixPlan, t: np.ndarray) -> ScenarioConfig:
-    """The scenario settings the estimators are told on a recorded window with epochs ``t``."""
+def recorded_config(plan: FixPlan, t: np.ndarray, range_stds=()) -> ScenarioConfig:
+    """The scenario settings the estimators are told on a recorded window with epochs ``t``
+    (the pooled sensor models; ``range_stds`` those of the links, which the std floor stays
+    under)."""
+    models = plan.sensor_models()
+    range_std = models.ranges[POOLED].told_std
+    q = models.odometry[POOLED].density
     return ScenarioConfig(
         epochs=t.size - 1,
         dt=float(min(max(np.median(np.diff(t)), 1e-3), 60.0)),
         q=plan.q,
-        range_std=plan.range_std,
+        range_std=range_std,
         a1_fix_std=plan.a1_std,
         a2_fix_std=plan.a2_std,
-        model_std_floor=min(plan.a1_std, plan.range_std, 0.05),
-        odom_q_forward=plan.odom_q_forward,
-        odom_q_lateral=plan.odom_q_lateral,
-        odom_q_turn=plan.odom_q_turn,
+        model_std_floor=min(plan.a1_std, range_std, *range_stds, 0.05),
+        odom_q_forward=q[0],
+        odom_q_lateral=q[1],
+        odom_q_turn=q[2],
         init_heading_std=plan.init_heading_std,
     )
 
@@ -298,7 +320,9 @@ def recorded_scenario(
     t0, t1 = recorded_window(rec, runs, plan, start, duration)
     ev = rec.pair_ranges(a1, a2)
     in_window = (ev.t > t0) & (ev.t <= t1)
-    range_t, range_r = ev.t[in_window], ev.r[in_window] / plan.range_scale
+    models = plan.sensor_models()
+    pair_model = models.range_model(a1, a2)
+    range_t, range_r = ev.t[in_window], pair_model.correct(ev.r[in_window])
     range_t, range_r = _plausible_ranges(rec, a1, a2, range_t, range_r)
     fix1_t = periodic_times(t0, t1, plan.a1_period)
     fix2_t = sporadic_times(t0, t1, plan.a2_gap, seed)
@@ -345,7 +369,7 @@ def recorded_scenario(
         x1_0[i] = truth1[0] + sd1 * rng.standard_normal(4)
         x2_0[i] = truth2[0] + sd2 * rng.standard_normal(4)
         heading_err[i] = plan.init_heading_std * rng.standard_normal(2)
-    config = recorded_config(plan, t)
+    config = recorded_config(plan, t, (pair_model.told_std,))
     heading1 = rec.tracks[a1].heading_at(t)
     heading2 = rec.tracks[a2].heading_at(t)
 
@@ -363,7 +387,7 @@ def recorded_scenario(
         truth2=np.broadcast_to(truth2, (R, K1, 4)).copy(),
         ranges=np.broadcast_to(ranges, (R, K1)).copy(),
         range_mask=np.broadcast_to(range_mask, (R, K1)).copy(),
-        range_std=plan.range_std * ones,
+        range_std=pair_model.told_std * ones,
         fix1=fix1,
         fix1_mask=np.broadcast_to(fix1_mask, (R, K1)).copy(),
         fix1_std=plan.a1_std * ones,
@@ -386,4 +410,5 @@ def recorded_scenario(
         heading1_0=heading1[0] + heading_err[:, 0],
         heading2_0=heading2[0] + heading_err[:, 1],
         static_agents=tuple(i for i, n in ((1, a1), (2, a2)) if n in rec.static),
+        odom_density=(models.density(a1), models.density(a2)),
     )

@@ -20,5 +20,5 @@ def a1_track(scenario: Scenario, motion: str = "cv") -> tuple[np.ndarray, np.nda
     """A1's filtered estimates x1 (R, K+1, n) and P1 (R, K+1, n, n); epoch 0 the prior,
     with the motion model ``motion`` (``FilterConfig.motion``)."""
     team = pair_as_team(scenario)
-    xs, Ps, _, _ = filter_agents(team, motion_model(team, motion), None, False, agents=[0])
+    xs, Ps, *_ = filter_agents(team, motion_model(team, motion), None, False, agents=[0])
     return xs[:, 0], Ps[:, 0]

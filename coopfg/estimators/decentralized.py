@@ -17,12 +17,14 @@ Estimators differ only in the range update, a :class:`RangeUpdate`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.fusion import joseph, kf_update
+from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.ranging import range_and_direction
 from coopfg.simulation.motion import MotionModel, motion_model, position_map
 from coopfg.simulation.scenario import Scenario
@@ -101,11 +103,13 @@ class DecentralizedFilter(Estimator):
         fuse = self.filter_config.fuse_range_with_fix
         skipped = scenario.skipped_counts()
         if not self.uses_ranges:  # A2 alone: A1 is not needed
-            xs, Ps, _, _ = filter_agents(team, model, None, fuse, agents=[1])
+            xs, Ps, *_ = filter_agents(team, model, None, fuse, agents=[1])
             skipped.pop("ranges")
             skipped.pop("fix1")
             return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, None, motion=model.name)
-        xs, Ps, nis_sum, nis_count = filter_agents(team, model, self, fuse)
+        gate = nis_threshold(self.filter_config.range_gate)
+        xs, Ps, nis_sum, nis_count, rejected = filter_agents(team, model, self, fuse, gate=gate)
+        skipped.update(rejected_entry(gate, rejected[:, 1].sum()))
         nis = np.where(nis_count[:, 1] > 0, nis_sum[:, 1], np.nan)
         return Estimates(self.name, xs[:, 1], Ps[:, 1], skipped, nis, motion=model.name)
 
@@ -115,14 +119,16 @@ class DecentralizedFilter(Estimator):
 
 
 def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_fix: bool,
-                  agents: list[int] | None = None):  # fmt: skip
+                  agents: list[int] | None = None, gate: float = math.inf):  # fmt: skip
     """Every agent's decentralized filter over the runs of ``team`` (the steps are in
     :mod:`coopfg.estimators.team`); ``rule.range_update(state, msg)`` fuses one range with
     the partner's broadcast (None: no ranges, every agent alone, and then ``agents`` may
-    name the only ones to filter, e.g. the pair's A2 alone).
+    name the only ones to filter, e.g. the pair's A2 alone). A range whose NIS against the
+    agent's prediction exceeds ``gate`` is rejected (:mod:`coopfg.estimators.gate`).
 
-    Returns x (R, N, K+1, n), P (R, N, K+1, n, n) and, per agent and epoch, the sum of the
-    NIS of the ranges it fused and their number (R, N, K+1), N the agents filtered.
+    Returns x (R, N, K+1, n), P (R, N, K+1, n, n), per agent and epoch the sum of the NIS
+    of the ranges it fused and their number (R, N, K+1), and per run and agent the ranges
+    the gate rejected (R, N); N the agents filtered.
     """
     if agents is not None and rule is not None:
         raise ValueError("filter_agents: with ranges every agent is filtered (broadcasts)")
@@ -140,6 +146,7 @@ def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_
     Ps = np.empty((R, N, K + 1, n, n))
     nis_sum = np.zeros((R, N, K + 1))
     nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
+    rejected = np.zeros((R, N), dtype=np.int64)
     for i in range(N):
         xs[:, i, 0], Ps[:, i, 0] = states[i].x, states[i].P
     for k in range(1, K + 1):
@@ -162,12 +169,22 @@ def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_
                     p, P, Pi = sent[j]
                     msg = Broadcast(p[g], P[g], team.ranges[g, e, k], var_r[g, e], Pi[g])
                     prior = states[a].take(g)
-                    nis_sum[g, a, k] += range_nis(prior, msg)
+                    nis = range_nis(prior, msg)
+                    passed = nis <= gate
+                    if not passed.all():
+                        rejected[g, a] += ~passed
+                        g = g.copy()
+                        g[np.flatnonzero(g)[~passed]] = False
+                        if not g.any():
+                            continue
+                        prior, nis = prior.take(passed), nis[passed]
+                        msg = Broadcast(p[g], P[g], team.ranges[g, e, k], var_r[g, e], Pi[g])
+                    nis_sum[g, a, k] += nis
                     nis_count[g, a, k] += 1
                     states[a].put(g, rule.range_update(prior, msg))
         for i in range(N):
             xs[:, i, k], Ps[:, i, k] = states[i].x, states[i].P
-    return xs, Ps, nis_sum, nis_count
+    return xs, Ps, nis_sum, nis_count, rejected
 
 
 def range_nis(prior: A2State, msg: Broadcast) -> np.ndarray:

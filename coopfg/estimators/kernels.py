@@ -245,9 +245,10 @@ def _ut_scratch(S):
 
 @njit(cache=True)
 def _ut_range_update(x, P, Pi, p1x, p1y, P1, r, vr, Wm, Wc, gamma2, split, iterations,
-                     sig, Y, W, L, K, y, Py, Pb, zero2):  # fmt: skip
+                     gate, sig, Y, W, L, K, y, Py, Pb, zero2):  # fmt: skip
     """One range r (variance vr) to a partner at (p1x, p1y) with position covariance P1
-    (2, 2): its NIS against the predicted positions (returned), then the UT pseudo-measurement
+    (2, 2): its NIS against the predicted positions (returned), then, unless it exceeds
+    ``gate`` (coopfg.estimators.gate: the range is rejected), the UT pseudo-measurement
     y*, P* of the augmented [p1, p2, r] and the SCI (or CI) update of x, P, Pi in place.
     The rest are scratch: sig (S, 5), Y (S, 2), W (8, 4, 4), L (5, 5, zero off the blocks),
     K (4, 2), y (2,), Py, Pb (2, 2), zero2 (2, 2, zeros)."""
@@ -267,6 +268,8 @@ def _ut_range_update(x, P, Pi, p1x, p1y, P1, r, vr, Wm, Wc, gamma2, split, itera
         + vr
     )
     nis = (r - dist) ** 2 / s_r
+    if nis > gate:
+        return nis
     # sigma points of m = [p1, p2, r], C = blockdiag(P1, P2, var_r)
     m = (p1x, p1y, x[0], x[1], r)
     l1 = _chol2(
@@ -340,11 +343,14 @@ def ut_filter(
     split,
     fuse_with_fix,
     iterations,
+    gate,
     xs,
     Ps,
     nis,
+    rejected,
 ):
-    """Run the UT filter over every run; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4), nis.
+    """Run the UT filter over every run; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4), nis of
+    the ranges fused and, per run, the ranges whose NIS exceeded ``gate`` (rejected).
     F, Q (K+1, 4, 4) are the per-epoch transition and process noise (Scenario.transitions)."""
     R, K1 = xs.shape[0], xs.shape[1]
     S = Wm.shape[0]
@@ -368,10 +374,14 @@ def ut_filter(
                 _fix_update(x, P, fix2[r, k, 0], fix2[r, k, 1], Rf, K, W)
                 _joseph_pos(Pi, K, Rf, Pi, W)  # the same gain on the independent part
             if range_ok[r, k] and (fuse_with_fix or not fix):
-                nis[r, k] = _ut_range_update(
+                v = _ut_range_update(
                     x, P, Pi, x1[r, k, 0], x1[r, k, 1], P1[r, k], ranges[r, k], var_r[r], Wm, Wc,
-                    gamma2, split, iterations, sig, Y, W, L, K, y, Py, Pb, zero2,
+                    gamma2, split, iterations, gate, sig, Y, W, L, K, y, Py, Pb, zero2,
                 )  # fmt: skip
+                if v > gate:
+                    rejected[r] += 1
+                else:
+                    nis[r, k] = v
             xs[r, k] = x
             Ps[r, k] = P
 
@@ -379,8 +389,8 @@ def ut_filter(
 @njit(cache=True)
 def team_ut_filter(
     x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr, part_link,
-    part_agent, F, Q, Wm, Wc, gamma2, split, fuse_with_fix, iterations, xs, Ps, nis_sum,
-    nis_count,
+    part_agent, F, Q, Wm, Wc, gamma2, split, fuse_with_fix, iterations, gate, xs, Ps, nis_sum,
+    nis_count, rejected,
 ):  # fmt: skip
     """Every agent's UT filter of a team over every run (its numpy path:
     coopfg.estimators.decentralized.filter_agents with the ut-sci / ut-ci rule). Per epoch:
@@ -389,7 +399,8 @@ def team_ut_filter(
     part_link[m], m in part_ptr[a]:part_ptr[a+1] (TeamScenario.partners' order), where the
     range is usable, the partner's broadcast delivered, and (unless fuse_with_fix) a has no
     fix this epoch. Arrays as TeamScenario's: x0 (R, N, 4), fix (R, N, K+1, 2), ranges
-    (R, E, K+1), delivered (R, N, N, K+1); writes xs, Ps, nis_sum, nis_count."""
+    (R, E, K+1), delivered (R, N, N, K+1); writes xs, Ps, nis_sum, nis_count and the ranges
+    the gate rejected, per run and agent (R, N)."""
     R, N, K1 = xs.shape[0], xs.shape[1], xs.shape[2]
     S = Wm.shape[0]
     x = np.empty((N, 4))
@@ -430,12 +441,16 @@ def team_ut_filter(
                     e, j = part_link[m], part_agent[m]
                     if not (range_ok[r, e, k] and delivered[r, a, j, k]):
                         continue
-                    nis_sum[r, a, k] += _ut_range_update(
+                    v = _ut_range_update(
                         x[a], P[a], Pi[a], sent_p[j, 0], sent_p[j, 1], sent_P[j],
-                        ranges[r, e, k], var_r[r, e], Wm, Wc, gamma2, split, iterations, sig,
-                        Y, W, L, K, y, Py, Pb, zero2,
+                        ranges[r, e, k], var_r[r, e], Wm, Wc, gamma2, split, iterations, gate,
+                        sig, Y, W, L, K, y, Py, Pb, zero2,
                     )
-                    nis_count[r, a, k] += 1
+                    if v > gate:
+                        rejected[r, a] += 1
+                    else:
+                        nis_sum[r, a, k] += v
+                        nis_count[r, a, k] += 1
             for a in range(N):
                 xs[r, a, k] = x[a]
                 Ps[r, a, k] = P[a]

@@ -47,6 +47,7 @@ import numpy as np
 from coopfg.config import FilterConfig
 from coopfg.estimators.base import make_estimator
 from coopfg.estimators.decentralized import filter_agents
+from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.simulation.motion import motion_model
 from coopfg.simulation.team import TeamScenario
 
@@ -94,12 +95,15 @@ class DecentralizedTeamFilter(TeamEstimator):
         model = motion_model(team, fc.motion)
         rule = make_estimator(self.rule, fc) if self.rule else None
         compiled = getattr(rule, "team_kernel", lambda team: None)(team)
-        xs, Ps, nis_sum, nis_count = compiled or filter_agents(team, model, rule,
-                                                               fc.fuse_range_with_fix)
+        gate = nis_threshold(fc.range_gate)
+        xs, Ps, nis_sum, nis_count, rejected = compiled or filter_agents(
+            team, model, rule, fc.fuse_range_with_fix, gate=gate)  # fmt: skip
         skipped = team.skipped_counts()
         if rule is None:
             skipped.pop("ranges")
             nis_sum = nis_count = None
+        else:
+            skipped.update(rejected_entry(gate, rejected.sum()))
         return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count, motion=model.name)
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from coopfg.estimators.base import Estimates
 from coopfg.estimators.decentralized import A2State, Broadcast, DecentralizedFilter
 from coopfg.estimators.fusion import sci_update
+from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.unscented import SigmaWeights, range_pseudo_measurement
 from coopfg.simulation.motion import position_map
 from coopfg.simulation.scenario import Scenario
@@ -88,6 +89,7 @@ class UTSCIFilter(DecentralizedFilter):
         a1_filter(sc.x1_0, sc.P1_0, fix1, sc.usable_fix1(), sc.model_fix1_std**2, F, Q, x1, P1)
         xs, Ps = np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4))
         nis = np.full((R, K + 1), np.nan)
+        rejected = np.zeros(R, dtype=np.int64)
         fix2 = np.where(np.isfinite(sc.fix2), sc.fix2, 0.0)
         ranges = np.where(np.isfinite(sc.ranges), sc.ranges, 0.0)
         ut_filter(
@@ -109,11 +111,15 @@ class UTSCIFilter(DecentralizedFilter):
             self.split,
             fc.fuse_range_with_fix,
             fc.omega_iterations,
+            nis_threshold(fc.range_gate),
             xs,
             Ps,
             nis,
+            rejected,
         )
-        return Estimates(self.name, xs, Ps, sc.skipped_counts(), nis)
+        skipped = {**sc.skipped_counts(),
+                   **rejected_entry(nis_threshold(fc.range_gate), rejected.sum())}
+        return Estimates(self.name, xs, Ps, skipped, nis)
 
     def team_kernel(self, team) -> tuple[np.ndarray, ...] | None:
         """Every agent of ``team`` through :func:`coopfg.estimators.kernels.team_ut_filter`
@@ -134,14 +140,16 @@ filter_agents` returns them; None where the numpy path runs (not the CV model, o
         xs, Ps = np.empty((R, N, K + 1, 4)), np.empty((R, N, K + 1, 4, 4))
         nis_sum = np.zeros((R, N, K + 1))
         nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
+        rejected = np.zeros((R, N), dtype=np.int64)
         team_ut_filter(
             team.x0, team.P0, np.where(np.isfinite(team.fix), team.fix, 0.0), team.usable_fix(),
             team.model_fix_std**2, np.where(np.isfinite(team.ranges), team.ranges, 0.0),
             team.usable_ranges(), team.model_range_std**2, team.delivered, ptr, link, agent,
             F, Q, w.Wm, w.Wc, w.n + w.lam, self.split, fc.fuse_range_with_fix,
-            fc.omega_iterations, xs, Ps, nis_sum, nis_count,
+            fc.omega_iterations, nis_threshold(fc.range_gate), xs, Ps, nis_sum, nis_count,
+            rejected,
         )  # fmt: skip
-        return xs, Ps, nis_sum, nis_count
+        return xs, Ps, nis_sum, nis_count, rejected
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))

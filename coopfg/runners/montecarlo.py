@@ -240,8 +240,11 @@ class MonteCarloResult:
         return self.epoch_sums[name][which] / self.n_runs(name)
 
     def summary(self) -> pd.DataFrame:
-        """One row per estimator, the ``summary.csv`` contract (README, ``summary.md``)."""
+        """One row per estimator, the ``summary.csv`` contract (README, ``summary.md``);
+        with the outlier gate on, ``ranges_rejected`` counts what each estimator's gate
+        rejected over every run (:mod:`coopfg.estimators.gate`)."""
         rows = []
+        gated = any("ranges_rejected" in s for s in self.skipped.values())
         for name in self.estimators:
             d = self.per_run(name)
             N = len(d)
@@ -262,6 +265,8 @@ class MonteCarloResult:
             if name not in BOUNDS:
                 row.update(self._consistency_columns(name))
             row.update({"skipped_ranges": self.skipped[name].get("ranges", 0), **vs})
+            if gated and name not in BOUNDS:
+                row["ranges_rejected"] = self.skipped[name].get("ranges_rejected", 0)
             rows.append(row)
         df = pd.DataFrame(rows)
         for c in SUMMARY_COLUMNS:

@@ -195,9 +195,11 @@ class UnicycleModel(MotionModel):
             )
         cfg = scenario.config
         density = np.array([cfg.odom_q_forward, cfg.odom_q_lateral, cfg.odom_q_turn])
+        measured = getattr(scenario, "odom_density", None)  # per agent, in agent order
         self.density = {
-            a: np.full(3, STATIC_DENSITY) if a in scenario.static_agents else density
-            for a in self.agents
+            a: np.full(3, STATIC_DENSITY) if a in scenario.static_agents
+            else density if measured is None else np.asarray(measured[i], float)
+            for i, a in enumerate(self.agents)
         }
         self.dt = np.r_[0.0, np.diff(scenario.t)]
         self._odom: dict[int, np.ndarray] = {}

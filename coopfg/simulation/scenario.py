@@ -84,6 +84,9 @@ class Scenario:
     heading2_0: np.ndarray | None = None
     #: agents (1, 2) that never move, such as a beacon
     static_agents: tuple[int, ...] = ()
+    #: the unicycle model's odometry densities [fwd, lat, turn] of A1 and A2, measured on a
+    #: recording (None: ``config.odom_q_*`` for both)
+    odom_density: tuple[tuple[float, float, float], ...] | None = None
 
     @property
     def runs(self) -> int:

@@ -246,6 +246,9 @@ class TeamScenario:
     #: free-text provenance of a recording (file names); empty for simulations
     source: str = ""
     spec: dict = field(default_factory=dict)
+    #: each agent's odometry densities [fwd, lat, turn] measured on a recording (None:
+    #: ``config.odom_q_*`` for every agent)
+    odom_density: tuple[tuple[float, float, float], ...] | None = None
 
     @property
     def runs(self) -> int:
@@ -321,6 +324,8 @@ class TeamScenario:
                 v[name] = v[name][:, order]
         v["delivered"] = self.delivered[:, order][:, :, order]
         v["names"] = tuple(self.names[i] for i in order)
+        if self.odom_density is not None:
+            v["odom_density"] = tuple(self.odom_density[i] for i in order)
         v["anchors"], v["static"] = self.anchors[order], self.static[order]
         v["links"] = inverse[self.links]
         return TeamScenario(**v)
@@ -503,4 +508,5 @@ def pair_as_team(sc: Scenario) -> TeamScenario:
         range_std=sc.range_std[:, None], delivered=np.ones((R, 2, 2, K1), dtype=bool),
         x0=both(sc.x1_0, sc.x2_0), P0=both(sc.P1_0, sc.P2_0), odom=both(sc.odom1, sc.odom2),
         heading=both(sc.heading1, sc.heading2), heading0=both(sc.heading1_0, sc.heading2_0),
+        odom_density=sc.odom_density,
     )  # fmt: skip
