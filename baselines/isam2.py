@@ -104,12 +104,17 @@ class ISAM2Settings:
     #: it is added, exceeds the chi-square(1) quantile of this probability stays out of the
     #: graph (0: every range goes in)
     range_gate: float = 0.0
+    #: check only the top of the Bayes tree for variables to relinearize, descending only
+    #: into cliques that have one (GTSAM's enablePartialRelinearizationCheck), instead of
+    #: every variable at every update: the full check costs time proportional to the graph
+    partial_relinearization_check: bool = False
 
     def params(self, factorization: str | None = None, team: bool = False) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
         pose = self.team_pose_relinearize_threshold if team else self.pose_relinearize_threshold
         p.setRelinearizeThreshold(pose if self.motion == "unicycle" else self.relinearize_threshold)
         p.relinearizeSkip = self.relinearize_skip
+        p.enablePartialRelinearizationCheck = self.partial_relinearization_check
         kind = factorization or self.factorization
         p.setFactorization("QR" if kind == "qr" else "CHOLESKY")
         return p
@@ -431,26 +436,29 @@ def solve_run(
     settings: ISAM2Settings,
     want_smoothed: bool = True,
     keep_history: bool = True,
+    on_epoch=None,
 ):
     """iSAM2 over run r: returns causal/smoothed estimates, timings and the RunGraph
-    (whose ``full_graph``/``initial`` are filled only with ``keep_history``)."""
+    (whose ``full_graph``/``initial`` are filled only with ``keep_history``, and then hold
+    the graph so far during the run). ``on_epoch(k, isam, graph)``, if given, is called
+    after each epoch's updates (checks; :func:`causal_optimality`); ``graph.epoch_seconds``
+    holds each epoch's update time."""
     if settings.factorization == "auto":
         try:
-            return solve_run(
-                sc, r, replace(settings, factorization="cholesky"), want_smoothed, keep_history
-            )
+            return solve_run(sc, r, replace(settings, factorization="cholesky"), want_smoothed,
+                             keep_history, on_epoch)  # fmt: skip
         except RuntimeError as err:
             if "Indeterminate" not in str(err):
                 raise
-            return solve_run(
-                sc, r, replace(settings, factorization="qr"), want_smoothed, keep_history
-            )
+            return solve_run(sc, r, replace(settings, factorization="qr"), want_smoothed,
+                             keep_history, on_epoch)  # fmt: skip
     K = sc.epochs
     g = RunGraph(sc, r, settings, keep_history)
     m = g.model
     isam = gtsam.ISAM2(settings.params())
     cx, cP = np.empty((K + 1, m.dim)), np.empty((K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
+    g.epoch_seconds = np.zeros(K + 1)
     guess = {1: m.initial(1)[0], 2: m.initial(2)[0]}
     for k in range(K + 1):
         t0 = time.perf_counter()
@@ -477,6 +485,9 @@ def solve_run(
         cP[k] = m.a2_covariance(isam, k, newest)
         t_causal += time.perf_counter() - t1
         t_update += t1 - t0
+        g.epoch_seconds[k] = time.perf_counter() - t0
+        if on_epoch is not None:
+            on_epoch(k, isam, g)
     sx, sP = np.empty_like(cx), np.empty_like(cP)
     t0 = time.perf_counter()
     if want_smoothed:
@@ -486,6 +497,33 @@ def solve_run(
             sP[k] = m.a2_covariance(marginals, k, sx[k])
     t_smooth = time.perf_counter() - t0
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
+
+
+def causal_optimality(sc: Scenario, run: int, settings: ISAM2Settings, epochs) -> list[dict]:
+    """Causal iSAM2 against batch Levenberg-Marquardt over the graph so far, at ``epochs``
+    of ``run``: per epoch the error (negative log-likelihood) of iSAM2's estimate and of
+    LM's optimum started from it, and the distance between their newest A2 positions. The
+    causal optimum is LM's; iSAM2 falls short by the error excess."""
+    epochs = set(int(k) for k in epochs)
+    rows = []
+
+    def check(k, isam, g):
+        if k not in epochs:
+            return
+        est = isam.calculateEstimate()
+        graph = g.full_graph
+        p = gtsam.LevenbergMarquardtParams()
+        p.setRelativeErrorTol(1e-10)
+        p.setAbsoluteErrorTol(0.0)
+        p.setMaxIterations(100)
+        lm = gtsam.LevenbergMarquardtOptimizer(graph, est, p).optimize()
+        a, b = g.model.state(est, 2, k), g.model.state(lm, 2, k)
+        rows.append({"epoch": k, "isam2_error": float(graph.error(est)),
+                     "lm_error": float(graph.error(lm)),
+                     "a2_position_gap": float(np.hypot(*(a[:2] - b[:2])))})  # fmt: skip
+
+    solve_run(sc, run, settings, want_smoothed=False, keep_history=True, on_epoch=check)
+    return rows
 
 
 def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
@@ -527,6 +565,7 @@ def settings_from(fc) -> ISAM2Settings:
         huber_k=fc.isam2_huber_k or None,
         motion=fc.motion,
         range_gate=fc.range_gate,
+        partial_relinearization_check=fc.isam2_relinearization_check == "partial",
     )
 
 

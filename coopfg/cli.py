@@ -377,7 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
         d.add_argument("--calibrate-only", action="store_true",
                        help="measure the sensor models, write calibration.json/.md to --out "
                        "and run no estimator")  # fmt: skip
-        d.set_defaults(cfg_range_gate=RECORDING_RANGE_GATE)
+        d.set_defaults(cfg_range_gate=RECORDING_RANGE_GATE,
+                       cfg_isam2_relinearization_check="partial")
         if d is not ev:
             d.set_defaults(cfg_motion="unicycle")
         d.description = (
@@ -385,7 +386,8 @@ def build_parser() -> argparse.ArgumentParser:
             "estimator; for events, where every moving agent has odometry, else cv); the "
             "sensor models the filters are told are measured on the recording at hand "
             f"(--sensor-models); the outlier gate is on (--range-gate {RECORDING_RANGE_GATE:g}; "
-            "0 turns it off)."
+            "0 turns it off) and iSAM2 checks for relinearization from the top of its tree "
+            "(--isam2-relinearization-check partial)."
         )
         _add_estimators_option(d, teams=True)
         _add_config_options(d, FilterConfig, "filters")

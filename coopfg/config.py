@@ -395,6 +395,15 @@ class FilterConfig(_Validated):
             hi=100,
         ),
     )
+    isam2_relinearization_check: str = field(
+        default="full",
+        metadata=_spec(
+            "iSAM2: look for variables to relinearize among all of them at every update "
+            "('full', time growing with the graph) or from the top of the Bayes tree down "
+            "('partial', GTSAM's partial check; coopfg dataset's default)",
+            choices=("full", "partial"),
+        ),
+    )
     isam2_huber_k: float = field(
         default=0.0,
         metadata=_spec(

@@ -1,290 +1,283 @@
-"""Recorded data through every estimator: MR.CLAM Dataset 7 (two robot pairs, each robot
-in both roles) and Plaza1, with the odometry-driven unicycle model and, for comparison,
-the constant-velocity model, into ``reports/real_data.md`` and ``reports/real_data/``.
+"""The validation protocol on recorded data, into ``reports/real_data.md`` and
+``reports/real_data/``.
 
-    python experiments/real_data.py [--runs 10] [--force]
+    python experiments/real_data.py [--runs 10] [--force] [--workers 2]
 
-Each case is one ``coopfg dataset ...`` command (listed in the report). Fixes are
-synthesised from the ground truth (there is no GNSS indoors): A1 every second (0.05 m), A2
-every 60-120 s (0.5 m); ranges are the recorded ones. The sensor models the filters are
-told are measured on the recordings (``experiments/calibrate_recordings.py``).
+Every ordered pair of MR.CLAM dataset 7's five robots (20), each run twice: with the sensor
+models measured on that recording (``--sensor-models measured``, the default: calibrated on
+the pair's own two robots) and with models measured on the other three robots only
+(leave-robots-out: ``--calibrate-only`` on them, then ``--sensor-models FILE``), so the
+report shows what a user gets on data the models were not fitted on. Plaza1 and Plaza2
+each with its own models and with the other's. MR.CLAM's five robots as one team (the first
+300 s) with measured models. Each case is one ``coopfg dataset`` command, listed in the
+report; on top, for the first run of each pair case, causal iSAM2 against batch
+Levenberg-Marquardt over the graph so far at eight epochs
+(:func:`coopfg.baselines.isam2.causal_optimality`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
-
-from coopfg.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "mrclam7"
 OUT = ROOT / "reports" / "real_data"
-MRCLAM_PAIRS = ("1-2", "2-1", "1-3", "3-1")
+MODELS = OUT / "models"
+ROBOTS = (1, 2, 3, 4, 5)
+DECENTRALIZED = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf")
+CAUSAL = (*DECENTRALIZED, "central-ekf", "isam2", "isam2-matched", "a2-only")
+ANEES_LIMIT = 5.0
 
 
-def _mrclam(pair: str, *extra: str) -> list[str]:
-    a1, a2 = pair.split("-")
-    return ["dataset", "mrclam", "--root", str(DATA), "--a1", a1, "--a2", a2, *extra]
+def _others(a: int, b: int) -> str:
+    return ",".join(str(k) for k in ROBOTS if k not in (a, b))
 
 
-#: (name, motion model, command); the CV cases use the CV density of the CV-era report
-CASES = [
-    *((f"mrclam_{p}", "unicycle", _mrclam(p)) for p in MRCLAM_PAIRS),
-    ("plaza1", "unicycle", ["dataset", "plaza", "--name", "Plaza1"]),
-    *((f"mrclam_{p}_cv", "cv", _mrclam(p, "--motion", "cv", "--q", "0.01")) for p in MRCLAM_PAIRS),
-    # the first 600 s of Plaza1's 1934 s: with the CV model iSAM2's cost grows about
-    # quadratically here (1.3 s for 288 epochs, 6.0 s for 580, measured)
-    (
-        "plaza1_cv",
-        "cv",
-        [
-            "dataset",
-            "plaza",
-            "--name",
-            "Plaza1",
-            "--motion",
-            "cv",
-            "--q",
-            "0.05",
-            "--duration",
-            "600",
-        ],
-    ),
-]
+def _saved(name: str) -> Path:
+    return MODELS / name / "calibration.json"
 
 
-def reading(rmse: pd.DataFrame, anees: pd.DataFrame, verdicts: pd.DataFrame) -> list[str]:
+def calibrations() -> list[tuple[str, list[str]]]:
+    """(directory, argv) of every saved calibration the leave-out cases read."""
     out = []
-    for case in rmse.index:
-        r, a = rmse.loc[case], anees.loc[case]
-        better = [e for e in anees.columns if e != "a2-only" and r[e] < r["a2-only"]]
-        worse = [e for e in anees.columns if e != "a2-only" and r[e] >= r["a2-only"]]
-        over = [e for e in anees.columns if verdicts.loc[case, e] == "optimistic"]
-        out.append(
-            f"- `{case}`: `ut-sci` {r['ut-sci']:.2f} m against `a2-only` {r['a2-only']:.2f} m "
-            f"({r['ut-sci'] / r['a2-only']:.2f}x), `isam2` {r['isam2']:.2f} m and "
-            f"`isam2-smoother` {r['isam2-smoother']:.2f} m; below A2 alone: "
-            f"{', '.join(better) or 'none'}"
-            + (f"; not below: {', '.join(worse)}" if worse else "")
-            + f". ANEES of `ut-sci` {a['ut-sci']:.2f}, `ut-sci-radial` {a['ut-sci-radial']:.2f}, "
-            f"`ut-ci` {a['ut-ci']:.2f}; optimistic: {', '.join(over) or 'none'}."
-        )
+    for a in ROBOTS:
+        for b in ROBOTS:
+            if a < b:
+                argv = ["dataset", "mrclam", "--root", str(DATA), "--agents", _others(a, b),
+                        "--calibrate-only"]  # fmt: skip
+                out.append((f"without_{a}{b}", argv))
+    for name in ("Plaza1", "Plaza2"):
+        out.append((name.lower(), ["dataset", "plaza", "--name", name, "--calibrate-only"]))
     return out
 
 
-def _span(values: pd.Series, fmt: str = ".2f") -> str:
-    return f"{values.min():{fmt}}-{values.max():{fmt}}"
+def cases() -> list[dict]:
+    """Every case: name, group, models ('measured' or the saved ones), argv."""
+    out = []
+    for a in ROBOTS:
+        for b in ROBOTS:
+            if a == b:
+                continue
+            base = ["dataset", "mrclam", "--root", str(DATA), "--a1", str(a), "--a2", str(b)]
+            lo, hi = min(a, b), max(a, b)
+            out.append({"name": f"mrclam_{a}-{b}", "group": "mrclam", "models": "measured",
+                        "argv": base})  # fmt: skip
+            out.append({"name": f"mrclam_{a}-{b}_lro", "group": "mrclam",
+                        "models": f"robots {_others(a, b)}",
+                        "argv": [*base, "--sensor-models", str(_saved(f"without_{lo}{hi}"))]})
+    for name, other in (("Plaza1", "Plaza2"), ("Plaza2", "Plaza1")):
+        base = ["dataset", "plaza", "--name", name]
+        out.append({"name": name.lower(), "group": "plaza", "models": "measured", "argv": base})
+        out.append({"name": f"{name.lower()}_with_{other.lower()}", "group": "plaza",
+                    "models": other,
+                    "argv": [*base, "--sensor-models", str(_saved(other.lower()))]})
+    out.append({"name": "mrclam_team", "group": "team", "models": "measured",
+                "argv": ["dataset", "mrclam", "--root", str(DATA), "--agents", "1,2,3,4,5",
+                         "--duration", "300", "--no-progress"]})  # fmt: skip
+    return out
 
 
-def observations(rmse: pd.DataFrame, anees: pd.DataFrame) -> list[str]:
-    """What the unicycle tables say across cases, in numbers taken from them."""
-    mr = [c for c in rmse.index if c.startswith("mrclam")]
-    vs_alone = rmse["ut-sci"] / rmse["a2-only"]
-    vs_isam2 = rmse["ut-sci"] / rmse["isam2"]
-    below = int((vs_alone < 1).sum())
-    where = "in every case" if below == len(vs_alone) else f"in {below} of {len(vs_alone)} cases"
-    ci_over_sci = rmse["ut-ci"] / rmse["ut-sci"]
-    return [
-        f"- `ut-sci` is below `a2-only` {where} ({_span(vs_alone)}x its RMSE) and "
-        f"{_span(vs_isam2)}x the causal `isam2`; `ut-ci` is {_span(ci_over_sci)}x `ut-sci`.",
-        f"- Consistency: `ut-sci` ANEES {_span(anees['ut-sci'])}, `ut-ci` "
-        f"{_span(anees['ut-ci'])}; `naive-ut-kf`, which fuses the pseudo-measurement as if it "
-        f"were independent of the prior it is built from, {_span(anees['naive-ut-kf'], '.0f')}: "
-        "information reuse, on real ranges.",
-        f"- On MR.CLAM the EKF-type centralized filters are overconfident (`central-ekf` ANEES "
-        f"{_span(anees.loc[mr, 'central-ekf'])}, `naive-ekf` {_span(anees.loc[mr, 'naive-ekf'])}) "
-        f"and `isam2` less so ({_span(anees.loc[mr, 'isam2'])}): between A2's fixes the "
-        "heading is uncertain by tens of degrees (turn density 3e-3 rad²/s), and a range "
-        "linearised once at a wrong heading moves the heading too far; iSAM2 relinearizes. "
-        "Plaza's heading is well known and there all three agree.",
-        "- A2 alone has ANEES "
-        f"{_span(anees.loc[mr, 'a2-only'])} on MR.CLAM: the odometry's wheel-scale bias is "
-        "not white noise (calibration), and the EKF prediction of a poorly known heading is "
-        "linearised.",
-    ]
+def _run(argv: list[str], out: Path) -> float:
+    t0 = time.perf_counter()
+    res = subprocess.run([sys.executable, "-m", "coopfg.cli", *argv, "--out", str(out)],
+                         capture_output=True, text=True)  # fmt: skip
+    if res.returncode != 0:
+        raise SystemExit(f"{out.name} failed:\n{res.stderr}")
+    (out / "SECONDS").write_text(f"{time.perf_counter() - t0:.0f}\n")
+    return time.perf_counter() - t0
 
 
-ANEES_CAPTION = (
-    "Position ANEES (ideal 2) and the verdict of the t-test on the per-run averages "
-    "(↑ optimistic: interval above 2; ✓ consistent: covers 2; ↓ conservative: below 2). "
-    "The runs share the recorded ranges and odometry and differ only in the synthetic fixes "
-    "and initial errors, so each verdict is conditional on this recording's noise: it says "
-    "whether the covariance covers the spread that the synthetic parts produce around it, "
-    "not how the estimator would fare on other recordings."
-)
+def _lm_check(case: dict) -> dict:
+    """Causal iSAM2 against batch LM on run 0 of a pair case, as the command ran it."""
+    import warnings
+
+    from coopfg.baselines.isam2 import causal_optimality, settings_from
+
+    from coopfg.config import FilterConfig
+    from coopfg.datasets.calibration import SensorModels, align_headings
+    from coopfg.datasets.mrclam import load_mrclam
+    from coopfg.datasets.plaza import load_plaza
+    from coopfg.datasets.scenario import FixPlan, recorded_scenario
+
+    info = json.loads((OUT / case["name"] / "run_info.json").read_text())
+    warnings.simplefilter("ignore")
+    if case["group"] == "mrclam":
+        a, b = info["a1"], info["a2"]
+        rec = load_mrclam(DATA, int(a[5:]), int(b[5:]))
+    else:
+        rec = load_plaza(info["dataset"].split(":")[1])
+        a, b = info["a1"], info["a2"]
+    rec, _, _ = align_headings(rec, [a, b])
+    plan = {k: v for k, v in info["fix_plan"].items() if k != "sensors"}
+    plan["a2_gap"] = tuple(plan["a2_gap"])
+    plan["a2_outages"] = tuple(tuple(w) for w in plan["a2_outages"])
+    plan = FixPlan(**plan, sensors=SensorModels.from_dict(info["fix_plan"]["sensors"], "run_info"))
+    sc = recorded_scenario(rec, a, b, 1, info["seed"], plan, info["start"], info["duration"])
+    fc = FilterConfig(**info["filters"])
+    rows = causal_optimality(sc, 0, settings_from(fc), np.linspace(20, sc.epochs, 8).astype(int))
+    return {"max_gap_m": max(r["a2_position_gap"] for r in rows),
+            "max_error_excess": max(r["isam2_error"] - r["lm_error"] for r in rows)}  # fmt: skip
 
 
-def run_cases(runs: int, force: bool) -> dict[str, dict]:
-    """Run (or read back) every case: its summary, wall time and the command shown."""
+def run_all(runs: int, force: bool, workers: int) -> dict[str, dict]:
+    MODELS.mkdir(parents=True, exist_ok=True)
+    for name, argv in calibrations():
+        if force or not (MODELS / name / "calibration.json").exists():
+            _run(argv, MODELS / name)
+    todo = [c for c in cases() if force or not (OUT / c["name"] / "summary.csv").exists()]
+    with ProcessPoolExecutor(workers) as pool:
+        futures = [pool.submit(_run, [*c["argv"], "--runs", str(runs)], OUT / c["name"])
+                   for c in todo]  # fmt: skip
+        for i, f in enumerate(futures):
+            f.result()
+            print(f"[{i + 1}/{len(todo)}] {todo[i]['name']}", flush=True)
     done = {}
-    for name, motion, argv in CASES:
-        out = OUT / name
-        t0 = time.perf_counter()
-        if force or not (out / "summary.csv").exists():
-            if main([*argv, "--runs", str(runs), "--out", str(out)]) != 0:
-                raise SystemExit(f"{name} failed")
-            (out / "SECONDS").write_text(f"{time.perf_counter() - t0:.0f}\n")
-        summary = pd.read_csv(out / "summary.csv").set_index("estimator")
-        used = int(summary["runs"].iloc[0])
-        shown = [*argv, "--runs", str(used), "--out", f"reports/real_data/{name}"]
-        shown = " ".join("../shared/data/mrclam7" if c == str(DATA) else c for c in shown)
-        seconds = float((out / "SECONDS").read_text())
-        done[name] = {
-            "motion": motion,
-            "summary": summary,
-            "runs": used,
-            "line": f"- `{name}` ({seconds:.0f} s): `coopfg {shown}`",
-            "info": json.loads((out / "run_info.json").read_text()),
-        }
+    pairs = [c for c in cases() if c["group"] != "team"]
+    with ProcessPoolExecutor(workers) as pool:
+        checks = dict(zip([c["name"] for c in pairs], pool.map(_lm_check, pairs), strict=True))
+    for c in cases():
+        d = OUT / c["name"]
+        summary = pd.read_csv(d / "summary.csv")
+        shown = [*c["argv"], "--runs", str(int(summary["runs"].iloc[0])), "--out",
+                 f"reports/real_data/{c['name']}"]  # fmt: skip
+        shown = " ".join(str(x).replace(str(DATA), "../shared/data/mrclam7")
+                         .replace(str(ROOT) + "/", "") for x in shown)  # fmt: skip
+        done[c["name"]] = {**c, "summary": summary, "line": f"- `{c['name']}` "
+                           f"({float((d / 'SECONDS').read_text()):.0f} s): `coopfg {shown}`",
+                           "info": json.loads((d / "run_info.json").read_text()),
+                           "lm": checks.get(c["name"])}  # fmt: skip
     return done
 
 
-def tables(done: dict, motion: str) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
-    """RMSE (with the bounds), position ANEES and its verdict, one row per case of
-    ``motion``."""
-    rmse, anees, verdict = {}, {}, {}
+def _table(done: dict, column: str, group: str, agent: str | None = None) -> pd.DataFrame:
+    rows = {}
     for name, d in done.items():
-        if d["motion"] == motion:
-            s = d["summary"]
-            rmse[name] = s["rmse_mean"]
-            anees[name] = s["anees_pos"].dropna()
-            verdict[name] = s["verdict"].dropna()
-    return pd.DataFrame(rmse).T, pd.DataFrame(anees).T, pd.DataFrame(verdict).T
-
-
-#: How a verdict is marked beside its ANEES in the report's tables.
-MARK = {"optimistic": "↑", "conservative": "↓", "consistent": "✓", "mixed": "↕"}
-
-
-def model_tables(
-    rmse: pd.DataFrame, anees: pd.DataFrame, verdicts: pd.DataFrame, anees_caption: str
-) -> list[str]:
-    """The RMSE and ANEES tables of one motion model, as report lines."""
-    marked = anees.copy().astype(object)
-    for case in anees.index:
-        for e in anees.columns:
-            marked.loc[case, e] = f"{anees.loc[case, e]:.2f} {MARK[verdicts.loc[case, e]]}"
-    return [
-        "Mean per-run RMSE of A2's position [m]:",
-        "",
-        rmse.to_markdown(floatfmt=".3f"),
-        "",
-        anees_caption,
-        "",
-        marked.to_markdown(),
-        "",
-    ]
-
-
-def model_comparison(done: dict) -> pd.DataFrame:
-    """ut-sci, a2-only and isam2-smoother RMSE with each motion model, per case."""
-    rows = []
-    for name, d in done.items():
-        if d["motion"] != "unicycle" or f"{name}_cv" not in done:
+        if d["group"] != group:
             continue
-        cv = done[f"{name}_cv"]["summary"]["rmse_mean"]
-        uni = d["summary"]["rmse_mean"]
-        row = {"case": name}
-        for e in ("ut-sci", "a2-only", "central-ekf", "isam2-smoother"):
-            row[f"{e} cv"] = cv[e]
-            row[f"{e} unicycle"] = uni[e]
-        rows.append(row)
-    return pd.DataFrame(rows).set_index("case")
+        s = d["summary"]
+        if agent is not None:
+            s = s[s["agent"] == agent]
+        rows[name] = s.set_index("estimator")[column]
+    return pd.DataFrame(rows).T
 
 
-def main_report() -> None:
+def acceptance(rmse: pd.DataFrame, anees: pd.DataFrame) -> pd.DataFrame:
+    """The issue's acceptance per case: isam2 at or below a2-only and within 1.05x of the
+    best causal decentralized estimator; isam2-smoother below every causal estimator; the
+    estimators other than naive-ut-kf with position ANEES above 5."""
+    out = []
+    for case in rmse.index:
+        r, a = rmse.loc[case], anees.loc[case]
+        best = min(DECENTRALIZED, key=lambda e: r[e])
+        causal = [e for e in CAUSAL if e in r]
+        over = [e for e in a.index if e != "naive-ut-kf" and pd.notna(a[e]) and a[e] > ANEES_LIMIT]
+        out.append({
+            "case": case,
+            "isam2 / a2-only": r["isam2"] / r["a2-only"],
+            "isam2 / best decentralized": r["isam2"] / r[best],
+            "best decentralized": best,
+            "smoother / best causal": r["isam2-smoother"] / min(r[e] for e in causal),
+            "ok": (r["isam2"] <= r["a2-only"] and r["isam2"] <= 1.05 * r[best]
+                   and r["isam2-smoother"] < min(r[e] for e in causal)),
+            "ANEES > 5 (not naive-ut-kf)": ", ".join(over) or "none",
+        })  # fmt: skip
+    return pd.DataFrame(out).set_index("case")
+
+
+def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--force", action="store_true", help="recompute cases already in reports/")
     a = ap.parse_args()
-    done = run_cases(a.runs, a.force)
-    uni_rmse, uni_anees, uni_verdict = tables(done, "unicycle")
-    cv_rmse, cv_anees, cv_verdict = tables(done, "cv")
-    plan = done["mrclam_1-2"]["info"]["fix_plan"]
-    plaza_plan = done["plaza1"]["info"]["fix_plan"]
-    windows = {n: f"{d['info']['window_s']:.0f} s" for n, d in done.items()}
-    text = [
-        "# Recorded data",
-        "",
-        "MR.CLAM Dataset 7 (UTIAS; K. Y. K. Leung, Y. Halpern, T. D. Barfoot and H. H. T. Liu, "
-        '"The UTIAS multi-robot cooperative localization and mapping dataset", IJRR 30(8), '
-        "2011): camera ranges between two robots, Vicon ground truth, wheel odometry. Plaza1 "
-        "(Djugash & Singh, CMU, shipped with gtsam): a robot ranging to UWB beacons, with "
-        "odometry; the beacon with the most ranges is A1, a static agent whose position is "
-        "known (zero odometry, fixes every second).",
-        "",
-        "Setup (every value is in each case's `run_info.json`): fixes synthesised from the "
-        "ground truth plus noise, since there is no GNSS indoors: A1 every "
-        f"{plan['a1_period']:g} s with {plan['a1_std']:g} m, A2 every "
-        f"{plan['a2_gap'][0]:g}-{plan['a2_gap'][1]:g} s with {plan['a2_std']:g} m (one "
-        "schedule per seed); the ranges are the recorded ones. A2 starts with "
-        f"{plan['init_pos_std']:g} m position and {plan['init_heading_std']:g} rad heading "
-        "errors. The sensor models the filters are told were measured on the recordings "
-        "([calibration](real_data/calibration.md)): MR.CLAM ranges "
-        f"{plan['range_std']:g} m; Plaza ranges divided by {plaza_plan['range_scale']:g} "
-        f"(they read 7% long) and told {plaza_plan['range_std']:g} m; odometry densities "
-        f"(forward, lateral, turn) MR.CLAM {plan['odom_q_forward']:g}, "
-        f"{plan['odom_q_lateral']:g} m²/s, {plan['odom_q_turn']:g} rad²/s; Plaza "
-        f"{plaza_plan['odom_q_forward']:g}, {plaza_plan['odom_q_lateral']:g} m²/s, "
-        f"{plaza_plan['odom_q_turn']:g} rad²/s. Runs differ in the synthetic fix noise and "
-        "the initial errors (seed 0); runs per case: "
-        + ", ".join(f"{n} {d['runs']}" for n, d in done.items())
-        + ". Windows: "
-        + ", ".join(f"{n} {w}" for n, w in windows.items())
-        + ".",
-        "",
-        "## Odometry-driven unicycle model (the `coopfg dataset` default)",
-        "",
-        "State [x, y, heading] per agent, driven by the dead-reckoned odometry increments; "
-        "iSAM2 on `Pose2` variables with `BetweenFactorPose2`, `PoseTranslationPrior2D` fixes "
-        "and `RangeFactorPose2`.",
-        "",
-        *model_tables(uni_rmse, uni_anees, uni_verdict, ANEES_CAPTION),
-        "Reading (numbers from the tables above):",
-        "",
-        *reading(uni_rmse, uni_anees, uni_verdict),
-        "",
-        "Across cases:",
-        "",
-        *observations(uni_rmse, uni_anees),
-        "",
-        "## Constant-velocity model, for comparison (`--motion cv`)",
-        "",
-        *model_tables(cv_rmse, cv_anees, cv_verdict, "Position ANEES and verdict:"),
-        *reading(cv_rmse, cv_anees, cv_verdict),
-        "",
-        "## The two models side by side (RMSE [m])",
-        "",
-        model_comparison(done).to_markdown(floatfmt=".3f"),
-        "",
-        "The CV model does not fit robots that stop, turn on the spot and run at 5 cm/s "
-        "(MR.CLAM), nor, with one beacon and fixes 60-120 s apart, a robot at 1 m/s (Plaza): "
-        "the odometry is what makes the cooperative estimate metre- rather than "
-        "several-metre-accurate.",
-        "",
-        "The PCRLB rows are the bounds of the filters' model along the true trajectory, not "
-        "of the recording: the real motion does not follow the model's random process, so "
-        "they are not floors here, and an estimator can go below them without being wrong "
-        "(each case's `summary.csv` has `rmse_pooled`, the quantity a bound bounds).",
-        "",
-        "## Commands",
-        "",
-        *(d["line"] for d in done.values()),
-        "",
-        "`python experiments/real_data.py --force` reruns them all and rewrites this page; "
-        "`python experiments/calibrate_recordings.py` rewrites the calibration. Each "
-        "directory under `real_data/` holds `summary.csv`, `summary.md`, `nees.png`, "
-        "`trajectory_ut-sci.png`, `trajectory_a2-only.png`, `runs.csv`, `epochs.csv` and "
-        "`run_info.json` (settings, seed, versions).",
-        "",
-    ]
+    done = run_all(a.runs, a.force, a.workers)
+    text = report(done)
     (ROOT / "reports" / "real_data.md").write_text("\n".join(text))
+    print("wrote reports/real_data.md")
+
+
+def report(done: dict) -> list[str]:
+    from coopfg.datasets.scenario import RECORDING_RANGE_GATE
+
+    est = [e for e in done["mrclam_1-2"]["summary"]["estimator"] if not e.startswith("pcrlb")]
+    sections = []
+    for group, title in (("mrclam", "MR.CLAM dataset 7: every ordered pair"),
+                         ("plaza", "Plaza1 and Plaza2")):  # fmt: skip
+        rmse, anees = _table(done, "rmse_mean", group)[est], _table(done, "anees_pos", group)[est]
+        acc = acceptance(rmse, anees)
+        lm = pd.DataFrame({n: done[n]["lm"] for n in rmse.index}).T
+        rej = _table(done, "ranges_rejected", group)[[e for e in est if e != "a2-only"]]
+        measured = [n for n in rmse.index if done[n]["models"] == "measured"]
+        held = [n for n in rmse.index if done[n]["models"] != "measured"]
+        sections += [
+            f"## {title}", "",
+            "Mean per-run RMSE of A2's position [m]:", "",
+            rmse.to_markdown(floatfmt=".3f"), "",
+            "Position ANEES (ideal 2; the runs share the recording and differ in the synthetic "
+            "fixes and initial errors):", "",
+            anees.to_markdown(floatfmt=".2f"), "",
+            "Acceptance (the issue's): `isam2` at or below `a2-only` and within 1.05x of the "
+            "best causal decentralized estimator, `isam2-smoother` below every causal "
+            "estimator (`ok`); the estimators other than `naive-ut-kf` with ANEES above 5:", "",
+            acc.to_markdown(floatfmt=".3f"), "",
+            f"Passed: {int(acc.loc[measured, 'ok'].sum())} of {len(measured)} cases with "
+            f"measured models, {int(acc.loc[held, 'ok'].sum())} of {len(held)} with models "
+            "fitted elsewhere.", "",
+            "Causal iSAM2 against batch Levenberg-Marquardt over the graph so far (run 0, "
+            "eight epochs): the largest distance between their newest A2 positions [m] and "
+            "the largest excess of iSAM2's error (negative log-likelihood) over LM's:", "",
+            lm.to_markdown(floatfmt=".4f"), "",
+            f"Ranges rejected by each estimator's gate (p = {RECORDING_RANGE_GATE:g}), over "
+            "every run:", "",
+            rej.to_markdown(floatfmt=".0f"), "",
+        ]  # fmt: skip
+    team = done["mrclam_team"]["summary"]
+    shown = team[team["agent"].isin(["anchors", "others"])]
+    shown = shown[~shown["estimator"].str.startswith("pcrlb")]
+    sections += [
+        "## MR.CLAM's five robots as one team (first 300 s, measured models)", "",
+        "Robot 1 the anchor (a fix every second), robots 2-5 fixed every 60-120 s; every "
+        "pair that ranged is a mutual link.", "",
+        shown[["estimator", "agent", "rmse_mean", "anees_pos", "verdict",
+               "ranges_rejected"]].to_markdown(index=False, floatfmt=".3f"), "",
+    ]  # fmt: skip
+    info = done["mrclam_1-2"]["info"]
+    plan = info["fix_plan"]
+    text = [
+        "# Recorded data: the validation protocol", "",
+        "MR.CLAM dataset 7 (UTIAS; Leung, Halpern, Barfoot & Liu, IJRR 30(8), 2011): camera "
+        "ranges between five robots, Vicon truth, wheel odometry. Plaza1 and Plaza2 (Djugash "
+        "& Singh, CMU, shipped with gtsam): a robot ranging to UWB beacons; the beacon with "
+        "the most ranges is A1, a static agent.", "",
+        "Setup (every value is in each case's `run_info.json`): fixes synthesised from the "
+        f"truth: A1 every {plan['a1_period']:g} s ({plan['a1_std']:g} m), A2 every "
+        f"{plan['a2_gap'][0]:g}-{plan['a2_gap'][1]:g} s ({plan['a2_std']:g} m); the ranges "
+        "and odometry are the recorded ones; the unicycle model; iSAM2 with the partial "
+        f"relinearization check; the outlier gate at p = {RECORDING_RANGE_GATE:g} in every "
+        "estimator. Sensor models: `measured` cases calibrate on the recording at hand "
+        "(the pair's own robots; `calibration.md` in each case's folder); `_lro` cases use "
+        "the models of the other three robots (`real_data/models/without_XY/`, pooled "
+        "entries since no name matches); `plaza1_with_plaza2` uses Plaza2's models on "
+        "Plaza1 and the other way round ([calibration](real_data/calibration.md) has the "
+        "method's checks on held-out halves). Runs differ in the synthetic fix noise and "
+        "the initial errors (seed 0).", "",
+        *sections,
+        "## Commands", "",
+        *(d["line"] for d in done.values()), "",
+        "`python experiments/real_data.py --force` reruns every case and rewrites this page; "
+        "`python experiments/calibrate_recordings.py` the calibration page.", "",
+    ]  # fmt: skip
+    return text
 
 
 if __name__ == "__main__":
-    main_report()
+    main()

@@ -176,6 +176,12 @@ class SensorModels:
         }
 
     @classmethod
+    def from_dict(cls, d: dict, where: str) -> SensorModels:
+        """The models of :meth:`to_dict` (as saved in run_info.json); ``where`` names the
+        source in errors."""
+        return _parse(d, where)
+
+    @classmethod
     def read(cls, path: Path) -> SensorModels:
         """A saved ``calibration.json``; DatasetError naming the file and line or key."""
         path = Path(path)

@@ -4,7 +4,9 @@ Machines here are shared and noisy, so what counts are the ratios within one run
 batched ``ut-sci`` against the per-run filterpy reference loop, the iSAM2 estimator against
 a bare GTSAM loop over the same graphs, two local workers against one on the same sweep;
 for teams, the decentralized filters' cost per agent-range-update against the pair's, and
-team iSAM2 (8 agents, all-to-all) against a bare GTSAM loop.
+team iSAM2 (8 agents, all-to-all) against a bare GTSAM loop; on a recording, iSAM2's time
+per epoch in the second half against the first (constant cost: ratio 1), beside a bare
+GTSAM chain of as many poses.
 """
 
 from __future__ import annotations
@@ -137,6 +139,71 @@ def bare_isam2_loop(graphs: list, settings, with_marginals: bool) -> np.ndarray:
     return out
 
 
+def bare_chain_epoch_seconds(epochs: int, fix_every: int = 50) -> np.ndarray:
+    """GTSAM alone: one ISAM2.update per epoch on a Pose2 odometry chain with a position fix
+    every ``fix_every`` epochs (the partial relinearization check), and the newest pose read
+    back; each epoch's seconds. Whatever grows here is GTSAM's own per-update cost."""
+    p = gtsam.ISAM2Params()
+    p.setRelinearizeThreshold(0.01)
+    p.relinearizeSkip = 1
+    p.enablePartialRelinearizationCheck = True
+    isam = gtsam.ISAM2(p)
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1, 0.1, 0.05]))
+    fix_noise = gtsam.noiseModel.Isotropic.Sigma(2, 0.5)
+    out = np.empty(epochs)
+    for k in range(epochs):
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        if k == 0:
+            graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(), noise))
+        else:
+            graph.add(gtsam.BetweenFactorPose2(k - 1, k, gtsam.Pose2(1.0, 0.0, 0.01), noise))
+        if k and k % fix_every == 0:
+            graph.add(gtsam.PoseTranslationPrior2D(k, gtsam.Point2(0.99 * k, 3.0), fix_noise))
+        values.insert(k, gtsam.Pose2(float(k), 0.0, 0.0))
+        t0 = time.perf_counter()
+        isam.update(graph, values)
+        isam.calculateEstimatePose2(k)
+        out[k] = time.perf_counter() - t0
+    return out
+
+
+def _halves(seconds: np.ndarray) -> dict:
+    h = seconds.size // 2
+    first, second = float(seconds[1:h].mean()), float(seconds[h:].mean())
+    return {"first_half_ms_per_epoch": 1e3 * first, "second_half_ms_per_epoch": 1e3 * second,
+            "second_over_first": second / first}  # fmt: skip
+
+
+def bench_isam2_recording(duration: float | None) -> dict:
+    """Causal iSAM2's cost per epoch on a recording (Plaza1, in the gtsam wheel: the robot
+    and its busiest beacon, the unicycle model, measured sensor models, the outlier gate):
+    the second half's time per epoch over the first half's, with the recording default
+    (partial relinearization check) and the full check, and a bare GTSAM chain of as many
+    poses (GTSAM's own growth, the floor of what the estimator can reach)."""
+    import warnings
+
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_run
+    from coopfg.datasets.calibration import calibrate
+    from coopfg.datasets.plaza import load_plaza
+    from coopfg.datasets.scenario import RECORDING_RANGE_GATE, FixPlan, recorded_scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = load_plaza("Plaza1")
+    plan = FixPlan(sensors=calibrate(rec, ["beacon0", "robot"]))
+    sc = recorded_scenario(rec, "beacon0", "robot", 1, 0, plan, duration=duration)
+    out = {"recording": rec.name, "epochs": sc.epochs, "window_s": float(sc.t[-1] - sc.t[0])}
+    for check, partial in (("partial", True), ("full", False)):
+        s = ISAM2Settings(motion="unicycle", range_gate=RECORDING_RANGE_GATE,
+                          partial_relinearization_check=partial)  # fmt: skip
+        _, g, _ = solve_run(sc, 0, s, want_smoothed=False, keep_history=False)
+        seconds = g.epoch_seconds
+        out[f"{check}_relinearization_check"] = {**_halves(seconds),
+                                                 "seconds": float(seconds.sum())}  # fmt: skip
+    out["bare_gtsam_chain"] = _halves(bare_chain_epoch_seconds(2 * (sc.epochs + 1)))
+    return out
+
+
 def _team(agents: int, epochs: int, runs: int):
     from coopfg.config import ScenarioConfig
     from coopfg.simulation.team import generate_team, team_from_options
@@ -258,6 +325,7 @@ def run_bench(quick: bool = False) -> dict:
         "decentralized": bench_team_filters(200 // scale, 400),
         "isam2_8_agents": bench_team_isam2(max(1, 2 // scale), 400 // scale),
     }
+    recording = bench_isam2_recording(None if scale == 1 else 600.0)
     # big enough that process start-up (imports, loading the compiled kernel) is amortised
     workers = bench_workers(8000 // scale, 400, 1000 // scale)
     ref = reference["filterpy_loop_ut_sci"]["steps_per_s"]
@@ -265,6 +333,8 @@ def run_bench(quick: bool = False) -> dict:
         "ut_sci_over_filterpy_loop": batched["ut-sci"]["steps_per_s"] / ref,
         "ut_sci_unicycle_over_cv": unicycle["ut-sci"]["steps_per_s"]
         / batched["ut-sci"]["steps_per_s"],
+        "isam2_recording_second_over_first_half_per_epoch": recording[
+            "partial_relinearization_check"]["second_over_first"],
         "pool_40000x400_ut_sci_seconds_estimate": 40000
         * 400
         / batched["ut-sci"]["steps_per_s"]
@@ -275,6 +345,7 @@ def run_bench(quick: bool = False) -> dict:
         "estimators_unicycle": unicycle,
         "reference": reference,
         "isam2": isam2,
+        "isam2_recording": recording,
         "teams": teams,
         "sweep": workers,
         "ratios": ratios,
