@@ -168,3 +168,38 @@ def test_a2_outage_windows_hold_no_fix():
     assert np.sum(at <= 30.0) >= 28 and np.sum(at >= 90.0) >= 28
     with pytest.raises(ConfigError, match="a2_outages"):
         recorded_scenario(rec, "beacon0", "robot", 1, 0, FixPlan(a2_outages=((50.0, 20.0),)))
+
+
+def test_causal_isam2_is_batch_lm_on_a_recorded_slice(mrclam_root):
+    """On MR.CLAM robots 1 -> 2 (the first 300 s, measured models, the gate and the
+    partial relinearization check of ``coopfg dataset``), causal iSAM2's newest A2 position
+    at every 25th epoch is within 5 cm of batch Levenberg-Marquardt's optimum of the graph so
+    far started from it (measured: at most 1.5 cm over the whole recording). Not everywhere:
+    on robots 1 -> 5 LM finds a lower minimum 0.4-0.6 m away late in the run, which more
+    iSAM2 iterations or a finer threshold do not reach (reports/real_data.md lists the gap
+    per case)."""
+    from coopfg.baselines.isam2 import causal_optimality
+
+    rec = load_mrclam(mrclam_root, 1, 2)
+    plan = FixPlan(sensors=calibrate(rec, ["robot1", "robot2"]))
+    sc = recorded_scenario(rec, "robot1", "robot2", 1, 0, plan, duration=300.0)
+    settings = ISAM2Settings(motion="unicycle", range_gate=0.999,
+                             partial_relinearization_check=True)  # fmt: skip
+    rows = causal_optimality(sc, 0, settings, range(25, sc.epochs + 1, 25))
+    assert len(rows) >= 10
+    for r in rows:
+        assert r["a2_position_gap"] < 0.05, r
+        assert r["lm_error"] <= r["isam2_error"] + 1e-6  # LM's is the optimum
+
+
+def test_the_partial_relinearization_check_keeps_the_estimate(mrclam_root):
+    """The partial check (coopfg dataset's default) against the full one on a recorded slice:
+    the causal A2 positions agree to 5 cm (measured: the runs' RMSE equal to 1e-4 m over the
+    whole of MR.CLAM 1-2 and Plaza1)."""
+    rec = load_mrclam(mrclam_root, 1, 2)
+    plan = FixPlan(sensors=calibrate(rec, ["robot1", "robot2"]))
+    sc = recorded_scenario(rec, "robot1", "robot2", 1, 0, plan, duration=300.0)
+    out = [solve_run(sc, 0, ISAM2Settings(motion="unicycle", partial_relinearization_check=p),
+                     want_smoothed=False, keep_history=False)[0][0]
+           for p in (False, True)]  # fmt: skip
+    assert np.abs(out[0][:, :2] - out[1][:, :2]).max() < 0.05
