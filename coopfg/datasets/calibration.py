@@ -329,14 +329,16 @@ def heading_offset(rec: Recording, agent: str) -> float:
 
 def with_heading_offsets(rec: Recording, offsets: dict[str, float]) -> Recording:
     """``rec`` with ``offsets[agent]`` added to those agents' truth headings."""
-    from dataclasses import replace as dc_replace
-
     tracks = dict(rec.tracks)
     for a, off in offsets.items():
         if off:
-            tr = tracks[a]
-            tracks[a] = dc_replace(tr, heading=np.unwrap(tr.heading) + off)
-    return dc_replace(rec, tracks=tracks)
+            tracks[a] = replace(tracks[a], heading=np.unwrap(tracks[a].heading) + off)
+    return replace(rec, tracks=tracks)
+
+
+def _offset_notes(offsets: dict[str, float]) -> list[str]:
+    return [f"{a}: its truth heading is {off:+.3f} rad from the direction its odometry "
+            "drives: added to the truth heading" for a, off in offsets.items() if off]  # fmt: skip
 
 
 def odometry_model(rec: Recording, agents: list[str], horizon: float,
@@ -380,9 +382,7 @@ def align_headings(rec: Recording, agents: list[str]):
     (:func:`heading_offset`), the offsets and a note for each one applied."""
     offsets = {a: heading_offset(rec, a) for a in agents
                if a not in rec.static and a in rec.odometry}  # fmt: skip
-    notes = [f"{a}: its truth heading is {off:+.3f} rad from the direction its odometry "
-             "drives: added to the truth heading" for a, off in offsets.items() if off]  # fmt: skip
-    return with_heading_offsets(rec, offsets), offsets, notes
+    return with_heading_offsets(rec, offsets), offsets, _offset_notes(offsets)
 
 
 def calibrate(rec: Recording, agents: list[str] | None = None, horizon: float = 120.0,
@@ -396,8 +396,7 @@ def calibrate(rec: Recording, agents: list[str] | None = None, horizon: float = 
     if heading_offsets is None:
         rec, heading_offsets, notes = align_headings(rec, names)
     else:
-        notes = [f"{a}: its truth heading is {off:+.3f} rad from the direction its odometry "
-                 "drives: added to the truth heading" for a, off in heading_offsets.items() if off]
+        notes = _offset_notes(heading_offsets)
     span = rec.t1 - rec.t0
     if span < 2 * horizon:
         horizon = span / 2
