@@ -87,8 +87,10 @@ def test_odometry_densities_and_turn_bias_are_recovered():
     # n = u^-1 truth: minus the bias; 3 standard errors sqrt(q / 1 s / 1800 windows)
     assert -m.bias_per_s[2] == pytest.approx(bias, abs=3 * np.sqrt(q[2] / 1800))
     assert m.turn_measured and m.heading_offset == 0.0
-    # the bias enters the told turn density as b^2 T
+    # the bias enters the told turn density as b^2 T, not through inflating every density
+    # (without the b^2 T term the NEES check inflates all three by 6.3: forward 0.013)
     assert m.density[2] >= q[2] + 0.5 * bias**2 * 120.0
+    assert m.inflation < 1.5 and m.density[0] < 2 * q[0]
 
 
 def test_measured_densities_keep_dead_reckoning_consistent_on_held_out_data():
