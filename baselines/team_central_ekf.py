@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopfg.estimators.fusion import ekf_update, kf_update
-from coopfg.estimators.gate import nis_threshold, rejected_entry
+from coopfg.estimators.gate import nis_threshold, rejected_entry, without_rejected
 from coopfg.estimators.ranging import link_range_jacobian
 from coopfg.estimators.team import TeamEstimates, TeamEstimator
 from coopfg.simulation.motion import motion_model
@@ -67,8 +67,7 @@ class TeamCentralEKF(TeamEstimator):
                 passed = innov**2 / S <= gate  # the one outlier policy (estimators.gate)
                 if not passed.all():
                     rejected += int((~passed).sum())
-                    g = g.copy()
-                    g[np.flatnonzero(g)[~passed]] = False
+                    g = without_rejected(g, passed)
                     if not g.any():
                         continue
                     d, H, S, innov = d[passed], H[passed], S[passed], innov[passed]

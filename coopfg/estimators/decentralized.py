@@ -24,7 +24,7 @@ import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.fusion import joseph, kf_update
-from coopfg.estimators.gate import nis_threshold, rejected_entry
+from coopfg.estimators.gate import nis_threshold, rejected_entry, without_rejected
 from coopfg.estimators.ranging import range_and_direction
 from coopfg.simulation.motion import MotionModel, motion_model, position_map
 from coopfg.simulation.scenario import Scenario
@@ -173,8 +173,7 @@ def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_
                     passed = nis <= gate
                     if not passed.all():
                         rejected[g, a] += ~passed
-                        g = g.copy()
-                        g[np.flatnonzero(g)[~passed]] = False
+                        g = without_rejected(g, passed)
                         if not g.any():
                             continue
                         prior, nis = prior.take(passed), nis[passed]

@@ -24,12 +24,21 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from scipy.stats import chi2
 
 
 def nis_threshold(probability: float) -> float:
     """The chi-square(1) quantile of ``probability``; infinite (no gate) for 0."""
     return math.inf if probability <= 0 else float(chi2.ppf(probability, 1))
+
+
+def without_rejected(mask, passed):
+    """``mask`` (the runs a range was offered to) with those whose range failed the gate
+    (``passed`` False, one entry per True of ``mask``) cleared; a new array."""
+    out = mask.copy()
+    out[np.flatnonzero(mask)[~passed]] = False
+    return out
 
 
 def rejected_entry(threshold: float, count) -> dict[str, int]:
