@@ -43,6 +43,7 @@ from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
+from coopfg.baselines.isam2_restart import FixCheck, restarted, restarts_entry
 
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.gate import nis_threshold, rejected_entry
@@ -108,6 +109,11 @@ class ISAM2Settings:
     #: into cliques that have one (GTSAM's enablePartialRelinearizationCheck), instead of
     #: every variable at every update: the full check costs time proportional to the graph
     partial_relinearization_check: bool = False
+    #: the fix check (:mod:`coopfg.baselines.isam2_restart`): after an epoch with a position
+    #: fix whose NIS against iSAM2's posterior exceeds the chi-square(2) quantile of this
+    #: probability, the graph so far is re-solved in batch and iSAM2 restarts from the
+    #: optimum if it is clearly lower (0: never)
+    restart_check: float = 0.0
 
     def params(self, factorization: str | None = None, team: bool = False) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
@@ -262,6 +268,15 @@ class CVGraph:
         """A2's covariance at epoch k from an ISAM2 or a Marginals object."""
         return solver.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix()
 
+    def covariance(self, solver, agent: int, k: int, x: np.ndarray) -> np.ndarray:
+        """The covariance of ``agent``'s position at epoch k (its velocity left out)."""
+        return solver.marginalCovariance(key(AGENT_KEYS[agent][0], k))
+
+    def restart_candidates(self, fixes: dict, fix_ok: dict, agent: int, k: int) -> list:
+        """No starting point beyond iSAM2's own estimate: the CV graph's only nonlinear
+        factors are the ranges (:mod:`coopfg.baselines.isam2_restart`)."""
+        return []
+
 
 def graph_model(scenario: Scenario, run: int, motion: str):
     """The factor-graph form of the motion model ``motion`` for one run."""
@@ -315,9 +330,9 @@ class RunGraph:
         self.model = graph_model(sc, run, settings.motion)
         self.fix_ok = {1: sc.usable_fix1()[run], 2: sc.usable_fix2()[run]}
         self.fixes = {1: sc.fix1[run], 2: sc.fix2[run]}
+        self.fix_std = {1: float(sc.model_fix1_std[run]), 2: float(sc.model_fix2_std[run])}
         self.fix_noise = {
-            1: gtsam.noiseModel.Isotropic.Sigma(2, float(sc.model_fix1_std[run])),
-            2: gtsam.noiseModel.Isotropic.Sigma(2, float(sc.model_fix2_std[run])),
+            a: gtsam.noiseModel.Isotropic.Sigma(2, s) for a, s in self.fix_std.items()
         }
         self.range_ok = sc.usable_ranges()[run]
         noise = gtsam.noiseModel.Isotropic.Sigma(1, float(sc.model_range_std[run]))
@@ -328,6 +343,8 @@ class RunGraph:
         self.range_noise = noise
         self.gate = nis_threshold(settings.range_gate)
         self.rejected = 0
+        #: batch restarts of iSAM2 by the fix check
+        self.restarts = 0
         self.seen: set[tuple] = set()
         self.keep_history = keep_history
         self.full_graph = gtsam.NonlinearFactorGraph()
@@ -399,6 +416,8 @@ class ISAM2Solution:
     smoothed_seconds: float  # estimate and marginals after the last update
     #: ranges the gate kept out of the graphs (every run)
     rejected: int = 0
+    #: batch restarts by the fix check (every run; :mod:`coopfg.baselines.isam2_restart`)
+    restarts: int = 0
 
 
 def smoothed(isam: gtsam.ISAM2, tolerance: float) -> tuple[gtsam.Values, gtsam.Marginals]:
@@ -456,6 +475,7 @@ def solve_run(
     g = RunGraph(sc, r, settings, keep_history)
     m = g.model
     isam = gtsam.ISAM2(settings.params())
+    check = FixCheck(settings.restart_check)
     cx, cP = np.empty((K + 1, m.dim)), np.empty((K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
     g.epoch_seconds = np.zeros(K + 1)
@@ -469,6 +489,14 @@ def solve_run(
             isam.update(held, gtsam.Values())
         for _ in range(settings.iterations - 1):
             isam.update()
+        if check.on:
+            # A2's fixes only: they are the sparse ones, between which iSAM2 can wander into
+            # a wrong basin; A1's (every second on recordings) cost 50% more time on MR.CLAM
+            # 1 -> 2 for a marginal read per fix, with no restart
+            fresh = restarted(isam, m, k, (2,), g.fixes, g.fix_ok, g.fix_std, check,
+                              settings.params())  # fmt: skip
+            if fresh is not None:
+                isam, g.restarts = fresh, g.restarts + 1
         newest = m.newest(isam, 2, k)
         if k < K:
             # initial values of epoch k+1: the predictions of the current estimates. For
@@ -532,7 +560,7 @@ def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
     cx, cP, sx, sP, tu, tc, ts = zip(*(out for out, _, _ in runs), strict=True)
     return ISAM2Solution(
         np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP), sum(tu), sum(tc), sum(ts),
-        rejected=sum(g.rejected for _, g, _ in runs),
+        rejected=sum(g.rejected for _, g, _ in runs), restarts=sum(g.restarts for _, g, _ in runs),
     )
 
 
@@ -566,6 +594,7 @@ def settings_from(fc) -> ISAM2Settings:
         motion=fc.motion,
         range_gate=fc.range_gate,
         partial_relinearization_check=fc.isam2_relinearization_check == "partial",
+        restart_check=fc.isam2_restart_check,
     )
 
 
@@ -586,7 +615,8 @@ class _ISAM2Estimator(Estimator):
             getattr(sol, f"{self.part}_x"),
             getattr(sol, f"{self.part}_P"),
             {**scenario.skipped_counts(),
-             **rejected_entry(nis_threshold(self.filter_config.range_gate), sol.rejected)},
+             **rejected_entry(nis_threshold(self.filter_config.range_gate), sol.rejected),
+             **restarts_entry(FixCheck(self.filter_config.isam2_restart_check), sol.restarts)},
             seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"),
             motion=self.filter_config.motion,
         )

@@ -106,5 +106,68 @@ class PoseGraph:
         return pose_key(agent, k)
 
     def a2_covariance(self, solver, k: int, x2: np.ndarray) -> np.ndarray:
-        T = body_to_world(x2[2])
-        return T @ solver.marginalCovariance(pose_key(2, k)) @ T.T
+        return self.covariance(solver, 2, k, x2)
+
+    def covariance(self, solver, agent: int, k: int, x: np.ndarray) -> np.ndarray:
+        """World-frame covariance of ``agent``'s pose x at epoch k (ISAM2 or Marginals)."""
+        T = body_to_world(x[2])
+        return T @ solver.marginalCovariance(pose_key(agent, k)) @ T.T
+
+    def restart_candidates(self, fixes, fix_ok, agent: int, k: int) -> list:
+        """Starting points for a batch re-solve at epoch k
+        (:mod:`coopfg.baselines.isam2_restart`): the agent's fix-anchored dead reckoning."""
+        keys = [pose_key(agent, j) for j in range(k + 1)]
+        return [anchored_start(keys, self.initial(agent)[0], self.odom[agent], fixes[agent],
+                               fix_ok[agent])]  # fmt: skip
+
+
+def anchored_start(keys: list[int], x0: np.ndarray, odometry, fixes, fix_ok):
+    """A restart candidate: a function of the current estimate returning it with the poses
+    ``keys`` (epochs 0..len(keys)-1 of one agent) replaced by that agent's
+    :func:`anchored_dead_reckoning`."""
+    n = len(keys)
+    path = anchored_dead_reckoning(x0, odometry[:n], fixes[:n], fix_ok[:n])
+
+    def start(estimate: gtsam.Values) -> gtsam.Values:
+        values = gtsam.Values(estimate)
+        for j, key in enumerate(keys):
+            values.update(key, as_pose(path[j]))
+        return values
+
+    return start
+
+
+#: segments shorter than this [m] (in dead reckoning or between fixes) keep their heading
+MIN_ANCHOR_SPAN = 0.3
+
+
+def anchored_dead_reckoning(
+    x0: np.ndarray, odometry: np.ndarray, fixes: np.ndarray, fix_ok: np.ndarray
+) -> np.ndarray:
+    """Dead reckoning from pose x0 through ``odometry`` (increments, row j for (j-1, j]),
+    re-anchored at every usable fix: each stretch from one anchor (x0, then each fix) to
+    the next fix is rotated about its start by the angle between its dead-reckoned chord
+    and the chord to the fix (headings turned with it), and the next stretch starts at the
+    fix. After the last fix it is plain dead reckoning. Returns (len(odometry), 3) poses.
+
+    A starting point for a batch solver that does not inherit a filter's heading history:
+    on MR.CLAM 3 -> 5 (run 3) LM from it reached the error of LM from the truth (713.1)
+    where LM from iSAM2's estimate stayed at 772.6."""
+    n = len(odometry)
+    out = np.empty((n, 3))
+    out[0] = x0
+    start = 0
+    for j in range(1, n):
+        out[j] = se2.compose(out[j - 1], odometry[j])
+        if not fix_ok[j]:
+            continue
+        anchor, z = out[start, :2].copy(), np.asarray(fixes[j], float)
+        chord, target = out[j, :2] - anchor, z - anchor
+        if min(np.hypot(*chord), np.hypot(*target)) > MIN_ANCHOR_SPAN:
+            turn = np.arctan2(target[1], target[0]) - np.arctan2(chord[1], chord[0])
+            seg = out[start + 1 : j + 1]
+            seg[:, :2] = anchor + se2.rotate(turn, seg[:, :2] - anchor)
+            seg[:, 2] += turn
+        out[j, :2] = z
+        start = j
+    return out

@@ -37,7 +37,8 @@ from coopfg.baselines.isam2 import (
     settings_from,
     smoothed,
 )
-from coopfg.baselines.isam2_pose2 import as_pose, as_vector, body_to_world
+from coopfg.baselines.isam2_pose2 import anchored_start, as_pose, as_vector, body_to_world
+from coopfg.baselines.isam2_restart import FixCheck, restarted, restarts_entry
 
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.team import TeamEstimates, TeamEstimator
@@ -104,6 +105,10 @@ class TeamCVGraph:
     def covariance(self, solver, a: int, k: int, x: np.ndarray) -> np.ndarray:
         return solver.jointMarginalCovariance([self.pos(a, k), self.vel(a, k)]).fullMatrix()
 
+    def restart_candidates(self, fixes, fix_ok, a: int, k: int) -> list:
+        """None beyond iSAM2's own estimate (as the pair's CV graph)."""
+        return []
+
 
 class TeamPoseGraph:
     """Pose2 variables of every agent (states [px, py, theta]), odometry-driven."""
@@ -160,6 +165,13 @@ class TeamPoseGraph:
         T = body_to_world(x[2])
         return T @ solver.marginalCovariance(self.key(a, k)) @ T.T
 
+    def restart_candidates(self, fixes, fix_ok, a: int, k: int) -> list:
+        """Agent a's fix-anchored dead reckoning
+        (:func:`coopfg.baselines.isam2_pose2.anchored_start`)."""
+        keys = [self.key(a, j) for j in range(k + 1)]
+        return [anchored_start(keys, self.initial(a)[0], self.team.odom[self.r, a], fixes[a],
+                               fix_ok[a])]  # fmt: skip
+
 
 class TeamRunGraph:
     """The factors and initial values of one run of a team, handed out epoch by epoch;
@@ -172,8 +184,8 @@ class TeamRunGraph:
         self.model = (TeamPoseGraph if settings.motion == "unicycle" else TeamCVGraph)(team, run)
         self.fix_ok = team.usable_fix()[run]
         self.range_ok = team.usable_ranges()[run]
-        self.fix_noise = [gtsam.noiseModel.Isotropic.Sigma(2, float(s))
-                          for s in team.model_fix_std[run]]  # fmt: skip
+        self.fix_std = [float(s) for s in team.model_fix_std[run]]
+        self.fix_noise = [gtsam.noiseModel.Isotropic.Sigma(2, s) for s in self.fix_std]
         self.range_noise = []
         for s in team.model_range_std[run]:
             noise = gtsam.noiseModel.Isotropic.Sigma(1, float(s))
@@ -183,6 +195,7 @@ class TeamRunGraph:
             self.range_noise.append(noise)
         self.gate = nis_threshold(settings.range_gate)
         self.rejected = 0
+        self.restarts = 0  # batch restarts by the fix check
         self.seen: set[tuple] = set()
         self.keep_history = keep_history
         self.full_graph, self.initial = gtsam.NonlinearFactorGraph(), gtsam.Values()
@@ -273,6 +286,8 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     g = TeamRunGraph(team, r, settings, keep_history)
     m = g.model
     isam = gtsam.ISAM2(settings.params(team=True))
+    check = FixCheck(settings.restart_check)
+    sparse = [a for a in range(N) if not team.anchors[a]]
     cx, cP = np.empty((N, K + 1, m.dim)), np.empty((N, K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
     guess = [m.initial(a)[0].copy() for a in range(N)]
@@ -283,6 +298,11 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
             isam.update(graph, values)
             graph, values = g.gated_ranges(k, isam), gtsam.Values()
         settle(isam, graph, values, settings)
+        if check.on:  # the sparsely fixed agents, as the pair checks A2's fixes
+            fresh = restarted(isam, m, k, sparse, team.fix[r], g.fix_ok, g.fix_std, check,
+                              settings.params(team=True))  # fmt: skip
+            if fresh is not None:
+                isam, g.restarts = fresh, g.restarts + 1
         newest = [m.newest(isam, a, k) for a in range(N)]
         if k < K:
             # initial values of epoch k+1: the prediction of the newest estimate; for an
@@ -316,7 +336,8 @@ def solve_team(team: TeamScenario, settings: ISAM2Settings) -> ISAM2Solution:
     cx, cP, sx, sP, tu, tc, ts = zip(*(out for out, _, _ in runs), strict=True)
     return ISAM2Solution(np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP),
                          sum(tu), sum(tc), sum(ts),
-                         rejected=sum(g.rejected for _, g, _ in runs))  # fmt: skip
+                         rejected=sum(g.rejected for _, g, _ in runs),
+                         restarts=sum(g.restarts for _, g, _ in runs))  # fmt: skip
 
 
 class _TeamISAM2(TeamEstimator):
@@ -327,7 +348,8 @@ class _TeamISAM2(TeamEstimator):
         return TeamEstimates(
             self.name, getattr(sol, f"{self.part}_x"), getattr(sol, f"{self.part}_P"),
             {**team.skipped_counts(),
-             **rejected_entry(nis_threshold(self.filter_config.range_gate), sol.rejected)},
+             **rejected_entry(nis_threshold(self.filter_config.range_gate), sol.rejected),
+             **restarts_entry(FixCheck(self.filter_config.isam2_restart_check), sol.restarts)},
             seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"),
             motion=self.filter_config.motion,
         )  # fmt: skip

@@ -173,7 +173,7 @@ def _configs(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from coopfg.datasets.scenario import RECORDING_RANGE_GATE
+    from coopfg.datasets.scenario import RECORDING_RANGE_GATE, RECORDING_RESTART_CHECK
     from coopfg.datasets.scenario import SAME_EPOCH as MIN_EVENT_GAP
     from coopfg.estimators.base import available_estimators
 
@@ -378,7 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="measure the sensor models, write calibration.json/.md to --out "
                        "and run no estimator")  # fmt: skip
         d.set_defaults(cfg_range_gate=RECORDING_RANGE_GATE,
-                       cfg_isam2_relinearization_check="partial")
+                       cfg_isam2_relinearization_check="partial",
+                       cfg_isam2_restart_check=RECORDING_RESTART_CHECK)
         if d is not ev:
             d.set_defaults(cfg_motion="unicycle")
         d.description = (
@@ -386,8 +387,9 @@ def build_parser() -> argparse.ArgumentParser:
             "estimator; for events, where every moving agent has odometry, else cv); the "
             "sensor models the filters are told are measured on the recording at hand "
             f"(--sensor-models); the outlier gate is on (--range-gate {RECORDING_RANGE_GATE:g}; "
-            "0 turns it off) and iSAM2 checks for relinearization from the top of its tree "
-            "(--isam2-relinearization-check partial)."
+            "0 turns it off), iSAM2 checks for relinearization from the top of its tree "
+            "(--isam2-relinearization-check partial) and re-solves in batch after an A2 fix "
+            f"that disagrees with it (--isam2-restart-check {RECORDING_RESTART_CHECK:g})."
         )
         _add_estimators_option(d, teams=True)
         _add_config_options(d, FilterConfig, "filters")

@@ -404,6 +404,18 @@ class FilterConfig(_Validated):
             choices=("full", "partial"),
         ),
     )
+    isam2_restart_check: float = field(
+        default=0.0,
+        metadata=_spec(
+            "iSAM2: after a position fix whose NIS against iSAM2's posterior exceeds the "
+            "chi-square(2) quantile of this probability, re-solve the graph so far by batch "
+            "Levenberg-Marquardt (from iSAM2's estimate and the agent's fix-anchored dead "
+            "reckoning) and restart iSAM2 from the optimum if it is clearly lower (0: off; "
+            "coopfg dataset: 0.999)",
+            lo=0,
+            hi=0.999999,
+        ),
+    )
     isam2_huber_k: float = field(
         default=0.0,
         metadata=_spec(

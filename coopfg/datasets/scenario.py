@@ -140,6 +140,10 @@ class FixPlan:
 #: ``coopfg dataset`` default; simulations run without a gate unless asked).
 RECORDING_RANGE_GATE = 0.999
 
+#: iSAM2's fix check on recordings (``FilterConfig.isam2_restart_check``, the ``coopfg
+#: dataset`` default, :mod:`coopfg.baselines.isam2_restart`; simulations run without it).
+RECORDING_RESTART_CHECK = 0.999
+
 
 #: Most event epochs one recorded window may have (ScenarioConfig's epoch limit).
 MAX_EPOCHS = 1_000_000

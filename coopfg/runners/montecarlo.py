@@ -242,9 +242,12 @@ class MonteCarloResult:
     def summary(self) -> pd.DataFrame:
         """One row per estimator, the ``summary.csv`` contract (README, ``summary.md``);
         with the outlier gate on, ``ranges_rejected`` counts what each estimator's gate
-        rejected over every run (:mod:`coopfg.estimators.gate`)."""
+        rejected over every run (:mod:`coopfg.estimators.gate`); with iSAM2's fix check on,
+        ``isam2_restarts`` counts its batch restarts over every run
+        (:mod:`coopfg.baselines.isam2_restart`; 0 for the filters, which never restart)."""
         rows = []
         gated = any("ranges_rejected" in s for s in self.skipped.values())
+        checked = any("isam2_restarts" in s for s in self.skipped.values())
         for name in self.estimators:
             d = self.per_run(name)
             N = len(d)
@@ -267,6 +270,8 @@ class MonteCarloResult:
             row.update({"skipped_ranges": self.skipped[name].get("ranges", 0), **vs})
             if gated and name not in BOUNDS:
                 row["ranges_rejected"] = self.skipped[name].get("ranges_rejected", 0)
+            if checked and name not in BOUNDS:
+                row["isam2_restarts"] = self.skipped[name].get("isam2_restarts", 0)
             rows.append(row)
         df = pd.DataFrame(rows)
         for c in SUMMARY_COLUMNS:
