@@ -154,8 +154,19 @@ def run_all(runs: int, force: bool, workers: int) -> dict[str, dict]:
         done[c["name"]] = {**c, "summary": summary, "line": f"- `{c['name']}` "
                            f"({float((d / 'SECONDS').read_text()):.0f} s): `coopfg {shown}`",
                            "info": json.loads((d / "run_info.json").read_text()),
-                           "lm": checks.get(c["name"])}  # fmt: skip
+                           "lm": checks.get(c["name"]),
+                           "median_anees": _median_anees(d)}  # fmt: skip
     return done
+
+
+def _median_anees(d: Path) -> dict[str, float]:
+    """Median over runs of the per-run position ANEES of the graph estimators and the EKF."""
+    runs = pd.read_csv(d / "runs.csv")
+    if "anees_pos_run" not in runs:
+        return {}
+    shown = ("ut-sci", "central-ekf", "isam2", "isam2-smoother")
+    return runs[runs["estimator"].isin(shown)].groupby("estimator")["anees_pos_run"].median()\
+        .reindex(shown).to_dict()
 
 
 def _table(done: dict, column: str, group: str, agent: str | None = None) -> pd.DataFrame:
@@ -206,7 +217,7 @@ def main() -> None:
 
 
 def report(done: dict) -> list[str]:
-    from coopfg.datasets.scenario import RECORDING_RANGE_GATE
+    from coopfg.datasets.scenario import RECORDING_RANGE_GATE, RECORDING_RESTART_CHECK
 
     est = [e for e in done["mrclam_1-2"]["summary"]["estimator"] if not e.startswith("pcrlb")]
     sections = []
@@ -215,6 +226,8 @@ def report(done: dict) -> list[str]:
         rmse, anees = _table(done, "rmse_mean", group)[est], _table(done, "anees_pos", group)[est]
         acc = acceptance(rmse, anees)
         lm = pd.DataFrame({n: done[n]["lm"] for n in rmse.index}).T
+        lm["isam2 restarts (every run)"] = _table(done, "isam2_restarts", group)["isam2"]
+        median = pd.DataFrame({n: done[n]["median_anees"] for n in rmse.index}).T
         rej = _table(done, "ranges_rejected", group)[[e for e in est if e != "a2-only"]]
         measured = [n for n in rmse.index if done[n]["models"] == "measured"]
         held = [n for n in rmse.index if done[n]["models"] != "measured"]
@@ -232,9 +245,14 @@ def report(done: dict) -> list[str]:
             f"Passed: {int(acc.loc[measured, 'ok'].sum())} of {len(measured)} cases with "
             f"measured models, {int(acc.loc[held, 'ok'].sum())} of {len(held)} with models "
             "fitted elsewhere.", "",
+            "Median over runs of the per-run position ANEES: a mean ANEES far above its "
+            "median is one run in a wrong basin, a median above 5 is an estimator "
+            "overconfident in every run:", "",
+            median.to_markdown(floatfmt=".2f"), "",
             "Causal iSAM2 against batch Levenberg-Marquardt over the graph so far (run 0, "
             "eight epochs): the largest distance between their newest A2 positions [m] and "
-            "the largest excess of iSAM2's error (negative log-likelihood) over LM's:", "",
+            "the largest excess of iSAM2's error (negative log-likelihood) over LM's; and "
+            "how often the fix check restarted iSAM2 from a batch optimum over all runs:", "",
             lm.to_markdown(floatfmt=".4f"), "",
             f"Ranges rejected by each estimator's gate (p = {RECORDING_RANGE_GATE:g}), over "
             "every run:", "",
@@ -248,7 +266,7 @@ def report(done: dict) -> list[str]:
         "Robot 1 the anchor (a fix every second), robots 2-5 fixed every 60-120 s; every "
         "pair that ranged is a mutual link.", "",
         shown[["estimator", "agent", "rmse_mean", "anees_pos", "verdict",
-               "ranges_rejected"]].to_markdown(index=False, floatfmt=".3f"), "",
+               "ranges_rejected", "isam2_restarts"]].to_markdown(index=False, floatfmt=".3f"), "",
     ]  # fmt: skip
     info = done["mrclam_1-2"]["info"]
     plan = info["fix_plan"]
@@ -262,8 +280,10 @@ def report(done: dict) -> list[str]:
         f"truth: A1 every {plan['a1_period']:g} s ({plan['a1_std']:g} m), A2 every "
         f"{plan['a2_gap'][0]:g}-{plan['a2_gap'][1]:g} s ({plan['a2_std']:g} m); the ranges "
         "and odometry are the recorded ones; the unicycle model; iSAM2 with the partial "
-        f"relinearization check; the outlier gate at p = {RECORDING_RANGE_GATE:g} in every "
-        "estimator. Sensor models: `measured` cases calibrate on the recording at hand "
+        "relinearization check and the fix check (a batch re-solve after an A2 fix that "
+        f"disagrees with it, p = {RECORDING_RESTART_CHECK:g}); the outlier gate at "
+        f"p = {RECORDING_RANGE_GATE:g} in every estimator. Sensor models: `measured` cases "
+        "calibrate on the recording at hand "
         "(the pair's own robots; `calibration.md` in each case's folder); `_lro` cases use "
         "the models of the other three robots (`real_data/models/without_XY/`, pooled "
         "entries since no name matches); `plaza1_with_plaza2` uses Plaza2's models on "
