@@ -1,0 +1,135 @@
+"""iSAM2's fix check (:mod:`coopfg.baselines.isam2_restart`): the fix NIS against a closed
+form and its chi-square law, the fix-anchored dead reckoning against a noise-free path, and
+the restart on the recorded run where iSAM2 and the smoother sat in a wrong basin."""
+
+import dataclasses
+import warnings
+
+import gtsam
+import numpy as np
+import pytest
+from coopfg.baselines.isam2 import ISAM2Settings, smoothed, solve_run
+from coopfg.baselines.isam2_pose2 import anchored_dead_reckoning, pose_key
+from coopfg.baselines.isam2_restart import FixCheck, fix_nis, lm_optimum
+from scipy import stats
+
+from coopfg.config import FilterConfig
+from coopfg.datasets.calibration import calibrate
+from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
+from coopfg.datasets.scenario import FixPlan, recorded_scenario
+from coopfg.estimators.base import make_estimator
+from coopfg.simulation import se2
+from coopfg.simulation.scenario import ScenarioConfig, generate
+
+
+def _random_cov(rng, n=2):
+    A = rng.normal(size=(n, n))
+    return A @ A.T + 0.1 * np.eye(n)
+
+
+def test_fix_nis_after_the_update_is_the_innovation_nis():
+    # linear-Gaussian: prior N(m, P), fix z = x + N(0, s^2 I); the posterior residual's NIS
+    # equals the innovation's e'(P + s^2 I)^-1 e, written out independently here
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        P, s = _random_cov(rng), float(rng.uniform(0.1, 2.0))
+        m, z = rng.normal(size=2), rng.normal(size=2) * 3
+        R = s**2 * np.eye(2)
+        K = P @ np.linalg.inv(P + R)
+        post, P_post = m + K @ (z - m), (np.eye(2) - K) @ P
+        innovation = (z - m) @ np.linalg.solve(P + R, z - m)
+        assert fix_nis(post, P_post, z, s) == pytest.approx(innovation, rel=1e-9)
+
+
+def test_fix_nis_is_chi_square_2_on_consistent_fixes():
+    rng = np.random.default_rng(2)
+    P, s = _random_cov(rng), 0.5
+    R = s**2 * np.eye(2)
+    K = P @ np.linalg.inv(P + R)
+    L = np.linalg.cholesky(P)
+    values = []
+    for _ in range(4000):
+        x = L @ rng.normal(size=2)  # truth drawn from the prior N(0, P)
+        z = x + s * rng.normal(size=2)
+        values.append(fix_nis(K @ z, (np.eye(2) - K) @ P, z, s))
+    assert stats.kstest(values, stats.chi2(2).cdf).pvalue > 1e-3
+    # and an inconsistent one (the estimate 5 sigma off) fails the 0.999 check
+    off = fix_nis(np.array([2.5, 0.0]), 0.01 * np.eye(2), np.zeros(2), s)
+    assert off > FixCheck(0.999).nis_limit
+
+
+def test_a_posterior_as_uncertain_as_the_fix_gives_no_evidence():
+    assert fix_nis(np.zeros(2), np.eye(2) * 0.25, np.ones(2), 0.5) == 0.0
+
+
+def test_anchored_dead_reckoning_removes_a_heading_error():
+    # noise-free odometry of a curving path, the start heading 0.6 rad wrong: plain dead
+    # reckoning is the truth rotated about the start; the first fix turns it back exactly,
+    # and every later pose (after the last fix too) is the truth
+    n = 400
+    u = np.zeros((n, 3))
+    u[1:, 0], u[1:, 2] = 0.05, 0.01 * np.sin(np.arange(1, n) / 30)
+    truth = np.empty((n, 3))
+    truth[0] = [1.0, -2.0, 0.3]
+    for j in range(1, n):
+        truth[j] = se2.compose(truth[j - 1], u[j])
+    fix_ok = np.zeros(n, bool)
+    fix_ok[[120, 250, 330]] = True
+    start = truth[0] + np.array([0.0, 0.0, 0.6])
+    path = anchored_dead_reckoning(start, u, truth[:, :2], fix_ok)
+    np.testing.assert_allclose(path[1:, :2], truth[1:, :2], atol=1e-9)
+    np.testing.assert_allclose(se2.wrap(path[1:, 2] - truth[1:, 2]), 0.0, atol=1e-9)
+    # without fixes it is plain dead reckoning
+    plain = anchored_dead_reckoning(start, u, truth[:, :2], np.zeros(n, bool))
+    reckoned = se2.compose(np.broadcast_to(start, (n - 1, 3)), se2.accumulate(u)[1:])
+    np.testing.assert_allclose(plain[1:], reckoned, atol=1e-9)
+    assert np.abs(plain[-1, :2] - truth[-1, :2]).max() > 1.0
+
+
+def test_simulation_is_unchanged_by_the_default():
+    # the check is off unless asked; on a clean simulation with it on, causal iSAM2 either
+    # stays as it was or restarts to a batch optimum
+    sc = generate(ScenarioConfig(epochs=120), 2, range(4))
+    assert FilterConfig().isam2_restart_check == 0.0
+    off = make_estimator("isam2", FilterConfig()).estimate(sc)
+    assert "isam2_restarts" not in off.skipped
+    on = make_estimator("isam2", FilterConfig(isam2_restart_check=0.999)).estimate(sc)
+    assert on.skipped["isam2_restarts"] >= 0
+    if on.skipped["isam2_restarts"] == 0:
+        np.testing.assert_array_equal(on.x, off.x)
+
+
+def _truth_values(sc, r, K):
+    v = gtsam.Values()
+    for a, T, H in ((1, sc.truth1[r], sc.heading1[r]), (2, sc.truth2[r], sc.heading2[r])):
+        for k in range(K + 1):
+            v.insert(pose_key(a, k), gtsam.Pose2(T[k, 0], T[k, 1], H[k]))
+    return v
+
+
+def test_the_restart_leaves_a_wrong_basin_on_a_recording(mrclam_root):
+    """MR.CLAM 5 -> 4 with models measured on robots 1-3 (the protocol's leave-robots-out
+    case), run 9: without the check iSAM2 and the smoother end in a wrong basin (smoothed
+    RMSE 1.45 m); with it, one restart at an A2 fix reaches the basin that LM started from
+    the truth finds, and the smoother reaches that optimum's error (RMSE 0.32 m)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = load_mrclam(mrclam_root, 5, 4)
+        models = calibrate(load_mrclam_team(mrclam_root, (1, 2, 3)), ["robot1", "robot2", "robot3"])
+    sc = recorded_scenario(rec, "robot5", "robot4", 10, 0, FixPlan(sensors=models))
+    r, K = 9, sc.epochs
+    base = ISAM2Settings(motion="unicycle", range_gate=0.999, partial_relinearization_check=True)
+
+    def smoothed_rmse(p):
+        settings = dataclasses.replace(base, restart_check=p)
+        (_, _, sx, _, *_), g, isam = solve_run(sc, r, settings, keep_history=False)
+        return float(np.sqrt(((sx[:, :2] - sc.truth2[r][:, :2]) ** 2).sum(1).mean())), g, isam
+
+    stuck, g0, _ = smoothed_rmse(0.0)
+    fixed, g1, isam = smoothed_rmse(0.999)
+    assert g0.restarts == 0 and g1.restarts >= 1
+    assert stuck > 1.0 and fixed < 0.4
+    graph = isam.getFactorsUnsafe()
+    _, best = lm_optimum(graph, _truth_values(sc, r, K))
+    est, _ = smoothed(isam, base.smoother_tolerance)
+    assert graph.error(est) <= best + 1e-3 * best
