@@ -11,6 +11,7 @@ from coopfg.evaluation.metrics import (
     nees,
     nees_test,
     paired_ratio_ci,
+    sign_test_can_reject,
 )
 
 
@@ -137,3 +138,18 @@ def test_most_runs_conservative_and_a_few_diverged_is_mixed():
     t = nees_test(per_run, 2)
     assert t.ci_lo < 2 < t.ci_hi and t.mean > 2
     assert t.verdict == "mixed"
+
+
+def test_a_powerless_test_says_not_enough_runs():
+    # two runs of a badly optimistic filter: the t-interval covers 2 only because it is
+    # huge, and two runs can never make the sign test reject
+    wild = nees_test(np.array([3900.0, 150.0]), 2)
+    assert wild.ci_lo < 2 < wild.ci_hi and wild.verdict == "not enough runs"
+    # a narrow interval around 2 from three runs is evidence enough
+    assert nees_test(np.array([2.1, 1.9, 2.0]), 2).verdict == "consistent"
+    # with six runs the sign test can reject an optimistic estimator's runs all above 2
+    assert nees_test(np.array([3900.0, 150.0, 40.0, 9.0, 30.0, 5.0]), 2).verdict == "optimistic"
+    # the sign test's power: above 2 from six runs, below 2 (P(chi2(2) > 2) = 0.37 under
+    # consistency) from nine
+    assert sign_test_can_reject(9, 2, 1.0) and not sign_test_can_reject(8, 2, 1.0)
+    assert sign_test_can_reject(6, 2, 5.0) and not sign_test_can_reject(5, 2, 5.0)

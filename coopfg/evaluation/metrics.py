@@ -23,7 +23,10 @@ small), ``conservative`` when it lies below; where it covers n, a distribution-f
 test on the count of runs above n (:func:`sign_test`) must not reject either, for
 ``consistent`` (a few diverging runs can make the t-interval cover anything); where the sign
 test rejects towards the side opposite to the mean (most runs conservative, the mean above n
-from a few that diverged), ``mixed``; with fewer than two runs, ``not enough runs``.
+from a few that diverged), ``mixed``; with fewer than two runs, ``not enough runs``, and
+also where the interval covers n but neither test could have rejected: too few runs for
+the sign test to reject on the mean's side (:func:`sign_test_can_reject`) and an interval
+reaching outside [n/2, 2n].
 Beside it, the acceptance region of a chi-square with
 effective degrees of freedom: each a_r is matched by moments to (n / nu) chi2(nu) with
 nu = 2 a_bar^2 / s^2, so under consistency N nu a_bar / n ~ chi2(N nu) and
@@ -172,7 +175,26 @@ def nees_test(per_run: np.ndarray, dof: int, level: float = 0.95) -> NEESTest:
         # from a few that diverged). Neither single word would be honest.
         if (verdict == CONSERVATIVE and mean > dof) or (verdict == OPTIMISTIC and mean < dof):
             verdict = MIXED
+        # neither test could have said otherwise: too few runs for the sign test to reject
+        # on the mean's side, and a t-interval that does not even exclude a covariance off
+        # by a factor of 2 (measured: 2 runs of naive-ut-kf at ANEES 2028, interval
+        # [-17871, 21927], were called consistent)
+        if verdict == CONSISTENT and not sign_test_can_reject(N, dof, mean, level) and not (
+            dof / 2 <= ci_lo and ci_hi <= 2 * dof
+        ):
+            verdict = TOO_FEW
     return NEESTest(mean, ci_lo, ci_hi, float(nu), lo, hi, verdict, N)
+
+
+def sign_test_can_reject(runs: int, dof: int, mean: float, level: float = 0.95) -> bool:
+    """Whether :func:`sign_test` with this many runs could reject on the side of ``mean``:
+    towards ``optimistic`` only if all runs above n has probability below (1 - level)/2
+    under 1/2 (6 runs at 95%), towards ``conservative`` only if none above n has it under
+    P(chi2(n) > n) (9 runs for n = 2)."""
+    a = (1.0 - level) / 2.0
+    if mean >= dof:
+        return bool(0.5**runs < a)
+    return bool((1.0 - float(stats.chi2.sf(dof, dof))) ** runs < a)
 
 
 def sign_test(per_run: np.ndarray, dof: int, level: float = 0.95) -> str:
