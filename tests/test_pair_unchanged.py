@@ -2,8 +2,10 @@
 bit for bit, the ``summary.csv`` and ``runs.csv`` that were committed under
 ``tests/data/pair_before_teams/`` *before* teams were added (6 runs x 60 epochs of the
 default scenario, the randomized pool, CV-model truth and the unicycle model, every
-estimator). The files were written by the code of commit 3e33da6; only their naive-ut-kf
-verdicts were rewritten since, by the sign test of ``nees_test`` (its commit says so)."""
+estimator). The files were written by the code of commit 3e33da6; only verdicts were
+rewritten since: naive-ut-kf's by the sign test of ``nees_test``, and three that 6 runs
+could not decide (a wide interval, a sign test without power on that side) by "not enough
+runs" (the commits say so)."""
 
 from __future__ import annotations
 
