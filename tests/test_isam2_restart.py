@@ -133,3 +133,39 @@ def test_the_restart_leaves_a_wrong_basin_on_a_recording(mrclam_root):
     _, best = lm_optimum(graph, _truth_values(sc, r, K))
     est, _ = smoothed(isam, base.smoother_tolerance)
     assert graph.error(est) <= best + 1e-3 * best
+
+
+def test_a_team_restart_lowers_the_error_of_the_graph_so_far():
+    # the team's path through the check: a non-anchor's fix, the check forced to fire
+    # (p tiny: every NIS exceeds its quantile, any decrease beats its margin), the fix-anchored
+    # start among the candidates; the restarted iSAM2 holds the same factors at the error of
+    # batch LM's optimum (a separate solve)
+    from coopfg.baselines.isam2_restart import restarted
+    from coopfg.baselines.team_isam2 import TeamRunGraph
+
+    from coopfg.simulation.team import generate_team, team_from_options
+
+    cfg = ScenarioConfig(epochs=60, range_std=0.5)
+    team = generate_team(team_from_options(cfg, 3, 1, "all", True), cfg, 5, range(1))
+    settings = ISAM2Settings(motion="unicycle")
+    g = TeamRunGraph(team, 0, settings)
+    m = g.model
+    isam = gtsam.ISAM2(settings.params(team=True))
+    guess = [m.initial(a)[0].copy() for a in range(team.agents)]
+    fixed = [k for k in range(1, team.epochs + 1) if g.fix_ok[1, k]]
+    assert fixed, "the non-anchor needs a fix"
+    for k in range(fixed[0] + 1):
+        graph, values = g.epoch(k, guess)
+        isam.update(graph, values)
+        if k < team.epochs:
+            guess = [m.predict(m.newest(isam, a, k), k + 1, a) for a in range(team.agents)]
+    before = isam.getFactorsUnsafe().error(isam.calculateEstimate())
+    check = FixCheck(1e-9)
+    fresh = restarted(isam, m, fixed[0], [1], team.fix[0], g.fix_ok, g.fix_std, check,
+                      settings.params(team=True))  # fmt: skip
+    assert fresh is not None
+    after = fresh.getFactorsUnsafe()
+    assert after.size() == isam.getFactorsUnsafe().size()
+    _, optimum = lm_optimum(isam.getFactorsUnsafe(), isam.calculateEstimate())
+    assert optimum < before
+    assert after.error(fresh.calculateEstimate()) == pytest.approx(optimum, rel=1e-6)
