@@ -152,7 +152,7 @@ def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) 
             type=kind,
             default=argparse.SUPPRESS,
             metavar=f.name.upper(),
-            help=field_help(f),
+            help=field_help(f, parser.get_default(f"cfg_{f.name}")),
         )
 
 

@@ -442,6 +442,8 @@ class FilterConfig(_Validated):
     )
 
 
-def field_help(f: dataclasses.Field) -> str:
-    """A field's 'help (allowed values; default: x)' text, for the CLI and docs."""
-    return f"{f.metadata['help']} ({describe_allowed(f.metadata)}; default: {f.default})"
+def field_help(f: dataclasses.Field, default=None) -> str:
+    """A field's 'help (allowed values; default: x)' text, for the CLI and docs; ``default``
+    where a command sets its own (``coopfg dataset``'s gate, say)."""
+    shown = f.default if default is None else default
+    return f"{f.metadata['help']} ({describe_allowed(f.metadata)}; default: {shown})"
