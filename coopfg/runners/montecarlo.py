@@ -29,6 +29,9 @@ from coopfg.simulation.scenario import generate
 #: Rows that carry the posterior Cramer-Rao bounds (RMSE only): filtering, smoothing.
 PCRLB = "pcrlb"
 BOUNDS = (PCRLB, "pcrlb-smoother")
+#: counts an estimator's result may carry in ``skipped`` (the gate's, iSAM2's fix check's):
+#: a ``summary.csv`` column each, only when some estimator of the batch has it
+OPTIONAL_COUNTS = ("ranges_rejected", "isam2_restarts")
 #: The centralized optimum every estimator's RMSE is compared with.
 REFERENCE = "isam2"
 #: The same optimum on the decentralized filters' measurement set (no range in A2-fix epochs).
@@ -246,8 +249,7 @@ class MonteCarloResult:
         ``isam2_restarts`` counts its batch restarts over every run
         (:mod:`coopfg.baselines.isam2_restart`; 0 for the filters, which never restart)."""
         rows = []
-        gated = any("ranges_rejected" in s for s in self.skipped.values())
-        checked = any("isam2_restarts" in s for s in self.skipped.values())
+        counted = [c for c in OPTIONAL_COUNTS if any(c in s for s in self.skipped.values())]
         for name in self.estimators:
             d = self.per_run(name)
             N = len(d)
@@ -268,10 +270,8 @@ class MonteCarloResult:
             if name not in BOUNDS:
                 row.update(self._consistency_columns(name))
             row.update({"skipped_ranges": self.skipped[name].get("ranges", 0), **vs})
-            if gated and name not in BOUNDS:
-                row["ranges_rejected"] = self.skipped[name].get("ranges_rejected", 0)
-            if checked and name not in BOUNDS:
-                row["isam2_restarts"] = self.skipped[name].get("isam2_restarts", 0)
+            if name not in BOUNDS:
+                row.update({c: self.skipped[name].get(c, 0) for c in counted})
             rows.append(row)
         df = pd.DataFrame(rows)
         for c in SUMMARY_COLUMNS:
