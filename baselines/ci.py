@@ -17,3 +17,4 @@ class UTCIFilter(UTSCIFilter):
     name = "ut-ci"
     summary = "UT range pseudo-measurement fused by plain covariance intersection"
     split = False
+    kernel_rule = "ci"

@@ -22,6 +22,7 @@ from coopfg.estimators.ranging import range_and_direction
 class NaiveEKFFilter(DecentralizedFilter):
     name = "naive-ekf"
     summary = "A2 EKF range update treating A1's broadcast as independent"
+    kernel_rule = "ekf"
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         d, u = range_and_direction(msg.p1, state.x[:, :2])

@@ -8,14 +8,16 @@ visible: the filter becomes overconfident (DESIGN section 3).
 from __future__ import annotations
 
 from coopfg.estimators.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.estimators.engine import ut_weights
 from coopfg.estimators.fusion import kf_update
-from coopfg.estimators.ut_sci import ut_pseudo_measurement, ut_weights
+from coopfg.estimators.ut_sci import ut_pseudo_measurement
 from coopfg.simulation.motion import position_map
 
 
 class NaiveUTKFFilter(DecentralizedFilter):
     name = "naive-ut-kf"
     summary = "UT range pseudo-measurement fused by a Kalman update, as if independent"
+    kernel_rule = "ut-kf"
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from coopfg.estimators.engine import compiled_central_ekf, use_kernel
 from coopfg.estimators.fusion import ekf_update, kf_update
 from coopfg.estimators.gate import nis_threshold, rejected_entry, without_rejected
 from coopfg.estimators.ranging import link_range_jacobian
@@ -30,6 +31,17 @@ class TeamCentralEKF(TeamEstimator):
 
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         model = motion_model(team, self.filter_config.motion)
+        gate = nis_threshold(self.filter_config.range_gate)
+        if use_kernel(self.filter_config.engine):  # the compiled form, tested equal
+            xs, Ps, nis_sum, nis_count, rejected = compiled_central_ekf(
+                team, model, self.filter_config)
+            skipped = {**team.skipped_counts(), **rejected_entry(gate, rejected.sum())}
+            return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
+                                 motion=model.name)  # fmt: skip
+        return self.estimate_numpy(team, model)
+
+    def estimate_numpy(self, team: TeamScenario, model) -> TeamEstimates:
+        """The readable numpy path (module docstring)."""
         n, N, R, K = model.dim, team.agents, team.runs, team.epochs
         fix_ok, rng_ok = team.usable_fix(), team.usable_ranges()
         R_fix = (team.model_fix_std**2)[..., None, None] * np.eye(2)

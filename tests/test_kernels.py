@@ -1,4 +1,5 @@
-"""The compiled UT filters against the numpy reference path, to 1e-9."""
+"""The compiled engine against the readable numpy path, to 1e-9: every decentralized rule,
+both motion models, the pair and a team."""
 
 import numba  # noqa: F401  (a dependency: its absence fails this module, never skips it)
 import numpy as np
@@ -15,43 +16,62 @@ CASES = {
     "pool": pool_config(epochs=150),
     "donut-random-fixes": ScenarioConfig(epochs=150, path="donut", a2_fix_schedule="random"),
 }
+#: every pair estimator with a compiled form
+COMPILED = ["ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only"]
+
+
+def _both_engines(name, sc, **options):
+    a = make_estimator(name, FilterConfig(engine="numba", **options)).estimate(sc)
+    b = make_estimator(name, FilterConfig(engine="numpy", **options)).estimate(sc)
+    return a, b
 
 
 @pytest.mark.parametrize("case", list(CASES))
-@pytest.mark.parametrize("name", ["ut-sci", "ut-ci"])
+@pytest.mark.parametrize("name", COMPILED)
+@pytest.mark.parametrize("motion", ["cv", "unicycle"])
 @pytest.mark.parametrize("fuse", [False, True], ids=["paper", "fuse-range-with-fix"])
-def test_kernel_equals_numpy_path(case, name, fuse):
+def test_kernel_equals_numpy_path(case, name, motion, fuse):
     sc = generate(CASES[case], 8, range(40))
     sc.ranges = sc.ranges.copy()
     sc.ranges[0, 5], sc.ranges[1, 7] = np.nan, -1.0  # skipped by both
-    a = make_estimator(name, FilterConfig(engine="numba", fuse_range_with_fix=fuse)).estimate(sc)
-    b = make_estimator(name, FilterConfig(engine="numpy", fuse_range_with_fix=fuse)).estimate(sc)
+    a, b = _both_engines(name, sc, motion=motion, fuse_range_with_fix=fuse)
+    assert a.x.shape == b.x.shape == (40, 151, 4 if motion == "cv" else 3)
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(a.nis, b.nis, rtol=1e-9, atol=1e-9)
-    assert a.skipped == b.skipped
+    if name == "a2-only":
+        assert a.nis is None and b.nis is None
+    else:
+        np.testing.assert_allclose(a.nis, b.nis, rtol=1e-9, atol=1e-9)
+        assert np.isfinite(b.nis).sum() > 40 * 20
+    assert a.skipped == b.skipped and a.motion == b.motion
 
 
-def test_a1_kernel_equals_a1_track():
-    from coopfg.estimators.kernels import a1_filter
+@pytest.mark.parametrize("name", ["ut-sci", "naive-ekf"])
+def test_the_kernels_gate_on_recorded_odometry_scales(name):
+    """The unicycle model with a gate and odometry densities per agent (as on recordings):
+    both engines reject the same ranges and agree on the rest."""
+    sc = generate(ScenarioConfig(epochs=200, range_std=0.5), 3, range(20))
+    sc.ranges = sc.ranges + np.where(np.arange(sc.t.size) % 9 == 0, 6.0, 0.0)  # outliers
+    sc.odom_density = ((1e-4, 1e-5, 1e-5), (4e-3, 1e-3, 4e-4))
+    a, b = _both_engines(name, sc, motion="unicycle", range_gate=0.999)
+    assert a.skipped == b.skipped and b.skipped["ranges_rejected"] > 20 * 10
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-9)
+
+
+def test_the_engine_alone_is_a1_track():
+    """A1's filter in the engine (the pair's agent 0, its fixes only) against
+    coopfg.estimators.agent1.a1_track, the numpy path of A1's Kalman filter."""
+    from coopfg.estimators.engine import compiled_agents
+    from coopfg.simulation.motion import motion_model
+    from coopfg.simulation.team import pair_as_team
 
     sc = generate(ScenarioConfig(epochs=100), 1, range(10))
     x_ref, P_ref = a1_track(sc)
-    F, Q = sc.transitions()
-    x, P = np.empty_like(x_ref), np.empty_like(P_ref)
-    a1_filter(
-        sc.x1_0,
-        sc.P1_0,
-        np.nan_to_num(sc.fix1),
-        sc.usable_fix1(),
-        sc.model_fix1_std**2,
-        F,
-        Q,
-        x,
-        P,
-    )
-    np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(P, P_ref, rtol=1e-9, atol=1e-12)
+    team = pair_as_team(sc)
+    x, P, *_ = compiled_agents(team, motion_model(team, "cv"), None, FilterConfig(), [0])
+    np.testing.assert_allclose(x[:, 0], x_ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(P[:, 0], P_ref, rtol=1e-9, atol=1e-12)
 
 
 def test_coincident_agents_in_the_kernel():
@@ -64,16 +84,18 @@ def test_coincident_agents_in_the_kernel():
     assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))
 
 
-@pytest.mark.parametrize("name", ["ut-sci", "ut-ci"])
+@pytest.mark.parametrize("name", ["ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "solo"])
+@pytest.mark.parametrize("motion", ["cv", "unicycle"])
 @pytest.mark.parametrize("fuse", [False, True])
-def test_team_kernel_equals_the_numpy_agents_loop(name, fuse):
+def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
     """The compiled team filter against filter_agents (the numpy path): every agent's x, P
     and the NIS of every range it fused, on a team with one-way and mutual links, lost
     broadcasts, anchors fixed every epoch and sporadic fixes."""
     from coopfg.estimators.team import make_team_estimator
     from coopfg.simulation.team import AgentSpec, LinkSpec, TeamSpec, generate_team
 
-    cfg = ScenarioConfig(epochs=80, truth_motion="cv", range_std=2.0)
+    cfg = ScenarioConfig(epochs=80, truth_motion="cv" if motion == "cv" else "path",
+                         range_std=2.0)  # fmt: skip
     agents = (AgentSpec("a", "a1-rectangle", "every", fix_std=0.5),
               AgentSpec("b", "circle", "random", fix_probability=0.1),
               AgentSpec("c", "donut", "periodic", fix_period=7),
@@ -81,11 +103,51 @@ def test_team_kernel_equals_the_numpy_agents_loop(name, fuse):
     links = (LinkSpec(1, 0), LinkSpec(2, 1, mutual=False), LinkSpec(3, 2, drop=0.3),
              LinkSpec(3, 0, every=2), LinkSpec(2, 0))  # fmt: skip
     team = generate_team(TeamSpec(agents, links, comm_drop=0.25), cfg, 5, range(12))
-    numpy = make_team_estimator(name, FilterConfig(engine="numpy", fuse_range_with_fix=fuse))
-    compiled = make_team_estimator(name, FilterConfig(engine="numba", fuse_range_with_fix=fuse))
+    options = dict(fuse_range_with_fix=fuse, motion=motion)
+    numpy = make_team_estimator(name, FilterConfig(engine="numpy", **options))
+    compiled = make_team_estimator(name, FilterConfig(engine="numba", **options))
     a, b = numpy.estimate(team), compiled.estimate(team)
+    assert b.x.shape == a.x.shape == (12, 4, 81, 4 if motion == "cv" else 3)
     np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-8)
     np.testing.assert_allclose(b.P, a.P, rtol=0, atol=1e-8)
+    assert a.skipped == b.skipped
+    if name == "solo":
+        assert a.nis_count is None and b.nis_count is None
+        return
     np.testing.assert_array_equal(b.nis_count, a.nis_count)
     assert a.nis_count.sum() > 100
     np.testing.assert_allclose(b.nis_sum, a.nis_sum, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("motion", ["cv", "unicycle"])
+def test_central_ekf_kernel_equals_its_numpy_path_on_the_pair(motion):
+    sc = generate(CASES["pool"], 8, range(30))
+    sc.ranges = sc.ranges + np.where(np.arange(sc.t.size) % 11 == 0, 8.0, 0.0)  # outliers
+    a, b = _both_engines("central-ekf", sc, motion=motion, range_gate=0.999)
+    assert a.skipped == b.skipped and b.skipped["ranges_rejected"] > 30
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(a.nis, b.nis, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("motion", ["cv", "unicycle"])
+def test_central_ekf_kernel_equals_its_numpy_path_on_a_team(motion):
+    """Five agents, mutual all-to-all ranging, two anchors: every agent's block of the
+    joint state and covariance and the NIS of every range."""
+    from coopfg.baselines.team_central_ekf import TeamCentralEKF
+
+    from coopfg.simulation.motion import motion_model
+    from coopfg.simulation.team import generate_team, team_from_options
+
+    cfg = ScenarioConfig(epochs=60, truth_motion="cv" if motion == "cv" else "path",
+                         range_std=1.0)  # fmt: skip
+    team = generate_team(team_from_options(cfg, 5, 2, "all", True), cfg, 2, range(6))
+    fc = FilterConfig(engine="numba", motion=motion)
+    est = TeamCentralEKF(fc)
+    a = est.estimate(team)
+    b = est.estimate_numpy(team, motion_model(team, motion))
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(a.P, b.P, rtol=0, atol=1e-8)
+    np.testing.assert_array_equal(a.nis_count, b.nis_count)
+    assert b.nis_count.sum() > 6 * 60 * 10
+    np.testing.assert_allclose(a.nis_sum, b.nis_sum, rtol=1e-9, atol=1e-9)

@@ -5,12 +5,21 @@ default scenario, the randomized pool, CV-model truth and the unicycle model, ev
 estimator). The files were written by the code of commit 3e33da6; only verdicts were
 rewritten since: naive-ut-kf's by the sign test of ``nees_test``, and three that 6 runs
 could not decide (a wide interval, a sign test without power on that side) by "not enough
-runs" (the commits say so)."""
+runs" (the commits say so).
+
+Bit for bit until the compiled engine took over every decentralized filter on both motion
+models (issue #12): its sums run in another order than numpy's, so ``naive-ekf``,
+``naive-ut-kf`` and, with the unicycle model, ``ut-sci``, ``ut-ci`` and ``a2-only`` moved by
+up to 6.3e-13 relative (measured). Numbers are now compared to 1e-9 relative, every text
+field (estimator, verdict, path) exactly; the engine itself is tested equal to the numpy
+path in ``tests/test_kernels.py``."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from coopfg.cli import main
@@ -30,4 +39,13 @@ def test_the_pair_reproduces_the_files_committed_before_teams(case, tmp_path):
     argv = ["compare", "--runs", "6", "--epochs", "60", "--workers", "1", *CASES[case]]
     assert main([*argv, "--out", str(out)]) in (0, None)
     for name in ("summary.csv", "runs.csv"):
-        assert (out / name).read_bytes() == (BEFORE / case / name).read_bytes(), name
+        now, before = pd.read_csv(out / name), pd.read_csv(BEFORE / case / name)
+        assert list(now.columns) == list(before.columns) and len(now) == len(before), name
+        numbers = before.select_dtypes("number").columns
+        for col in before.columns:
+            if col in numbers:
+                np.testing.assert_allclose(now[col], before[col], rtol=1e-9, atol=0,
+                                           err_msg=f"{name}: {col}")  # fmt: skip
+            else:
+                assert now[col].fillna("").astype(str).tolist() == \
+                    before[col].fillna("").astype(str).tolist(), f"{name}: {col}"

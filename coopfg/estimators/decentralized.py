@@ -19,10 +19,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.engine import compiled_agents, use_kernel
 from coopfg.estimators.fusion import joseph, kf_update
 from coopfg.estimators.gate import nis_threshold, rejected_entry, without_rejected
 from coopfg.estimators.ranging import range_and_direction
@@ -90,6 +92,10 @@ class DecentralizedFilter(Estimator):
     """A2's filter with a pluggable range update; ``range_update`` None is A2 alone."""
 
     uses_ranges: bool = True
+    #: the compiled engine's form of ``range_update`` (:mod:`coopfg.estimators.engine`:
+    #: 'sci', 'ci', 'ut-kf', 'ekf'); None: the numpy loop only. An estimator without ranges
+    #: always has one.
+    kernel_rule: ClassVar[str | None] = None
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         """Fuse one range into A2's state (the runs of ``msg``)."""
@@ -97,21 +103,34 @@ class DecentralizedFilter(Estimator):
 
     def estimate(self, scenario: Scenario) -> Estimates:
         """A2's estimates: the pair run as the team of two it is (A1 anchored, one one-way
-        link from A2), through the one agents' loop :func:`filter_agents`."""
+        link from A2), through the one agents' loop :meth:`run_agents`."""
         team = pair_as_team(scenario)
         model = self.motion(team)
-        fuse = self.filter_config.fuse_range_with_fix
         skipped = scenario.skipped_counts()
         if not self.uses_ranges:  # A2 alone: A1 is not needed
-            xs, Ps, *_ = filter_agents(team, model, None, fuse, agents=[1])
+            xs, Ps, *_ = self.run_agents(team, model, agents=[1])
             skipped.pop("ranges")
             skipped.pop("fix1")
             return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, None, motion=model.name)
         gate = nis_threshold(self.filter_config.range_gate)
-        xs, Ps, nis_sum, nis_count, rejected = filter_agents(team, model, self, fuse, gate=gate)
+        xs, Ps, nis_sum, nis_count, rejected = self.run_agents(team, model)
         skipped.update(rejected_entry(gate, rejected[:, 1].sum()))
         nis = np.where(nis_count[:, 1] > 0, nis_sum[:, 1], np.nan)
         return Estimates(self.name, xs[:, 1], Ps[:, 1], skipped, nis, motion=model.name)
+
+    def run_agents(self, team: TeamScenario, model: MotionModel,
+                   agents: list[int] | None = None):  # fmt: skip
+        """Every agent of ``team`` (or only ``agents``, without ranges) filtered with this
+        estimator's range rule: :func:`filter_agents`'s results, from the compiled engine
+        where the rule has a compiled form and ``FilterConfig.engine`` allows it (tested
+        equal), else from :func:`filter_agents` itself."""
+        fc = self.filter_config
+        rule = self if self.uses_ranges else None
+        compiled = self.kernel_rule is not None or rule is None
+        if compiled and use_kernel(fc.engine):
+            return compiled_agents(team, model, self.kernel_rule if rule else None, fc, agents)
+        return filter_agents(team, model, rule, fc.fuse_range_with_fix, agents,
+                             nis_threshold(fc.range_gate))  # fmt: skip
 
     def motion(self, scenario) -> MotionModel:
         """The motion model the configuration chooses, bound to ``scenario``."""

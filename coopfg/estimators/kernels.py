@@ -1,75 +1,90 @@
-"""Compiled kernels of the UT filters (``ut-sci``, ``ut-ci``; the pair's and every agent's of
-a team), one run at a time, in numba.
+"""The compiled engine of every decentralized filter: ``ut-sci``, ``ut-ci``, ``naive-ut-kf``,
+``naive-ekf`` and an agent alone (``a2-only``, ``solo``), with the constant-velocity or the
+unicycle model, on the pair or any team, in numba. One kernel, :func:`agents_filter`; the
+pair runs through it as the team of two it is (:func:`coopfg.simulation.team.pair_as_team`).
 
-The equations are those of the numpy path, which stays the readable reference, module by
-module: prediction and the fix update (:mod:`coopfg.estimators.decentralized`), the augmented scaled
-UT and the ray transform (:mod:`coopfg.estimators.unscented`), the det-minimising omega by bisection
-on the closed-form derivative and the SCI update in Joseph form (:mod:`coopfg.estimators.fusion`).
-Here they are written out for 4-D states, 2-D positions and the block-diagonal augmented
-covariance, which removes numpy's per-call overhead on tiny matrices (it dominates the
-batched path). Tested equal to the numpy path to 1e-9 (``tests/test_kernels.py``).
+The equations are those of the numpy path, which stays the readable reference, function by
+function (each docstring names the numpy function it equals):
 
-Used when ``FilterConfig.engine`` is ``numba`` (or ``auto`` and numba imports).
+* prediction: :func:`coopfg.estimators.decentralized.predict` with
+  :meth:`coopfg.simulation.motion.ConstantVelocityModel.transition` (F_k, Q_k shared by the
+  runs) or :func:`coopfg.simulation.motion.unicycle_step` (the odometry increment composed
+  onto the pose, its Jacobian and the body-frame noise rotated into the world);
+* the fix: :func:`coopfg.estimators.decentralized.fix_update` (Joseph form, the same gain on
+  the independent part);
+* the gate: :func:`coopfg.estimators.decentralized.range_nis`;
+* the range rules: the augmented scaled UT and ray transform
+  (:func:`coopfg.estimators.unscented.range_pseudo_measurement`), then SCI / CI with the
+  det-minimising omega by bisection on the closed-form derivative
+  (:func:`coopfg.estimators.fusion.sci_update`), or a Kalman update as if independent
+  (``naive-ut-kf``: :func:`coopfg.estimators.fusion.kf_update`), or the EKF range update
+  with the partner's covariance added to the range's (``naive-ekf``:
+  :func:`coopfg.estimators.fusion.ekf_update`).
+
+They are written out for 2-D positions in 3- or 4-state vectors without per-call
+allocation, which removes numpy's per-call overhead on tiny matrices (it dominates the
+batched path), and the runs are spread over the machine's cores (``prange``; each run is
+independent, so the result does not depend on the thread count). Tested equal to the numpy
+path to 1e-9 for every rule, both motion models, the pair and teams
+(``tests/test_kernels.py``).
+
+Used when ``FilterConfig.engine`` is ``numba`` (or ``auto`` and numba imports); the Python
+side is :mod:`coopfg.estimators.engine`.
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+# Fork-safe threads for prange (TBB where installed, else numba's own workqueue; GNU OpenMP
+# aborts a process forked after it ran, and the Monte Carlo pool forks): set before the
+# first parallel call. The workqueue is not thread-safe: engine.py calls one kernel at a time.
+numba.config.THREADING_LAYER = "forksafe"
 
 COINCIDENT_EPS = 1e-9
 
-
-@njit(cache=True)
-def _aba_t(A, B, out, tmp):
-    """out = A B A' for 4 x 4 matrices (``tmp`` is scratch; ``out`` may be ``B``)."""
-    for i in range(4):
-        for j in range(4):
-            s = 0.0
-            for k in range(4):
-                s += A[i, k] * B[k, j]
-            tmp[i, j] = s
-    for i in range(4):
-        for j in range(4):
-            s = 0.0
-            for k in range(4):
-                s += tmp[i, k] * A[j, k]
-            out[i, j] = s
+#: the range rules of :func:`agents_filter`
+RULE_SCI, RULE_CI, RULE_UT_KF, RULE_EKF, RULE_NONE = 0, 1, 2, 3, 4
+#: the motion models of :func:`agents_filter`
+MOTION_CV, MOTION_UNICYCLE = 0, 1
 
 
 @njit(cache=True)
 def _joseph_pos(P, K, R, out, W):
-    """out = sym((I - K H) P (I - K H)' + K R K'), H = [I2 0], K (4, 2), R (2, 2);
-    W (>= 3, 4, 4) is scratch; ``out`` may be ``P``."""
-    A, M = W[0], W[1]
-    for i in range(4):
-        for j in range(4):
-            A[i, j] = 1.0 if i == j else 0.0
-        A[i, 0] -= K[i, 0]
-        A[i, 1] -= K[i, 1]
-    _aba_t(A, P, M, W[2])
-    for i in range(4):
-        for j in range(4):
-            kr0 = K[i, 0] * R[0, 0] + K[i, 1] * R[1, 0]
-            kr1 = K[i, 0] * R[0, 1] + K[i, 1] * R[1, 1]
-            M[i, j] += kr0 * K[j, 0] + kr1 * K[j, 1]
-    for i in range(4):
-        for j in range(4):
+    """out = sym((I - K H) P (I - K H)' + K R K'), H = [I2 0], K (n, 2), R (2, 2)
+    (:func:`coopfg.estimators.fusion.joseph`); W (>= 2, n, n) is scratch; ``out`` may be
+    ``P``. With H = [I2 0], A P = P - K P[0:2, :] and (A P) A' = A P - (A P)[:, 0:2] K'."""
+    n = P.shape[0]
+    AP, M = W[0], W[1]
+    for i in range(n):
+        for j in range(n):
+            AP[i, j] = P[i, j] - (K[i, 0] * P[0, j] + K[i, 1] * P[1, j])
+    for i in range(n):
+        kr0 = K[i, 0] * R[0, 0] + K[i, 1] * R[1, 0]
+        kr1 = K[i, 0] * R[0, 1] + K[i, 1] * R[1, 1]
+        for j in range(n):
+            M[i, j] = (AP[i, j] - (AP[i, 0] * K[j, 0] + AP[i, 1] * K[j, 1])
+                       + (kr0 * K[j, 0] + kr1 * K[j, 1]))  # fmt: skip
+    for i in range(n):
+        for j in range(n):
             out[i, j] = 0.5 * (M[i, j] + M[j, i])
 
 
 @njit(cache=True)
 def _gain_pos(P, R, K):
-    """K = P H' (H P H' + R)^-1 for H = [I2 0]; 2 x 2 inverse in closed form."""
+    """K = P H' (H P H' + R)^-1 for H = [I2 0] (:func:`coopfg.estimators.fusion.kalman_gain`);
+    2 x 2 inverse in closed form."""
     s00 = P[0, 0] + R[0, 0]
     s01 = P[0, 1] + R[0, 1]
     s10 = P[1, 0] + R[1, 0]
     s11 = P[1, 1] + R[1, 1]
     det = s00 * s11 - s01 * s10
     i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
-    for i in range(4):
+    for i in range(P.shape[0]):
         K[i, 0] = P[i, 0] * i00 + P[i, 1] * i10
         K[i, 1] = P[i, 0] * i01 + P[i, 1] * i11
 
@@ -87,6 +102,7 @@ def _chol2(a, b, c):
 
 @njit(cache=True)
 def _det3(a, i, j, k):
+    """The principal minor of rows and columns (i, j, k)."""
     return (
         a[i, i] * (a[j, j] * a[k, k] - a[j, k] * a[k, j])
         - a[i, j] * (a[j, i] * a[k, k] - a[j, k] * a[k, i])
@@ -95,40 +111,66 @@ def _det3(a, i, j, k):
 
 
 @njit(cache=True)
-def _solve4(A, B, X, M):
-    """X = A^-1 B (4 x 4) by Gaussian elimination with partial pivoting (M scratch)."""
+def _solve(A, B, X, M):
+    """X = A^-1 B (n x n) by Gaussian elimination with partial pivoting (M scratch)."""
+    n = A.shape[0]
     M[:, :] = A
     X[:, :] = B
-    for c in range(4):
+    for c in range(n):
         p = c
-        for r in range(c + 1, 4):
+        for r in range(c + 1, n):
             if abs(M[r, c]) > abs(M[p, c]):
                 p = r
         if p != c:
-            for j in range(4):
+            for j in range(n):
                 M[c, j], M[p, j] = M[p, j], M[c, j]
                 X[c, j], X[p, j] = X[p, j], X[c, j]
-        for r in range(c + 1, 4):
+        for r in range(c + 1, n):
             f = M[r, c] / M[c, c]
-            for j in range(c, 4):
+            for j in range(c, n):
                 M[r, j] -= f * M[c, j]
-            for j in range(4):
+            for j in range(n):
                 X[r, j] -= f * X[c, j]
-    for c in range(3, -1, -1):
-        for j in range(4):
+    for c in range(n - 1, -1, -1):
+        for j in range(n):
             s = X[c, j]
-            for k in range(c + 1, 4):
+            for k in range(c + 1, n):
                 s -= M[c, k] * X[k, j]
             X[c, j] = s / M[c, c]
 
 
 @njit(cache=True)
-def _derivative(w, ci, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11, c01):
-    """d/dw log det P(w) with P*_i = 0 (see coopfg.estimators.fusion.SCIObjective.derivative)."""
+def _char_coefficients(N):
+    """e_1..e_4 of det(I + t N) = 1 + e_1 t + e_2 t^2 + e_3 t^3 + e_4 t^4: the sums of the
+    k x k principal minors of N (3 x 3 or 4 x 4; e_4 = 0 for 3 states)."""
+    n = N.shape[0]
+    e1 = 0.0
+    for i in range(n):
+        e1 += N[i, i]
+    e2 = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            e2 += N[i, i] * N[j, j] - N[i, j] * N[j, i]
+    if n == 3:
+        return e1, e2, _det3(N, 0, 1, 2), 0.0
+    e3 = _det3(N, 1, 2, 3) + _det3(N, 0, 2, 3) + _det3(N, 0, 1, 3) + _det3(N, 0, 1, 2)
+    e4 = (
+        N[0, 0] * _det3(N, 1, 2, 3)
+        - N[0, 1] * (_det3_cols(N, 1, 0, 2, 3))
+        + N[0, 2] * (_det3_cols(N, 1, 0, 1, 3))
+        - N[0, 3] * (_det3_cols(N, 1, 0, 1, 2))
+    )
+    return e1, e2, e3, e4
+
+
+@njit(cache=True)
+def _derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11, c01):
+    """d/dw log det P(w) with P*_i = 0 (see coopfg.estimators.fusion.SCIObjective.derivative),
+    for an n-state prior (CI: log det(Pd / w) = const - n log w)."""
     t = 1.0 / w
     s = 1.0 / (1.0 - w)
     if ci:
-        d = -4.0 * t
+        d = -n * t
     else:
         p = 1.0 + t * (e1 + t * (e2 + t * (e3 + t * e4)))
         dp = e1 + t * (2.0 * e2 + t * (3.0 * e3 + t * 4.0 * e4))
@@ -144,11 +186,13 @@ def _derivative(w, ci, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11, c
 
 @njit(cache=True)
 def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
-    """SCI of (x, Pd + Pi) with y ~ (H x, P*), P*_d = P*, P*_i = 0 (ut-sci), or CI.
-    W (>= 8, 4, 4), K (4, 2), Pb (2, 2) and zero2 (2, 2, zeros) are scratch."""
+    """SCI of (x, Pd + Pi) with y ~ (H x, P*), P*_d = P*, P*_i = 0 (ut-sci), or CI
+    (:func:`coopfg.estimators.fusion.sci_update`). W (>= 8, n, n), K (n, 2), Pb (2, 2) and
+    zero2 (2, 2, zeros) are scratch."""
+    n = x.shape[0]
     Pd, Pu, N, Pa = W[3], W[4], W[5], W[6]
-    for i in range(4):
-        for j in range(4):
+    for i in range(n):
+        for j in range(n):
             if split:
                 Pd[i, j] = P[i, j] - Pi[i, j]
                 Pu[i, j] = Pi[i, j]
@@ -159,40 +203,31 @@ def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
     e1 = e2 = e3 = e4 = 0.0
     if split:
         # e_k of N = Pi^-1 Pd: sums of its k x k principal minors (coopfg.estimators.fusion)
-        _solve4(Pu, Pd, N, W[7])
-        e1 = N[0, 0] + N[1, 1] + N[2, 2] + N[3, 3]
-        e2 = 0.0
-        for i in range(4):
-            for j in range(i + 1, 4):
-                e2 += N[i, i] * N[j, j] - N[i, j] * N[j, i]
-        e3 = _det3(N, 1, 2, 3) + _det3(N, 0, 2, 3) + _det3(N, 0, 1, 3) + _det3(N, 0, 1, 2)
-        e4 = (
-            N[0, 0] * _det3(N, 1, 2, 3)
-            - N[0, 1] * (_det3_cols(N, 1, 0, 2, 3))
-            + N[0, 2] * (_det3_cols(N, 1, 0, 1, 3))
-            - N[0, 3] * (_det3_cols(N, 1, 0, 1, 2))
-        )
+        _solve(Pu, Pd, N, W[7])
+        e1, e2, e3, e4 = _char_coefficients(N)
         e1, e2, e3, e4 = max(e1, 0.0), max(e2, 0.0), max(e3, 0.0), max(e4, 0.0)
     a00, a11, a01 = Pd[0, 0], Pd[1, 1], Pd[0, 1]
     b00, b11, b01 = Pu[0, 0], Pu[1, 1], Pu[0, 1]
     c00, c11, c01 = Py[0, 0], Py[1, 1], Py[0, 1]
     a, b = 0.0, 1.0
+    fn = float(n)
     for _ in range(iterations):
         mid = 0.5 * (a + b)
-        if _derivative(mid, ci, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11, c01) > 0:
+        if _derivative(mid, ci, fn, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11,
+                       c01) > 0:  # fmt: skip
             b = mid
         else:
             a = mid
     w = 0.5 * (a + b)
-    for i in range(4):
-        for j in range(4):
+    for i in range(n):
+        for j in range(n):
             Pa[i, j] = Pd[i, j] / w + Pu[i, j]
     for i in range(2):
         for j in range(2):
             Pb[i, j] = Py[i, j] / (1.0 - w)
     _gain_pos(Pa, Pb, K)
     i0, i1 = y[0] - x[0], y[1] - x[1]
-    for i in range(4):
+    for i in range(n):
         x[i] += K[i, 0] * i0 + K[i, 1] * i1
     _joseph_pos(Pa, K, Pb, P, W)
     _joseph_pos(Pu, K, zero2, Pi, W)
@@ -211,17 +246,70 @@ def _det3_cols(a, r0, c0, c1, c2):
 
 
 @njit(cache=True)
-def _predict(x, P, F, Q, xn, tmp):
-    """x <- F x, P <- F P F' + Q in place (xn, tmp scratch)."""
-    for i in range(4):
-        xn[i] = 0.0
+def _shear(P, b00, b01, b10, b11):
+    """P <- F P F' in place for F = I + D, D zero but for D[0:2, 2:] = B: the form of both
+    motion models' Jacobians (CV: B = dt I2; unicycle: B = [-w_y, w_x]', n = 3, b01 = b11
+    unused). F P adds B P[2:, :] to rows 0 and 1; (F P) F' adds (F P)[:, 2:] B' to columns
+    0 and 1."""
+    n = P.shape[0]
+    if n == 4:
         for j in range(4):
-            xn[i] += F[i, j] * x[j]
-    x[:] = xn
-    _aba_t(F, P, P, tmp)
+            P[0, j] += b00 * P[2, j] + b01 * P[3, j]
+            P[1, j] += b10 * P[2, j] + b11 * P[3, j]
+        for i in range(4):
+            P[i, 0] += b00 * P[i, 2] + b01 * P[i, 3]
+            P[i, 1] += b10 * P[i, 2] + b11 * P[i, 3]
+    else:
+        for j in range(3):
+            P[0, j] += b00 * P[2, j]
+            P[1, j] += b10 * P[2, j]
+        for i in range(3):
+            P[i, 0] += b00 * P[i, 2]
+            P[i, 1] += b10 * P[i, 2]
+
+
+@njit(cache=True)
+def _predict_cv(x, P, Pi, F, Q):
+    """x <- F x, P <- F P F' + Q, Pi <- F Pi F' + Q in place
+    (:func:`coopfg.estimators.decentralized.predict` with
+    :meth:`coopfg.simulation.motion.ConstantVelocityModel.transition`), for the CV model's
+    F = [[I, dt I], [0, I]] (:func:`coopfg.simulation.models.cv_transitions`)."""
+    b00, b01, b10, b11 = F[0, 2], F[0, 3], F[1, 2], F[1, 3]
+    x[0] += b00 * x[2] + b01 * x[3]
+    x[1] += b10 * x[2] + b11 * x[3]
+    _shear(P, b00, b01, b10, b11)
+    _shear(Pi, b00, b01, b10, b11)
     for i in range(4):
         for j in range(4):
             P[i, j] += Q[i, j]
+            Pi[i, j] += Q[i, j]
+
+
+@njit(cache=True)
+def _predict_unicycle(x, P, Pi, u0, u1, u2, q0, q1, q2):
+    """x <- x (+) u, P <- F P F' + Q, Pi <- F Pi F' + Q in place
+    (:func:`coopfg.estimators.decentralized.predict` with
+    :func:`coopfg.simulation.motion.unicycle_step`): the pose [px, py, theta] composed with
+    the odometry increment u, F = I with F[0:2, 2] = [-w_y, w_x] for w = R(theta) u_xy,
+    Q = G diag(q0, q1, q2) G' with G the rotation by the new heading (q = density * dt)."""
+    c, s = math.cos(x[2]), math.sin(x[2])
+    wx = c * u0 - s * u1
+    wy = s * u0 + c * u1
+    x[0] += wx
+    x[1] += wy
+    x[2] += u2
+    _shear(P, -wy, 0.0, wx, 0.0)
+    _shear(Pi, -wy, 0.0, wx, 0.0)
+    c, s = math.cos(x[2]), math.sin(x[2])
+    q00 = c * c * q0 + s * s * q1
+    q01 = c * s * q0 - s * c * q1
+    q11 = s * s * q0 + c * c * q1
+    for M in (P, Pi):
+        M[0, 0] += q00
+        M[0, 1] += q01
+        M[1, 0] += q01
+        M[1, 1] += q11
+        M[2, 2] += q2
 
 
 @njit(cache=True)
@@ -229,29 +317,48 @@ def _fix_update(x, P, zx, zy, Rf, K, W):
     """Joseph-form position fix in place; leaves the gain in K (for the split)."""
     _gain_pos(P, Rf, K)
     i0, i1 = zx - x[0], zy - x[1]
-    for i in range(4):
+    for i in range(x.shape[0]):
         x[i] += K[i, 0] * i0 + K[i, 1] * i1
     _joseph_pos(P, K, Rf, P, W)
 
 
 @njit(cache=True)
-def _ut_scratch(S):
-    """The scratch arrays of :func:`_ut_range_update` for S sigma points (its docstring):
-    K, sig, Y, W, L, xn (4,), y, Py, Pb, zero2."""
-    return (np.empty((4, 2)), np.empty((S, 5)), np.empty((S, 2)), np.empty((8, 4, 4)),
-            np.zeros((5, 5)), np.empty(4), np.empty(2), np.empty((2, 2)), np.empty((2, 2)),
+def _ekf_range_update(x, P, hx, hy, innovation, R_eff, K, W):
+    """The EKF range update with h = [u', 0], S = h P h' + R_eff, K = P h' / S, in Joseph
+    form (:func:`coopfg.estimators.fusion.ekf_update`, as ``naive-ekf`` calls it): the
+    position update of :func:`_joseph_pos` with the gain K h' (n, 2) and R = R_eff h h'."""
+    n = x.shape[0]
+    S = hx * (P[0, 0] * hx + P[1, 0] * hy) + hy * (P[0, 1] * hx + P[1, 1] * hy) + R_eff
+    for i in range(n):
+        k = (P[i, 0] * hx + P[i, 1] * hy) / S
+        x[i] += k * innovation
+        K[i, 0], K[i, 1] = k * hx, k * hy
+    R = W[2]
+    R[0, 0], R[1, 1] = R_eff * hx * hx, R_eff * hy * hy
+    R[0, 1] = R[1, 0] = R_eff * hx * hy
+    _joseph_pos(P, K, R[:2, :2], P, W)
+
+
+@njit(cache=True)
+def _scratch(S, n):
+    """The scratch arrays of :func:`_range_update` for S sigma points and n states:
+    K, sig, Y, W, L, y, Py, Pb, zero2."""
+    return (np.empty((n, 2)), np.empty((S, 5)), np.empty((S, 2)), np.empty((8, n, n)),
+            np.zeros((5, 5)), np.empty(2), np.empty((2, 2)), np.empty((2, 2)),
             np.zeros((2, 2)))  # fmt: skip
 
 
 @njit(cache=True)
-def _ut_range_update(x, P, Pi, p1x, p1y, P1, r, vr, Wm, Wc, gamma2, split, iterations,
-                     gate, sig, Y, W, L, K, y, Py, Pb, zero2):  # fmt: skip
+def _range_update(x, P, Pi, p1x, p1y, P1, r, vr, rule, Wm, Wc, gamma2, iterations, gate,
+                  sig, Y, W, L, K, y, Py, Pb, zero2):  # fmt: skip
     """One range r (variance vr) to a partner at (p1x, p1y) with position covariance P1
-    (2, 2): its NIS against the predicted positions (returned), then, unless it exceeds
-    ``gate`` (coopfg.estimators.gate: the range is rejected), the UT pseudo-measurement
-    y*, P* of the augmented [p1, p2, r] and the SCI (or CI) update of x, P, Pi in place.
-    The rest are scratch: sig (S, 5), Y (S, 2), W (8, 4, 4), L (5, 5, zero off the blocks),
-    K (4, 2), y (2,), Py, Pb (2, 2), zero2 (2, 2, zeros)."""
+    (2, 2): its NIS against the predicted positions (returned;
+    :func:`coopfg.estimators.decentralized.range_nis`), then, unless it exceeds ``gate``
+    (the range is rejected), the update of x, P, Pi in place by ``rule``: the EKF update
+    (RULE_EKF), or the UT pseudo-measurement y*, P* of the augmented [p1, p2, r] fused by
+    SCI, CI or a Kalman update (RULE_SCI, RULE_CI, RULE_UT_KF).
+    The rest are scratch: sig (S, 5), Y (S, 2), W (8, n, n), L (5, 5, zero off the blocks),
+    K (n, 2), y (2,), Py, Pb (2, 2), zero2 (2, 2, zeros)."""
     S = Wm.shape[0]
     # NIS of the range against the predicted positions
     dx, dy = x[0] - p1x, x[1] - p1y
@@ -269,6 +376,10 @@ def _ut_range_update(x, P, Pi, p1x, p1y, P1, r, vr, Wm, Wc, gamma2, split, itera
     )
     nis = (r - dist) ** 2 / s_r
     if nis > gate:
+        return nis
+    if rule == RULE_EKF:
+        R_eff = vr + hx * (P1[0, 0] * hx + P1[0, 1] * hy) + hy * (P1[1, 0] * hx + P1[1, 1] * hy)
+        _ekf_range_update(x, P, hx, hy, r - dist, R_eff, K, W)
         return nis
     # sigma points of m = [p1, p2, r], C = blockdiag(P1, P2, var_r)
     m = (p1x, p1y, x[0], x[1], r)
@@ -319,161 +430,242 @@ def _ut_range_update(x, P, Pi, p1x, p1y, P1, r, vr, Wm, Wc, gamma2, split, itera
         Py[0, 1] += Wc[s] * e0 * e1
         Py[1, 1] += Wc[s] * e1 * e1
     Py[1, 0] = Py[0, 1]
-    _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2)
+    if rule == RULE_UT_KF:
+        _fix_update(x, P, y[0], y[1], Py, K, W)  # a linear position update with R = P*
+        return nis
+    _sci_range_update(x, P, Pi, y, Py, rule == RULE_SCI, iterations, W, K, Pb, zero2)
     return nis
 
 
-@njit(cache=True)
-def ut_filter(
-    x2_0,
-    P2_0,
-    x1,
-    P1,
-    fix2,
-    fix_ok,
-    ranges,
-    range_ok,
-    var_r,
-    var_fix,
-    F,
-    Q,
-    Wm,
-    Wc,
-    gamma2,
-    split,
-    fuse_with_fix,
-    iterations,
-    gate,
-    xs,
-    Ps,
-    nis,
-    rejected,
-):
-    """Run the UT filter over every run; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4), nis of
-    the ranges fused and, per run, the ranges whose NIS exceeded ``gate`` (rejected).
-    F, Q (K+1, 4, 4) are the per-epoch transition and process noise (Scenario.transitions)."""
-    R, K1 = xs.shape[0], xs.shape[1]
-    S = Wm.shape[0]
-    for r in range(R):
-        x = x2_0[r].copy()
-        P = P2_0[r].copy()
-        Pi = P2_0[r].copy()
-        xs[r, 0] = x
-        Ps[r, 0] = P
-        Rf = np.eye(2) * var_fix[r]
-        K, sig, Y, W, L, xn, y, Py, Pb, zero2 = _ut_scratch(S)
-        for k in range(1, K1):
-            # predict: x = F x, P = F P F' + Q, Pi = F Pi F' + Q
-            _predict(x, P, F[k], Q[k], xn, W[0])
-            _aba_t(F[k], Pi, Pi, W[0])
-            for i in range(4):
-                for j in range(4):
-                    Pi[i, j] += Q[k, i, j]
-            fix = fix_ok[r, k]
-            if fix:
-                _fix_update(x, P, fix2[r, k, 0], fix2[r, k, 1], Rf, K, W)
-                _joseph_pos(Pi, K, Rf, Pi, W)  # the same gain on the independent part
-            if range_ok[r, k] and (fuse_with_fix or not fix):
-                v = _ut_range_update(
-                    x, P, Pi, x1[r, k, 0], x1[r, k, 1], P1[r, k], ranges[r, k], var_r[r], Wm, Wc,
-                    gamma2, split, iterations, gate, sig, Y, W, L, K, y, Py, Pb, zero2,
-                )  # fmt: skip
-                if v > gate:
-                    rejected[r] += 1
-                else:
-                    nis[r, k] = v
-            xs[r, k] = x
-            Ps[r, k] = P
-
-
-@njit(cache=True)
-def team_ut_filter(
+@njit(cache=True, parallel=True)
+def agents_filter(
     x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr, part_link,
-    part_agent, F, Q, Wm, Wc, gamma2, split, fuse_with_fix, iterations, gate, xs, Ps, nis_sum,
-    nis_count, rejected,
+    part_agent, slot, motion, F, Q, odom, density, dt, rule, Wm, Wc, gamma2, fuse_with_fix,
+    iterations, gate, xs, Ps, nis_sum, nis_count, rejected,
 ):  # fmt: skip
-    """Every agent's UT filter of a team over every run (its numpy path:
-    coopfg.estimators.decentralized.filter_agents with the ut-sci / ut-ci rule). Per epoch:
-    every agent predicts and takes its fix; the broadcasts (position and its covariance)
-    are taken; then each agent a fuses the ranges of its partners part_agent[m] over links
+    """Every agent's filter over every run, the runs in parallel (its numpy path:
+    coopfg.estimators.decentralized.filter_agents). Per epoch: every agent predicts
+    (``motion`` MOTION_CV: x = F_k x with F, Q (K+1, n, n); MOTION_UNICYCLE: the odometry
+    increment odom (R, N, K+1, 3) with q = density (N, 3) * dt (K+1,)) and takes its fix;
+    the broadcasts (position and its covariance) are taken; then, unless ``rule`` is
+    RULE_NONE, each agent a fuses the ranges of its partners part_agent[m] over links
     part_link[m], m in part_ptr[a]:part_ptr[a+1] (TeamScenario.partners' order), where the
     range is usable, the partner's broadcast delivered, and (unless fuse_with_fix) a has no
-    fix this epoch. Arrays as TeamScenario's: x0 (R, N, 4), fix (R, N, K+1, 2), ranges
-    (R, E, K+1), delivered (R, N, N, K+1); writes xs, Ps, nis_sum, nis_count and the ranges
-    the gate rejected, per run and agent (R, N)."""
-    R, N, K1 = xs.shape[0], xs.shape[1], xs.shape[2]
+    fix this epoch. Arrays as TeamScenario's: x0 (R, N, n), fix (R, N, K+1, 2), ranges
+    (R, E, K+1), delivered (R, N, N, K+1). An agent with slot[a] >= 0 has its x, P and NIS
+    written to xs, Ps (R, M, K+1, n[, n]), nis_sum, nis_count (R, M, K+1) at that slot;
+    with RULE_NONE only those agents are filtered. ``rejected`` (R, N): the ranges the gate
+    turned away."""
+    R, N, n = x0.shape[0], x0.shape[1], x0.shape[2]
+    K1 = fix.shape[2]
     S = Wm.shape[0]
-    x = np.empty((N, 4))
-    P = np.empty((N, 4, 4))
-    Pi = np.empty((N, 4, 4))
-    sent_p = np.empty((N, 2))
-    sent_P = np.empty((N, 2, 2))
-    K, sig, Y, W, L, xn, y, Py, Pb, zero2 = _ut_scratch(S)
-    Rf = np.zeros((2, 2))
-    for r in range(R):
+    for r in prange(R):
+        x = np.empty((N, n))
+        P = np.empty((N, n, n))
+        Pi = np.empty((N, n, n))
+        sent_p = np.empty((N, 2))
+        sent_P = np.empty((N, 2, 2))
+        K, sig, Y, W, L, y, Py, Pb, zero2 = _scratch(S, n)
+        Rf = np.zeros((2, 2))
         for a in range(N):
             x[a] = x0[r, a]
             P[a] = P0[r, a]
             Pi[a] = P0[r, a]
-            xs[r, a, 0] = x[a]
-            Ps[r, a, 0] = P[a]
+            if slot[a] >= 0:
+                xs[r, slot[a], 0] = x[a]
+                Ps[r, slot[a], 0] = P[a]
         for k in range(1, K1):
             for a in range(N):
-                # predict: x = F x, P = F P F' + Q, Pi = F Pi F' + Q; then the fix
-                _predict(x[a], P[a], F[k], Q[k], xn, W[0])
-                _aba_t(F[k], Pi[a], Pi[a], W[0])
-                for i in range(4):
-                    for j in range(4):
-                        Pi[a, i, j] += Q[k, i, j]
+                if rule == RULE_NONE and slot[a] < 0:
+                    continue
+                if motion == MOTION_CV:
+                    _predict_cv(x[a], P[a], Pi[a], F[k], Q[k])
+                else:
+                    _predict_unicycle(x[a], P[a], Pi[a], odom[r, a, k, 0], odom[r, a, k, 1],
+                                      odom[r, a, k, 2], density[a, 0] * dt[k],
+                                      density[a, 1] * dt[k], density[a, 2] * dt[k])  # fmt: skip
                 if fix_ok[r, a, k]:
                     Rf[0, 0] = Rf[1, 1] = var_fix[r, a]
                     _fix_update(x[a], P[a], fix[r, a, k, 0], fix[r, a, k, 1], Rf, K, W)
                     _joseph_pos(Pi[a], K, Rf, Pi[a], W)
-            for a in range(N):
-                sent_p[a, 0], sent_p[a, 1] = x[a, 0], x[a, 1]
-                for i in range(2):
-                    for j in range(2):
-                        sent_P[a, i, j] = P[a, i, j]
-            for a in range(N):
-                if fix_ok[r, a, k] and not fuse_with_fix:
-                    continue
-                for m in range(part_ptr[a], part_ptr[a + 1]):
-                    e, j = part_link[m], part_agent[m]
-                    if not (range_ok[r, e, k] and delivered[r, a, j, k]):
+            if rule != RULE_NONE:
+                for a in range(N):
+                    sent_p[a, 0], sent_p[a, 1] = x[a, 0], x[a, 1]
+                    for i in range(2):
+                        for j in range(2):
+                            sent_P[a, i, j] = P[a, i, j]
+                for a in range(N):
+                    if fix_ok[r, a, k] and not fuse_with_fix:
                         continue
-                    v = _ut_range_update(
-                        x[a], P[a], Pi[a], sent_p[j, 0], sent_p[j, 1], sent_P[j],
-                        ranges[r, e, k], var_r[r, e], Wm, Wc, gamma2, split, iterations, gate,
-                        sig, Y, W, L, K, y, Py, Pb, zero2,
-                    )
-                    if v > gate:
-                        rejected[r, a] += 1
-                    else:
-                        nis_sum[r, a, k] += v
-                        nis_count[r, a, k] += 1
+                    for m in range(part_ptr[a], part_ptr[a + 1]):
+                        e, j = part_link[m], part_agent[m]
+                        if not (range_ok[r, e, k] and delivered[r, a, j, k]):
+                            continue
+                        v = _range_update(
+                            x[a], P[a], Pi[a], sent_p[j, 0], sent_p[j, 1], sent_P[j],
+                            ranges[r, e, k], var_r[r, e], rule, Wm, Wc, gamma2, iterations,
+                            gate, sig, Y, W, L, K, y, Py, Pb, zero2,
+                        )  # fmt: skip
+                        if v > gate:
+                            rejected[r, a] += 1
+                        elif slot[a] >= 0:
+                            nis_sum[r, slot[a], k] += v
+                            nis_count[r, slot[a], k] += 1
             for a in range(N):
-                xs[r, a, k] = x[a]
-                Ps[r, a, k] = P[a]
+                if slot[a] >= 0:
+                    xs[r, slot[a], k] = x[a]
+                    Ps[r, slot[a], k] = P[a]
 
 
 @njit(cache=True)
-def a1_filter(x1_0, P1_0, fix1, fix_ok, var_fix, F, Q, xs, Ps):
-    """A1's Kalman filter (its numpy path: coopfg.estimators.agent1.a1_track) over every
-    run: CV prediction with the per-epoch F, Q (K+1, 4, 4), a Joseph-form position fix
-    where ``fix_ok``; writes xs (R, K+1, 4), Ps (R, K+1, 4, 4)."""
-    R, K1 = xs.shape[0], xs.shape[1]
-    K = np.empty((4, 2))
-    W = np.empty((3, 4, 4))
-    xn = np.empty(4)
-    for r in range(R):
-        x = x1_0[r].copy()
-        P = P1_0[r].copy()
-        Rf = np.eye(2) * var_fix[r]
-        xs[r, 0] = x
-        Ps[r, 0] = P
+def _shear_block(P, o, nb, b00, b01, b10, b11):
+    """P <- F P F' in place where F is the identity but for agent block [o, o + nb): that
+    block's F = I + D with D[0:2, 2:] = B (:func:`_shear`'s form), on a joint covariance."""
+    D = P.shape[0]
+    for j in range(D):
+        P[o, j] += b00 * P[o + 2, j] + (b01 * P[o + 3, j] if nb == 4 else 0.0)
+        P[o + 1, j] += b10 * P[o + 2, j] + (b11 * P[o + 3, j] if nb == 4 else 0.0)
+    for i in range(D):
+        P[i, o] += b00 * P[i, o + 2] + (b01 * P[i, o + 3] if nb == 4 else 0.0)
+        P[i, o + 1] += b10 * P[i, o + 2] + (b11 * P[i, o + 3] if nb == 4 else 0.0)
+
+
+@njit(cache=True)
+def _joint_update(X, P, Hrow, innovation, var, K, AP):
+    """The Kalman update of the joint state X, P by one scalar observation with Jacobian
+    row Hrow (D,) and variance var, in Joseph form (:func:`coopfg.estimators.fusion.ekf_update`):
+    S = h P h' + var, K = P h' / S, P <- sym((I - K h) P (I - K h)' + K var K')."""
+    D = X.shape[0]
+    S = var
+    for i in range(D):
+        if Hrow[i] != 0.0:
+            for j in range(D):
+                if Hrow[j] != 0.0:
+                    S += Hrow[i] * P[i, j] * Hrow[j]
+    for i in range(D):
+        s = 0.0
+        for j in range(D):
+            if Hrow[j] != 0.0:
+                s += P[i, j] * Hrow[j]
+        K[i] = s / S
+    for i in range(D):
+        X[i] += K[i] * innovation
+    # A P = P - K (h P); (A P) A' = A P - (A P h') K'
+    for j in range(D):
+        hp = 0.0
+        for m in range(D):
+            if Hrow[m] != 0.0:
+                hp += Hrow[m] * P[m, j]
+        for i in range(D):
+            AP[i, j] = P[i, j] - K[i] * hp
+    for i in range(D):
+        aph = 0.0
+        for m in range(D):
+            if Hrow[m] != 0.0:
+                aph += AP[i, m] * Hrow[m]
+        for j in range(D):
+            P[i, j] = AP[i, j] - aph * K[j] + K[i] * var * K[j]
+    for i in range(D):
+        for j in range(i + 1, D):
+            v = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = v
+            P[j, i] = v
+    return S
+
+
+@njit(cache=True, parallel=True)
+def central_ekf_filter(X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, slot,
+                       motion, F, Q, odom, density, dt, gate, xs, Ps, nis_sum, nis_count,
+                       rejected):  # fmt: skip
+    """One EKF over the team's joint state X = [x_0, ..., x_{N-1}] (n states each) with
+    every raw measurement, the runs in parallel (its numpy path:
+    coopfg.baselines.team_central_ekf.TeamCentralEKF): per epoch every agent's block
+    predicts (``motion`` as in :func:`agents_filter`), every agent's usable fix in agent
+    order, then every usable range of link e = (s, t) in link order, linearised at the
+    current estimate (h: -u' at t's position, u' at s's, u from p_t to p_s), gated on its
+    NIS against the joint prediction. X0 (R, N n), P0 (R, N n, N n); an agent with
+    slot[a] >= 0 has its block of X, P and the NIS of its ranges written at that slot;
+    ``rejected`` (R,): the ranges the gate turned away."""
+    R, D = X0.shape[0], X0.shape[1]
+    N = fix.shape[1]
+    n = D // N
+    K1 = fix.shape[2]
+    E = links.shape[0]
+    for r in prange(R):
+        X = X0[r].copy()
+        P = P0[r].copy()
+        Hrow = np.zeros(D)
+        K = np.empty(D)
+        AP = np.empty((D, D))
+        for a in range(N):
+            if slot[a] >= 0:
+                o = a * n
+                xs[r, slot[a], 0] = X[o:o + n]
+                Ps[r, slot[a], 0] = P[o:o + n, o:o + n]
         for k in range(1, K1):
-            _predict(x, P, F[k], Q[k], xn, W[0])
-            if fix_ok[r, k]:
-                _fix_update(x, P, fix1[r, k, 0], fix1[r, k, 1], Rf, K, W)
-            xs[r, k] = x
-            Ps[r, k] = P
+            for a in range(N):
+                o = a * n
+                if motion == MOTION_CV:
+                    b00, b01, b10, b11 = F[k, 0, 2], F[k, 0, 3], F[k, 1, 2], F[k, 1, 3]
+                    X[o] += b00 * X[o + 2] + b01 * X[o + 3]
+                    X[o + 1] += b10 * X[o + 2] + b11 * X[o + 3]
+                    _shear_block(P, o, n, b00, b01, b10, b11)
+                    for i in range(n):
+                        for j in range(n):
+                            P[o + i, o + j] += Q[k, i, j]
+                else:
+                    u0, u1 = odom[r, a, k, 0], odom[r, a, k, 1]
+                    c, s = math.cos(X[o + 2]), math.sin(X[o + 2])
+                    wx = c * u0 - s * u1
+                    wy = s * u0 + c * u1
+                    X[o] += wx
+                    X[o + 1] += wy
+                    X[o + 2] += odom[r, a, k, 2]
+                    _shear_block(P, o, n, -wy, 0.0, wx, 0.0)
+                    q0, q1 = density[a, 0] * dt[k], density[a, 1] * dt[k]
+                    c, s = math.cos(X[o + 2]), math.sin(X[o + 2])
+                    P[o, o] += c * c * q0 + s * s * q1
+                    P[o, o + 1] += c * s * q0 - s * c * q1
+                    P[o + 1, o] += c * s * q0 - s * c * q1
+                    P[o + 1, o + 1] += s * s * q0 + c * c * q1
+                    P[o + 2, o + 2] += density[a, 2] * dt[k]
+            for a in range(N):
+                if fix_ok[r, a, k]:
+                    o = a * n
+                    for c in range(2):  # x then y: independent, sequential = joint
+                        Hrow[o + c] = 1.0
+                        _joint_update(X, P, Hrow, fix[r, a, k, c] - X[o + c], var_fix[r, a],
+                                      K, AP)  # fmt: skip
+                        Hrow[o + c] = 0.0
+            for e in range(E):
+                if not range_ok[r, e, k]:
+                    continue
+                s_, t_ = links[e, 0], links[e, 1]
+                os_, ot = s_ * n, t_ * n
+                dx, dy = X[os_] - X[ot], X[os_ + 1] - X[ot + 1]
+                d = math.hypot(dx, dy)
+                if d > COINCIDENT_EPS:
+                    ux, uy = dx / d, dy / d
+                else:
+                    ux, uy = 1.0, 0.0
+                Hrow[os_], Hrow[os_ + 1], Hrow[ot], Hrow[ot + 1] = ux, uy, -ux, -uy
+                innov = ranges[r, e, k] - d
+                S = var_r[r, e]
+                for i in (os_, os_ + 1, ot, ot + 1):
+                    for j in (os_, os_ + 1, ot, ot + 1):
+                        S += Hrow[i] * P[i, j] * Hrow[j]
+                v = innov * innov / S
+                if v > gate:
+                    rejected[r] += 1
+                else:
+                    for a in (s_, t_):
+                        if slot[a] >= 0:
+                            nis_sum[r, slot[a], k] += v
+                            nis_count[r, slot[a], k] += 1
+                    _joint_update(X, P, Hrow, innov, var_r[r, e], K, AP)
+                Hrow[os_] = Hrow[os_ + 1] = Hrow[ot] = Hrow[ot + 1] = 0.0
+            for a in range(N):
+                if slot[a] >= 0:
+                    o = a * n
+                    xs[r, slot[a], k] = X[o:o + n]
+                    Ps[r, slot[a], k] = P[o:o + n, o:o + n]

@@ -46,7 +46,6 @@ import numpy as np
 
 from coopfg.config import FilterConfig
 from coopfg.estimators.base import make_estimator
-from coopfg.estimators.decentralized import filter_agents
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.simulation.motion import motion_model
 from coopfg.simulation.team import TeamScenario
@@ -94,16 +93,14 @@ class DecentralizedTeamFilter(TeamEstimator):
         fc = self.filter_config
         model = motion_model(team, fc.motion)
         rule = make_estimator(self.rule, fc) if self.rule else None
-        compiled = getattr(rule, "team_kernel", lambda team: None)(team)
-        gate = nis_threshold(fc.range_gate)
-        xs, Ps, nis_sum, nis_count, rejected = compiled or filter_agents(
-            team, model, rule, fc.fuse_range_with_fix, gate=gate)  # fmt: skip
+        runner = rule or make_estimator("a2-only", fc)  # no ranges: each agent alone
+        xs, Ps, nis_sum, nis_count, rejected = runner.run_agents(team, model)
         skipped = team.skipped_counts()
         if rule is None:
             skipped.pop("ranges")
             nis_sum = nis_count = None
         else:
-            skipped.update(rejected_entry(gate, rejected.sum()))
+            skipped.update(rejected_entry(nis_threshold(fc.range_gate), rejected.sum()))
         return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count, motion=model.name)
 
 

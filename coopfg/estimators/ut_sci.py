@@ -26,33 +26,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopfg.estimators.base import Estimates
 from coopfg.estimators.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.estimators.engine import ut_weights
 from coopfg.estimators.fusion import sci_update
-from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.unscented import SigmaWeights, range_pseudo_measurement
 from coopfg.simulation.motion import position_map
-from coopfg.simulation.scenario import Scenario
-
-
-def use_kernel(engine: str) -> bool:
-    """Whether the compiled kernel runs: 'numba' always (error if missing), 'auto' if the
-    numba package imports, 'numpy' never."""
-    if engine == "numpy":
-        return False
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        if engine == "numba":
-            raise ImportError("FilterConfig.engine='numba' needs the numba package") from None
-        return False
-    return True
-
-
-def ut_weights(filter_config) -> SigmaWeights:
-    """Sigma weights of the 5-D augmented state from the filter configuration."""
-    fc = filter_config
-    return SigmaWeights(5, fc.ut_alpha, fc.ut_beta, fc.ut_kappa)
 
 
 def ut_pseudo_measurement(state: A2State, msg: Broadcast, weights: SigmaWeights):
@@ -69,87 +47,7 @@ class UTSCIFilter(DecentralizedFilter):
     summary = "UT range pseudo-measurement fused by split CI (the paper's method)"
     #: True: fuse with the tracked split Pd/Pi (SCI); False: everything dependent (CI).
     split = True
-
-    def estimate(self, scenario: Scenario) -> Estimates:
-        # the compiled kernel is written for the 4-state CV model; others run the numpy path
-        if self.filter_config.motion == "cv" and use_kernel(self.filter_config.engine):
-            return self._estimate_kernel(scenario)
-        return super().estimate(scenario)
-
-    def _estimate_kernel(self, sc: Scenario) -> Estimates:
-        """The same filter through :func:`coopfg.estimators.kernels.ut_filter` (compiled)."""
-        from coopfg.estimators.kernels import a1_filter, ut_filter
-
-        fc = self.filter_config
-        F, Q = sc.transitions()
-        w = ut_weights(fc)
-        R, K = sc.runs, sc.epochs
-        x1, P1 = np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4))
-        fix1 = np.where(np.isfinite(sc.fix1), sc.fix1, 0.0)
-        a1_filter(sc.x1_0, sc.P1_0, fix1, sc.usable_fix1(), sc.model_fix1_std**2, F, Q, x1, P1)
-        xs, Ps = np.empty((R, K + 1, 4)), np.empty((R, K + 1, 4, 4))
-        nis = np.full((R, K + 1), np.nan)
-        rejected = np.zeros(R, dtype=np.int64)
-        fix2 = np.where(np.isfinite(sc.fix2), sc.fix2, 0.0)
-        ranges = np.where(np.isfinite(sc.ranges), sc.ranges, 0.0)
-        ut_filter(
-            sc.x2_0,
-            sc.P2_0,
-            x1,
-            P1,
-            fix2,
-            sc.usable_fix2(),
-            ranges,
-            sc.usable_ranges(),
-            sc.model_range_std**2,
-            sc.model_fix2_std**2,
-            F,
-            Q,
-            w.Wm,
-            w.Wc,
-            w.n + w.lam,
-            self.split,
-            fc.fuse_range_with_fix,
-            fc.omega_iterations,
-            nis_threshold(fc.range_gate),
-            xs,
-            Ps,
-            nis,
-            rejected,
-        )
-        skipped = {**sc.skipped_counts(),
-                   **rejected_entry(nis_threshold(fc.range_gate), rejected.sum())}
-        return Estimates(self.name, xs, Ps, skipped, nis)
-
-    def team_kernel(self, team) -> tuple[np.ndarray, ...] | None:
-        """Every agent of ``team`` through :func:`coopfg.estimators.kernels.team_ut_filter`
-        (compiled): x, P, NIS sums and counts as :func:`~coopfg.estimators.decentralized.\
-filter_agents` returns them; None where the numpy path runs (not the CV model, or no numba)."""
-        fc = self.filter_config
-        if fc.motion != "cv" or not use_kernel(fc.engine):
-            return None
-        from coopfg.estimators.kernels import team_ut_filter
-
-        R, N, K = team.runs, team.agents, team.epochs
-        F, Q = team.transitions()
-        w = ut_weights(fc)
-        partners = [team.partners(a) for a in range(N)]
-        ptr = np.cumsum([0] + [len(p) for p in partners]).astype(np.int64)
-        link = np.array([e for p in partners for e, _ in p], dtype=np.int64)
-        agent = np.array([j for p in partners for _, j in p], dtype=np.int64)
-        xs, Ps = np.empty((R, N, K + 1, 4)), np.empty((R, N, K + 1, 4, 4))
-        nis_sum = np.zeros((R, N, K + 1))
-        nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
-        rejected = np.zeros((R, N), dtype=np.int64)
-        team_ut_filter(
-            team.x0, team.P0, np.where(np.isfinite(team.fix), team.fix, 0.0), team.usable_fix(),
-            team.model_fix_std**2, np.where(np.isfinite(team.ranges), team.ranges, 0.0),
-            team.usable_ranges(), team.model_range_std**2, team.delivered, ptr, link, agent,
-            F, Q, w.Wm, w.Wc, w.n + w.lam, self.split, fc.fuse_range_with_fix,
-            fc.omega_iterations, nis_threshold(fc.range_gate), xs, Ps, nis_sum, nis_count,
-            rejected,
-        )  # fmt: skip
-        return xs, Ps, nis_sum, nis_count, rejected
+    kernel_rule = "sci"
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))

@@ -36,9 +36,10 @@ from __future__ import annotations
 import numpy as np
 
 from coopfg.estimators.decentralized import A2State, Broadcast, DecentralizedFilter
+from coopfg.estimators.engine import ut_weights
 from coopfg.estimators.fusion import sci_update
 from coopfg.estimators.ranging import range_and_direction
-from coopfg.estimators.ut_sci import ut_pseudo_measurement, ut_weights
+from coopfg.estimators.ut_sci import ut_pseudo_measurement
 from coopfg.simulation.motion import position_map
 
 

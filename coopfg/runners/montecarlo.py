@@ -143,13 +143,21 @@ def chunk_indices(runs: int, chunk_size: int, start: int = 0) -> list[tuple[int,
     ]
 
 
+def single_threaded_kernels() -> None:
+    """In a worker process: the compiled kernels on one thread (the processes already fill
+    the cores; threads on top would only compete)."""
+    from coopfg.estimators.engine import set_kernel_threads
+
+    set_kernel_threads(1)
+
+
 def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int, object]]:
     workers = min(workers, len(jobs))  # never more processes than chunks
     if workers <= 1:
         for i, job in enumerate(jobs):
             yield i, fn(job)
         return
-    pool = ProcessPoolExecutor(max_workers=workers)
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=single_threaded_kernels)
     try:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
         for fut in as_completed(futures):

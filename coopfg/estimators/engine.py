@@ -1,0 +1,138 @@
+"""The compiled engine's Python side: a team (or the pair as its team of two) and a motion
+model turned into the arrays of :func:`coopfg.estimators.kernels.agents_filter`, and its
+results returned as :func:`coopfg.estimators.decentralized.filter_agents` returns them, so
+that the numpy loop and the kernel are interchangeable (``FilterConfig.engine``).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from coopfg.estimators.gate import nis_threshold
+from coopfg.estimators.unscented import SigmaWeights
+from coopfg.simulation.motion import MotionModel, agent_arrays
+from coopfg.simulation.team import TeamScenario
+
+#: one kernel call at a time per process: numba's fork-safe 'workqueue' threading layer
+#: (kernels.py) aborts on concurrent calls, e.g. from a multi-threaded Dask worker; the
+#: kernel spreads its runs over the cores itself
+_KERNEL_LOCK = threading.Lock()
+
+
+def set_kernel_threads(threads: int) -> None:
+    """The threads the compiled kernels spread runs over in this process (numba's
+    ``set_num_threads``; at most the cores numba sees)."""
+    import numba
+
+    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+
+
+def use_kernel(engine: str) -> bool:
+    """Whether the compiled kernel runs: 'numba' always (error if missing), 'auto' if the
+    numba package imports, 'numpy' never."""
+    if engine == "numpy":
+        return False
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        if engine == "numba":
+            raise ImportError("FilterConfig.engine='numba' needs the numba package") from None
+        return False
+    return True
+
+
+def ut_weights(filter_config) -> SigmaWeights:
+    """Sigma weights of the 5-D augmented state [p1, p2, r] from the filter configuration."""
+    fc = filter_config
+    return SigmaWeights(5, fc.ut_alpha, fc.ut_beta, fc.ut_kappa)
+
+
+def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, filter_config,
+                    agents: list[int] | None = None):  # fmt: skip
+    """Every agent's filter through the compiled kernel with the range rule ``rule`` ('sci',
+    'ci', 'ut-kf', 'ekf'; None: no ranges): the results of
+    :func:`~coopfg.estimators.decentralized.filter_agents` (``agents``: the only agents
+    filtered and returned, allowed without ranges only)."""
+    from coopfg.estimators import kernels as kn
+
+    fc = filter_config
+    rules = {"sci": kn.RULE_SCI, "ci": kn.RULE_CI, "ut-kf": kn.RULE_UT_KF, "ekf": kn.RULE_EKF,
+             None: kn.RULE_NONE}  # fmt: skip
+    if rule not in rules:
+        raise ValueError(f"compiled_agents: no compiled range rule {rule!r}")
+    code = rules[rule]
+    if agents is not None and code != kn.RULE_NONE:
+        raise ValueError("compiled_agents: with ranges every agent is filtered (broadcasts)")
+    R, N, K, n = team.runs, team.agents, team.epochs, model.dim
+    ids = list(range(N)) if agents is None else list(agents)
+    slot = np.full(N, -1, dtype=np.int64)
+    slot[ids] = np.arange(len(ids))
+    x0 = np.empty((R, N, n))
+    P0 = np.empty((R, N, n, n))
+    for a in range(N):
+        x0[:, a], P0[:, a] = model.initial(a)
+    motion, F, Q, odom, density, dt = _motion_arrays(team, model)
+    partners = [team.partners(a) for a in range(N)]
+    ptr = np.cumsum([0] + [len(p) for p in partners]).astype(np.int64)
+    link = np.array([e for p in partners for e, _ in p], dtype=np.int64)
+    agent = np.array([j for p in partners for _, j in p], dtype=np.int64)
+    w = ut_weights(fc)
+    M = len(ids)
+    xs, Ps = np.empty((R, M, K + 1, n)), np.empty((R, M, K + 1, n, n))
+    nis_sum = np.zeros((R, M, K + 1))
+    nis_count = np.zeros((R, M, K + 1), dtype=np.int64)
+    rejected = np.zeros((R, N), dtype=np.int64)
+    args = (
+        x0, P0, np.where(np.isfinite(team.fix), team.fix, 0.0), team.usable_fix(),
+        team.model_fix_std**2, np.where(np.isfinite(team.ranges), team.ranges, 0.0),
+        team.usable_ranges(), team.model_range_std**2, team.delivered, ptr, link, agent, slot,
+        motion, F, Q, odom, density, dt, code, w.Wm, w.Wc, w.n + w.lam,
+        fc.fuse_range_with_fix, fc.omega_iterations, nis_threshold(fc.range_gate), xs, Ps,
+        nis_sum, nis_count, rejected,
+    )  # fmt: skip
+    with _KERNEL_LOCK:
+        kn.agents_filter(*args)
+    return xs, Ps, nis_sum, nis_count, rejected[:, ids]
+
+
+def _motion_arrays(team: TeamScenario, model: MotionModel):
+    """(motion code, F, Q, odom, density, dt) of the kernels for ``model`` on ``team``."""
+    from coopfg.estimators import kernels as kn
+
+    N, K, n = team.agents, team.epochs, model.dim
+    if model.name == "cv":
+        F, Q = team.transitions()
+        return kn.MOTION_CV, F, Q, np.zeros((1, 1, 1, 3)), np.zeros((N, 3)), np.zeros(K + 1)
+    odom = np.stack([agent_arrays(team, a)["odom"] for a in range(N)], axis=1)
+    density = np.array([model.density[a] for a in range(N)], float)
+    F = Q = np.zeros((1, n, n))
+    return kn.MOTION_UNICYCLE, F, Q, odom, density, np.asarray(model.dt, float)
+
+
+def compiled_central_ekf(team: TeamScenario, model: MotionModel, filter_config):
+    """The team's joint EKF through :func:`coopfg.estimators.kernels.central_ekf_filter`:
+    x (R, N, K+1, n), P, NIS sums and counts (R, N, K+1) and the ranges the gate rejected
+    (R,), as :class:`coopfg.baselines.team_central_ekf.TeamCentralEKF` computes them."""
+    from coopfg.estimators import kernels as kn
+
+    R, N, K, n = team.runs, team.agents, team.epochs, model.dim
+    X0, P0 = model.joint_initial()
+    motion, F, Q, odom, density, dt = _motion_arrays(team, model)
+    xs, Ps = np.empty((R, N, K + 1, n)), np.empty((R, N, K + 1, n, n))
+    nis_sum = np.zeros((R, N, K + 1))
+    nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
+    rejected = np.zeros(R, dtype=np.int64)
+    args = (
+        np.ascontiguousarray(X0), np.ascontiguousarray(P0),
+        np.where(np.isfinite(team.fix), team.fix, 0.0), team.usable_fix(),
+        team.model_fix_std**2, np.where(np.isfinite(team.ranges), team.ranges, 0.0),
+        team.usable_ranges(), team.model_range_std**2,
+        np.ascontiguousarray(team.links, dtype=np.int64), np.arange(N, dtype=np.int64),
+        motion, F, Q, odom, density, dt, nis_threshold(filter_config.range_gate), xs, Ps,
+        nis_sum, nis_count, rejected,
+    )  # fmt: skip
+    with _KERNEL_LOCK:
+        kn.central_ekf_filter(*args)
+    return xs, Ps, nis_sum, nis_count, rejected
