@@ -164,24 +164,30 @@ def _char_coefficients(N):
 
 
 @njit(cache=True)
-def _derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11, c01):
+def _scaled_derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11,
+                       c01):  # fmt: skip
     """d/dw log det P(w) with P*_i = 0 (see coopfg.estimators.fusion.SCIObjective.derivative),
-    for an n-state prior (CI: log det(Pd / w) = const - n log w)."""
-    t = 1.0 / w
-    s = 1.0 / (1.0 - w)
+    for an n-state prior (CI: log det(Pd / w) = const - n log w), multiplied by
+    p(w) det S(w) > 0: the bisection needs only its sign, and the product saves two
+    divisions. p = det(Pd / w + Pi) / det(Pi) = 1 + e1 t + ... + e4 t^4 (t = 1 / w; 1 for
+    CI), S the position block of Pa + Pb."""
+    inv = 1.0 / (w * (1.0 - w))  # one division for both t and s
+    t = (1.0 - w) * inv
+    s = w * inv
     if ci:
+        p = 1.0
         d = -n * t
     else:
         p = 1.0 + t * (e1 + t * (e2 + t * (e3 + t * e4)))
         dp = e1 + t * (2.0 * e2 + t * (3.0 * e3 + t * 4.0 * e4))
-        d = -t * t * dp / p
-    d += 2.0 * s  # Pb = P* s: d/dw log(s^2 det P*) = 2 s
+        d = -t * t * dp  # d/dw log p, times p
+    d += 2.0 * s * p  # Pb = P* s: d/dw log(s^2 det P*) = 2 s, times p
     s00 = a00 * t + b00 + c00 * s
     s11 = a11 * t + b11 + c11 * s
     s01 = a01 * t + b01 + c01 * s
     tt, ss = t * t, s * s
     d00, d11, d01 = c00 * ss - a00 * tt, c11 * ss - a11 * tt, c01 * ss - a01 * tt
-    return d - (d00 * s11 + s00 * d11 - 2.0 * s01 * d01) / (s00 * s11 - s01 * s01)
+    return d * (s00 * s11 - s01 * s01) - (d00 * s11 + s00 * d11 - 2.0 * s01 * d01) * p
 
 
 @njit(cache=True)
@@ -213,8 +219,8 @@ def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
     fn = float(n)
     for _ in range(iterations):
         mid = 0.5 * (a + b)
-        if _derivative(mid, ci, fn, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11,
-                       c01) > 0:  # fmt: skip
+        if _scaled_derivative(mid, ci, fn, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01,
+                              c00, c11, c01) > 0:  # fmt: skip
             b = mid
         else:
             a = mid
@@ -437,6 +443,16 @@ def _range_update(x, P, Pi, p1x, p1y, P1, r, vr, rule, Wm, Wc, gamma2, iteration
     return nis
 
 
+@njit(cache=True)
+def _store(xs, Ps, r, m, k, x, P, o, n):
+    """xs[r, m, k] = x[o:o+n], Ps[r, m, k] = P[o:o+n, o:o+n] element by element (a slice
+    assignment may copy through a temporary first, an allocation per epoch)."""
+    for i in range(n):
+        xs[r, m, k, i] = x[o + i]
+        for j in range(n):
+            Ps[r, m, k, i, j] = P[o + i, o + j]
+
+
 @njit(cache=True, parallel=True)
 def agents_filter(
     x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr, part_link,
@@ -472,8 +488,7 @@ def agents_filter(
             P[a] = P0[r, a]
             Pi[a] = P0[r, a]
             if slot[a] >= 0:
-                xs[r, slot[a], 0] = x[a]
-                Ps[r, slot[a], 0] = P[a]
+                _store(xs, Ps, r, slot[a], 0, x[a], P[a], 0, n)
         for k in range(1, K1):
             for a in range(N):
                 if rule == RULE_NONE and slot[a] < 0:
@@ -513,8 +528,7 @@ def agents_filter(
                             nis_count[r, slot[a], k] += 1
             for a in range(N):
                 if slot[a] >= 0:
-                    xs[r, slot[a], k] = x[a]
-                    Ps[r, slot[a], k] = P[a]
+                    _store(xs, Ps, r, slot[a], k, x[a], P[a], 0, n)
 
 
 @njit(cache=True)
@@ -600,8 +614,7 @@ def central_ekf_filter(X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, li
         for a in range(N):
             if slot[a] >= 0:
                 o = a * n
-                xs[r, slot[a], 0] = X[o:o + n]
-                Ps[r, slot[a], 0] = P[o:o + n, o:o + n]
+                _store(xs, Ps, r, slot[a], 0, X, P, o, n)
         for k in range(1, K1):
             for a in range(N):
                 o = a * n
@@ -667,5 +680,4 @@ def central_ekf_filter(X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, li
             for a in range(N):
                 if slot[a] >= 0:
                     o = a * n
-                    xs[r, slot[a], k] = X[o:o + n]
-                    Ps[r, slot[a], k] = P[o:o + n, o:o + n]
+                    _store(xs, Ps, r, slot[a], k, X, P, o, n)
