@@ -3,8 +3,9 @@
 What a careful user would write without coopfg: a Python loop over epochs for one run,
 filterpy's ``KalmanFilter`` for A1, filterpy's ``MerweScaledSigmaPoints`` and
 ``unscented_transform`` for the pseudo-measurement (the ray transform written out point by
-point), ``scipy.optimize.minimize_scalar`` for omega on det(P) computed from the fused
-covariance itself. Nothing of coopfg's filtering code is used, only the scenario's arrays,
+point), ``scipy.optimize.minimize_scalar`` (bounded Brent) for omega on
+det(P) = det Pa det Pb / det(H Pa H' + Pb) (the fused covariance's determinant without forming
+it; the batched filter bisects on its analytic derivative instead). Nothing of coopfg's filtering code is used, only the scenario's arrays,
 so it is an independent check of the batched filter (tested equal to within the omega
 searches' tolerance) and the yardstick of ``coopfg bench``.
 """
@@ -49,6 +50,19 @@ def _joseph(P, K, H, R):
     return A @ P @ A.T + K @ R @ K.T
 
 
+def _sci_det(Pd, Pi, Rd, w):
+    """det P(w) of the SCI update without forming P: det Pa det Pb / det(H Pa H' + Pb)
+    (Pa = Pd / w + Pi, Pb = Rd / (1 - w)), the objective the omega search minimises."""
+    Pa = Pd / w + Pi
+    Pb = Rd / (1 - w)
+    return np.linalg.det(Pa) * _det2(Pb) / _det2(Pa[:2, :2] + Pb)
+
+
+def _det2(A: np.ndarray) -> float:
+    """det of a 2 x 2 matrix by hand (LAPACK's per-call overhead dominates at this size)."""
+    return float(A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0])
+
+
 def _sci(x, Pd, Pi, y, Rd, w):
     Pa = Pd / w + Pi
     Pb = Rd / (1 - w)
@@ -86,9 +100,7 @@ def ut_sci_reference(
             y, Py = unscented_transform(Y, pts.Wm, pts.Wc)
             Pd, Pi_used = (P - Pi, Pi) if split else (P, np.zeros((4, 4)))
             res = minimize_scalar(
-                lambda w, x=x, Pd=Pd, Pi_used=Pi_used, y=y, Py=Py: np.linalg.det(
-                    _sci(x, Pd, Pi_used, y, Py, w)[1]
-                ),
+                lambda w, Pd=Pd, Pi_used=Pi_used, Py=Py: _sci_det(Pd, Pi_used, Py, w),
                 bounds=(0.0, 1.0),
                 method="bounded",
                 options={"xatol": 1e-10},
