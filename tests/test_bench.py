@@ -38,3 +38,41 @@ def test_reference_loop_in_bench_is_the_tested_reference():
         xs, _ = ut_sci_reference(sc, r)
         np.testing.assert_allclose(est.x[r], xs, rtol=0, atol=1e-5)
     assert bench.bench_reference(1, 20)["filterpy_loop_ut_sci"]["epochs"] == 20
+
+
+def test_targets_sit_beside_their_figures_and_can_fail():
+    """Every issue #12 target is judged against its goal in the right direction: a result
+    with each figure on the good side meets all, one bad figure fails exactly its target."""
+    names = bench.FILTER_TARGETS
+
+    def result(cv_rate, uni_ratio, team_ratio, isam2, smoother, warm, first, imp):
+        cv = {n: {"steps_per_s": cv_rate, "runs": 1000, "peak_mib": 100.0} for n in names}
+        uni = {n: {"steps_per_s": cv_rate * uni_ratio} for n in names}
+        curve = {"sizes": [2, 16], "ut-sci": {"team_over_pair": [team_ratio] * 2},
+                 "naive-ekf": {"team_over_pair": [1.0, 1.0]}}  # fmt: skip
+        return {"estimators": cv, "estimators_unicycle": uni, "teams": {"curve": curve},
+                "isam2": {"estimator_over_bare_with_marginals": isam2},
+                "smoother": {"both_over_isam2": smoother},
+                "main_job": {"warm_s": warm, "first_minus_warm_s": first},
+                "import": {"import_coopfg_s": imp},
+                "ratios": {"pool_40000x400_batched_seconds_estimate": 30.0}}  # fmt: skip
+
+    good = bench.targets(result(2e6, 0.8, 1.1, 1.2, 1.2, 30.0, 10.0, 0.2))
+    assert all(row["met"] for row in good) and len(good) == 2 * len(names) + 4 + 7
+    bad = bench.targets(result(2e6, 0.8, 1.5, 1.2, 1.2, 30.0, 10.0, 0.2))
+    failed = [row["target"] for row in bad if not row["met"]]
+    assert failed == ["ut-sci: team per agent-range-update / pair per step, 2 agents",
+                      "ut-sci: team per agent-range-update / pair per step, 16 agents"]
+    slow = bench.targets(result(9e5, 0.8, 1.1, 1.2, 1.2, 30.0, 10.0, 0.2))
+    assert sum(not row["met"] for row in slow) == len(names)
+
+
+def test_team_curve_and_smoother_share_measure_like_with_like():
+    curve = bench.bench_team_curve(20, updates=2000, sizes=(2, 3))
+    for name in ("ut-sci", "naive-ekf"):
+        row = curve[name]
+        assert len(row["team_over_pair"]) == 2 and all(r > 0 for r in row["team_over_pair"])
+        np.testing.assert_allclose(
+            np.array(row["team_us_per_update"]) / row["pair_us_per_step"], row["team_over_pair"])
+    share = bench.bench_smoother(1, 20)
+    assert share["both_over_isam2"] > 1 and share["smoothing_s_per_run"] > 0

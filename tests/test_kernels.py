@@ -17,7 +17,7 @@ CASES = {
     "donut-random-fixes": ScenarioConfig(epochs=150, path="donut", a2_fix_schedule="random"),
 }
 #: every pair estimator with a compiled form
-COMPILED = ["ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only"]
+COMPILED = ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "a2-only"]
 
 
 def _both_engines(name, sc, **options):
@@ -84,7 +84,8 @@ def test_coincident_agents_in_the_kernel():
     assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))
 
 
-@pytest.mark.parametrize("name", ["ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "solo"])
+@pytest.mark.parametrize(
+    "name", ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "solo"])
 @pytest.mark.parametrize("motion", ["cv", "unicycle"])
 @pytest.mark.parametrize("fuse", [False, True])
 def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
@@ -109,7 +110,7 @@ def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
     a, b = numpy.estimate(team), compiled.estimate(team)
     assert b.x.shape == a.x.shape == (12, 4, 81, 4 if motion == "cv" else 3)
     np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-8)
-    np.testing.assert_allclose(b.P, a.P, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-8)  # P of a never-fixed agent ~1e4
     assert a.skipped == b.skipped
     if name == "solo":
         assert a.nis_count is None and b.nis_count is None

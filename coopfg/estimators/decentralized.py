@@ -93,8 +93,8 @@ class DecentralizedFilter(Estimator):
 
     uses_ranges: bool = True
     #: the compiled engine's form of ``range_update`` (:mod:`coopfg.estimators.engine`:
-    #: 'sci', 'ci', 'ut-kf', 'ekf'); None: the numpy loop only. An estimator without ranges
-    #: always has one.
+    #: 'sci', 'ci', 'ut-kf', 'ekf', 'sci-radial'); None: the numpy loop only. An estimator
+    #: without ranges always has one.
     kernel_rule: ClassVar[str | None] = None
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:

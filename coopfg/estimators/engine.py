@@ -52,14 +52,14 @@ def ut_weights(filter_config) -> SigmaWeights:
 def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, filter_config,
                     agents: list[int] | None = None):  # fmt: skip
     """Every agent's filter through the compiled kernel with the range rule ``rule`` ('sci',
-    'ci', 'ut-kf', 'ekf'; None: no ranges): the results of
+    'ci', 'ut-kf', 'ekf', 'sci-radial'; None: no ranges): the results of
     :func:`~coopfg.estimators.decentralized.filter_agents` (``agents``: the only agents
     filtered and returned, allowed without ranges only)."""
     from coopfg.estimators import kernels as kn
 
     fc = filter_config
     rules = {"sci": kn.RULE_SCI, "ci": kn.RULE_CI, "ut-kf": kn.RULE_UT_KF, "ekf": kn.RULE_EKF,
-             None: kn.RULE_NONE}  # fmt: skip
+             "sci-radial": kn.RULE_SCI_RADIAL, None: kn.RULE_NONE}  # fmt: skip
     if rule not in rules:
         raise ValueError(f"compiled_agents: no compiled range rule {rule!r}")
     code = rules[rule]

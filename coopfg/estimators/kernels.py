@@ -48,7 +48,7 @@ numba.config.THREADING_LAYER = "forksafe"
 COINCIDENT_EPS = 1e-9
 
 #: the range rules of :func:`agents_filter`
-RULE_SCI, RULE_CI, RULE_UT_KF, RULE_EKF, RULE_NONE = 0, 1, 2, 3, 4
+RULE_SCI, RULE_CI, RULE_UT_KF, RULE_EKF, RULE_NONE, RULE_SCI_RADIAL = 0, 1, 2, 3, 4, 5
 #: the motion models of :func:`agents_filter`
 MOTION_CV, MOTION_UNICYCLE = 0, 1
 
@@ -241,6 +241,65 @@ def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
 
 
 @njit(cache=True)
+def _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, R2):
+    """``ut-sci-radial``'s update (:mod:`coopfg.estimators.ut_sci_radial`): the
+    line-of-sight component z = u' y* of the pseudo-measurement, H = u' [I2 0],
+    var = u' P* u split into R_i = min(var_r + u' P1_i u, var) and R_d = var - R_i, fused by
+    SCI (:func:`coopfg.estimators.fusion.sci_update`) with omega from the bisection on the
+    sign of d/dw log det P(w) = -t^2 p'/p + R_d s^2 / pb - (-t^2 h Pd h' + R_d s^2) / S
+    (pb = R_d s + R_i, S = t h Pd h' + h Pi h' + pb; multiplied by p pb S > 0).
+    W (>= 8, n, n), K (n, 2) and R2 (2, 2) are scratch."""
+    n = x.shape[0]
+    Pd, Pu, N, Pa = W[3], W[4], W[5], W[6]
+    for i in range(n):
+        for j in range(n):
+            Pd[i, j] = P[i, j] - Pi[i, j]
+            Pu[i, j] = Pi[i, j]
+    z = hx * y[0] + hy * y[1]
+    var = hx * (Py[0, 0] * hx + Py[0, 1] * hy) + hy * (Py[1, 0] * hx + Py[1, 1] * hy)
+    indep = vr + hx * (P1i[0, 0] * hx + P1i[0, 1] * hy) + hy * (P1i[1, 0] * hx + P1i[1, 1] * hy)
+    ri = min(indep, var)
+    rd = var - ri
+    _solve(Pu, Pd, N, W[7])
+    e1, e2, e3, e4 = _char_coefficients(N)
+    e1, e2, e3, e4 = max(e1, 0.0), max(e2, 0.0), max(e3, 0.0), max(e4, 0.0)
+    hdh = hx * (Pd[0, 0] * hx + Pd[0, 1] * hy) + hy * (Pd[1, 0] * hx + Pd[1, 1] * hy)
+    hih = hx * (Pu[0, 0] * hx + Pu[0, 1] * hy) + hy * (Pu[1, 0] * hx + Pu[1, 1] * hy)
+    a, b = 0.0, 1.0
+    for _ in range(iterations):
+        w = 0.5 * (a + b)
+        inv = 1.0 / (w * (1.0 - w))
+        t, s = (1.0 - w) * inv, w * inv
+        p = 1.0 + t * (e1 + t * (e2 + t * (e3 + t * e4)))
+        dp = e1 + t * (2.0 * e2 + t * (3.0 * e3 + t * 4.0 * e4))
+        pb = rd * s + ri
+        S = hdh * t + hih + pb
+        dS = rd * s * s - hdh * t * t
+        if -t * t * dp * pb * S + rd * s * s * p * S - dS * p * pb > 0:
+            b = w
+        else:
+            a = w
+    w = 0.5 * (a + b)
+    for i in range(n):
+        for j in range(n):
+            Pa[i, j] = Pd[i, j] / w + Pu[i, j]
+    pb = rd / (1.0 - w) + ri
+    S = hx * (Pa[0, 0] * hx + Pa[0, 1] * hy) + hy * (Pa[1, 0] * hx + Pa[1, 1] * hy) + pb
+    innovation = z - (hx * x[0] + hy * x[1])
+    for i in range(n):
+        k = (Pa[i, 0] * hx + Pa[i, 1] * hy) / S
+        x[i] += k * innovation
+        K[i, 0], K[i, 1] = k * hx, k * hy  # the gain of H = [I2 0] on u's direction
+    R2[0, 0], R2[1, 1] = pb * hx * hx, pb * hy * hy
+    R2[0, 1] = R2[1, 0] = pb * hx * hy
+    _joseph_pos(Pa, K, R2, P, W)
+    R2[0, 0], R2[1, 1] = ri * hx * hx, ri * hy * hy
+    R2[0, 1] = R2[1, 0] = ri * hx * hy
+    _joseph_pos(Pu, K, R2, Pi, W)
+    return w
+
+
+@njit(cache=True)
 def _det3_cols(a, r0, c0, c1, c2):
     """Determinant of rows (r0, r0+1, r0+2) and columns (c0, c1, c2) of a 4 x 4 matrix."""
     r1, r2 = r0 + 1, r0 + 2
@@ -355,14 +414,16 @@ def _scratch(S, n):
 
 
 @njit(cache=True)
-def _range_update(x, P, Pi, p1x, p1y, P1, r, vr, rule, Wm, Wc, gamma2, iterations, gate,
-                  sig, Y, W, L, K, y, Py, Pb, zero2):  # fmt: skip
+def _range_update(x, P, Pi, p1x, p1y, P1, P1i, r, vr, rule, Wm, Wc, gamma2, iterations,
+                  gate, sig, Y, W, L, K, y, Py, Pb, zero2):  # fmt: skip
     """One range r (variance vr) to a partner at (p1x, p1y) with position covariance P1
-    (2, 2): its NIS against the predicted positions (returned;
+    (2, 2) (P1i its part independent of the receiver): its NIS against the predicted
+    positions (returned;
     :func:`coopfg.estimators.decentralized.range_nis`), then, unless it exceeds ``gate``
     (the range is rejected), the update of x, P, Pi in place by ``rule``: the EKF update
     (RULE_EKF), or the UT pseudo-measurement y*, P* of the augmented [p1, p2, r] fused by
-    SCI, CI or a Kalman update (RULE_SCI, RULE_CI, RULE_UT_KF).
+    SCI, CI or a Kalman update (RULE_SCI, RULE_CI, RULE_UT_KF), or its line-of-sight
+    component fused by SCI (RULE_SCI_RADIAL).
     The rest are scratch: sig (S, 5), Y (S, 2), W (8, n, n), L (5, 5, zero off the blocks),
     K (n, 2), y (2,), Py, Pb (2, 2), zero2 (2, 2, zeros)."""
     S = Wm.shape[0]
@@ -439,6 +500,9 @@ def _range_update(x, P, Pi, p1x, p1y, P1, r, vr, rule, Wm, Wc, gamma2, iteration
     if rule == RULE_UT_KF:
         _fix_update(x, P, y[0], y[1], Py, K, W)  # a linear position update with R = P*
         return nis
+    if rule == RULE_SCI_RADIAL:
+        _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, Pb)
+        return nis
     _sci_range_update(x, P, Pi, y, Py, rule == RULE_SCI, iterations, W, K, Pb, zero2)
     return nis
 
@@ -481,6 +545,7 @@ def agents_filter(
         Pi = np.empty((N, n, n))
         sent_p = np.empty((N, 2))
         sent_P = np.empty((N, 2, 2))
+        sent_Pi = np.empty((N, 2, 2))
         K, sig, Y, W, L, y, Py, Pb, zero2 = _scratch(S, n)
         Rf = np.zeros((2, 2))
         for a in range(N):
@@ -509,6 +574,7 @@ def agents_filter(
                     for i in range(2):
                         for j in range(2):
                             sent_P[a, i, j] = P[a, i, j]
+                            sent_Pi[a, i, j] = Pi[a, i, j]
                 for a in range(N):
                     if fix_ok[r, a, k] and not fuse_with_fix:
                         continue
@@ -518,8 +584,8 @@ def agents_filter(
                             continue
                         v = _range_update(
                             x[a], P[a], Pi[a], sent_p[j, 0], sent_p[j, 1], sent_P[j],
-                            ranges[r, e, k], var_r[r, e], rule, Wm, Wc, gamma2, iterations,
-                            gate, sig, Y, W, L, K, y, Py, Pb, zero2,
+                            sent_Pi[j], ranges[r, e, k], var_r[r, e], rule, Wm, Wc, gamma2,
+                            iterations, gate, sig, Y, W, L, K, y, Py, Pb, zero2,
                         )  # fmt: skip
                         if v > gate:
                             rejected[r, a] += 1

@@ -4,10 +4,11 @@ What a careful user would write without coopfg: a Python loop over epochs for on
 filterpy's ``KalmanFilter`` for A1, filterpy's ``MerweScaledSigmaPoints`` and
 ``unscented_transform`` for the pseudo-measurement (the ray transform written out point by
 point), ``scipy.optimize.minimize_scalar`` (bounded Brent) for omega on
-det(P) = det Pa det Pb / det(H Pa H' + Pb) (the fused covariance's determinant without forming
-it; the batched filter bisects on its analytic derivative instead). Nothing of coopfg's filtering code is used, only the scenario's arrays,
-so it is an independent check of the batched filter (tested equal to within the omega
-searches' tolerance) and the yardstick of ``coopfg bench``.
+det P(w) = det Pa det Pb / det(H Pa H' + Pb), the fused covariance's determinant without
+forming it (the batched filter bisects on its analytic derivative instead). Nothing of
+coopfg's filtering code is used, only the scenario's arrays, so it is an independent check
+of the batched filter (tested equal to within the omega searches' tolerance) and the
+yardstick of ``coopfg bench``.
 """
 
 from __future__ import annotations

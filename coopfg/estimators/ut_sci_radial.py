@@ -61,6 +61,7 @@ class UTSCIRadialFilter(DecentralizedFilter):
 
     name = "ut-sci-radial"
     summary = "line-of-sight component of the UT pseudo-measurement, fused by split CI"
+    kernel_rule = "sci-radial"
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))

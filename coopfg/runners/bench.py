@@ -43,18 +43,26 @@ def _timed(fn, *args):
 
 
 def bench_batched(runs: int, epochs: int, motion: str = "cv") -> dict:
-    """Steps/s of every batched estimator with the motion model ``motion``."""
+    """Steps/s of every batched estimator with the motion model ``motion``, and the peak
+    memory numpy allocated while it ran (tracemalloc sees numpy's buffers)."""
+    import tracemalloc
+
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
     out = {}
     for name in BATCHED:
         est = make_estimator(name, FilterConfig(motion=motion))
         est.estimate(sc.subset([0]))  # warm up: load the compiled kernel before timing
         _, dt = _timed(est.estimate, sc)
+        tracemalloc.start()
+        est.estimate(sc)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
         out[name] = {
             "steps_per_s": runs * epochs / dt,
             "runs": runs,
             "epochs": epochs,
             "seconds": dt,
+            "peak_mib": peak / 2**20,
         }
     return out
 
@@ -239,6 +247,87 @@ def bench_team_filters(runs: int, epochs: int, agents: int = 4) -> dict:
     return out
 
 
+def bench_team_curve(epochs: int, updates: int = 400_000,
+                     sizes: tuple[int, ...] = (2, 4, 8, 16)) -> dict:  # fmt: skip
+    """Issue #12 target 2: a decentralized filter's seconds per agent-range-update on teams of
+    2 to 16 agents (one anchor, mutual all-to-all ranging: N (N - 1) updates an epoch)
+    against the pair's seconds per step, both on the default engine; runs chosen so that
+    every size does about ``updates`` updates."""
+    from coopfg.estimators.team import make_team_estimator
+
+    pair_runs = max(2, updates // epochs)
+    pair = generate(pool_config(epochs=epochs), 0, range(pair_runs))
+    out = {"epochs": epochs, "sizes": list(sizes)}
+    for name in ("ut-sci", "naive-ekf"):
+        pe = make_estimator(name, FilterConfig())
+        pe.estimate(pair.subset([0]))
+        _, dp = _timed(pe.estimate, pair)
+        per_step = dp / (pair_runs * epochs)
+        row = {"pair_us_per_step": 1e6 * per_step, "team_us_per_update": [],
+               "team_over_pair": []}  # fmt: skip
+        for n in sizes:
+            team = _team(n, epochs, max(2, updates // (epochs * n * (n - 1))))
+            te = make_team_estimator(name, FilterConfig())
+            te.estimate(team.subset([0]))
+            est, dt = _timed(te.estimate, team)
+            per_update = dt / max(1, int(est.nis_count.sum()))
+            row["team_us_per_update"].append(1e6 * per_update)
+            row["team_over_pair"].append(per_update / per_step)
+        out[name] = row
+    return out
+
+
+def bench_smoother(runs: int, epochs: int) -> dict:
+    """Issue #12 target 3b: what ``isam2-smoother`` adds to ``isam2`` in the one solve both
+    share (the solution's own timers: updates and causal reads, then the smoothing)."""
+    from coopfg.baselines.isam2 import ISAM2Settings, solve
+
+    sol = solve(generate(pool_config(epochs=epochs), 0, range(runs)), ISAM2Settings())
+    causal = sol.update_seconds + sol.causal_seconds
+    return {"runs": runs, "epochs": epochs, "causal_s_per_run": causal / runs,
+            "smoothing_s_per_run": sol.smoothed_seconds / runs,
+            "both_over_isam2": (causal + sol.smoothed_seconds) / causal}  # fmt: skip
+
+
+def bench_import(repeats: int = 3) -> dict:
+    """Issue #12 target 5: ``import coopfg`` in a fresh interpreter, less the interpreter's
+    own start (fastest of ``repeats``)."""
+    import subprocess
+    import sys
+
+    def best(code: str) -> float:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code], check=True)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    bare, full = best("pass"), best("import coopfg")
+    return {"import_coopfg_s": full - bare, "interpreter_start_s": bare}
+
+
+def bench_main_job(runs: int = 300) -> dict:
+    """Issue #12 target 4: the README's main job (``coopfg compare --runs 300``) in a fresh
+    process, first with an empty numba cache (as after a fresh install: every kernel
+    compiles) and then warm (the kernels load from the cache just written)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    out = {"runs": runs}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "NUMBA_CACHE_DIR": os.path.join(tmp, "numba")}
+        for run in ("first_run_s", "warm_s"):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "coopfg.cli", "compare", "--runs", str(runs),
+                            "--no-progress", "--out", os.path.join(tmp, run)],
+                           check=True, env=env, stdout=subprocess.DEVNULL)  # fmt: skip
+            out[run] = time.perf_counter() - t0
+    out["first_minus_warm_s"] = out["first_run_s"] - out["warm_s"]
+    return out
+
+
 def bench_team_isam2(runs: int, epochs: int, agents: int = 8, repeats: int = 2) -> dict:
     """Team iSAM2 (graph building, updates, every agent's newest state and marginal) against
     a bare GTSAM loop over the same prebuilt graphs doing the same updates, newest states and
@@ -315,19 +404,92 @@ def machine() -> dict:
     }
 
 
+#: issue #12's targets: (key, what, goal, "min" or "max")
+TARGETS = (
+    ("cv_steps_per_s", "{name}: filter steps/s, CV model, 2 cores", 1e6, "min"),
+    ("unicycle_over_cv", "{name}: unicycle rate / CV rate", 0.7, "min"),
+    ("team_over_pair", "{name}: team per agent-range-update / pair per step, {n} agents", 1.2,
+     "max"),
+    ("isam2_over_bare", "isam2 / bare GTSAM loop with the same marginals", 1.3, "max"),
+    ("smoother_over_isam2", "isam2 + isam2-smoother / isam2 alone (one pass)", 1.3, "max"),
+    ("main_job_warm_s", "README main job, warm [s]", 40.0, "max"),
+    ("first_minus_warm_s", "README main job, first run after install - warm [s]", 15.0, "max"),
+    ("import_s", "import coopfg [s]", 0.5, "max"),
+    ("pool_s", "paper pool 40,000 x 400, every batched estimator [s] (from the rates)", 60.0,
+     "max"),
+    ("pool_peak_gib", "paper pool peak memory [GiB] (one 1000-run chunk per worker, 2)", 2.0,
+     "max"),
+)  # fmt: skip
+
+
+def targets(result: dict) -> list[dict]:
+    """Each of issue #12's targets beside its measured figure (``met`` False or True; a
+    target whose figure this run did not measure is left out)."""
+    goals = {key: (what, goal, kind) for key, what, goal, kind in TARGETS}
+    rows = []
+
+    def add(key, measured, **fmt):
+        what, goal, kind = goals[key]
+        met = measured >= goal if kind == "min" else measured <= goal
+        rows.append({"target": what.format(**fmt), "goal": goal, "measured": float(measured),
+                     "met": bool(met)})  # fmt: skip
+
+    cv, uni = result["estimators"], result["estimators_unicycle"]
+    for name in FILTER_TARGETS:
+        add("cv_steps_per_s", cv[name]["steps_per_s"], name=name)
+    for name in FILTER_TARGETS:
+        add("unicycle_over_cv", uni[name]["steps_per_s"] / cv[name]["steps_per_s"], name=name)
+    curve = result["teams"]["curve"]
+    for name in ("ut-sci", "naive-ekf"):
+        for n, ratio in zip(curve["sizes"], curve[name]["team_over_pair"], strict=True):
+            add("team_over_pair", ratio, name=name, n=n)
+    add("isam2_over_bare", result["isam2"]["estimator_over_bare_with_marginals"])
+    add("smoother_over_isam2", result["smoother"]["both_over_isam2"])
+    if "main_job" in result:
+        add("main_job_warm_s", result["main_job"]["warm_s"])
+        add("first_minus_warm_s", result["main_job"]["first_minus_warm_s"])
+    add("import_s", result["import"]["import_coopfg_s"])
+    add("pool_s", result["ratios"]["pool_40000x400_batched_seconds_estimate"])
+    add("pool_peak_gib", 2 * max(v["peak_mib"] for v in cv.values()) / 1024
+        * 1000 / next(iter(cv.values()))["runs"])  # fmt: skip
+    return rows
+
+
+#: the filters target 1 names (``solo`` is ``a2-only`` on the pair)
+FILTER_TARGETS = ("ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "central-ekf", "a2-only")
+
+
+def _say(what: str) -> None:
+    import sys
+
+    print(f"coopfg bench: {what}", file=sys.stderr, flush=True)
+
+
 def run_bench(quick: bool = False) -> dict:
+    """Every measurement (``quick``: a quarter of the work, and not the main job), then the
+    targets beside the figures."""
     scale = 4 if quick else 1
+    _say("batched estimators, CV and unicycle")
     batched = bench_batched(1000 // scale, 400)
-    unicycle = bench_batched(250 // scale, 400, motion="unicycle")
+    unicycle = bench_batched(1000 // scale, 400, motion="unicycle")
+    _say("the filterpy + scipy reference loop")
     reference = bench_reference(max(1, 4 // scale), 400)
+    _say("iSAM2 against a bare GTSAM loop; the smoother's share")
     isam2 = bench_isam2(max(1, 4 // scale), 400)
+    smoother = bench_smoother(max(1, 4 // scale), 400)
+    _say("teams")
     teams = {
         "decentralized": bench_team_filters(200 // scale, 400),
+        "curve": bench_team_curve(400, 400_000 // scale),
         "isam2_8_agents": bench_team_isam2(max(1, 2 // scale), 400 // scale),
     }
+    _say("iSAM2 on a recording")
     recording = bench_isam2_recording(None if scale == 1 else 600.0)
+    _say("local workers")
     # big enough that process start-up (imports, loading the compiled kernel) is amortised
     workers = bench_workers(8000 // scale, 400, 1000 // scale)
+    _say("import time")
+    imports = bench_import()
     ref = reference["filterpy_loop_ut_sci"]["steps_per_s"]
     ratios = {
         "ut_sci_over_filterpy_loop": batched["ut-sci"]["steps_per_s"] / ref,
@@ -335,19 +497,25 @@ def run_bench(quick: bool = False) -> dict:
         / batched["ut-sci"]["steps_per_s"],
         "isam2_recording_second_over_first_half_per_epoch": recording[
             "partial_relinearization_check"]["second_over_first"],
-        "pool_40000x400_ut_sci_seconds_estimate": 40000
-        * 400
-        / batched["ut-sci"]["steps_per_s"]
-        / workers["speedup_2_over_1"],
-    }
-    return {
+        # the in-process rates already use every core (the kernels' threads)
+        "pool_40000x400_batched_seconds_estimate": sum(
+            40000 * 400 / v["steps_per_s"] for v in batched.values()),
+    }  # fmt: skip
+    out = {
         "estimators": batched,
         "estimators_unicycle": unicycle,
         "reference": reference,
         "isam2": isam2,
+        "smoother": smoother,
         "isam2_recording": recording,
         "teams": teams,
         "sweep": workers,
+        "import": imports,
         "ratios": ratios,
-        "machine": machine(),
     }
+    if not quick:
+        _say("the README's main job, first run (empty numba cache) and warm")
+        out["main_job"] = bench_main_job()
+    out["targets"] = targets(out)
+    out["machine"] = machine()
+    return out
