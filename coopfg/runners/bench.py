@@ -6,7 +6,8 @@ a bare GTSAM loop over the same graphs, two local workers against one on the sam
 for teams, the decentralized filters' cost per agent-range-update against the pair's, and
 team iSAM2 (8 agents, all-to-all) against a bare GTSAM loop; on a recording, iSAM2's time
 per epoch in the second half against the first (constant cost: ratio 1), beside a bare
-GTSAM chain of as many poses.
+GTSAM chain of as many poses. ``targets`` puts each of issue #12's targets beside the figure
+measured for it (:data:`TARGETS`), so that one run says which are met.
 """
 
 from __future__ import annotations
