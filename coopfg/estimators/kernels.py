@@ -114,8 +114,10 @@ def _det3(a, i, j, k):
 def _solve(A, B, X, M):
     """X = A^-1 B (n x n) by Gaussian elimination with partial pivoting (M scratch)."""
     n = A.shape[0]
-    M[:, :] = A
-    X[:, :] = B
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = A[i, j]
+            X[i, j] = B[i, j]
     for c in range(n):
         p = c
         for r in range(c + 1, n):
@@ -123,8 +125,12 @@ def _solve(A, B, X, M):
                 p = r
         if p != c:
             for j in range(n):
-                M[c, j], M[p, j] = M[p, j], M[c, j]
-                X[c, j], X[p, j] = X[p, j], X[c, j]
+                tmp = M[c, j]
+                M[c, j] = M[p, j]
+                M[p, j] = tmp
+                tmp = X[c, j]
+                X[c, j] = X[p, j]
+                X[p, j] = tmp
         for r in range(c + 1, n):
             f = M[r, c] / M[c, c]
             for j in range(c, n):
@@ -517,6 +523,74 @@ def _store(xs, Ps, r, m, k, x, P, o, n):
             Ps[r, m, k, i, j] = P[o + i, o + j]
 
 
+@njit(cache=True)
+def _agents_run(
+    r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr, part_link,
+    part_agent, slot, motion, F, Q, odom, density, dt, rule, Wm, Wc, gamma2, fuse_with_fix,
+    iterations, gate, xs, Ps, nis_sum, nis_count, rejected,
+):  # fmt: skip
+    """Run ``r`` of :func:`agents_filter` (compiled on its own: inside the parallel loop the
+    whole filter would go through numba's parfor passes, several times slower to compile)."""
+    N, n = x0.shape[1], x0.shape[2]
+    K1 = fix.shape[2]
+    S = Wm.shape[0]
+    x = np.empty((N, n))
+    P = np.empty((N, n, n))
+    Pi = np.empty((N, n, n))
+    sent_p = np.empty((N, 2))
+    sent_P = np.empty((N, 2, 2))
+    sent_Pi = np.empty((N, 2, 2))
+    K, sig, Y, W, L, y, Py, Pb, zero2 = _scratch(S, n)
+    Rf = np.zeros((2, 2))
+    for a in range(N):
+        x[a] = x0[r, a]
+        P[a] = P0[r, a]
+        Pi[a] = P0[r, a]
+        if slot[a] >= 0:
+            _store(xs, Ps, r, slot[a], 0, x[a], P[a], 0, n)
+    for k in range(1, K1):
+        for a in range(N):
+            if rule == RULE_NONE and slot[a] < 0:
+                continue
+            if motion == MOTION_CV:
+                _predict_cv(x[a], P[a], Pi[a], F[k], Q[k])
+            else:
+                _predict_unicycle(x[a], P[a], Pi[a], odom[r, a, k, 0], odom[r, a, k, 1],
+                                  odom[r, a, k, 2], density[a, 0] * dt[k],
+                                  density[a, 1] * dt[k], density[a, 2] * dt[k])  # fmt: skip
+            if fix_ok[r, a, k]:
+                Rf[0, 0] = Rf[1, 1] = var_fix[r, a]
+                _fix_update(x[a], P[a], fix[r, a, k, 0], fix[r, a, k, 1], Rf, K, W)
+                _joseph_pos(Pi[a], K, Rf, Pi[a], W)
+        if rule != RULE_NONE:
+            for a in range(N):
+                sent_p[a, 0], sent_p[a, 1] = x[a, 0], x[a, 1]
+                for i in range(2):
+                    for j in range(2):
+                        sent_P[a, i, j] = P[a, i, j]
+                        sent_Pi[a, i, j] = Pi[a, i, j]
+            for a in range(N):
+                if fix_ok[r, a, k] and not fuse_with_fix:
+                    continue
+                for m in range(part_ptr[a], part_ptr[a + 1]):
+                    e, j = part_link[m], part_agent[m]
+                    if not (range_ok[r, e, k] and delivered[r, a, j, k]):
+                        continue
+                    v = _range_update(
+                        x[a], P[a], Pi[a], sent_p[j, 0], sent_p[j, 1], sent_P[j],
+                        sent_Pi[j], ranges[r, e, k], var_r[r, e], rule, Wm, Wc, gamma2,
+                        iterations, gate, sig, Y, W, L, K, y, Py, Pb, zero2,
+                    )  # fmt: skip
+                    if v > gate:
+                        rejected[r, a] += 1
+                    elif slot[a] >= 0:
+                        nis_sum[r, slot[a], k] += v
+                        nis_count[r, slot[a], k] += 1
+        for a in range(N):
+            if slot[a] >= 0:
+                _store(xs, Ps, r, slot[a], k, x[a], P[a], 0, n)
+
+
 @njit(cache=True, parallel=True)
 def agents_filter(
     x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr, part_link,
@@ -536,65 +610,12 @@ def agents_filter(
     written to xs, Ps (R, M, K+1, n[, n]), nis_sum, nis_count (R, M, K+1) at that slot;
     with RULE_NONE only those agents are filtered. ``rejected`` (R, N): the ranges the gate
     turned away."""
-    R, N, n = x0.shape[0], x0.shape[1], x0.shape[2]
-    K1 = fix.shape[2]
-    S = Wm.shape[0]
-    for r in prange(R):
-        x = np.empty((N, n))
-        P = np.empty((N, n, n))
-        Pi = np.empty((N, n, n))
-        sent_p = np.empty((N, 2))
-        sent_P = np.empty((N, 2, 2))
-        sent_Pi = np.empty((N, 2, 2))
-        K, sig, Y, W, L, y, Py, Pb, zero2 = _scratch(S, n)
-        Rf = np.zeros((2, 2))
-        for a in range(N):
-            x[a] = x0[r, a]
-            P[a] = P0[r, a]
-            Pi[a] = P0[r, a]
-            if slot[a] >= 0:
-                _store(xs, Ps, r, slot[a], 0, x[a], P[a], 0, n)
-        for k in range(1, K1):
-            for a in range(N):
-                if rule == RULE_NONE and slot[a] < 0:
-                    continue
-                if motion == MOTION_CV:
-                    _predict_cv(x[a], P[a], Pi[a], F[k], Q[k])
-                else:
-                    _predict_unicycle(x[a], P[a], Pi[a], odom[r, a, k, 0], odom[r, a, k, 1],
-                                      odom[r, a, k, 2], density[a, 0] * dt[k],
-                                      density[a, 1] * dt[k], density[a, 2] * dt[k])  # fmt: skip
-                if fix_ok[r, a, k]:
-                    Rf[0, 0] = Rf[1, 1] = var_fix[r, a]
-                    _fix_update(x[a], P[a], fix[r, a, k, 0], fix[r, a, k, 1], Rf, K, W)
-                    _joseph_pos(Pi[a], K, Rf, Pi[a], W)
-            if rule != RULE_NONE:
-                for a in range(N):
-                    sent_p[a, 0], sent_p[a, 1] = x[a, 0], x[a, 1]
-                    for i in range(2):
-                        for j in range(2):
-                            sent_P[a, i, j] = P[a, i, j]
-                            sent_Pi[a, i, j] = Pi[a, i, j]
-                for a in range(N):
-                    if fix_ok[r, a, k] and not fuse_with_fix:
-                        continue
-                    for m in range(part_ptr[a], part_ptr[a + 1]):
-                        e, j = part_link[m], part_agent[m]
-                        if not (range_ok[r, e, k] and delivered[r, a, j, k]):
-                            continue
-                        v = _range_update(
-                            x[a], P[a], Pi[a], sent_p[j, 0], sent_p[j, 1], sent_P[j],
-                            sent_Pi[j], ranges[r, e, k], var_r[r, e], rule, Wm, Wc, gamma2,
-                            iterations, gate, sig, Y, W, L, K, y, Py, Pb, zero2,
-                        )  # fmt: skip
-                        if v > gate:
-                            rejected[r, a] += 1
-                        elif slot[a] >= 0:
-                            nis_sum[r, slot[a], k] += v
-                            nis_count[r, slot[a], k] += 1
-            for a in range(N):
-                if slot[a] >= 0:
-                    _store(xs, Ps, r, slot[a], k, x[a], P[a], 0, n)
+    for r in prange(x0.shape[0]):
+        _agents_run(
+            r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr,
+            part_link, part_agent, slot, motion, F, Q, odom, density, dt, rule, Wm, Wc, gamma2,
+            fuse_with_fix, iterations, gate, xs, Ps, nis_sum, nis_count, rejected,
+        )  # fmt: skip
 
 
 @njit(cache=True)
@@ -653,6 +674,94 @@ def _joint_update(X, P, Hrow, innovation, var, K, AP):
     return S
 
 
+@njit(cache=True)
+def _central_run(
+    r, X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, slot, motion, F, Q,
+    odom, density, dt, gate, xs, Ps, nis_sum, nis_count, rejected,
+):  # fmt: skip
+    """Run ``r`` of :func:`central_ekf_filter` (compiled on its own, as :func:`_agents_run`)."""
+    D = X0.shape[1]
+    N = fix.shape[1]
+    n = D // N
+    K1 = fix.shape[2]
+    E = links.shape[0]
+    X = X0[r].copy()
+    P = P0[r].copy()
+    Hrow = np.zeros(D)
+    K = np.empty(D)
+    AP = np.empty((D, D))
+    for a in range(N):
+        if slot[a] >= 0:
+            o = a * n
+            _store(xs, Ps, r, slot[a], 0, X, P, o, n)
+    for k in range(1, K1):
+        for a in range(N):
+            o = a * n
+            if motion == MOTION_CV:
+                b00, b01, b10, b11 = F[k, 0, 2], F[k, 0, 3], F[k, 1, 2], F[k, 1, 3]
+                X[o] += b00 * X[o + 2] + b01 * X[o + 3]
+                X[o + 1] += b10 * X[o + 2] + b11 * X[o + 3]
+                _shear_block(P, o, n, b00, b01, b10, b11)
+                for i in range(n):
+                    for j in range(n):
+                        P[o + i, o + j] += Q[k, i, j]
+            else:
+                u0, u1 = odom[r, a, k, 0], odom[r, a, k, 1]
+                c, s = math.cos(X[o + 2]), math.sin(X[o + 2])
+                wx = c * u0 - s * u1
+                wy = s * u0 + c * u1
+                X[o] += wx
+                X[o + 1] += wy
+                X[o + 2] += odom[r, a, k, 2]
+                _shear_block(P, o, n, -wy, 0.0, wx, 0.0)
+                q0, q1 = density[a, 0] * dt[k], density[a, 1] * dt[k]
+                c, s = math.cos(X[o + 2]), math.sin(X[o + 2])
+                P[o, o] += c * c * q0 + s * s * q1
+                P[o, o + 1] += c * s * q0 - s * c * q1
+                P[o + 1, o] += c * s * q0 - s * c * q1
+                P[o + 1, o + 1] += s * s * q0 + c * c * q1
+                P[o + 2, o + 2] += density[a, 2] * dt[k]
+        for a in range(N):
+            if fix_ok[r, a, k]:
+                o = a * n
+                for c in range(2):  # x then y: independent, sequential = joint
+                    Hrow[o + c] = 1.0
+                    _joint_update(X, P, Hrow, fix[r, a, k, c] - X[o + c], var_fix[r, a],
+                                  K, AP)  # fmt: skip
+                    Hrow[o + c] = 0.0
+        for e in range(E):
+            if not range_ok[r, e, k]:
+                continue
+            s_, t_ = links[e, 0], links[e, 1]
+            os_, ot = s_ * n, t_ * n
+            dx, dy = X[os_] - X[ot], X[os_ + 1] - X[ot + 1]
+            d = math.hypot(dx, dy)
+            if d > COINCIDENT_EPS:
+                ux, uy = dx / d, dy / d
+            else:
+                ux, uy = 1.0, 0.0
+            Hrow[os_], Hrow[os_ + 1], Hrow[ot], Hrow[ot + 1] = ux, uy, -ux, -uy
+            innov = ranges[r, e, k] - d
+            S = var_r[r, e]
+            for i in (os_, os_ + 1, ot, ot + 1):
+                for j in (os_, os_ + 1, ot, ot + 1):
+                    S += Hrow[i] * P[i, j] * Hrow[j]
+            v = innov * innov / S
+            if v > gate:
+                rejected[r] += 1
+            else:
+                for a in (s_, t_):
+                    if slot[a] >= 0:
+                        nis_sum[r, slot[a], k] += v
+                        nis_count[r, slot[a], k] += 1
+                _joint_update(X, P, Hrow, innov, var_r[r, e], K, AP)
+            Hrow[os_] = Hrow[os_ + 1] = Hrow[ot] = Hrow[ot + 1] = 0.0
+        for a in range(N):
+            if slot[a] >= 0:
+                o = a * n
+                _store(xs, Ps, r, slot[a], k, X, P, o, n)
+
+
 @njit(cache=True, parallel=True)
 def central_ekf_filter(X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, slot,
                        motion, F, Q, odom, density, dt, gate, xs, Ps, nis_sum, nis_count,
@@ -666,84 +775,8 @@ def central_ekf_filter(X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, li
     NIS against the joint prediction. X0 (R, N n), P0 (R, N n, N n); an agent with
     slot[a] >= 0 has its block of X, P and the NIS of its ranges written at that slot;
     ``rejected`` (R,): the ranges the gate turned away."""
-    R, D = X0.shape[0], X0.shape[1]
-    N = fix.shape[1]
-    n = D // N
-    K1 = fix.shape[2]
-    E = links.shape[0]
-    for r in prange(R):
-        X = X0[r].copy()
-        P = P0[r].copy()
-        Hrow = np.zeros(D)
-        K = np.empty(D)
-        AP = np.empty((D, D))
-        for a in range(N):
-            if slot[a] >= 0:
-                o = a * n
-                _store(xs, Ps, r, slot[a], 0, X, P, o, n)
-        for k in range(1, K1):
-            for a in range(N):
-                o = a * n
-                if motion == MOTION_CV:
-                    b00, b01, b10, b11 = F[k, 0, 2], F[k, 0, 3], F[k, 1, 2], F[k, 1, 3]
-                    X[o] += b00 * X[o + 2] + b01 * X[o + 3]
-                    X[o + 1] += b10 * X[o + 2] + b11 * X[o + 3]
-                    _shear_block(P, o, n, b00, b01, b10, b11)
-                    for i in range(n):
-                        for j in range(n):
-                            P[o + i, o + j] += Q[k, i, j]
-                else:
-                    u0, u1 = odom[r, a, k, 0], odom[r, a, k, 1]
-                    c, s = math.cos(X[o + 2]), math.sin(X[o + 2])
-                    wx = c * u0 - s * u1
-                    wy = s * u0 + c * u1
-                    X[o] += wx
-                    X[o + 1] += wy
-                    X[o + 2] += odom[r, a, k, 2]
-                    _shear_block(P, o, n, -wy, 0.0, wx, 0.0)
-                    q0, q1 = density[a, 0] * dt[k], density[a, 1] * dt[k]
-                    c, s = math.cos(X[o + 2]), math.sin(X[o + 2])
-                    P[o, o] += c * c * q0 + s * s * q1
-                    P[o, o + 1] += c * s * q0 - s * c * q1
-                    P[o + 1, o] += c * s * q0 - s * c * q1
-                    P[o + 1, o + 1] += s * s * q0 + c * c * q1
-                    P[o + 2, o + 2] += density[a, 2] * dt[k]
-            for a in range(N):
-                if fix_ok[r, a, k]:
-                    o = a * n
-                    for c in range(2):  # x then y: independent, sequential = joint
-                        Hrow[o + c] = 1.0
-                        _joint_update(X, P, Hrow, fix[r, a, k, c] - X[o + c], var_fix[r, a],
-                                      K, AP)  # fmt: skip
-                        Hrow[o + c] = 0.0
-            for e in range(E):
-                if not range_ok[r, e, k]:
-                    continue
-                s_, t_ = links[e, 0], links[e, 1]
-                os_, ot = s_ * n, t_ * n
-                dx, dy = X[os_] - X[ot], X[os_ + 1] - X[ot + 1]
-                d = math.hypot(dx, dy)
-                if d > COINCIDENT_EPS:
-                    ux, uy = dx / d, dy / d
-                else:
-                    ux, uy = 1.0, 0.0
-                Hrow[os_], Hrow[os_ + 1], Hrow[ot], Hrow[ot + 1] = ux, uy, -ux, -uy
-                innov = ranges[r, e, k] - d
-                S = var_r[r, e]
-                for i in (os_, os_ + 1, ot, ot + 1):
-                    for j in (os_, os_ + 1, ot, ot + 1):
-                        S += Hrow[i] * P[i, j] * Hrow[j]
-                v = innov * innov / S
-                if v > gate:
-                    rejected[r] += 1
-                else:
-                    for a in (s_, t_):
-                        if slot[a] >= 0:
-                            nis_sum[r, slot[a], k] += v
-                            nis_count[r, slot[a], k] += 1
-                    _joint_update(X, P, Hrow, innov, var_r[r, e], K, AP)
-                Hrow[os_] = Hrow[os_ + 1] = Hrow[ot] = Hrow[ot + 1] = 0.0
-            for a in range(N):
-                if slot[a] >= 0:
-                    o = a * n
-                    _store(xs, Ps, r, slot[a], k, X, P, o, n)
+    for r in prange(X0.shape[0]):
+        _central_run(
+            r, X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, slot, motion, F,
+            Q, odom, density, dt, gate, xs, Ps, nis_sum, nis_count, rejected,
+        )  # fmt: skip
