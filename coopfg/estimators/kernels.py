@@ -317,39 +317,66 @@ def _det3_cols(a, r0, c0, c1, c2):
 
 
 @njit(cache=True)
-def _shear(P, b00, b01, b10, b11):
-    """P <- F P F' in place for F = I + D, D zero but for D[0:2, 2:] = B: the form of both
-    motion models' Jacobians (CV: B = dt I2; unicycle: B = [-w_y, w_x]', n = 3, b01 = b11
-    unused). F P adds B P[2:, :] to rows 0 and 1; (F P) F' adds (F P)[:, 2:] B' to columns
-    0 and 1."""
-    n = P.shape[0]
-    if n == 4:
-        for j in range(4):
-            P[0, j] += b00 * P[2, j] + b01 * P[3, j]
-            P[1, j] += b10 * P[2, j] + b11 * P[3, j]
-        for i in range(4):
-            P[i, 0] += b00 * P[i, 2] + b01 * P[i, 3]
-            P[i, 1] += b10 * P[i, 2] + b11 * P[i, 3]
-    else:
-        for j in range(3):
-            P[0, j] += b00 * P[2, j]
-            P[1, j] += b10 * P[2, j]
-        for i in range(3):
-            P[i, 0] += b00 * P[i, 2]
-            P[i, 1] += b10 * P[i, 2]
+def _shear_block(P, o, nb, b00, b01, b10, b11):
+    """P <- F P F' in place where F is the identity but for the agent block [o, o + nb)
+    (nb = 3 or 4), whose F = I + D with D zero but for D[0:2, 2:] = B: the form of both
+    motion models' Jacobians (CV: B = dt I2; unicycle: B = [-w_y, w_x]', b01 = b11 unused).
+    F P adds B P[2:, :] to the block's rows 0 and 1; (F P) F' adds (F P)[:, 2:] B' to its
+    columns 0 and 1. On an agent's own P, o = 0 and nb = n; on a joint P, the agent's block."""
+    D = P.shape[0]
+    for j in range(D):
+        P[o, j] += b00 * P[o + 2, j] + (b01 * P[o + 3, j] if nb == 4 else 0.0)
+        P[o + 1, j] += b10 * P[o + 2, j] + (b11 * P[o + 3, j] if nb == 4 else 0.0)
+    for i in range(D):
+        P[i, o] += b00 * P[i, o + 2] + (b01 * P[i, o + 3] if nb == 4 else 0.0)
+        P[i, o + 1] += b10 * P[i, o + 2] + (b11 * P[i, o + 3] if nb == 4 else 0.0)
+
+
+@njit(cache=True)
+def _cv_state_step(x, o, F):
+    """x[o:o+4] <- F x[o:o+4] for the CV model's F = [[I, B], [0, I]], B = dt I2
+    (:func:`coopfg.simulation.models.cv_transitions`); returns B's entries."""
+    b00, b01, b10, b11 = F[0, 2], F[0, 3], F[1, 2], F[1, 3]
+    x[o] += b00 * x[o + 2] + b01 * x[o + 3]
+    x[o + 1] += b10 * x[o + 2] + b11 * x[o + 3]
+    return b00, b01, b10, b11
+
+
+@njit(cache=True)
+def _unicycle_state_step(x, o, u0, u1, u2):
+    """The pose x[o:o+3] = [px, py, theta] composed with the odometry increment u
+    (:func:`coopfg.simulation.se2.compose`); returns w = R(theta) u_xy: the step's Jacobian
+    is F = I with F[0:2, 2] = [-w_y, w_x] (:func:`coopfg.simulation.motion.unicycle_step`)."""
+    c, s = math.cos(x[o + 2]), math.sin(x[o + 2])
+    wx = c * u0 - s * u1
+    wy = s * u0 + c * u1
+    x[o] += wx
+    x[o + 1] += wy
+    x[o + 2] += u2
+    return wx, wy
+
+
+@njit(cache=True)
+def _add_unicycle_noise(P, o, theta, q0, q1, q2):
+    """P[o:o+3, o:o+3] += G diag(q0, q1, q2) G', G the rotation by the new heading theta
+    (:func:`coopfg.simulation.motion.unicycle_step`'s Q; q = density * dt)."""
+    c, s = math.cos(theta), math.sin(theta)
+    q01 = c * s * q0 - s * c * q1
+    P[o, o] += c * c * q0 + s * s * q1
+    P[o, o + 1] += q01
+    P[o + 1, o] += q01
+    P[o + 1, o + 1] += s * s * q0 + c * c * q1
+    P[o + 2, o + 2] += q2
 
 
 @njit(cache=True)
 def _predict_cv(x, P, Pi, F, Q):
     """x <- F x, P <- F P F' + Q, Pi <- F Pi F' + Q in place
     (:func:`coopfg.estimators.decentralized.predict` with
-    :meth:`coopfg.simulation.motion.ConstantVelocityModel.transition`), for the CV model's
-    F = [[I, dt I], [0, I]] (:func:`coopfg.simulation.models.cv_transitions`)."""
-    b00, b01, b10, b11 = F[0, 2], F[0, 3], F[1, 2], F[1, 3]
-    x[0] += b00 * x[2] + b01 * x[3]
-    x[1] += b10 * x[2] + b11 * x[3]
-    _shear(P, b00, b01, b10, b11)
-    _shear(Pi, b00, b01, b10, b11)
+    :meth:`coopfg.simulation.motion.ConstantVelocityModel.transition`)."""
+    b00, b01, b10, b11 = _cv_state_step(x, 0, F)
+    _shear_block(P, 0, 4, b00, b01, b10, b11)
+    _shear_block(Pi, 0, 4, b00, b01, b10, b11)
     for i in range(4):
         for j in range(4):
             P[i, j] += Q[i, j]
@@ -360,27 +387,11 @@ def _predict_cv(x, P, Pi, F, Q):
 def _predict_unicycle(x, P, Pi, u0, u1, u2, q0, q1, q2):
     """x <- x (+) u, P <- F P F' + Q, Pi <- F Pi F' + Q in place
     (:func:`coopfg.estimators.decentralized.predict` with
-    :func:`coopfg.simulation.motion.unicycle_step`): the pose [px, py, theta] composed with
-    the odometry increment u, F = I with F[0:2, 2] = [-w_y, w_x] for w = R(theta) u_xy,
-    Q = G diag(q0, q1, q2) G' with G the rotation by the new heading (q = density * dt)."""
-    c, s = math.cos(x[2]), math.sin(x[2])
-    wx = c * u0 - s * u1
-    wy = s * u0 + c * u1
-    x[0] += wx
-    x[1] += wy
-    x[2] += u2
-    _shear(P, -wy, 0.0, wx, 0.0)
-    _shear(Pi, -wy, 0.0, wx, 0.0)
-    c, s = math.cos(x[2]), math.sin(x[2])
-    q00 = c * c * q0 + s * s * q1
-    q01 = c * s * q0 - s * c * q1
-    q11 = s * s * q0 + c * c * q1
+    :func:`coopfg.simulation.motion.unicycle_step`)."""
+    wx, wy = _unicycle_state_step(x, 0, u0, u1, u2)
     for M in (P, Pi):
-        M[0, 0] += q00
-        M[0, 1] += q01
-        M[1, 0] += q01
-        M[1, 1] += q11
-        M[2, 2] += q2
+        _shear_block(M, 0, 3, -wy, 0.0, wx, 0.0)
+        _add_unicycle_noise(M, 0, x[2], q0, q1, q2)
 
 
 @njit(cache=True)
@@ -619,19 +630,6 @@ def agents_filter(
 
 
 @njit(cache=True)
-def _shear_block(P, o, nb, b00, b01, b10, b11):
-    """P <- F P F' in place where F is the identity but for agent block [o, o + nb): that
-    block's F = I + D with D[0:2, 2:] = B (:func:`_shear`'s form), on a joint covariance."""
-    D = P.shape[0]
-    for j in range(D):
-        P[o, j] += b00 * P[o + 2, j] + (b01 * P[o + 3, j] if nb == 4 else 0.0)
-        P[o + 1, j] += b10 * P[o + 2, j] + (b11 * P[o + 3, j] if nb == 4 else 0.0)
-    for i in range(D):
-        P[i, o] += b00 * P[i, o + 2] + (b01 * P[i, o + 3] if nb == 4 else 0.0)
-        P[i, o + 1] += b10 * P[i, o + 2] + (b11 * P[i, o + 3] if nb == 4 else 0.0)
-
-
-@njit(cache=True)
 def _joint_update(X, P, Hrow, innovation, var, K, AP):
     """The Kalman update of the joint state X, P by one scalar observation with Jacobian
     row Hrow (D,) and variance var, in Joseph form (:func:`coopfg.estimators.fusion.ekf_update`):
@@ -698,29 +696,17 @@ def _central_run(
         for a in range(N):
             o = a * n
             if motion == MOTION_CV:
-                b00, b01, b10, b11 = F[k, 0, 2], F[k, 0, 3], F[k, 1, 2], F[k, 1, 3]
-                X[o] += b00 * X[o + 2] + b01 * X[o + 3]
-                X[o + 1] += b10 * X[o + 2] + b11 * X[o + 3]
+                b00, b01, b10, b11 = _cv_state_step(X, o, F[k])
                 _shear_block(P, o, n, b00, b01, b10, b11)
                 for i in range(n):
                     for j in range(n):
                         P[o + i, o + j] += Q[k, i, j]
             else:
-                u0, u1 = odom[r, a, k, 0], odom[r, a, k, 1]
-                c, s = math.cos(X[o + 2]), math.sin(X[o + 2])
-                wx = c * u0 - s * u1
-                wy = s * u0 + c * u1
-                X[o] += wx
-                X[o + 1] += wy
-                X[o + 2] += odom[r, a, k, 2]
+                wx, wy = _unicycle_state_step(X, o, odom[r, a, k, 0], odom[r, a, k, 1],
+                                              odom[r, a, k, 2])  # fmt: skip
                 _shear_block(P, o, n, -wy, 0.0, wx, 0.0)
-                q0, q1 = density[a, 0] * dt[k], density[a, 1] * dt[k]
-                c, s = math.cos(X[o + 2]), math.sin(X[o + 2])
-                P[o, o] += c * c * q0 + s * s * q1
-                P[o, o + 1] += c * s * q0 - s * c * q1
-                P[o + 1, o] += c * s * q0 - s * c * q1
-                P[o + 1, o + 1] += s * s * q0 + c * c * q1
-                P[o + 2, o + 2] += density[a, 2] * dt[k]
+                _add_unicycle_noise(P, o, X[o + 2], density[a, 0] * dt[k],
+                                    density[a, 1] * dt[k], density[a, 2] * dt[k])  # fmt: skip
         for a in range(N):
             if fix_ok[r, a, k]:
                 o = a * n
