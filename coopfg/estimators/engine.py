@@ -85,9 +85,7 @@ def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, fi
     nis_count = np.zeros((R, M, K + 1), dtype=np.int64)
     rejected = np.zeros((R, N), dtype=np.int64)
     args = (
-        x0, P0, np.where(np.isfinite(team.fix), team.fix, 0.0), team.usable_fix(),
-        team.model_fix_std**2, np.where(np.isfinite(team.ranges), team.ranges, 0.0),
-        team.usable_ranges(), team.model_range_std**2, team.delivered, ptr, link, agent, slot,
+        x0, P0, *_measurement_arrays(team), team.delivered, ptr, link, agent, slot,
         motion, F, Q, odom, density, dt, code, w.Wm, w.Wc, w.n + w.lam,
         fc.fuse_range_with_fix, fc.omega_iterations, nis_threshold(fc.range_gate), xs, Ps,
         nis_sum, nis_count, rejected,
@@ -95,6 +93,14 @@ def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, fi
     with _KERNEL_LOCK:
         kn.agents_filter(*args)
     return xs, Ps, nis_sum, nis_count, rejected[:, ids]
+
+
+def _measurement_arrays(team: TeamScenario) -> tuple[np.ndarray, ...]:
+    """The kernels' fixes, their use mask and variances, ranges, their use mask and
+    variances (what is not usable zeroed, so no NaN enters compiled code)."""
+    return (np.where(np.isfinite(team.fix), team.fix, 0.0), team.usable_fix(),
+            team.model_fix_std**2, np.where(np.isfinite(team.ranges), team.ranges, 0.0),
+            team.usable_ranges(), team.model_range_std**2)  # fmt: skip
 
 
 def _motion_arrays(team: TeamScenario, model: MotionModel):
@@ -125,10 +131,7 @@ def compiled_central_ekf(team: TeamScenario, model: MotionModel, filter_config):
     nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
     rejected = np.zeros(R, dtype=np.int64)
     args = (
-        np.ascontiguousarray(X0), np.ascontiguousarray(P0),
-        np.where(np.isfinite(team.fix), team.fix, 0.0), team.usable_fix(),
-        team.model_fix_std**2, np.where(np.isfinite(team.ranges), team.ranges, 0.0),
-        team.usable_ranges(), team.model_range_std**2,
+        np.ascontiguousarray(X0), np.ascontiguousarray(P0), *_measurement_arrays(team),
         np.ascontiguousarray(team.links, dtype=np.int64), np.arange(N, dtype=np.int64),
         motion, F, Q, odom, density, dt, nis_threshold(filter_config.range_gate), xs, Ps,
         nis_sum, nis_count, rejected,
