@@ -197,6 +197,15 @@ def _scaled_derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c
 
 
 @njit(cache=True)
+def _weighted_prior(Pd, Pu, w, Pa):
+    """Pa = Pd / w + Pi, the prior side of SCI at weight w (Pu holds Pi)."""
+    n = Pd.shape[0]
+    for i in range(n):
+        for j in range(n):
+            Pa[i, j] = Pd[i, j] / w + Pu[i, j]
+
+
+@njit(cache=True)
 def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
     """SCI of (x, Pd + Pi) with y ~ (H x, P*), P*_d = P*, P*_i = 0 (ut-sci), or CI
     (:func:`coopfg.estimators.fusion.sci_update`). W (>= 8, n, n), K (n, 2), Pb (2, 2) and
@@ -231,9 +240,7 @@ def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
         else:
             a = mid
     w = 0.5 * (a + b)
-    for i in range(n):
-        for j in range(n):
-            Pa[i, j] = Pd[i, j] / w + Pu[i, j]
+    _weighted_prior(Pd, Pu, w, Pa)
     for i in range(2):
         for j in range(2):
             Pb[i, j] = Py[i, j] / (1.0 - w)
@@ -286,9 +293,7 @@ def _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, R2):
         else:
             a = w
     w = 0.5 * (a + b)
-    for i in range(n):
-        for j in range(n):
-            Pa[i, j] = Pd[i, j] / w + Pu[i, j]
+    _weighted_prior(Pd, Pu, w, Pa)
     pb = rd / (1.0 - w) + ri
     S = hx * (Pa[0, 0] * hx + Pa[0, 1] * hy) + hy * (Pa[1, 0] * hx + Pa[1, 1] * hy) + pb
     innovation = z - (hx * x[0] + hy * x[1])
