@@ -67,10 +67,26 @@ def test_targets_sit_beside_their_figures_and_can_fail():
     assert sum(not row["met"] for row in slow) == len(names)
 
 
+def _fused_ranges(team) -> int:
+    """The agent-range-updates a decentralized team filter makes, counted from the scenario:
+    each end of a mutual link fuses a usable range whose partner's broadcast reached it,
+    in an epoch without its own usable fix (the paper's rule)."""
+    ok, fix = team.usable_ranges(), team.usable_fix()
+    count = 0
+    for e, (s, t) in enumerate(team.links):
+        for a, b in ((s, t), (t, s)):
+            count += int((ok[:, e] & team.delivered[:, a, b] & ~fix[:, a]).sum())
+    return count
+
+
 def test_team_curve_and_smoother_share_measure_like_with_like():
     curve = bench.bench_team_curve(20, updates=2000, sizes=(2, 3))
     for name in ("ut-sci", "naive-ekf"):
         row = curve[name]
+        # the time is divided by the updates the team really made
+        assert row["updates"] == [_fused_ranges(bench._team(n, 20, runs))
+                                  for n, runs in zip((2, 3), row["runs"], strict=True)]
+        assert row["updates"][1] > row["updates"][0] > 0
         assert len(row["team_over_pair"]) == 2 and all(r > 0 for r in row["team_over_pair"])
         np.testing.assert_allclose(
             np.array(row["team_us_per_update"]) / row["pair_us_per_step"], row["team_over_pair"])

@@ -265,13 +265,17 @@ def bench_team_curve(epochs: int, updates: int = 400_000,
         _, dp = _timed(pe.estimate, pair)
         per_step = dp / (pair_runs * epochs)
         row = {"pair_us_per_step": 1e6 * per_step, "team_us_per_update": [],
-               "team_over_pair": []}  # fmt: skip
+               "team_over_pair": [], "runs": [], "updates": []}  # fmt: skip
         for n in sizes:
-            team = _team(n, epochs, max(2, updates // (epochs * n * (n - 1))))
+            runs = max(2, updates // (epochs * n * (n - 1)))
+            team = _team(n, epochs, runs)
             te = make_team_estimator(name, FilterConfig())
             te.estimate(team.subset([0]))
             est, dt = _timed(te.estimate, team)
-            per_update = dt / max(1, int(est.nis_count.sum()))
+            done = int(est.nis_count.sum())
+            per_update = dt / max(1, done)
+            row["runs"].append(runs)
+            row["updates"].append(done)
             row["team_us_per_update"].append(1e6 * per_update)
             row["team_over_pair"].append(per_update / per_step)
         out[name] = row
