@@ -152,3 +152,29 @@ def test_central_ekf_kernel_equals_its_numpy_path_on_a_team(motion):
     np.testing.assert_array_equal(a.nis_count, b.nis_count)
     assert b.nis_count.sum() > 6 * 60 * 10
     np.testing.assert_allclose(a.nis_sum, b.nis_sum, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["ut-sci", "central-ekf"])
+def test_threads_share_the_runs_without_changing_them(name):
+    """One thread, three threads (shares of 7, 7 and 6 runs) and two calls at once from two
+    threads (as a multi-threaded Dask worker makes them) give bit-identical results."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from coopfg.estimators import engine
+
+    sc = generate(pool_config(epochs=120), 5, range(20))
+    est = make_estimator(name, FilterConfig(engine="numba"))
+    before = engine._threads
+    try:
+        engine.set_kernel_threads(1)
+        one = est.estimate(sc)
+        engine.set_kernel_threads(3)
+        three = est.estimate(sc)
+        with ThreadPoolExecutor(2) as pool:
+            both = list(pool.map(est.estimate, [sc, sc]))
+    finally:
+        engine.set_kernel_threads(before)
+    for other in (three, *both):
+        np.testing.assert_array_equal(other.x, one.x)
+        np.testing.assert_array_equal(other.P, one.P)
+        np.testing.assert_array_equal(other.nis, one.nis)

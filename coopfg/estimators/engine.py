@@ -6,7 +6,8 @@ that the numpy loop and the kernel are interchangeable (``FilterConfig.engine``)
 
 from __future__ import annotations
 
-import threading
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -15,18 +16,31 @@ from coopfg.estimators.unscented import SigmaWeights
 from coopfg.simulation.motion import MotionModel, agent_arrays
 from coopfg.simulation.team import TeamScenario
 
-#: one kernel call at a time per process: numba's fork-safe 'workqueue' threading layer
-#: (kernels.py) aborts on concurrent calls, e.g. from a multi-threaded Dask worker; the
-#: kernel spreads its runs over the cores itself
-_KERNEL_LOCK = threading.Lock()
+#: the threads a kernel call shares its runs among (:func:`set_kernel_threads`)
+_threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 def set_kernel_threads(threads: int) -> None:
-    """The threads the compiled kernels spread runs over in this process (numba's
-    ``set_num_threads``; at most the cores numba sees)."""
-    import numba
+    """The threads the compiled kernels share a call's runs among in this process (one per
+    core the process may use by default; the Monte Carlo pool's workers use one each)."""
+    global _threads
+    _threads = max(1, int(threads))
 
-    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+
+def run_split(kernel, runs: int, args: tuple) -> None:
+    """``kernel(start, stop, *args)`` over runs 0..runs-1, in contiguous shares on up to
+    :func:`set_kernel_threads` threads at once (the kernels release the GIL and write
+    only their own runs' rows). The threads live for the one call, so a process forked
+    afterwards inherits none."""
+    threads = max(1, min(_threads, runs))
+    if threads == 1:
+        kernel(0, runs, *args)
+        return
+    bounds = np.linspace(0, runs, threads + 1).astype(int)
+    with ThreadPoolExecutor(threads) as pool:
+        for future in [pool.submit(kernel, int(a), int(b), *args)
+                       for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:  # fmt: skip
+            future.result()
 
 
 def use_kernel(engine: str) -> bool:
@@ -90,8 +104,7 @@ def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, fi
         fc.fuse_range_with_fix, fc.omega_iterations, nis_threshold(fc.range_gate), xs, Ps,
         nis_sum, nis_count, rejected,
     )  # fmt: skip
-    with _KERNEL_LOCK:
-        kn.agents_filter(*args)
+    run_split(kn.agents_filter, R, args)
     return xs, Ps, nis_sum, nis_count, rejected[:, ids]
 
 
@@ -136,6 +149,5 @@ def compiled_central_ekf(team: TeamScenario, model: MotionModel, filter_config):
         motion, F, Q, odom, density, dt, nis_threshold(filter_config.range_gate), xs, Ps,
         nis_sum, nis_count, rejected,
     )  # fmt: skip
-    with _KERNEL_LOCK:
-        kn.central_ekf_filter(*args)
+    run_split(kn.central_ekf_filter, R, args)
     return xs, Ps, nis_sum, nis_count, rejected

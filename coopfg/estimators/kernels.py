@@ -23,8 +23,10 @@ function (each docstring names the numpy function it equals):
 
 They are written out for 2-D positions in 3- or 4-state vectors without per-call
 allocation, which removes numpy's per-call overhead on tiny matrices (it dominates the
-batched path), and the runs are spread over the machine's cores (``prange``; each run is
-independent, so the result does not depend on the thread count). Tested equal to the numpy
+batched path). The entry points release the GIL and take a range of runs, and the engine
+gives each of its threads a share of the runs (each run is independent, so the result
+does not depend on the thread count; numba's own parallel loop cost a third of the
+compile time, measured 23.5 s against 15.5 s for the loop body alone). Tested equal to the numpy
 path to 1e-9 for every rule, both motion models, the pair and teams
 (``tests/test_kernels.py``).
 
@@ -36,14 +38,8 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
-from numba import njit, prange
-
-# Fork-safe threads for prange (TBB where installed, else numba's own workqueue; GNU OpenMP
-# aborts a process forked after it ran, and the Monte Carlo pool forks): set before the
-# first parallel call. The workqueue is not thread-safe: engine.py calls one kernel at a time.
-numba.config.THREADING_LAYER = "forksafe"
+from numba import njit
 
 COINCIDENT_EPS = 1e-9
 
@@ -545,8 +541,7 @@ def _agents_run(
     part_agent, slot, motion, F, Q, odom, density, dt, rule, Wm, Wc, gamma2, fuse_with_fix,
     iterations, gate, xs, Ps, nis_sum, nis_count, rejected,
 ):  # fmt: skip
-    """Run ``r`` of :func:`agents_filter` (compiled on its own: inside the parallel loop the
-    whole filter would go through numba's parfor passes, several times slower to compile)."""
+    """Run ``r`` of :func:`agents_filter`."""
     N, n = x0.shape[1], x0.shape[2]
     K1 = fix.shape[2]
     S = Wm.shape[0]
@@ -607,18 +602,19 @@ def _agents_run(
                 _store(xs, Ps, r, slot[a], k, x[a], P[a], 0, n)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def agents_filter(
-    x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr, part_link,
-    part_agent, slot, motion, F, Q, odom, density, dt, rule, Wm, Wc, gamma2, fuse_with_fix,
-    iterations, gate, xs, Ps, nis_sum, nis_count, rejected,
+    start, stop, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr,
+    part_link, part_agent, slot, motion, F, Q, odom, density, dt, rule, Wm, Wc, gamma2,
+    fuse_with_fix, iterations, gate, xs, Ps, nis_sum, nis_count, rejected,
 ):  # fmt: skip
-    """Every agent's filter over every run, the runs in parallel (its numpy path:
-    coopfg.estimators.decentralized.filter_agents). Per epoch: every agent predicts
-    (``motion`` MOTION_CV: x = F_k x with F, Q (K+1, n, n); MOTION_UNICYCLE: the odometry
-    increment odom (R, N, K+1, 3) with q = density (N, 3) * dt (K+1,)) and takes its fix;
-    the broadcasts (position and its covariance) are taken; then, unless ``rule`` is
-    RULE_NONE, each agent a fuses the ranges of its partners part_agent[m] over links
+    """Every agent's filter over runs start..stop-1 (its numpy path:
+    coopfg.estimators.decentralized.filter_agents); without the GIL, so that threads can
+    share the runs (:func:`coopfg.estimators.engine.run_split`). Per epoch: every agent
+    predicts (``motion`` MOTION_CV: x = F_k x with F, Q (K+1, n, n); MOTION_UNICYCLE: the
+    odometry increment odom (R, N, K+1, 3) with q = density (N, 3) * dt (K+1,)) and takes
+    its fix; the broadcasts (position and its covariance) are taken; then, unless ``rule``
+    is RULE_NONE, each agent a fuses the ranges of its partners part_agent[m] over links
     part_link[m], m in part_ptr[a]:part_ptr[a+1] (TeamScenario.partners' order), where the
     range is usable, the partner's broadcast delivered, and (unless fuse_with_fix) a has no
     fix this epoch. Arrays as TeamScenario's: x0 (R, N, n), fix (R, N, K+1, 2), ranges
@@ -626,7 +622,7 @@ def agents_filter(
     written to xs, Ps (R, M, K+1, n[, n]), nis_sum, nis_count (R, M, K+1) at that slot;
     with RULE_NONE only those agents are filtered. ``rejected`` (R, N): the ranges the gate
     turned away."""
-    for r in prange(x0.shape[0]):
+    for r in range(start, stop):
         _agents_run(
             r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr,
             part_link, part_agent, slot, motion, F, Q, odom, density, dt, rule, Wm, Wc, gamma2,
@@ -682,7 +678,7 @@ def _central_run(
     r, X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, slot, motion, F, Q,
     odom, density, dt, gate, xs, Ps, nis_sum, nis_count, rejected,
 ):  # fmt: skip
-    """Run ``r`` of :func:`central_ekf_filter` (compiled on its own, as :func:`_agents_run`)."""
+    """Run ``r`` of :func:`central_ekf_filter`."""
     D = X0.shape[1]
     N = fix.shape[1]
     n = D // N
@@ -753,12 +749,12 @@ def _central_run(
                 _store(xs, Ps, r, slot[a], k, X, P, o, n)
 
 
-@njit(cache=True, parallel=True)
-def central_ekf_filter(X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, slot,
-                       motion, F, Q, odom, density, dt, gate, xs, Ps, nis_sum, nis_count,
-                       rejected):  # fmt: skip
+@njit(cache=True, nogil=True)
+def central_ekf_filter(start, stop, X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r,
+                       links, slot, motion, F, Q, odom, density, dt, gate, xs, Ps, nis_sum,
+                       nis_count, rejected):  # fmt: skip
     """One EKF over the team's joint state X = [x_0, ..., x_{N-1}] (n states each) with
-    every raw measurement, the runs in parallel (its numpy path:
+    every raw measurement, over runs start..stop-1 without the GIL (its numpy path:
     coopfg.baselines.team_central_ekf.TeamCentralEKF): per epoch every agent's block
     predicts (``motion`` as in :func:`agents_filter`), every agent's usable fix in agent
     order, then every usable range of link e = (s, t) in link order, linearised at the
@@ -766,7 +762,7 @@ def central_ekf_filter(X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, li
     NIS against the joint prediction. X0 (R, N n), P0 (R, N n, N n); an agent with
     slot[a] >= 0 has its block of X, P and the NIS of its ranges written at that slot;
     ``rejected`` (R,): the ranges the gate turned away."""
-    for r in prange(X0.shape[0]):
+    for r in range(start, stop):
         _central_run(
             r, X0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, slot, motion, F,
             Q, odom, density, dt, gate, xs, Ps, nis_sum, nis_count, rejected,
