@@ -26,10 +26,11 @@ equal the filters' initial states, so no update is ever indeterminate.
 
 Relinearization (``ISAM2Settings``): threshold 1.0 on every variable's delta, checked at
 every update (``relinearizeSkip = 1``); the range factors are the only nonlinear ones.
-After the last update the smoother finishes with Levenberg-Marquardt and Gauss-Newton on
-iSAM2's graph from iSAM2's estimate, so ``isam2-smoother`` equals batch
-Levenberg-Marquardt on the full graph and its covariances equal ``gtsam.Marginals``
-(tested).
+``isam2`` and ``isam2-smoother`` share one causal pass; the smoother then finishes the
+pass's final graph with Gauss-Newton steps from iSAM2's estimate (Levenberg-Marquardt where
+a step would raise the error), so ``isam2-smoother`` equals batch Levenberg-Marquardt on
+the full graph and its covariances equal ``gtsam.Marginals`` (tested); ``isam2`` alone
+never smooths.
 
 With ``motion="unicycle"`` the variables are ``Pose2`` and the motion factors
 ``BetweenFactorPose2`` instead (:mod:`coopfg.baselines.isam2_pose2`); everything else is shared.
@@ -90,8 +91,9 @@ class ISAM2Settings:
     huber_k: float | None = None
     #: iSAM2 leaves variables whose step is below the relinearization threshold at a stale
     #: linearization point, so after the last update the smoother finishes with
-    #: Levenberg-Marquardt and Gauss-Newton steps on iSAM2's own graph from iSAM2's estimate
-    #: until the largest step is below this: ``isam2-smoother`` is then the batch optimum.
+    #: Gauss-Newton steps (Levenberg-Marquardt where one would raise the error) on iSAM2's
+    #: own graph from iSAM2's estimate until the largest step is below this:
+    #: ``isam2-smoother`` is then the batch optimum (:func:`smoothed`).
     smoother_tolerance: float = 1e-10
 
     #: 'cholesky' (fast), 'qr' (robust to poor conditioning), or 'auto': Cholesky, and a run
@@ -405,12 +407,17 @@ class RunGraph:
 @dataclass
 class ISAM2Solution:
     """Causal (after each epoch's update) and smoothed (after the last) estimates: A2's
-    (R, K+1, n) for the pair, every agent's (R, N, K+1, n) for a team."""
+    (R, K+1, n) for the pair, every agent's (R, N, K+1, n) for a team.
+
+    A solve leaves the smoothing to :meth:`finish_smoothing`, which ``isam2-smoother`` calls:
+    ``isam2`` alone never pays for it, and the two together make one causal pass, whose
+    final graphs the smoother finishes. Until then ``smoothed_x``/``smoothed_P`` are None
+    and ``pending`` holds, per run, the call that smooths it."""
 
     causal_x: np.ndarray
     causal_P: np.ndarray
-    smoothed_x: np.ndarray
-    smoothed_P: np.ndarray
+    smoothed_x: np.ndarray | None
+    smoothed_P: np.ndarray | None
     update_seconds: float
     causal_seconds: float  # marginals after each update
     smoothed_seconds: float  # estimate and marginals after the last update
@@ -418,35 +425,109 @@ class ISAM2Solution:
     rejected: int = 0
     #: batch restarts by the fix check (every run; :mod:`coopfg.baselines.isam2_restart`)
     restarts: int = 0
+    #: per run, a call returning (smoothed x, smoothed P, seconds) from its final graph
+    pending: list | None = None
+
+    def finish_smoothing(self) -> None:
+        """Smooth every run's final graph (:func:`smoothed`), once."""
+        if self.pending is None:
+            return
+        xs, Ps, seconds = zip(*(finish() for finish in self.pending), strict=True)
+        self.smoothed_x, self.smoothed_P = np.stack(xs), np.stack(Ps)
+        self.smoothed_seconds = float(sum(seconds))
+        self.pending = None
 
 
-def smoothed(isam: gtsam.ISAM2, tolerance: float) -> tuple[gtsam.Values, gtsam.Marginals]:
-    """The converged batch solution of iSAM2's graph, started from iSAM2's estimate.
+#: Gauss-Newton steps from iSAM2's estimate before :func:`smoothed` turns to
+#: Levenberg-Marquardt (measured on the default scenario: 3-24 steps to a largest step of
+#: 1e-10, the error falling by a constant factor per step)
+GN_STEPS = 60
 
-    Levenberg-Marquardt first: plain Gauss-Newton can cycle on a nearly ambiguous
-    range-only problem (measured on Plaza1 with one beacon: steps of 2-5 m repeating every
-    four iterations, never converging). Then Gauss-Newton steps, kept only while they lower
-    the error, until the step is below ``tolerance``: GTSAM's optimizers stop on the relative
-    error change, which near the optimum is at round-off level while the step is ~1e-6.
-    """
-    graph = isam.getFactorsUnsafe()
+
+def _levenberg_marquardt(graph, estimate, qr: bool) -> gtsam.Values:
     p = gtsam.LevenbergMarquardtParams()
     p.setRelativeErrorTol(1e-12)
     p.setAbsoluteErrorTol(0.0)
     p.setMaxIterations(100)
     p.setlambdaLowerBound(0.0)
-    est = gtsam.LevenbergMarquardtOptimizer(graph, isam.calculateEstimate(), p).optimize()
+    if qr:
+        p.setLinearSolverType("MULTIFRONTAL_QR")
+    return gtsam.LevenbergMarquardtOptimizer(graph, estimate, p).optimize()
+
+
+def _gauss_newton(graph, est, tolerance: float, steps: int, qr: bool):
+    """Gauss-Newton steps, each kept only if it does not raise the error, until the largest
+    is below ``tolerance``: (estimate, Bayes tree of the last linearization, converged)."""
+    eliminate = {"function": gtsam.EliminateQR} if qr else {}
     error = graph.error(est)
-    for _ in range(20):
-        step = graph.linearize(est).optimize()
+    tree = None
+    for _ in range(steps):
+        tree = graph.linearize(est).eliminateMultifrontal(**eliminate)
+        step = tree.optimize()
         trial = est.retract(step)
         trial_error = graph.error(trial)
         if trial_error > error + 1e-9 * max(1.0, error):
-            break
+            return est, tree, False
         est, error = trial, trial_error
         if np.abs(step.vector()).max() < tolerance:
-            break
-    return est, gtsam.Marginals(graph, est)
+            return est, tree, True
+    return est, tree, False
+
+
+def smoothed(graph: gtsam.NonlinearFactorGraph, estimate: gtsam.Values, tolerance: float,
+             qr: bool = False) -> tuple[gtsam.Values, gtsam.GaussianBayesTree]:  # fmt: skip
+    """The converged batch solution of ``graph`` (iSAM2's final graph) started from
+    ``estimate`` (iSAM2's), and the Bayes tree its marginals are read from.
+
+    Gauss-Newton steps, each kept only while it lowers the error, until the largest step
+    is below ``tolerance``: GTSAM's optimizers stop on the relative error change, which
+    near the optimum is at round-off level while the step is ~1e-6. Should a step raise the
+    error (plain Gauss-Newton can cycle on a nearly ambiguous range-only problem: measured
+    on Plaza1 with one beacon, steps of 2-5 m repeating every four iterations), or
+    :data:`GN_STEPS` not suffice, Levenberg-Marquardt from there and Gauss-Newton again.
+    The Bayes tree is the last step's, linearized within ``tolerance`` of the returned
+    estimate, so its covariances are gtsam.Marginals' there to that order (tested); reusing
+    it saves the Marginals' own linearization and elimination. ``qr``: QR elimination
+    instead of Cholesky (for a numerically indefinite system).
+    """
+    est, tree, converged = _gauss_newton(graph, estimate, tolerance, GN_STEPS, qr)
+    if not converged:
+        est, tree, _ = _gauss_newton(graph, _levenberg_marquardt(graph, est, qr), tolerance,
+                                     20, qr)  # fmt: skip
+    return est, tree
+
+
+def _smooth_final_graph(graph, estimate, settings: ISAM2Settings, read):
+    """(x, P, seconds) of ``read(estimate, tree)`` on the smoothed solution of a run's final
+    graph; Cholesky first under 'auto', QR if it meets an indeterminate system."""
+    t0 = time.perf_counter()
+    try:
+        est, tree = smoothed(graph, estimate, settings.smoother_tolerance,
+                             qr=settings.factorization == "qr")  # fmt: skip
+    except RuntimeError as err:
+        if "Indeterminate" not in str(err) or settings.factorization == "qr":
+            raise
+        est, tree = smoothed(graph, estimate, settings.smoother_tolerance, qr=True)
+    x, P = read(est, tree)
+    return x, P, time.perf_counter() - t0
+
+
+def final_graph_smoother(isam: gtsam.ISAM2, settings: ISAM2Settings, read):
+    """The call that smooths iSAM2's final graph later (:class:`ISAM2Solution`): it keeps
+    the graph and estimate, not iSAM2 (measured: about 5.5 MiB per default run either way)."""
+    graph, estimate = isam.getFactorsUnsafe(), isam.calculateEstimate()
+    return lambda: _smooth_final_graph(graph, estimate, settings, read)
+
+
+def _read_a2(model, epochs: int):
+    """A2's state and covariance at every epoch from a smoothed (estimate, tree)."""
+
+    def read(est, tree):
+        x = np.stack([model.state(est, 2, k) for k in range(epochs + 1)])
+        P = np.stack([model.a2_covariance(tree, k, x[k]) for k in range(epochs + 1)])
+        return x, P
+
+    return read
 
 
 def solve_run(
@@ -459,9 +540,11 @@ def solve_run(
 ):
     """iSAM2 over run r: returns causal/smoothed estimates, timings and the RunGraph
     (whose ``full_graph``/``initial`` are filled only with ``keep_history``, and then hold
-    the graph so far during the run). ``on_epoch(k, isam, graph)``, if given, is called
-    after each epoch's updates (checks; :func:`causal_optimality`); ``graph.epoch_seconds``
-    holds each epoch's update time."""
+    the graph so far during the run), and iSAM2. ``want_smoothed``: True smooths now (the
+    smoothed x and P are in the first tuple), False leaves them None, and 'later' returns,
+    in their place, the call that smooths the final graph (:func:`final_graph_smoother`).
+    ``on_epoch(k, isam, graph)``, if given, is called after each epoch's updates (checks;
+    :func:`causal_optimality`); ``graph.epoch_seconds`` holds each epoch's update time."""
     if settings.factorization == "auto":
         try:
             return solve_run(sc, r, replace(settings, factorization="cholesky"), want_smoothed,
@@ -516,14 +599,13 @@ def solve_run(
         g.epoch_seconds[k] = time.perf_counter() - t0
         if on_epoch is not None:
             on_epoch(k, isam, g)
-    sx, sP = np.empty_like(cx), np.empty_like(cP)
-    t0 = time.perf_counter()
-    if want_smoothed:
-        est, marginals = smoothed(isam, settings.smoother_tolerance)
-        for k in range(K + 1):
-            sx[k] = m.state(est, 2, k)
-            sP[k] = m.a2_covariance(marginals, k, sx[k])
-    t_smooth = time.perf_counter() - t0
+    smoother = final_graph_smoother(isam, settings, _read_a2(m, K))
+    sx = sP = None
+    t_smooth = 0.0
+    if want_smoothed == "later":
+        sx = smoother
+    elif want_smoothed:
+        sx, sP, t_smooth = smoother()
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
 
 
@@ -555,12 +637,14 @@ def causal_optimality(sc: Scenario, run: int, settings: ISAM2Settings, epochs) -
 
 
 def solve(sc: Scenario, settings: ISAM2Settings) -> ISAM2Solution:
-    """iSAM2 over every run of ``sc`` (one graph per run)."""
-    runs = [solve_run(sc, r, settings, keep_history=False) for r in range(sc.runs)]
-    cx, cP, sx, sP, tu, tc, ts = zip(*(out for out, _, _ in runs), strict=True)
+    """iSAM2 over every run of ``sc`` (one graph per run), the smoothing left pending."""
+    runs = [solve_run(sc, r, settings, want_smoothed="later", keep_history=False)
+            for r in range(sc.runs)]  # fmt: skip
+    cx, cP, pending, _, tu, tc, _ = zip(*(out for out, _, _ in runs), strict=True)
     return ISAM2Solution(
-        np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP), sum(tu), sum(tc), sum(ts),
+        np.stack(cx), np.stack(cP), None, None, sum(tu), sum(tc), 0.0,
         rejected=sum(g.rejected for _, g, _ in runs), restarts=sum(g.restarts for _, g, _ in runs),
+        pending=list(pending),
     )
 
 
@@ -610,6 +694,8 @@ class _ISAM2Estimator(Estimator):
 
     def estimate(self, scenario: Scenario) -> Estimates:
         sol = cached_solve(solve, self.measurements(scenario), settings_from(self.filter_config))
+        if self.part == "smoothed":
+            sol.finish_smoothing()
         return Estimates(
             self.name,
             getattr(sol, f"{self.part}_x"),

@@ -32,10 +32,10 @@ from coopfg.baselines.isam2 import (
     cached_solve,
     cv_factor,
     cv_information,
+    final_graph_smoother,
     gaussian_prior,
     predicted_range_nis,
     settings_from,
-    smoothed,
 )
 from coopfg.baselines.isam2_pose2 import anchored_start, as_pose, as_vector, body_to_world
 from coopfg.baselines.isam2_restart import FixCheck, restarted, restarts_entry
@@ -319,25 +319,37 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
             cP[a, k] = m.covariance(isam, a, k, newest[a])
         t_causal += time.perf_counter() - t1
         t_update += t1 - t0
-    sx, sP = np.empty_like(cx), np.empty_like(cP)
-    t0 = time.perf_counter()
-    if want_smoothed:
-        est, marginals = smoothed(isam, settings.smoother_tolerance)
-        for a in range(N):
-            for k in range(K + 1):
-                sx[a, k] = m.state(est, a, k)
-                sP[a, k] = m.covariance(marginals, a, k, sx[a, k])
-    t_smooth = time.perf_counter() - t0
+    smoother = final_graph_smoother(isam, settings, _read_team(m, N, K))
+    sx = sP = None
+    t_smooth = 0.0
+    if want_smoothed == "later":
+        sx = smoother
+    elif want_smoothed:
+        sx, sP, t_smooth = smoother()
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
 
 
+def _read_team(model, agents: int, epochs: int):
+    """Every agent's state and covariance at every epoch from a smoothed (estimate, tree)."""
+
+    def read(est, tree):
+        x = np.stack([np.stack([model.state(est, a, k) for k in range(epochs + 1)])
+                      for a in range(agents)])  # fmt: skip
+        P = np.stack([np.stack([model.covariance(tree, a, k, x[a, k]) for k in range(epochs + 1)])
+                      for a in range(agents)])  # fmt: skip
+        return x, P
+
+    return read
+
+
 def solve_team(team: TeamScenario, settings: ISAM2Settings) -> ISAM2Solution:
-    runs = [solve_team_run(team, r, settings) for r in range(team.runs)]
-    cx, cP, sx, sP, tu, tc, ts = zip(*(out for out, _, _ in runs), strict=True)
-    return ISAM2Solution(np.stack(cx), np.stack(cP), np.stack(sx), np.stack(sP),
-                         sum(tu), sum(tc), sum(ts),
+    """Team iSAM2 over every run, the smoothing left pending (as :func:`solve`)."""
+    runs = [solve_team_run(team, r, settings, want_smoothed="later") for r in range(team.runs)]
+    cx, cP, pending, _, tu, tc, _ = zip(*(out for out, _, _ in runs), strict=True)
+    return ISAM2Solution(np.stack(cx), np.stack(cP), None, None, sum(tu), sum(tc), 0.0,
                          rejected=sum(g.rejected for _, g, _ in runs),
-                         restarts=sum(g.restarts for _, g, _ in runs))  # fmt: skip
+                         restarts=sum(g.restarts for _, g, _ in runs),
+                         pending=list(pending))  # fmt: skip
 
 
 class _TeamISAM2(TeamEstimator):
@@ -345,6 +357,8 @@ class _TeamISAM2(TeamEstimator):
 
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         sol = cached_solve(solve_team, team, settings_from(self.filter_config))
+        if self.part == "smoothed":
+            sol.finish_smoothing()
         return TeamEstimates(
             self.name, getattr(sol, f"{self.part}_x"), getattr(sol, f"{self.part}_P"),
             {**team.skipped_counts(),

@@ -138,3 +138,31 @@ def test_isam2_settings_come_from_the_filter_config(short_runs):
     assert settings_from(FilterConfig()).huber_k is None
     est = make_estimator("isam2", fc).estimate(short_runs.subset([0]))
     assert np.all(np.isfinite(est.x))
+
+
+def test_isam2_alone_never_smooths_and_the_smoother_finishes_its_pass(short_runs, monkeypatch):
+    """``isam2`` leaves the smoothing pending; ``isam2-smoother`` on the same runs finishes
+    that one causal pass (no second solve) and gets what a solve that smooths at once gets,
+    whichever of the two comes first."""
+    import coopfg.baselines.isam2 as isam2_module
+
+    solves = []
+    real_solve = isam2_module.solve
+    monkeypatch.setattr(isam2_module, "solve", lambda *a: solves.append(1) or real_solve(*a))
+    sc = short_runs
+    causal = make_estimator("isam2").estimate(sc)
+    sol = isam2_module._cache["solution"]
+    assert sol.smoothed_x is None and len(sol.pending) == sc.runs and sol.smoothed_seconds == 0
+    smooth = make_estimator("isam2-smoother").estimate(sc)
+    assert len(solves) == 1 and sol.pending is None and sol.smoothed_seconds > 0
+    assert smooth.seconds > causal.seconds
+    for r in range(sc.runs):
+        (cx, cP, sx, sP, *_), _, _ = solve_run(sc, r, SETTINGS, keep_history=False)
+        np.testing.assert_array_equal(causal.x[r], cx)
+        np.testing.assert_array_equal(causal.P[r], cP)
+        np.testing.assert_array_equal(smooth.x[r], sx)
+        np.testing.assert_array_equal(smooth.P[r], sP)
+    isam2_module._cache.clear()
+    first = make_estimator("isam2-smoother").estimate(sc)
+    np.testing.assert_array_equal(first.x, smooth.x)
+    assert len(solves) == 2

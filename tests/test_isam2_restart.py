@@ -131,7 +131,7 @@ def test_the_restart_leaves_a_wrong_basin_on_a_recording(mrclam_root):
     assert stuck > 1.0 and fixed < 0.4
     graph = isam.getFactorsUnsafe()
     _, best = lm_optimum(graph, _truth_values(sc, r, K))
-    est, _ = smoothed(isam, base.smoother_tolerance)
+    est, _ = smoothed(graph, isam.calculateEstimate(), base.smoother_tolerance)
     assert graph.error(est) <= best + 1e-3 * best
 
 

@@ -12,7 +12,11 @@ models (issue #12): its sums run in another order than numpy's, so ``naive-ekf``
 ``naive-ut-kf`` and, with the unicycle model, ``ut-sci``, ``ut-ci`` and ``a2-only`` moved by
 up to 6.3e-13 relative (measured). Numbers are now compared to 1e-9 relative, every text
 field (estimator, verdict, path) exactly; the engine itself is tested equal to the numpy
-path in ``tests/test_kernels.py``."""
+path in ``tests/test_kernels.py``. Then ``isam2-smoother`` came to finish the causal pass's
+graph with Gauss-Newton steps from iSAM2's estimate instead of Levenberg-Marquardt first
+(issue #12): its RMSE moved by up to 1.8e-9 relative (unicycle case) between two solutions
+whose graph errors agree to 1e-12 relative (measured: the optimum is that flat), so its
+rows are compared to 1e-7."""
 
 from __future__ import annotations
 
@@ -42,10 +46,12 @@ def test_the_pair_reproduces_the_files_committed_before_teams(case, tmp_path):
         now, before = pd.read_csv(out / name), pd.read_csv(BEFORE / case / name)
         assert list(now.columns) == list(before.columns) and len(now) == len(before), name
         numbers = before.select_dtypes("number").columns
+        smoother = (before["estimator"] == "isam2-smoother").to_numpy()
         for col in before.columns:
             if col in numbers:
-                np.testing.assert_allclose(now[col], before[col], rtol=1e-9, atol=0,
-                                           err_msg=f"{name}: {col}")  # fmt: skip
+                for rows, rtol in ((~smoother, 1e-9), (smoother, 1e-7)):
+                    np.testing.assert_allclose(now[col][rows], before[col][rows], rtol=rtol,
+                                               atol=0, err_msg=f"{name}: {col}")  # fmt: skip
             else:
                 assert now[col].fillna("").astype(str).tolist() == \
                     before[col].fillna("").astype(str).tolist(), f"{name}: {col}"

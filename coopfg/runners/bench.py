@@ -284,10 +284,12 @@ def bench_team_curve(epochs: int, updates: int = 400_000,
 
 def bench_smoother(runs: int, epochs: int) -> dict:
     """Issue #12 target 3b: what ``isam2-smoother`` adds to ``isam2`` in the one solve both
-    share (the solution's own timers: updates and causal reads, then the smoothing)."""
+    share (the solution's own timers: updates and causal reads, then the smoothing of the
+    causal pass's final graphs)."""
     from coopfg.baselines.isam2 import ISAM2Settings, solve
 
     sol = solve(generate(pool_config(epochs=epochs), 0, range(runs)), ISAM2Settings())
+    sol.finish_smoothing()
     causal = sol.update_seconds + sol.causal_seconds
     return {"runs": runs, "epochs": epochs, "causal_s_per_run": causal / runs,
             "smoothing_s_per_run": sol.smoothed_seconds / runs,
