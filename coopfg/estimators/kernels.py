@@ -15,11 +15,12 @@ function (each docstring names the numpy function it equals):
 * the gate: :func:`coopfg.estimators.decentralized.range_nis`;
 * the range rules: the augmented scaled UT and ray transform
   (:func:`coopfg.estimators.unscented.range_pseudo_measurement`), then SCI / CI with the
-  det-minimising omega by bisection on the closed-form derivative
-  (:func:`coopfg.estimators.fusion.sci_update`), or a Kalman update as if independent
-  (``naive-ut-kf``: :func:`coopfg.estimators.fusion.kf_update`), or the EKF range update
-  with the partner's covariance added to the range's (``naive-ekf``:
-  :func:`coopfg.estimators.fusion.ekf_update`).
+  det-minimising omega, the root of the closed-form derivative
+  (:func:`coopfg.estimators.fusion.sci_update`; the numpy path bisects, the kernel finds
+  the same root to the same tolerance by Brent's method, :func:`_omega_root`), or a
+  Kalman update as if independent (``naive-ut-kf``:
+  :func:`coopfg.estimators.fusion.kf_update`), or the EKF range update with the partner's
+  covariance added to the range's (``naive-ekf``: :func:`coopfg.estimators.fusion.ekf_update`).
 
 They are written out for 2-D positions in 3- or 4-state vectors without per-call
 allocation, which removes numpy's per-call overhead on tiny matrices (it dominates the
@@ -170,9 +171,9 @@ def _scaled_derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c
                        c01):  # fmt: skip
     """d/dw log det P(w) with P*_i = 0 (see coopfg.estimators.fusion.SCIObjective.derivative),
     for an n-state prior (CI: log det(Pd / w) = const - n log w), multiplied by
-    p(w) det S(w) > 0: the bisection needs only its sign, and the product saves two
-    divisions. p = det(Pd / w + Pi) / det(Pi) = 1 + e1 t + ... + e4 t^4 (t = 1 / w; 1 for
-    CI), S the position block of Pa + Pb."""
+    p(w) det S(w) > 0: the root is the same, and the product saves two divisions.
+    p = det(Pd / w + Pi) / det(Pi) = 1 + e1 t + ... + e4 t^4 (t = 1 / w; 1 for CI), S the
+    position block of Pa + Pb."""
     inv = 1.0 / (w * (1.0 - w))  # one division for both t and s
     t = (1.0 - w) * inv
     s = w * inv
@@ -190,6 +191,91 @@ def _scaled_derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c
     tt, ss = t * t, s * s
     d00, d11, d01 = c00 * ss - a00 * tt, c11 * ss - a11 * tt, c01 * ss - a01 * tt
     return d * (s00 * s11 - s01 * s01) - (d00 * s11 + s00 * d11 - 2.0 * s01 * d01) * p
+
+
+@njit(cache=True)
+def _radial_scaled_derivative(w, e1, e2, e3, e4, rd, ri, hdh, hih):
+    """d/dw log det P(w) of the line-of-sight SCI (:func:`_sci_radial_update`) times
+    p pb S > 0: -t^2 p' pb S + R_d s^2 p S - dS p pb."""
+    inv = 1.0 / (w * (1.0 - w))
+    t, s = (1.0 - w) * inv, w * inv
+    p = 1.0 + t * (e1 + t * (e2 + t * (e3 + t * e4)))
+    dp = e1 + t * (2.0 * e2 + t * (3.0 * e3 + t * 4.0 * e4))
+    pb = rd * s + ri
+    S = hdh * t + hih + pb
+    dS = rd * s * s - hdh * t * t
+    return -t * t * dp * pb * S + rd * s * s * p * S - dS * p * pb
+
+
+@njit(cache=True)
+def _omega_derivative(radial, w, c):
+    """The scaled derivative whose root is omega: :func:`_scaled_derivative` (SCI, CI) with
+    c = (ci, n, e1..e4, a00, a11, a01, b00, b11, b01, c00, c11, c01), or
+    :func:`_radial_scaled_derivative` with c = (e1..e4, rd, ri, hdh, hih, ...)."""
+    if radial:
+        return _radial_scaled_derivative(w, c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7])
+    return _scaled_derivative(w, c[0] != 0.0, c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8],
+                              c[9], c[10], c[11], c[12], c[13], c[14])  # fmt: skip
+
+
+@njit(cache=True)
+def _omega_root(radial, iterations, c):
+    """The omega in (0, 1) where the increasing scaled derivative crosses zero, to within
+    2^-(iterations+1): the point :func:`coopfg.estimators.fusion.optimal_omega`'s bisection
+    of ``iterations`` halvings returns. Bisection until it holds a point on each side
+    (usually two or three halvings; never the ends, where the derivative loses its sign
+    to round-off: measured -7e23 at 1 - 2^-41 for a root at 0.754), then Brent's method
+    (scipy's brentq; Brent 1973, ch. 4) in that bracket, in about a fifth of the
+    evaluations (40 halvings were a third of ut-sci's time per step). Where no point of the
+    other side turns up, the bisection's own result."""
+    a, b, fa, fb = 0.0, 1.0, 0.0, 0.0
+    for _ in range(iterations):
+        if a > 0.0 and b < 1.0:
+            break
+        mid = 0.5 * (a + b)
+        g = _omega_derivative(radial, mid, c)
+        if g > 0.0:
+            b, fb = mid, g
+        else:
+            a, fa = mid, g
+    if not (a > 0.0 and b < 1.0):
+        return 0.5 * (a + b)
+    if fa == 0.0:
+        return a
+    xpre, xcur, fpre, fcur = a, b, fa, fb
+    xtol = 0.5 ** (iterations + 1)  # within 2^-(iterations+1) of the root, as the bisection
+    xblk = fblk = spre = scur = 0.0
+    for _ in range(4 * iterations):
+        if fpre * fcur < 0.0:
+            xblk, fblk = xpre, fpre
+            spre = scur = xcur - xpre
+        if abs(fblk) < abs(fcur):
+            xpre, xcur, xblk = xcur, xblk, xcur
+            fpre, fcur, fblk = fcur, fblk, fcur
+        delta = 0.5 * xtol
+        sbis = 0.5 * (xblk - xcur)
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:  # secant
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:  # inverse quadratic interpolation
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
+                spre, scur = scur, stry
+            else:
+                spre, scur = sbis, sbis
+        else:
+            spre, scur = sbis, sbis
+        xpre, fpre = xcur, fcur
+        if abs(scur) > delta:
+            xcur += scur
+        else:
+            xcur += delta if sbis > 0.0 else -delta
+        fcur = _omega_derivative(radial, xcur, c)
+    return xcur
 
 
 @njit(cache=True)
@@ -226,16 +312,8 @@ def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
     a00, a11, a01 = Pd[0, 0], Pd[1, 1], Pd[0, 1]
     b00, b11, b01 = Pu[0, 0], Pu[1, 1], Pu[0, 1]
     c00, c11, c01 = Py[0, 0], Py[1, 1], Py[0, 1]
-    a, b = 0.0, 1.0
-    fn = float(n)
-    for _ in range(iterations):
-        mid = 0.5 * (a + b)
-        if _scaled_derivative(mid, ci, fn, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01,
-                              c00, c11, c01) > 0:  # fmt: skip
-            b = mid
-        else:
-            a = mid
-    w = 0.5 * (a + b)
+    w = _omega_root(False, iterations, (1.0 if ci else 0.0, float(n), e1, e2, e3, e4, a00, a11,
+                                        a01, b00, b11, b01, c00, c11, c01))  # fmt: skip
     _weighted_prior(Pd, Pu, w, Pa)
     for i in range(2):
         for j in range(2):
@@ -254,9 +332,10 @@ def _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, R2):
     """``ut-sci-radial``'s update (:mod:`coopfg.estimators.ut_sci_radial`): the
     line-of-sight component z = u' y* of the pseudo-measurement, H = u' [I2 0],
     var = u' P* u split into R_i = min(var_r + u' P1_i u, var) and R_d = var - R_i, fused by
-    SCI (:func:`coopfg.estimators.fusion.sci_update`) with omega from the bisection on the
-    sign of d/dw log det P(w) = -t^2 p'/p + R_d s^2 / pb - (-t^2 h Pd h' + R_d s^2) / S
-    (pb = R_d s + R_i, S = t h Pd h' + h Pi h' + pb; multiplied by p pb S > 0).
+    SCI (:func:`coopfg.estimators.fusion.sci_update`) with omega the root of
+    d/dw log det P(w) = -t^2 p'/p + R_d s^2 / pb - (-t^2 h Pd h' + R_d s^2) / S
+    (pb = R_d s + R_i, S = t h Pd h' + h Pi h' + pb; multiplied by p pb S > 0;
+    :func:`_omega_root`).
     W (>= 8, n, n), K (n, 2) and R2 (2, 2) are scratch."""
     n = x.shape[0]
     Pd, Pu, N, Pa = W[3], W[4], W[5], W[6]
@@ -274,21 +353,8 @@ def _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, R2):
     e1, e2, e3, e4 = max(e1, 0.0), max(e2, 0.0), max(e3, 0.0), max(e4, 0.0)
     hdh = hx * (Pd[0, 0] * hx + Pd[0, 1] * hy) + hy * (Pd[1, 0] * hx + Pd[1, 1] * hy)
     hih = hx * (Pu[0, 0] * hx + Pu[0, 1] * hy) + hy * (Pu[1, 0] * hx + Pu[1, 1] * hy)
-    a, b = 0.0, 1.0
-    for _ in range(iterations):
-        w = 0.5 * (a + b)
-        inv = 1.0 / (w * (1.0 - w))
-        t, s = (1.0 - w) * inv, w * inv
-        p = 1.0 + t * (e1 + t * (e2 + t * (e3 + t * e4)))
-        dp = e1 + t * (2.0 * e2 + t * (3.0 * e3 + t * 4.0 * e4))
-        pb = rd * s + ri
-        S = hdh * t + hih + pb
-        dS = rd * s * s - hdh * t * t
-        if -t * t * dp * pb * S + rd * s * s * p * S - dS * p * pb > 0:
-            b = w
-        else:
-            a = w
-    w = 0.5 * (a + b)
+    w = _omega_root(True, iterations, (e1, e2, e3, e4, rd, ri, hdh, hih, 0.0, 0.0, 0.0, 0.0,
+                                       0.0, 0.0, 0.0))  # fmt: skip
     _weighted_prior(Pd, Pu, w, Pa)
     pb = rd / (1.0 - w) + ri
     S = hx * (Pa[0, 0] * hx + Pa[0, 1] * hy) + hy * (Pa[1, 0] * hx + Pa[1, 1] * hy) + pb
