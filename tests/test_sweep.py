@@ -127,6 +127,12 @@ def test_pool_bins_match_the_half_normal_masses():
     assert stats.chisquare(np.bincount(sc.path, minlength=3)).pvalue > 1e-3
 
 
+def _kernel_threads() -> int:
+    from coopfg.estimators import engine
+
+    return engine._threads
+
+
 def test_sweep_on_a_dask_local_cluster(tmp_path):
     from dask import distributed
 
@@ -141,6 +147,9 @@ def test_sweep_on_a_dask_local_cluster(tmp_path):
             cfg, FilterConfig(), ["ut-sci", "a2-only"], 24, chunk_size=6, progress=False,
             scheduler=cluster.scheduler_address, directory=tmp_path,
         )  # fmt: skip
+        with distributed.Client(cluster.scheduler_address) as client:
+            threads = client.run(_kernel_threads)
+    assert sorted(threads.values()) == [1, 1]  # the kernels on one thread per worker
     assert len(list((tmp_path / "chunks").glob("*.npz"))) == 4
     cols = ["estimator", "run", "rmse", "anees_pos_run"]
     assert local.runs[cols].equals(remote.runs[cols])

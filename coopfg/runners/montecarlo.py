@@ -151,6 +151,18 @@ def single_threaded_kernels() -> None:
     set_kernel_threads(1)
 
 
+def one_kernel_thread_plugin():
+    """A Dask worker plugin running :func:`single_threaded_kernels` on each worker at its
+    start (defined here, so that importing this module does not import distributed)."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class OneKernelThread(WorkerPlugin):
+        def setup(self, worker) -> None:
+            single_threaded_kernels()
+
+    return OneKernelThread()
+
+
 def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int, object]]:
     workers = min(workers, len(jobs))  # never more processes than chunks
     if workers <= 1:
@@ -172,6 +184,9 @@ def _map_dask(fn: Callable, jobs: Sequence, address: str) -> Iterable[tuple[int,
     from dask.distributed import as_completed as dask_completed
 
     with Client(address) as client:
+        # every worker, and any that joins later, runs the kernels on one thread, as the
+        # local pool's workers do (its task threads already share the cores)
+        client.register_plugin(one_kernel_thread_plugin(), name="coopfg-one-kernel-thread")
         futures = client.map(fn, list(jobs), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         for fut in dask_completed(futures):
