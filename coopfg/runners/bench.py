@@ -43,9 +43,11 @@ def _timed(fn, *args):
     return out, time.perf_counter() - t0
 
 
-def bench_batched(runs: int, epochs: int, motion: str = "cv") -> dict:
-    """Steps/s of every batched estimator with the motion model ``motion``, and the peak
-    memory numpy allocated while it ran (tracemalloc sees numpy's buffers)."""
+def bench_batched(runs: int, epochs: int, motion: str = "cv", repeats: int = 3) -> dict:
+    """Steps/s of every batched estimator with the motion model ``motion`` (the fastest of
+    ``repeats`` full batches: the first call after another estimator's ran measurably
+    slower, 369k against 545k steps/s for ut-sci), and the peak memory numpy allocated
+    while it ran (tracemalloc sees numpy's buffers)."""
     import tracemalloc
 
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
@@ -53,7 +55,7 @@ def bench_batched(runs: int, epochs: int, motion: str = "cv") -> dict:
     for name in BATCHED:
         est = make_estimator(name, FilterConfig(motion=motion))
         est.estimate(sc.subset([0]))  # warm up: load the compiled kernel before timing
-        _, dt = _timed(est.estimate, sc)
+        dt = min(_timed(est.estimate, sc)[1] for _ in range(repeats))
         tracemalloc.start()
         est.estimate(sc)
         peak = tracemalloc.get_traced_memory()[1]
@@ -63,6 +65,7 @@ def bench_batched(runs: int, epochs: int, motion: str = "cv") -> dict:
             "runs": runs,
             "epochs": epochs,
             "seconds": dt,
+            "repeats": repeats,
             "peak_mib": peak / 2**20,
         }
     return out
