@@ -14,9 +14,12 @@ from coopfg.simulation.scenario import generate
 def test_bench_times_every_batched_estimator():
     centralized = {"isam2", "isam2-smoother", "isam2-matched"}
     assert set(bench.BATCHED) == set(available_estimators()) - centralized
-    batched = bench.bench_batched(4, 20, motion="unicycle")
-    assert set(batched) == set(bench.BATCHED)
-    assert all(v["runs"] == 4 and v["epochs"] == 20 for v in batched.values())
+    both = bench.bench_batched(4, 20, repeats=2)
+    assert set(both) == {"cv", "unicycle"}
+    for batched in both.values():
+        assert set(batched) == set(bench.BATCHED)
+        assert all(v["runs"] == 4 and v["epochs"] == 20 and v["repeats"] == 2
+                   and v["steps_per_s"] == 80 / v["seconds"] for v in batched.values())  # fmt: skip
 
 
 def test_bare_gtsam_loop_does_the_estimators_work():
@@ -89,6 +92,7 @@ def test_team_curve_and_smoother_share_measure_like_with_like():
         assert row["updates"][1] > row["updates"][0] > 0
         assert len(row["team_over_pair"]) == 2 and all(r > 0 for r in row["team_over_pair"])
         np.testing.assert_allclose(
-            np.array(row["team_us_per_update"]) / row["pair_us_per_step"], row["team_over_pair"])
+            np.array(row["team_us_per_update"]) / np.array(row["pair_us_per_step"]),
+            row["team_over_pair"])
     share = bench.bench_smoother(1, 20)
     assert share["both_over_isam2"] > 1 and share["smoothing_s_per_run"] > 0

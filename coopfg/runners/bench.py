@@ -43,31 +43,38 @@ def _timed(fn, *args):
     return out, time.perf_counter() - t0
 
 
-def bench_batched(runs: int, epochs: int, motion: str = "cv", repeats: int = 3) -> dict:
-    """Steps/s of every batched estimator with the motion model ``motion`` (the fastest of
-    ``repeats`` full batches: the first call after another estimator's ran measurably
-    slower, 369k against 545k steps/s for ut-sci), and the peak memory numpy allocated
-    while it ran (tracemalloc sees numpy's buffers)."""
+def bench_batched(runs: int, epochs: int, motions=("cv", "unicycle"), repeats: int = 3) -> dict:
+    """Steps/s of every batched estimator with each motion model of ``motions`` ({motion:
+    {estimator: figures}}), and the peak memory numpy allocated while it ran (tracemalloc
+    sees numpy's buffers). Each figure is the fastest of ``repeats`` full batches, the
+    motion models' batches interleaved, so that their ratio is measured within one stretch
+    of this shared machine (measured minutes apart, the unicycle came out at 0.59x the CV
+    rate; interleaved, 1.41x)."""
     import tracemalloc
 
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
-    out = {}
+    out: dict[str, dict] = {m: {} for m in motions}
     for name in BATCHED:
-        est = make_estimator(name, FilterConfig(motion=motion))
-        est.estimate(sc.subset([0]))  # warm up: load the compiled kernel before timing
-        dt = min(_timed(est.estimate, sc)[1] for _ in range(repeats))
-        tracemalloc.start()
-        est.estimate(sc)
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
-        out[name] = {
-            "steps_per_s": runs * epochs / dt,
-            "runs": runs,
-            "epochs": epochs,
-            "seconds": dt,
-            "repeats": repeats,
-            "peak_mib": peak / 2**20,
-        }
+        ests = {m: make_estimator(name, FilterConfig(motion=m)) for m in motions}
+        for est in ests.values():
+            est.estimate(sc.subset([0]))  # warm up: load the compiled kernel before timing
+        best = dict.fromkeys(motions, float("inf"))
+        for _ in range(repeats):
+            for m, est in ests.items():
+                best[m] = min(best[m], _timed(est.estimate, sc)[1])
+        for m, est in ests.items():
+            tracemalloc.start()
+            est.estimate(sc)
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            out[m][name] = {
+                "steps_per_s": runs * epochs / best[m],
+                "runs": runs,
+                "epochs": epochs,
+                "seconds": best[m],
+                "repeats": repeats,
+                "peak_mib": peak / 2**20,
+            }
     return out
 
 
@@ -252,33 +259,39 @@ def bench_team_filters(runs: int, epochs: int, agents: int = 4) -> dict:
 
 
 def bench_team_curve(epochs: int, updates: int = 400_000,
-                     sizes: tuple[int, ...] = (2, 4, 8, 16)) -> dict:  # fmt: skip
+                     sizes: tuple[int, ...] = (2, 4, 8, 16), repeats: int = 3) -> dict:  # fmt: skip
     """Issue #12 target 2: a decentralized filter's seconds per agent-range-update on teams of
     2 to 16 agents (one anchor, mutual all-to-all ranging: N (N - 1) updates an epoch)
     against the pair's seconds per step, both on the default engine; runs chosen so that
-    every size does about ``updates`` updates."""
+    every size does about ``updates`` updates. For each size the pair and the team are
+    timed in turn, ``repeats`` times, and the fastest of each kept, so that each ratio is
+    measured within one stretch of this shared machine."""
     from coopfg.estimators.team import make_team_estimator
 
     pair_runs = max(2, updates // epochs)
     pair = generate(pool_config(epochs=epochs), 0, range(pair_runs))
-    out = {"epochs": epochs, "sizes": list(sizes)}
+    out = {"epochs": epochs, "sizes": list(sizes), "repeats": repeats}
     for name in ("ut-sci", "naive-ekf"):
         pe = make_estimator(name, FilterConfig())
         pe.estimate(pair.subset([0]))
-        _, dp = _timed(pe.estimate, pair)
-        per_step = dp / (pair_runs * epochs)
-        row = {"pair_us_per_step": 1e6 * per_step, "team_us_per_update": [],
-               "team_over_pair": [], "runs": [], "updates": []}  # fmt: skip
+        row = {"pair_us_per_step": [], "team_us_per_update": [], "team_over_pair": [],
+               "runs": [], "updates": []}  # fmt: skip
         for n in sizes:
             runs = max(2, updates // (epochs * n * (n - 1)))
             team = _team(n, epochs, runs)
             te = make_team_estimator(name, FilterConfig())
             te.estimate(team.subset([0]))
-            est, dt = _timed(te.estimate, team)
+            dp = dt = float("inf")
+            for _ in range(repeats):
+                dp = min(dp, _timed(pe.estimate, pair)[1])
+                est, t = _timed(te.estimate, team)
+                dt = min(dt, t)
+            per_step = dp / (pair_runs * epochs)
             done = int(est.nis_count.sum())
             per_update = dt / max(1, done)
             row["runs"].append(runs)
             row["updates"].append(done)
+            row["pair_us_per_step"].append(1e6 * per_step)
             row["team_us_per_update"].append(1e6 * per_update)
             row["team_over_pair"].append(per_update / per_step)
         out[name] = row
@@ -480,8 +493,8 @@ def run_bench(quick: bool = False) -> dict:
     targets beside the figures."""
     scale = 4 if quick else 1
     _say("batched estimators, CV and unicycle")
-    batched = bench_batched(1000 // scale, 400)
-    unicycle = bench_batched(1000 // scale, 400, motion="unicycle")
+    both = bench_batched(1000 // scale, 400)
+    batched, unicycle = both["cv"], both["unicycle"]
     _say("the filterpy + scipy reference loop")
     reference = bench_reference(max(1, 4 // scale), 400)
     _say("iSAM2 against a bare GTSAM loop; the smoother's share")
