@@ -439,8 +439,8 @@ class ISAM2Solution:
 
 
 #: Gauss-Newton steps from iSAM2's estimate before :func:`smoothed` turns to
-#: Levenberg-Marquardt (measured on the default scenario: 3-24 steps to a largest step of
-#: 1e-10, the error falling by a constant factor per step)
+#: Levenberg-Marquardt (measured on 12 runs of the paper's pool scenario: 3-24 steps to a
+#: largest step of 1e-10, the step shrinking by a roughly constant factor, 0.1-0.35, each)
 GN_STEPS = 60
 
 
@@ -457,7 +457,8 @@ def _levenberg_marquardt(graph, estimate, qr: bool) -> gtsam.Values:
 
 def _gauss_newton(graph, est, tolerance: float, steps: int, qr: bool):
     """Gauss-Newton steps, each kept only if it does not raise the error, until the largest
-    is below ``tolerance``: (estimate, Bayes tree of the last linearization, converged)."""
+    is below ``tolerance``: (estimate, a Bayes tree linearized at it or within ``tolerance``
+    of it, converged)."""
     eliminate = {"function": gtsam.EliminateQR} if qr else {}
     error = graph.error(est)
     tree = None
@@ -471,7 +472,8 @@ def _gauss_newton(graph, est, tolerance: float, steps: int, qr: bool):
         est, error = trial, trial_error
         if np.abs(step.vector()).max() < tolerance:
             return est, tree, True
-    return est, tree, False
+    # out of steps: the last tree is a whole step behind, so linearize where it stopped
+    return est, graph.linearize(est).eliminateMultifrontal(**eliminate), False
 
 
 def smoothed(graph: gtsam.NonlinearFactorGraph, estimate: gtsam.Values, tolerance: float,
@@ -599,13 +601,14 @@ def solve_run(
         g.epoch_seconds[k] = time.perf_counter() - t0
         if on_epoch is not None:
             on_epoch(k, isam, g)
-    smoother = final_graph_smoother(isam, settings, _read_a2(m, K))
     sx = sP = None
     t_smooth = 0.0
-    if want_smoothed == "later":
-        sx = smoother
-    elif want_smoothed:
-        sx, sP, t_smooth = smoother()
+    if want_smoothed:  # True or 'later'
+        smoother = final_graph_smoother(isam, settings, _read_a2(m, K))
+        if want_smoothed == "later":
+            sx = smoother
+        else:
+            sx, sP, t_smooth = smoother()
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
 
 

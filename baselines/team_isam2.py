@@ -319,13 +319,14 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
             cP[a, k] = m.covariance(isam, a, k, newest[a])
         t_causal += time.perf_counter() - t1
         t_update += t1 - t0
-    smoother = final_graph_smoother(isam, settings, _read_team(m, N, K))
     sx = sP = None
     t_smooth = 0.0
-    if want_smoothed == "later":
-        sx = smoother
-    elif want_smoothed:
-        sx, sP, t_smooth = smoother()
+    if want_smoothed:  # True or 'later'
+        smoother = final_graph_smoother(isam, settings, _read_team(m, N, K))
+        if want_smoothed == "later":
+            sx = smoother
+        else:
+            sx, sP, t_smooth = smoother()
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
 
 
