@@ -521,6 +521,18 @@ def final_graph_smoother(isam: gtsam.ISAM2, settings: ISAM2Settings, read):
     return lambda: _smooth_final_graph(graph, estimate, settings, read)
 
 
+def smoothing_outputs(isam: gtsam.ISAM2, settings: ISAM2Settings, want_smoothed, read):
+    """The smoothed (x, P, seconds) of a finished causal pass, as :func:`solve_run` returns
+    them: (None, None, 0) without ``want_smoothed``; with 'later', the call that smooths
+    (:func:`final_graph_smoother`) in x's place; otherwise smoothed now."""
+    if not want_smoothed:
+        return None, None, 0.0
+    smoother = final_graph_smoother(isam, settings, read)
+    if want_smoothed == "later":
+        return smoother, None, 0.0
+    return smoother()
+
+
 def _read_a2(model, epochs: int):
     """A2's state and covariance at every epoch from a smoothed (estimate, tree)."""
 
@@ -601,14 +613,7 @@ def solve_run(
         g.epoch_seconds[k] = time.perf_counter() - t0
         if on_epoch is not None:
             on_epoch(k, isam, g)
-    sx = sP = None
-    t_smooth = 0.0
-    if want_smoothed:  # True or 'later'
-        smoother = final_graph_smoother(isam, settings, _read_a2(m, K))
-        if want_smoothed == "later":
-            sx = smoother
-        else:
-            sx, sP, t_smooth = smoother()
+    sx, sP, t_smooth = smoothing_outputs(isam, settings, want_smoothed, _read_a2(m, K))
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
 
 

@@ -32,10 +32,10 @@ from coopfg.baselines.isam2 import (
     cached_solve,
     cv_factor,
     cv_information,
-    final_graph_smoother,
     gaussian_prior,
     predicted_range_nis,
     settings_from,
+    smoothing_outputs,
 )
 from coopfg.baselines.isam2_pose2 import anchored_start, as_pose, as_vector, body_to_world
 from coopfg.baselines.isam2_restart import FixCheck, restarted, restarts_entry
@@ -319,14 +319,7 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
             cP[a, k] = m.covariance(isam, a, k, newest[a])
         t_causal += time.perf_counter() - t1
         t_update += t1 - t0
-    sx = sP = None
-    t_smooth = 0.0
-    if want_smoothed:  # True or 'later'
-        smoother = final_graph_smoother(isam, settings, _read_team(m, N, K))
-        if want_smoothed == "later":
-            sx = smoother
-        else:
-            sx, sP, t_smooth = smoother()
+    sx, sP, t_smooth = smoothing_outputs(isam, settings, want_smoothed, _read_team(m, N, K))
     return (cx, cP, sx, sP, t_update, t_causal, t_smooth), g, isam
 
 
