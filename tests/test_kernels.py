@@ -231,3 +231,15 @@ def test_the_kernels_omega_is_the_numpy_bisections_to_its_tolerance(split, rng):
     own = np.array(own)
     assert (own <= 2.0**-40).mean() >= 0.99 and own.max() < 1e-10
     assert worst < 1e-8
+
+
+def test_numba_num_threads_sets_the_kernels_threads():
+    import os
+    import subprocess
+    import sys
+
+    code = "from coopfg.estimators import engine; print(engine._threads)"
+    for env, expected in (({"NUMBA_NUM_THREADS": "1"}, "1"), ({"NUMBA_NUM_THREADS": "3"}, "3")):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True, env={**os.environ, **env})  # fmt: skip
+        assert out.stdout.strip() == expected

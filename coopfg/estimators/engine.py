@@ -16,8 +16,19 @@ from coopfg.estimators.unscented import SigmaWeights
 from coopfg.simulation.motion import MotionModel, agent_arrays
 from coopfg.simulation.team import TeamScenario
 
+
+def _default_threads() -> int:
+    """NUMBA_NUM_THREADS where the environment sets it (numba's own knob, which users of
+    shared machines already set), else one per core this process may run on."""
+    try:
+        return max(1, int(os.environ["NUMBA_NUM_THREADS"]))
+    except (KeyError, ValueError):
+        cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+        return len(cores) if cores else os.cpu_count() or 1
+
+
 #: the threads a kernel call shares its runs among (:func:`set_kernel_threads`)
-_threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+_threads = _default_threads()
 
 
 def set_kernel_threads(threads: int) -> None:
