@@ -189,17 +189,18 @@ def _random_spd(rng, n, count, scale):
 
 @pytest.mark.parametrize("split", [True, False], ids=["sci", "ci"])
 def test_the_kernels_omega_is_the_numpy_bisections_to_its_tolerance(split, rng):
-    """The kernel's omega (bisection to a bracket, then Brent) against the numpy path's
-    bisection (fusion.optimal_omega, its own derivative) on 3000 random priors and
+    """The kernel's omega (bisection to a bracket, then Brent) on 3000 random priors and
     pseudo-measurements, with the scale of one side up to 1e4 times the other's so that
-    many roots sit near 0 or 1: equal to within the bisection's 2^-40."""
+    many roots sit near 0 or 1: against the same derivative bisected (within 2^-40 but
+    where rounding blurs the sign, see below) and against the numpy path's bisection
+    (fusion.optimal_omega, its own derivative)."""
     from coopfg.estimators import kernels as kn
     from coopfg.estimators.fusion import optimal_omega
 
     count = 3000
     P = _random_spd(rng, 4, count, 10.0)
     Pi = 0.5 * _random_spd(rng, 4, count, 1.0) if split else np.zeros((count, 4, 4))
-    Pd = P + Pi if split else P  # Pd positive definite: P = Pd + Pi, Pi >= 0
+    Pd = P + Pi if split else P  # the dependent part, positive definite; Pi its partner
     Py = _random_spd(rng, 2, count, 10.0) * rng.choice([1e-2, 1.0, 1e2], (count, 1, 1))
     H = np.hstack([np.eye(2), np.zeros((2, 2))])
     # one case at a time: where any case of a batch is singular, optimal_omega turns to
