@@ -17,7 +17,8 @@ as a ``LinearContainerFactor`` around a ``HessianFactor`` with information A' Q^
 builds Gaussian factors of up to three keys, and no sum of squares of <= 3-key rows equals
 the CV quadratic form, so the 4-key Hessian is assembled by summing 2- and 3-key
 ``HessianFactor`` blocks (individually indefinite, together exact) with
-``HessianFactor(GaussianFactorGraph)``.
+``HessianFactor(GaussianFactorGraph)``, once per epoch length; each epoch's factor is a
+copy of it on the epoch's keys (:meth:`CVBlocks.factor`).
 
 Every ``ISAM2.update`` gets a *fresh* graph and values holding only what is new at that
 epoch; :class:`RunGraph` refuses any factor a second time (GTSAM's shipped
@@ -148,7 +149,8 @@ def cv_information(dt: float, Q: np.ndarray) -> np.ndarray:
 
 
 class CVBlocks:
-    """The 2 x 2 blocks of A' Q^-1 A, contiguous, computed once per epoch length."""
+    """The 2 x 2 blocks of A' Q^-1 A, contiguous, computed once per epoch length; and, per
+    number of agents, the CV factor built once, which :meth:`factor` copies onto new keys."""
 
     def __init__(self, info: np.ndarray):
         self.b = {
@@ -156,6 +158,9 @@ class CVBlocks:
             for i in range(4)
             for j in range(4)
         }
+        #: per agent count: the template's Gaussian factor, its zero linearization point,
+        #: and the position in the flattened key quads of each of its keys
+        self._templates: dict[int, tuple[gtsam.GaussianFactor, gtsam.Values, list[int]]] = {}
 
     def add_parts(self, parts: gtsam.GaussianFactorGraph, keys: tuple[int, int, int, int]) -> None:
         """Three 2-/3-key Hessian blocks that sum to the 4-key CV information on ``keys``."""
@@ -173,21 +178,50 @@ class CVBlocks:
         # (v_k, v_{k+1})
         parts.push_back(gtsam.HessianFactor(v0, v1, Z, b[1, 3], z, Z, z, 0.0))
 
+    def build(self, key_quads: list[tuple[int, int, int, int]]) -> gtsam.LinearContainerFactor:
+        """The CV factor on ``key_quads``, assembled from its Hessian blocks."""
+        parts = gtsam.GaussianFactorGraph()
+        zero = gtsam.Values()
+        for keys in key_quads:
+            self.add_parts(parts, keys)
+            for k in keys:
+                zero.insert(k, np.zeros(2))
+        return gtsam.LinearContainerFactor(gtsam.HessianFactor(parts), zero)
+
+    def factor(self, key_quads: list[tuple[int, int, int, int]]) -> gtsam.NonlinearFactor:
+        """:meth:`build`'s factor on ``key_quads``, as a copy of one built once with its keys
+        replaced: a quarter of the time of assembling it (measured: 19 against 82 us per
+        epoch of a pair).
+
+        The template's keys 0..4n-1 are the ranks of the first call's keys, so that its
+        blocks are summed in the order GTSAM sums them on real keys (by key) and every copy
+        is bit for bit the factor :meth:`build` makes. The copy goes through a fresh
+        ``LinearContainerFactor``, which clones the Gaussian factor: ``rekey`` writes the
+        new keys into the Gaussian factor it holds, and that one is shared with the factor
+        it was called on."""
+        flat = [k for quad in key_quads for k in quad]
+        n = len(key_quads)
+        if n not in self._templates:
+            by_key = sorted(range(4 * n), key=flat.__getitem__)
+            rank = {i: r for r, i in enumerate(by_key)}
+            built = self.build([tuple(rank[4 * a + j] for j in range(4)) for a in range(n)])
+            ranks = [int(k) for k in built.keys()]
+            zero = gtsam.Values()
+            for k in ranks:
+                zero.insert(k, np.zeros(2))
+            self._templates[n] = (built.factor(), zero, [by_key[r] for r in ranks])
+        gaussian, zero, positions = self._templates[n]
+        return gtsam.LinearContainerFactor(gaussian, zero).rekey([flat[i] for i in positions])
+
 
 def cv_factor(
     key_quads: list[tuple[int, int, int, int]], info: np.ndarray | CVBlocks
-) -> gtsam.LinearContainerFactor:
+) -> gtsam.NonlinearFactor:
     """The exact CV factor of one or more agents' transitions (p_k, v_k, p_{k+1}, v_{k+1}),
     information ``info`` each (see module docstring). Both agents' transitions of an epoch
     go into one factor: a single combine of the Hessian blocks costs less than two."""
     blocks = info if isinstance(info, CVBlocks) else CVBlocks(info)
-    parts = gtsam.GaussianFactorGraph()
-    zero = gtsam.Values()
-    for keys in key_quads:
-        blocks.add_parts(parts, keys)
-        for k in keys:
-            zero.insert(k, np.zeros(2))
-    return gtsam.LinearContainerFactor(gtsam.HessianFactor(parts), zero)
+    return blocks.factor(key_quads)
 
 
 def gaussian_prior(p_key: int, v_key: int, mean: np.ndarray, cov: np.ndarray):

@@ -7,6 +7,7 @@ import gtsam
 import numpy as np
 import pytest
 from coopfg.baselines.isam2 import (
+    CVBlocks,
     DuplicateFactorError,
     ISAM2Settings,
     RunGraph,
@@ -51,6 +52,35 @@ def test_cv_factor_error_is_the_cv_quadratic_form(rng):
         v.insert(i + 1, xs[2 * i : 2 * i + 2])
     r = np.concatenate([xs[4:6] - xs[0:2] - 0.7 * xs[2:4], xs[6:8] - xs[2:4]])
     assert np.isclose(f.error(v), 0.5 * r @ np.linalg.solve(m.Q, r))
+
+
+@pytest.mark.parametrize("agents", [1, 2, 3])
+def test_cv_factor_copies_stay_the_built_factor_on_their_own_keys(rng, agents):
+    """Each epoch's CV factor is a copy of one template with its keys replaced: every copy,
+    also after later copies were made, holds its own keys and exactly the information
+    the blocks assemble on them, and its error is the CV quadratic form of its agents."""
+    m = ConstantVelocity(0.7, 0.3)
+    blocks = CVBlocks(cv_information(0.7, m.Q))
+    chars = "abcdefgh"[: 2 * agents]
+
+    def quads(k):
+        return [(key(chars[2 * a], k - 1), key(chars[2 * a + 1], k - 1), key(chars[2 * a], k),
+                 key(chars[2 * a + 1], k)) for a in range(agents)]  # fmt: skip
+
+    copies = {k: cv_factor(quads(k), blocks) for k in (1, 2, 7, 400)}
+    for k, f in copies.items():
+        built = blocks.build(quads(k))
+        assert list(f.keys()) == list(built.keys()) == list(f.factor().keys())
+        assert np.array_equal(f.factor().augmentedInformation(),
+                              built.factor().augmentedInformation())  # fmt: skip
+        v, form = gtsam.Values(), 0.0
+        for p0, v0, p1, v1 in quads(k):
+            x = {q: rng.normal(0, 5, 2) for q in (p0, v0, p1, v1)}
+            for q, value in x.items():
+                v.insert(q, value)
+            r = np.concatenate([x[p1] - x[p0] - 0.7 * x[v0], x[v1] - x[v0]])
+            form += 0.5 * r @ np.linalg.solve(m.Q, r)
+        assert np.isclose(f.error(v), form, rtol=1e-12)
 
 
 def test_without_ranges_isam2_is_the_kalman_filter(short_runs):
