@@ -489,29 +489,45 @@ def _levenberg_marquardt(graph, estimate, qr: bool) -> gtsam.Values:
     return gtsam.LevenbergMarquardtOptimizer(graph, estimate, p).optimize()
 
 
-def _gauss_newton(graph, est, tolerance: float, steps: int, qr: bool):
+def _gauss_newton(graph, est, tolerance: float, steps: int, qr: bool, robust: bool = False):
     """Gauss-Newton steps, each kept only if it does not raise the error, until the largest
     is below ``tolerance``: (estimate, a Bayes tree linearized at it or within ``tolerance``
-    of it, converged)."""
+    of it, converged).
+
+    Two savings that leave the steps as they were (measured, 21 -> 15 ms a step on a pool
+    run): the COLAMD ordering GTSAM would compute at every elimination is computed once, as
+    the graph's structure does not change between steps; and a trial's error is read from
+    its linearization, which the next step needs anyway, as the error of the zero update
+    (0.5 |b|^2 for each Jacobian factor, the shifted constant of each Hessian one) instead
+    of evaluating every factor again. That holds for Gaussian noise only: a robust kernel
+    (``robust``, ``--isam2-huber-k``) reweights the linearization, so there, and wherever
+    the first linearization's zero-update error does not match ``graph.error``, every
+    trial is evaluated with ``graph.error``."""
     eliminate = {"function": gtsam.EliminateQR} if qr else {}
+    lin = graph.linearize(est)
+    ordering = gtsam.Ordering.ColamdGaussianFactorGraph(lin)
     error = graph.error(est)
+    zero = est.zeroVectors()
+    linear_error = not robust and abs(lin.error(zero) - error) <= 1e-12 * max(1.0, error)
     tree = None
     for _ in range(steps):
-        tree = graph.linearize(est).eliminateMultifrontal(**eliminate)
+        tree = lin.eliminateMultifrontal(ordering, **eliminate)
         step = tree.optimize()
         trial = est.retract(step)
-        trial_error = graph.error(trial)
+        trial_lin = graph.linearize(trial)
+        trial_error = trial_lin.error(zero) if linear_error else graph.error(trial)
         if trial_error > error + 1e-9 * max(1.0, error):
             return est, tree, False
-        est, error = trial, trial_error
+        est, error, lin = trial, trial_error, trial_lin
         if np.abs(step.vector()).max() < tolerance:
             return est, tree, True
-    # out of steps: the last tree is a whole step behind, so linearize where it stopped
-    return est, graph.linearize(est).eliminateMultifrontal(**eliminate), False
+    # out of steps: the last tree is a whole step behind, so eliminate where it stopped
+    return est, lin.eliminateMultifrontal(ordering, **eliminate), False
 
 
 def smoothed(graph: gtsam.NonlinearFactorGraph, estimate: gtsam.Values, tolerance: float,
-             qr: bool = False) -> tuple[gtsam.Values, gtsam.GaussianBayesTree]:  # fmt: skip
+             qr: bool = False, robust: bool = False
+             ) -> tuple[gtsam.Values, gtsam.GaussianBayesTree]:  # fmt: skip
     """The converged batch solution of ``graph`` (iSAM2's final graph) started from
     ``estimate`` (iSAM2's), and the Bayes tree its marginals are read from.
 
@@ -524,12 +540,13 @@ def smoothed(graph: gtsam.NonlinearFactorGraph, estimate: gtsam.Values, toleranc
     The Bayes tree is the last step's, linearized within ``tolerance`` of the returned
     estimate, so its covariances are gtsam.Marginals' there to that order (tested); reusing
     it saves the Marginals' own linearization and elimination. ``qr``: QR elimination
-    instead of Cholesky (for a numerically indefinite system).
+    instead of Cholesky (for a numerically indefinite system); ``robust``: the graph has
+    robust noise models (:func:`_gauss_newton`).
     """
-    est, tree, converged = _gauss_newton(graph, estimate, tolerance, GN_STEPS, qr)
+    est, tree, converged = _gauss_newton(graph, estimate, tolerance, GN_STEPS, qr, robust)
     if not converged:
         est, tree, _ = _gauss_newton(graph, _levenberg_marquardt(graph, est, qr), tolerance,
-                                     20, qr)  # fmt: skip
+                                     20, qr, robust)  # fmt: skip
     return est, tree
 
 
@@ -537,13 +554,15 @@ def _smooth_final_graph(graph, estimate, settings: ISAM2Settings, read):
     """(x, P, seconds) of ``read(estimate, tree)`` on the smoothed solution of a run's final
     graph; Cholesky first under 'auto', QR if it meets an indeterminate system."""
     t0 = time.perf_counter()
+    robust = settings.huber_k is not None
     try:
         est, tree = smoothed(graph, estimate, settings.smoother_tolerance,
-                             qr=settings.factorization == "qr")  # fmt: skip
+                             qr=settings.factorization == "qr", robust=robust)  # fmt: skip
     except RuntimeError as err:
         if "Indeterminate" not in str(err) or settings.factorization == "qr":
             raise
-        est, tree = smoothed(graph, estimate, settings.smoother_tolerance, qr=True)
+        est, tree = smoothed(graph, estimate, settings.smoother_tolerance, qr=True,
+                             robust=robust)  # fmt: skip
     x, P = read(est, tree)
     return x, P, time.perf_counter() - t0
 

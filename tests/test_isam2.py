@@ -215,3 +215,37 @@ def test_the_smoothers_bayes_tree_is_linearized_where_it_stops(short_runs):
             np.testing.assert_allclose(tree.jointMarginalCovariance(keys).fullMatrix(),
                                        reference.jointMarginalCovariance(keys).fullMatrix(),
                                        rtol=1e-7, atol=1e-10)  # fmt: skip
+
+
+def test_a_linearizations_zero_update_error_is_the_graph_error_without_robust_noise(short_runs):
+    """The smoother reads each trial's error from the trial's linearization (the error of
+    the zero update): on a Gaussian graph that is ``graph.error`` wherever it is linearized;
+    with a Huber kernel and a range beyond its threshold it is not (the reweighted square),
+    which is why a robust graph keeps ``graph.error``."""
+    rng = np.random.default_rng(3)
+    _, _, isam = solve_run(short_runs, 0, SETTINGS, want_smoothed=False)
+    factors, est = isam.getFactorsUnsafe(), isam.calculateEstimate()
+    zero = est.zeroVectors()
+    for scale in (0.0, 0.1, 3.0):
+        moved = gtsam.VectorValues()
+        for k in (key("a", 5), key("c", 50), key("d", 100)):
+            moved.insert(k, rng.normal(0, scale, 2))
+        at = est.retract(est.zeroVectors().update(moved))
+        assert np.isclose(factors.linearize(at).error(zero), factors.error(at), rtol=1e-12)
+    sc = dataclasses.replace(short_runs, ranges=short_runs.ranges.copy())
+    sc.ranges[0, 40] += 30.0  # an outlier far beyond 0.5 standard deviations
+    _, _, robust = solve_run(sc, 0, ISAM2Settings(huber_k=0.5), want_smoothed=False)
+    factors, est = robust.getFactorsUnsafe(), robust.calculateEstimate()
+    assert not np.isclose(factors.linearize(est).error(zero), factors.error(est), rtol=1e-6)
+
+
+def test_with_a_huber_kernel_the_smoother_is_batch_lm(short_runs, converged_lm):
+    """With robust range factors (each trial's error evaluated on the graph) the smoother
+    still reaches GTSAM's batch Levenberg-Marquardt optimum."""
+    sc = dataclasses.replace(short_runs, ranges=short_runs.ranges.copy())
+    sc.ranges[1, 30:100:7] += 8.0
+    settings = ISAM2Settings(huber_k=1.345)
+    (_, _, sx, _, *_), graph, _ = solve_run(sc, 1, settings)
+    lm = converged_lm(graph.full_graph, graph.initial)
+    ref = np.stack([lm.atPoint2(key("c", k)) for k in range(sc.epochs + 1)])
+    np.testing.assert_allclose(sx[:, :2], ref, rtol=0, atol=1e-6)
