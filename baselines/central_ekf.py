@@ -32,3 +32,8 @@ class CentralEKF(Estimator):
         skipped = {**scenario.skipped_counts(), **rejected}
         return Estimates(self.name, est.x[:, 1], est.P[:, 1], skipped, nis,
                          motion=est.motion)  # fmt: skip
+
+    def compiles(self) -> bool:
+        from coopfg.estimators.engine import use_kernel
+
+        return use_kernel(self.filter_config.engine)

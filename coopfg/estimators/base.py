@@ -53,6 +53,13 @@ class Estimator(ABC):
     def estimate(self, scenario: Scenario) -> Estimates:
         """A2's estimates for every run and epoch of ``scenario``."""
 
+    def compiles(self) -> bool:
+        """Whether :meth:`estimate` runs a compiled kernel, which a process compiles (or
+        loads from numba's cache) on its first call. The Monte Carlo runner evaluates such
+        estimators after the others of a chunk and compiles their kernels once, ahead of
+        its workers (:func:`coopfg.runners.montecarlo.compile_chunk_kernels`)."""
+        return False
+
 
 #: name -> "module:Class"; imported on first use so that the registry costs nothing.
 REGISTRY: dict[str, str] = {

@@ -118,6 +118,10 @@ class DecentralizedFilter(Estimator):
         nis = np.where(nis_count[:, 1] > 0, nis_sum[:, 1], np.nan)
         return Estimates(self.name, xs[:, 1], Ps[:, 1], skipped, nis, motion=model.name)
 
+    def compiles(self) -> bool:
+        rule = self.kernel_rule is not None or not self.uses_ranges
+        return rule and use_kernel(self.filter_config.engine)
+
     def run_agents(self, team: TeamScenario, model: MotionModel,
                    agents: list[int] | None = None):  # fmt: skip
         """Every agent of ``team`` (or only ``agents``, without ranges) filtered with this

@@ -7,7 +7,9 @@ that the numpy loop and the kernel are interchangeable (``FilterConfig.engine``)
 from __future__ import annotations
 
 import os
+import tempfile
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -38,11 +40,45 @@ def set_kernel_threads(threads: int) -> None:
     _threads = max(1, int(threads))
 
 
+@contextmanager
+def kernel_compile_lock():
+    """An exclusive lock shared by this user's processes on this machine (a file lock in
+    the temporary directory), held while a kernel is compiled or loaded from numba's cache:
+    a process that needs a kernel another one is compiling waits for the cache instead of
+    compiling it too. No lock where the platform has no ``fcntl``."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: every process compiles for itself, as numba does
+        yield
+        return
+    user = os.getuid() if hasattr(os, "getuid") else 0
+    with open(os.path.join(tempfile.gettempdir(), f"coopfg-kernels-{user}.lock"), "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def compiled_for(kernel, args: tuple) -> None:
+    """``kernel``'s specialization for ``(start, stop, *args)`` compiled, or loaded from
+    numba's cache, once per process and under :func:`kernel_compile_lock`."""
+    import numba
+
+    signature = (numba.int64, numba.int64, *(numba.typeof(a) for a in args))
+    if signature in kernel.signatures:
+        return
+    with kernel_compile_lock():
+        if signature not in kernel.signatures:
+            kernel.compile(signature)
+
+
 def run_split(kernel, runs: int, args: tuple) -> None:
     """``kernel(start, stop, *args)`` over runs 0..runs-1, in contiguous shares on up to
     :func:`set_kernel_threads` threads at once (the kernels release the GIL and write
     only their own runs' rows). The threads live for the one call, so a process forked
-    afterwards inherits none."""
+    afterwards inherits none. The kernel is compiled first (:func:`compiled_for`)."""
+    compiled_for(kernel, args)
     threads = max(1, min(_threads, runs))
     if threads == 1:
         kernel(0, runs, *args)

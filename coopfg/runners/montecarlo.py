@@ -10,10 +10,11 @@ running ``dask.distributed`` scheduler (``scheduler="tcp://host:port"``).
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -110,11 +111,18 @@ def evaluate_estimators(
         "pos_offset": sc.pos_offset,
         "path": np.asarray(PATHS)[sc.path],
     }
-    for name in estimators:
-        est_obj = make_estimator(name, filters)
+    objects = [make_estimator(name, filters) for name in estimators]
+    # those with compiled kernels last: while this process waits for another to compile
+    # them (or compiles them itself) the others' work is already done; reported in the
+    # order asked for
+    done = {}
+    for i in sorted(range(len(objects)), key=lambda i: objects[i].compiles()):
         t0 = time.perf_counter()
-        est = est_obj.estimate(sc)
-        seconds[name] = est.seconds if est.seconds is not None else time.perf_counter() - t0
+        est = objects[i].estimate(sc)
+        done[i] = (est, time.perf_counter() - t0)
+    for i, name in enumerate(estimators):
+        est, wall = done[i]
+        seconds[name] = est.seconds if est.seconds is not None else wall
         m: RunMetrics = evaluate(est, sc)
         df = pd.DataFrame({"estimator": name, **factors, **{c: getattr(m, c) for c in RUN_COLUMNS}})
         frames.append(df)
@@ -134,6 +142,25 @@ def evaluate_estimators(
             sums[name] = {s: zeros for s in EPOCH_SUMS} | {"sq_error_sum": bound.sum(axis=0)}
             skipped[name] = {}
     return ChunkResult(pd.concat(frames, ignore_index=True), sums, seconds, skipped, state_dim)
+
+
+def compile_chunk_kernels(job: Job) -> None:
+    """Compile (or load from numba's cache) the kernels of ``job``'s estimators in this
+    process: they run on one run of a few epochs of the job's own configuration, so the
+    kernels get the argument types the chunks will pass. :func:`map_jobs` calls it for
+    :func:`run_chunk` in a thread of its own process while the local workers start on the
+    estimators without kernels; the workers, meeting a kernel it is compiling, wait for
+    numba's cache (:func:`coopfg.estimators.engine.kernel_compile_lock`) instead of each
+    compiling it again."""
+    names = [n for n in job.estimators if make_estimator(n, job.filters).compiles()]
+    if names:
+        scenario = replace(job.scenario, epochs=min(job.scenario.epochs, 5))
+        evaluate_estimators(generate(scenario, job.seed, job.run_indices[:1]), names,
+                            job.filters)  # fmt: skip
+
+
+#: what :func:`map_jobs` compiles ahead for :func:`run_chunk`'s jobs
+run_chunk.compile_ahead = compile_chunk_kernels
 
 
 def chunk_indices(runs: int, chunk_size: int, start: int = 0) -> list[tuple[int, ...]]:
@@ -170,13 +197,30 @@ def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int
             yield i, fn(job)
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=single_threaded_kernels)
+    ahead = None
     try:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+        if hasattr(fn, "compile_ahead"):
+            # after the submissions, so that no worker is forked while the thread compiles
+            ahead = threading.Thread(target=_quietly, args=(fn.compile_ahead, jobs[0]),
+                                     name="coopfg-compile-ahead", daemon=True)  # fmt: skip
+            ahead.start()
         for fut in as_completed(futures):
             yield futures[fut], fut.result()
     finally:
         # on an interruption, drop what has not started; finished chunks are already kept
         pool.shutdown(wait=True, cancel_futures=True)
+        if ahead is not None:
+            ahead.join()
+
+
+def _quietly(fn: Callable, *args) -> None:
+    """``fn(*args)``, any error dropped: compiling ahead only saves time, and a job it
+    fails on fails, with its own message, in the worker that runs it."""
+    try:
+        fn(*args)
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def _map_dask(fn: Callable, jobs: Sequence, address: str) -> Iterable[tuple[int, object]]:
