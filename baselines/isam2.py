@@ -28,10 +28,9 @@ equal the filters' initial states, so no update is ever indeterminate.
 Relinearization (``ISAM2Settings``): threshold 1.0 on every variable's delta, checked at
 every update (``relinearizeSkip = 1``); the range factors are the only nonlinear ones.
 ``isam2`` and ``isam2-smoother`` share one causal pass; the smoother then finishes the
-pass's final graph with Gauss-Newton steps from iSAM2's estimate (Levenberg-Marquardt where
-a step would raise the error), so ``isam2-smoother`` equals batch Levenberg-Marquardt on
-the full graph and its covariances equal ``gtsam.Marginals`` (tested); ``isam2`` alone
-never smooths.
+pass's final graph with Newton steps from iSAM2's estimate (:mod:`coopfg.baselines.isam2_smoother`),
+so ``isam2-smoother`` equals batch Levenberg-Marquardt on the full graph and its
+covariances equal ``gtsam.Marginals`` (tested); ``isam2`` alone never smooths.
 
 With ``motion="unicycle"`` the variables are ``Pose2`` and the motion factors
 ``BetweenFactorPose2`` instead (:mod:`coopfg.baselines.isam2_pose2`); everything else is shared.
@@ -46,6 +45,7 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 from coopfg.baselines.isam2_restart import FixCheck, restarted, restarts_entry
+from coopfg.baselines.isam2_smoother import smoothed
 
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.gate import nis_threshold, rejected_entry
@@ -91,9 +91,9 @@ class ISAM2Settings:
     #: Huber threshold (in standard deviations) for the range factors; None: plain Gaussian.
     huber_k: float | None = None
     #: iSAM2 leaves variables whose step is below the relinearization threshold at a stale
-    #: linearization point, so after the last update the smoother finishes with
-    #: Gauss-Newton steps (Levenberg-Marquardt where one would raise the error) on iSAM2's
-    #: own graph from iSAM2's estimate until the largest step is below this:
+    #: linearization point, so after the last update the smoother finishes with Newton
+    #: steps (:mod:`coopfg.baselines.isam2_smoother`) on iSAM2's own graph from iSAM2's
+    #: estimate until the largest step is below this:
     #: ``isam2-smoother`` is then the batch optimum (:func:`smoothed`).
     smoother_tolerance: float = 1e-10
 
@@ -470,84 +470,6 @@ class ISAM2Solution:
         self.smoothed_x, self.smoothed_P = np.stack(xs), np.stack(Ps)
         self.smoothed_seconds = float(sum(seconds))
         self.pending = None
-
-
-#: Gauss-Newton steps from iSAM2's estimate before :func:`smoothed` turns to
-#: Levenberg-Marquardt (measured on 12 runs of the paper's pool scenario: 3-24 steps to a
-#: largest step of 1e-10, the step shrinking by a roughly constant factor, 0.1-0.35, each)
-GN_STEPS = 60
-
-
-def _levenberg_marquardt(graph, estimate, qr: bool) -> gtsam.Values:
-    p = gtsam.LevenbergMarquardtParams()
-    p.setRelativeErrorTol(1e-12)
-    p.setAbsoluteErrorTol(0.0)
-    p.setMaxIterations(100)
-    p.setlambdaLowerBound(0.0)
-    if qr:
-        p.setLinearSolverType("MULTIFRONTAL_QR")
-    return gtsam.LevenbergMarquardtOptimizer(graph, estimate, p).optimize()
-
-
-def _gauss_newton(graph, est, tolerance: float, steps: int, qr: bool, robust: bool = False):
-    """Gauss-Newton steps, each kept only if it does not raise the error, until the largest
-    is below ``tolerance``: (estimate, a Bayes tree linearized at it or within ``tolerance``
-    of it, converged).
-
-    Two savings that leave the steps as they were (measured, 21 -> 15 ms a step on a pool
-    run): the COLAMD ordering GTSAM would compute at every elimination is computed once, as
-    the graph's structure does not change between steps; and a trial's error is read from
-    its linearization, which the next step needs anyway, as the error of the zero update
-    (0.5 |b|^2 for each Jacobian factor, the shifted constant of each Hessian one) instead
-    of evaluating every factor again. That holds for Gaussian noise only: a robust kernel
-    (``robust``, ``--isam2-huber-k``) reweights the linearization, so there, and wherever
-    the first linearization's zero-update error does not match ``graph.error``, every
-    trial is evaluated with ``graph.error``."""
-    eliminate = {"function": gtsam.EliminateQR} if qr else {}
-    lin = graph.linearize(est)
-    ordering = gtsam.Ordering.ColamdGaussianFactorGraph(lin)
-    error = graph.error(est)
-    zero = est.zeroVectors()
-    linear_error = not robust and abs(lin.error(zero) - error) <= 1e-12 * max(1.0, error)
-    tree = None
-    for _ in range(steps):
-        tree = lin.eliminateMultifrontal(ordering, **eliminate)
-        step = tree.optimize()
-        trial = est.retract(step)
-        trial_lin = graph.linearize(trial)
-        trial_error = trial_lin.error(zero) if linear_error else graph.error(trial)
-        if trial_error > error + 1e-9 * max(1.0, error):
-            return est, tree, False
-        est, error, lin = trial, trial_error, trial_lin
-        if np.abs(step.vector()).max() < tolerance:
-            return est, tree, True
-    # out of steps: the last tree is a whole step behind, so eliminate where it stopped
-    return est, lin.eliminateMultifrontal(ordering, **eliminate), False
-
-
-def smoothed(graph: gtsam.NonlinearFactorGraph, estimate: gtsam.Values, tolerance: float,
-             qr: bool = False, robust: bool = False
-             ) -> tuple[gtsam.Values, gtsam.GaussianBayesTree]:  # fmt: skip
-    """The converged batch solution of ``graph`` (iSAM2's final graph) started from
-    ``estimate`` (iSAM2's), and the Bayes tree its marginals are read from.
-
-    Gauss-Newton steps, each kept only while it lowers the error, until the largest step
-    is below ``tolerance``: GTSAM's optimizers stop on the relative error change, which
-    near the optimum is at round-off level while the step is ~1e-6. Should a step raise the
-    error (plain Gauss-Newton can cycle on a nearly ambiguous range-only problem: measured
-    on Plaza1 with one beacon, steps of 2-5 m repeating every four iterations), or
-    :data:`GN_STEPS` not suffice, Levenberg-Marquardt from there and Gauss-Newton again.
-    The Bayes tree is the last step's, linearized within ``tolerance`` of the returned
-    estimate, so its covariances are gtsam.Marginals' there to that order (tested); reusing
-    it saves the Marginals' own linearization and elimination. ``qr``: QR elimination
-    instead of Cholesky (for a numerically indefinite system); ``robust``: the graph has
-    robust noise models (:func:`_gauss_newton`).
-    """
-    est, tree, converged = _gauss_newton(graph, estimate, tolerance, GN_STEPS, qr, robust)
-    if not converged:
-        est, tree, _ = _gauss_newton(graph, _levenberg_marquardt(graph, est, qr), tolerance,
-                                     20, qr, robust)  # fmt: skip
-    return est, tree
 
 
 def _smooth_final_graph(graph, estimate, settings: ISAM2Settings, read):

@@ -201,13 +201,13 @@ def test_isam2_alone_never_smooths_and_the_smoother_finishes_its_pass(short_runs
 def test_the_smoothers_bayes_tree_is_linearized_where_it_stops(short_runs):
     """Stopped short (one Gauss-Newton step, or converged), the smoother's Bayes tree gives
     gtsam.Marginals' covariances at the estimate it returns."""
-    from coopfg.baselines.isam2 import _gauss_newton
+    from coopfg.baselines.isam2_smoother import newton_steps
 
     _, graph, isam = solve_run(short_runs, 1, SETTINGS, want_smoothed=False)
     factors = isam.getFactorsUnsafe()
     for steps, tolerance in ((1, 1e-10), (60, 1e-10)):
-        est, tree, converged = _gauss_newton(factors, isam.calculateEstimate(), tolerance,
-                                             steps, False)  # fmt: skip
+        est, tree, converged = newton_steps(factors, isam.calculateEstimate(), tolerance,
+                                            steps, False)  # fmt: skip
         assert converged == (steps == 60)
         reference = gtsam.Marginals(factors, est)
         for k in (0, 60, short_runs.epochs):
