@@ -40,6 +40,9 @@ class TeamCentralEKF(TeamEstimator):
                                  motion=model.name)  # fmt: skip
         return self.estimate_numpy(team, model)
 
+    def compiles(self) -> bool:
+        return use_kernel(self.filter_config.engine)
+
     def estimate_numpy(self, team: TeamScenario, model) -> TeamEstimates:
         """The readable numpy path (module docstring)."""
         n, N, R, K = model.dim, team.agents, team.runs, team.epochs

@@ -134,3 +134,23 @@ def test_the_local_pool_compiles_ahead_once_in_its_own_process(tmp_path, monkeyp
     # a warm-up that fails costs the job nothing
     monkeypatch.setattr(_square, "compile_ahead", _fail_ahead)
     assert mc.map_jobs(_square, [3, 4], workers=2, progress=False) == [9, 16]
+
+
+def test_a_team_job_warms_the_kernels_its_chunks_call(monkeypatch):
+    """The team runner's warm-up (:func:`coopfg.runners.team.compile_team_kernels`) and its
+    evaluation order: the same kernels and argument types as the chunk, the centralized
+    graph first, the rows in the order asked for."""
+    from coopfg.runners.team import TeamJob, compile_team_kernels, run_team_chunk
+    from coopfg.simulation.team import team_from_options
+
+    names = ("ut-sci", "isam2", "central-ekf", "solo")
+    config = ScenarioConfig(epochs=30)
+    job = TeamJob(team_from_options(config, 3), config, FilterConfig(), 1, (2, 3), names)
+    warm = _kernel_calls(monkeypatch)
+    compile_team_kernels(job)
+    chunk = _kernel_calls(monkeypatch)
+    result = run_team_chunk(job)
+    assert {name for name, _ in warm} == {"agents_filter", "central_ekf_filter"}
+    assert warm == chunk
+    assert list(result.runs["estimator"].unique())[: len(names)] == list(names)
+    assert run_team_chunk.compile_ahead is compile_team_kernels

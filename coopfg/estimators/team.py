@@ -82,12 +82,20 @@ class TeamEstimator(ABC):
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         """Every agent's estimates for every run and epoch of ``team``."""
 
+    def compiles(self) -> bool:
+        """Whether :meth:`estimate` runs a compiled kernel (the pair's
+        :meth:`coopfg.estimators.base.Estimator.compiles`)."""
+        return False
+
 
 class DecentralizedTeamFilter(TeamEstimator):
     """Each agent's own filter; the range rule is the pair estimator ``rule``'s
     ``range_update`` (None: no ranges, the agent alone). Module docstring for the steps."""
 
     rule: ClassVar[str | None]
+
+    def compiles(self) -> bool:
+        return make_estimator(self.rule or "a2-only", self.filter_config).compiles()
 
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         fc = self.filter_config

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -88,10 +88,16 @@ def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: Filter
     frames, sums, seconds, skipped = [], {}, {}, {}
     grp = groups(team)
     state_dim = 4
-    for name in estimators:
+    objects = [make_team_estimator(name, filters) for name in estimators]
+    # those with compiled kernels last (:func:`coopfg.runners.montecarlo.evaluate_estimators`)
+    done = {}
+    for i in sorted(range(len(objects)), key=lambda i: objects[i].compiles()):
         t0 = time.perf_counter()
-        est = make_team_estimator(name, filters).estimate(team)
-        seconds[name] = est.seconds if est.seconds is not None else time.perf_counter() - t0
+        est = objects[i].estimate(team)
+        done[i] = (est, time.perf_counter() - t0)
+    for i, name in enumerate(estimators):
+        est, wall = done[i]
+        seconds[name] = est.seconds if est.seconds is not None else wall
         skipped[name] = est.skipped
         state_dim = est.x.shape[-1]
         errors = agent_errors(est, team)
@@ -120,6 +126,20 @@ def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: Filter
 def run_team_chunk(job: TeamJob) -> ChunkResult:
     team = generate_team(job.team, job.scenario, job.seed, job.run_indices)
     return evaluate_team(team, job.estimators, job.filters, job.pcrlb)
+
+
+def compile_team_kernels(job: TeamJob) -> None:
+    """:func:`coopfg.runners.montecarlo.compile_chunk_kernels` for a team job: its
+    compiled estimators on one run of a few epochs of the job's own team and scenario."""
+    names = [n for n in job.estimators if make_team_estimator(n, job.filters).compiles()]
+    if names:
+        scenario = replace(job.scenario, epochs=min(job.scenario.epochs, 5))
+        team = generate_team(job.team, scenario, job.seed, job.run_indices[:1])
+        evaluate_team(team, names, job.filters, pcrlb=False)
+
+
+#: what :func:`coopfg.runners.montecarlo.map_jobs` compiles ahead for team jobs
+run_team_chunk.compile_ahead = compile_team_kernels
 
 
 @dataclass
