@@ -207,11 +207,13 @@ def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int
             ahead.start()
         for fut in as_completed(futures):
             yield futures[fut], fut.result()
+        if ahead is not None:
+            # done before the workers as a rule (they wait for it); on an interruption the
+            # daemon thread is left behind (numba writes its cache files atomically)
+            ahead.join()
     finally:
         # on an interruption, drop what has not started; finished chunks are already kept
         pool.shutdown(wait=True, cancel_futures=True)
-        if ahead is not None:
-            ahead.join()
 
 
 def _quietly(fn: Callable, *args) -> None:
