@@ -248,6 +248,11 @@ class CVGraph:
         # per-epoch transitions (irregular for recorded events); one set of CV blocks per
         # distinct epoch length
         self.F, Q = sc.transitions()
+        #: each agent's position and velocity keys at every epoch (a Symbol's key is its
+        #: character's key at index 0 plus the index), read instead of built per epoch
+        epochs = range(sc.epochs + 1)
+        self.p_keys = {a: [key(p, 0) + k for k in epochs] for a, (p, _) in AGENT_KEYS.items()}
+        self.v_keys = {a: [key(v, 0) + k for k in epochs] for a, (_, v) in AGENT_KEYS.items()}
         dt = np.r_[0.0, np.diff(sc.t)]
         self._blocks: dict[float, CVBlocks] = {}
         self.blocks_at = []
@@ -261,26 +266,23 @@ class CVGraph:
         return (sc.x1_0[r], sc.P1_0[r]) if agent == 1 else (sc.x2_0[r], sc.P2_0[r])
 
     def insert(self, values: gtsam.Values, agent: int, k: int, x: np.ndarray) -> None:
-        pk, vk = AGENT_KEYS[agent]
-        values.insert(key(pk, k), np.asarray(x[:2], float))
-        values.insert(key(vk, k), np.asarray(x[2:], float))
+        x = np.asarray(x, float)
+        values.insert(self.p_keys[agent][k], x[:2])
+        values.insert(self.v_keys[agent][k], x[2:])
 
     def prior(self, agent: int):
-        pk, vk = AGENT_KEYS[agent]
-        return gaussian_prior(key(pk, 0), key(vk, 0), *self.initial(agent))
+        return gaussian_prior(self.p_keys[agent][0], self.v_keys[agent][0], *self.initial(agent))
 
     def fix(self, agent: int, k: int, z: np.ndarray, noise) -> gtsam.NonlinearFactor:
-        return gtsam.PriorFactorPoint2(key(AGENT_KEYS[agent][0], k), z, noise)
+        return gtsam.PriorFactorPoint2(self.p_keys[agent][k], z, noise)
 
     def transitions(self, k: int) -> list[tuple[tuple, gtsam.NonlinearFactor]]:
-        quads = [
-            (key(pk, k - 1), key(vk, k - 1), key(pk, k), key(vk, k))
-            for pk, vk in AGENT_KEYS.values()
-        ]
+        p, v = self.p_keys, self.v_keys
+        quads = [(p[a][k - 1], v[a][k - 1], p[a][k], v[a][k]) for a in AGENT_KEYS]
         return [(("cv", k), cv_factor(quads, self.blocks_at[k]))]
 
     def range(self, k: int, r: float, noise) -> gtsam.NonlinearFactor:
-        return gtsam.RangeFactor2(key("a", k), key("c", k), r, noise)
+        return gtsam.RangeFactor2(self.p_keys[1][k], self.p_keys[2][k], r, noise)
 
     def predict(self, x: np.ndarray, k: int, agent: int) -> np.ndarray:
         """The state at epoch k predicted from x at k-1 (an initial value)."""
@@ -288,10 +290,8 @@ class CVGraph:
 
     def newest(self, isam: gtsam.ISAM2, agent: int, k: int) -> np.ndarray:
         """Current estimate of one agent's state at epoch k, without computing all of them."""
-        pk, vk = AGENT_KEYS[agent]
-        return np.concatenate(
-            [isam.calculateEstimatePoint2(key(pk, k)), isam.calculateEstimatePoint2(key(vk, k))]
-        )
+        return np.concatenate([isam.calculateEstimatePoint2(self.p_keys[agent][k]),
+                               isam.calculateEstimatePoint2(self.v_keys[agent][k])])  # fmt: skip
 
     def state(self, est: gtsam.Values, agent: int, k: int) -> np.ndarray:
         pk, vk = AGENT_KEYS[agent]
@@ -302,7 +302,7 @@ class CVGraph:
 
     def a2_covariance(self, solver, k: int, x2: np.ndarray) -> np.ndarray:
         """A2's covariance at epoch k from an ISAM2 or a Marginals object."""
-        return solver.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix()
+        return solver.jointMarginalCovariance([self.p_keys[2][k], self.v_keys[2][k]]).fullMatrix()
 
     def covariance(self, solver, agent: int, k: int, x: np.ndarray) -> np.ndarray:
         """The covariance of ``agent``'s position at epoch k (its velocity left out)."""
@@ -370,7 +370,10 @@ class RunGraph:
         self.fix_noise = {
             a: gtsam.noiseModel.Isotropic.Sigma(2, s) for a, s in self.fix_std.items()
         }
-        self.range_ok = sc.usable_ranges()[run]
+        self.range_ok = sc.usable_ranges()[run].tolist()
+        #: plain Python values, read once per epoch
+        self.fix_flags = {a: ok.tolist() for a, ok in self.fix_ok.items()}
+        self.range_list = sc.ranges[run].tolist()
         noise = gtsam.noiseModel.Isotropic.Sigma(1, float(sc.model_range_std[run]))
         if settings.huber_k is not None:
             noise = gtsam.noiseModel.Robust.Create(
@@ -378,6 +381,7 @@ class RunGraph:
             )
         self.range_noise = noise
         self.gate = nis_threshold(settings.range_gate)
+        self.gated = bool(np.isfinite(self.gate))
         self.rejected = 0
         #: batch restarts of iSAM2 by the fix check
         self.restarts = 0
@@ -404,20 +408,20 @@ class RunGraph:
         self, k: int, guess: dict[int, np.ndarray]
     ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
         """New factors and values of epoch k; ``guess[agent]`` is its initial state."""
-        sc, r, model = self.sc, self.r, self.model
+        model = self.model
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         for agent in (1, 2):
             model.insert(values, agent, k, guess[agent])
             if k == 0:
                 self._add(graph, ("prior", agent), model.prior(agent))
-            if self.fix_ok[agent][k]:
+            if self.fix_flags[agent][k]:
                 fix = np.asarray(self.fixes[agent][k], float)
                 self._add(graph, ("fix", agent, k), model.fix(agent, k, fix, self.fix_noise[agent]))
         if k > 0:
             for label, factor in model.transitions(k):
                 self._add(graph, label, factor)
-        if self.range_ok[k] and not np.isfinite(self.gate):
-            self._add(graph, ("range", k), model.range(k, float(sc.ranges[r, k]), self.range_noise))
+        if self.range_ok[k] and not self.gated:
+            self._add(graph, ("range", k), model.range(k, self.range_list[k], self.range_noise))
         if self.keep_history:
             self.initial.insert(values)
         return graph, values
@@ -426,9 +430,9 @@ class RunGraph:
         """With the gate on: epoch k's range as a graph of its own if its NIS against iSAM2's
         estimate (the epoch's other factors already in) passes the gate; None (counted in
         ``rejected`` if there was one) otherwise."""
-        if not (self.range_ok[k] and np.isfinite(self.gate)):
+        if not (self.gated and self.range_ok[k]):
             return None
-        r = float(self.sc.ranges[self.r, k])
+        r = self.range_list[k]
         var_r = float(self.sc.model_range_std[self.r]) ** 2
         if predicted_range_nis(isam, self.model, k, 1, 2, r, var_r) > self.gate:
             self.rejected += 1
@@ -575,7 +579,7 @@ def solve_run(
             # A1 its fix will do where it has one (the range factors see positions only),
             # which saves reading A1's estimate back.
             guess[2] = m.predict(newest, k + 1, 2)
-            if g.fix_ok[1][k + 1]:
+            if g.fix_flags[1][k + 1]:
                 guess[1] = m.predict(guess[1], k + 1, 1)
                 guess[1][:2] = g.fixes[1][k + 1]
             else:
