@@ -298,18 +298,28 @@ def bench_team_curve(epochs: int, updates: int = 400_000,
     return out
 
 
-def bench_smoother(runs: int, epochs: int) -> dict:
+def bench_smoother(runs: int, epochs: int, repeats: int = 3) -> dict:
     """Issue #12 target 3b: what ``isam2-smoother`` adds to ``isam2`` in the one solve both
-    share (the solution's own timers: updates and causal reads, then the smoothing of the
-    causal pass's final graphs)."""
-    from coopfg.baselines.isam2 import ISAM2Settings, solve
+    share: per run, the causal pass (its updates and causal reads) and then the smoothing of
+    its final graph, ``repeats`` times in turn, the fastest of each kept (noise only adds;
+    measured minutes apart the two moved by 2x with the machine's other tenant)."""
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 
-    sol = solve(generate(pool_config(epochs=epochs), 0, range(runs)), ISAM2Settings())
-    sol.finish_smoothing()
-    causal = sol.update_seconds + sol.causal_seconds
-    return {"runs": runs, "epochs": epochs, "causal_s_per_run": causal / runs,
-            "smoothing_s_per_run": sol.smoothed_seconds / runs,
-            "both_over_isam2": (causal + sol.smoothed_seconds) / causal}  # fmt: skip
+    sc = generate(pool_config(epochs=epochs), 0, range(runs))
+    settings = ISAM2Settings()
+    causal = smoothing = 0.0
+    for r in range(runs):
+        times = {"causal": [], "smoothing": []}
+        for _ in range(repeats):
+            (_, _, finish, _, t_update, t_causal, _), _, _ = solve_run(
+                sc, r, settings, want_smoothed="later", keep_history=False)
+            times["causal"].append(t_update + t_causal)
+            times["smoothing"].append(finish()[2])
+        causal += min(times["causal"])
+        smoothing += min(times["smoothing"])
+    return {"runs": runs, "epochs": epochs, "repeats": repeats,
+            "causal_s_per_run": causal / runs, "smoothing_s_per_run": smoothing / runs,
+            "both_over_isam2": (causal + smoothing) / causal}  # fmt: skip
 
 
 def bench_import(repeats: int = 3) -> dict:
