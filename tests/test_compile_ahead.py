@@ -1,6 +1,7 @@
 """Compiling the kernels once, ahead of the workers: the machine-wide compile lock, the
 chunk's evaluation order, the warm-up's argument types, and the local pool's thread."""
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -154,3 +155,22 @@ def test_a_team_job_warms_the_kernels_its_chunks_call(monkeypatch):
     assert warm == chunk
     assert list(result.runs["estimator"].unique())[: len(names)] == list(names)
     assert run_team_chunk.compile_ahead is compile_team_kernels
+
+
+def test_with_numba_jit_disabled_the_kernels_run_as_python():
+    """NUMBA_DISABLE_JIT (numba's debugging switch) leaves plain functions, which nothing
+    compiles: the estimators still run."""
+    code = textwrap.dedent(
+        """
+        from coopfg.config import ScenarioConfig
+        from coopfg.estimators.base import make_estimator
+        from coopfg.simulation.scenario import generate
+        sc = generate(ScenarioConfig(epochs=4), 0, range(1))
+        for name in ("ut-sci", "central-ekf"):
+            assert make_estimator(name).estimate(sc).x.shape == (1, 5, 4)
+        """
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                          timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]

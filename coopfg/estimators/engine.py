@@ -65,6 +65,8 @@ def compiled_for(kernel, args: tuple) -> None:
     numba's cache, once per process and under :func:`kernel_compile_lock`."""
     import numba
 
+    if not hasattr(kernel, "compile"):  # NUMBA_DISABLE_JIT: a plain Python function
+        return
     signature = (numba.int64, numba.int64, *(numba.typeof(a) for a in args))
     if signature in kernel.signatures:
         return
