@@ -119,8 +119,10 @@ class DecentralizedFilter(Estimator):
         return Estimates(self.name, xs[:, 1], Ps[:, 1], skipped, nis, motion=model.name)
 
     def compiles(self) -> bool:
-        rule = self.kernel_rule is not None or not self.uses_ranges
-        return rule and use_kernel(self.filter_config.engine)
+        """A compiled form of the range rule exists (or there are no ranges) and
+        ``FilterConfig.engine`` allows it."""
+        has_kernel = self.kernel_rule is not None or not self.uses_ranges
+        return has_kernel and use_kernel(self.filter_config.engine)
 
     def run_agents(self, team: TeamScenario, model: MotionModel,
                    agents: list[int] | None = None):  # fmt: skip
@@ -130,8 +132,7 @@ class DecentralizedFilter(Estimator):
         equal), else from :func:`filter_agents` itself."""
         fc = self.filter_config
         rule = self if self.uses_ranges else None
-        compiled = self.kernel_rule is not None or rule is None
-        if compiled and use_kernel(fc.engine):
+        if self.compiles():
             return compiled_agents(team, model, self.kernel_rule if rule else None, fc, agents)
         return filter_agents(team, model, rule, fc.fuse_range_with_fix, agents,
                              nis_threshold(fc.range_gate))  # fmt: skip

@@ -111,17 +111,8 @@ def evaluate_estimators(
         "pos_offset": sc.pos_offset,
         "path": np.asarray(PATHS)[sc.path],
     }
-    objects = [make_estimator(name, filters) for name in estimators]
-    # those with compiled kernels last: while this process waits for another to compile
-    # them (or compiles them itself) the others' work is already done; reported in the
-    # order asked for
-    done = {}
-    for i in sorted(range(len(objects)), key=lambda i: objects[i].compiles()):
-        t0 = time.perf_counter()
-        est = objects[i].estimate(sc)
-        done[i] = (est, time.perf_counter() - t0)
-    for i, name in enumerate(estimators):
-        est, wall = done[i]
+    done = estimate_compiled_last([make_estimator(name, filters) for name in estimators], sc)
+    for name, (est, wall) in zip(estimators, done, strict=True):
         seconds[name] = est.seconds if est.seconds is not None else wall
         m: RunMetrics = evaluate(est, sc)
         df = pd.DataFrame({"estimator": name, **factors, **{c: getattr(m, c) for c in RUN_COLUMNS}})
@@ -142,6 +133,18 @@ def evaluate_estimators(
             sums[name] = {s: zeros for s in EPOCH_SUMS} | {"sq_error_sum": bound.sum(axis=0)}
             skipped[name] = {}
     return ChunkResult(pd.concat(frames, ignore_index=True), sums, seconds, skipped, state_dim)
+
+
+def estimate_compiled_last(estimators: Sequence, data) -> list[tuple[object, float]]:
+    """Each estimator's estimates of ``data`` and their wall time, in the order given,
+    computed with the estimators that compile kernels (``compiles()``) last: while a
+    process waits for another to compile them (or compiles them itself), the others' work
+    is already done."""
+    done = {}
+    for i in sorted(range(len(estimators)), key=lambda i: estimators[i].compiles()):
+        t0 = time.perf_counter()
+        done[i] = (estimators[i].estimate(data), time.perf_counter() - t0)
+    return [done[i] for i in range(len(estimators))]
 
 
 def compile_chunk_kernels(job: Job) -> None:

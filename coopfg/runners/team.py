@@ -30,6 +30,7 @@ from coopfg.runners.montecarlo import (
     ChunkResult,
     MonteCarloResult,
     chunk_indices,
+    estimate_compiled_last,
     run_jobs,
 )
 from coopfg.simulation.motion import motion_model
@@ -88,15 +89,8 @@ def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: Filter
     frames, sums, seconds, skipped = [], {}, {}, {}
     grp = groups(team)
     state_dim = 4
-    objects = [make_team_estimator(name, filters) for name in estimators]
-    # those with compiled kernels last (:func:`coopfg.runners.montecarlo.evaluate_estimators`)
-    done = {}
-    for i in sorted(range(len(objects)), key=lambda i: objects[i].compiles()):
-        t0 = time.perf_counter()
-        est = objects[i].estimate(team)
-        done[i] = (est, time.perf_counter() - t0)
-    for i, name in enumerate(estimators):
-        est, wall = done[i]
+    done = estimate_compiled_last([make_team_estimator(n, filters) for n in estimators], team)
+    for name, (est, wall) in zip(estimators, done, strict=True):
         seconds[name] = est.seconds if est.seconds is not None else wall
         skipped[name] = est.skipped
         state_dim = est.x.shape[-1]
