@@ -194,8 +194,10 @@ class CVBlocks:
         epoch of a pair).
 
         The template's keys 0..4n-1 are the ranks of the first call's keys, so that its
-        blocks are summed in the order GTSAM sums them on real keys (by key) and every copy
-        is bit for bit the factor :meth:`build` makes. The copy goes through a fresh
+        blocks are summed in the order GTSAM sums them on real keys (by key), and a copy on
+        keys in the same relative order (every epoch's: each agent's keys at k-1 sort below
+        its keys at k) is bit for bit the factor :meth:`build` makes; on others it differs
+        by round-off only. The copy goes through a fresh
         ``LinearContainerFactor``, which clones the Gaussian factor: ``rekey`` writes the
         new keys into the Gaussian factor it holds, and that one is shared with the factor
         it was called on."""
