@@ -296,11 +296,11 @@ class CVGraph:
                                isam.calculateEstimatePoint2(self.v_keys[agent][k])])  # fmt: skip
 
     def state(self, est: gtsam.Values, agent: int, k: int) -> np.ndarray:
-        pk, vk = AGENT_KEYS[agent]
-        return np.concatenate([est.atPoint2(key(pk, k)), est.atPoint2(key(vk, k))])
+        return np.concatenate([est.atPoint2(self.p_keys[agent][k]),
+                               est.atPoint2(self.v_keys[agent][k])])  # fmt: skip
 
     def position_key(self, agent: int, k: int) -> int:
-        return key(AGENT_KEYS[agent][0], k)
+        return self.p_keys[agent][k]
 
     def a2_covariance(self, solver, k: int, x2: np.ndarray) -> np.ndarray:
         """A2's covariance at epoch k from an ISAM2 or a Marginals object."""
@@ -308,7 +308,7 @@ class CVGraph:
 
     def covariance(self, solver, agent: int, k: int, x: np.ndarray) -> np.ndarray:
         """The covariance of ``agent``'s position at epoch k (its velocity left out)."""
-        return solver.marginalCovariance(key(AGENT_KEYS[agent][0], k))
+        return solver.marginalCovariance(self.p_keys[agent][k])
 
     def restart_candidates(self, fixes: dict, fix_ok: dict, agent: int, k: int) -> list:
         """No starting point beyond iSAM2's own estimate: the CV graph's only nonlinear
