@@ -249,3 +249,15 @@ def test_with_a_huber_kernel_the_smoother_is_batch_lm(short_runs, converged_lm):
     lm = converged_lm(graph.full_graph, graph.initial)
     ref = np.stack([lm.atPoint2(key("c", k)) for k in range(sc.epochs + 1)])
     np.testing.assert_allclose(sx[:, :2], ref, rtol=0, atol=1e-6)
+
+
+def test_the_cv_graphs_key_lists_are_gtsams_symbols(short_runs):
+    """The per-run key lists (index-0 key plus the index) are the keys gtsam.symbol makes."""
+    from coopfg.baselines.isam2 import CVGraph
+
+    m = CVGraph(short_runs, 0)
+    for agent, (p, v) in ((1, ("a", "b")), (2, ("c", "d"))):
+        for k in (0, 1, 57, short_runs.epochs):
+            assert m.p_keys[agent][k] == gtsam.symbol(p, k)
+            assert m.v_keys[agent][k] == gtsam.symbol(v, k)
+    assert len(m.p_keys[1]) == short_runs.epochs + 1
