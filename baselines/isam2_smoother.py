@@ -34,15 +34,15 @@ class RangeCurvature:
 
     def __init__(self, keys: np.ndarray, a: np.ndarray, b: np.ndarray, r: np.ndarray,
                  sigma: np.ndarray):  # fmt: skip
-        #: the graph's variables in ``Values`` order, and each range's two rows in it
-        self.keys, self.a, self.b = keys, a, b
+        #: each range's two rows in ``keys`` (the graph's variables in ``Values`` order)
+        self.a, self.b = a, b
         self.factor_keys = [(int(keys[i]), int(keys[j])) for i, j in zip(a, b, strict=True)]
         self.r, self.inv_var = r, 1.0 / sigma**2
 
     @classmethod
     def of(cls, graph: gtsam.NonlinearFactorGraph, est: gtsam.Values) -> RangeCurvature | None:
-        ranges = [graph.at(i) for i in range(graph.size())
-                  if isinstance(graph.at(i), gtsam.RangeFactor2)]  # fmt: skip
+        factors = (graph.at(i) for i in range(graph.size()))
+        ranges = [f for f in factors if isinstance(f, gtsam.RangeFactor2)]
         if not ranges or any(isinstance(f.noiseModel(), gtsam.noiseModel.Robust) for f in ranges):
             return None
         keys = np.asarray(est.keys(), dtype=np.uint64)
@@ -61,8 +61,9 @@ class RangeCurvature:
         d = p[self.a] - p[self.b]
         dist = np.hypot(d[:, 0], d[:, 1])
         ok = dist > 1e-9  # coincident ends: no direction, so no curvature term
-        u = d / np.where(ok, dist, 1.0)[:, None]
-        c = np.where(ok, (dist - self.r) * self.inv_var / np.where(ok, dist, 1.0), 0.0)
+        safe = np.where(ok, dist, 1.0)
+        u = d / safe[:, None]
+        c = np.where(ok, (dist - self.r) * self.inv_var / safe, 0.0)
         M = c[:, None, None] * (np.eye(2) - u[:, :, None] * u[:, None, :])
         system = gtsam.GaussianFactorGraph()
         system.push_back(lin)
