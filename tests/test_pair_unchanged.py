@@ -16,7 +16,8 @@ path in ``tests/test_kernels.py``. Then ``isam2-smoother`` came to finish the ca
 graph with Gauss-Newton steps from iSAM2's estimate instead of Levenberg-Marquardt first
 (issue #12): its RMSE moved by up to 1.8e-9 relative (unicycle case) between two solutions
 whose graph errors agree to 1e-12 relative (measured: the optimum is that flat), so its
-rows are compared to 1e-7."""
+rows are compared to 1e-7; the Newton steps that followed (``baselines/isam2_smoother.py``)
+stay within that."""
 
 from __future__ import annotations
 
