@@ -115,3 +115,35 @@ def test_no_curvature_on_robust_ranges_or_pose_variables():
     for settings in (ISAM2Settings(huber_k=1.345), ISAM2Settings(motion="unicycle")):
         _, _, isam = solve_run(sc, 0, settings, want_smoothed=False)
         assert sm.RangeCurvature.of(isam.getFactorsUnsafe(), isam.calculateEstimate()) is None
+
+
+class _CountingGraph:
+    """A graph that counts its ``error`` calls (everything else passed through)."""
+
+    def __init__(self, graph):
+        self.graph, self.errors = graph, 0
+
+    def error(self, values):
+        self.errors += 1
+        return self.graph.error(values)
+
+    def __getattr__(self, name):
+        return getattr(self.graph, name)
+
+
+def test_a_robust_graph_evaluates_every_trial_on_the_graph():
+    """With robust ranges the trials' errors come from ``graph.error`` (the linearization
+    holds the reweighted square, not the kernel's loss), even where no range is beyond the
+    kernel's threshold at the start (k = 50), so that the linearization's error matches
+    there; on a Gaussian graph from the trial's linearization, so ``graph.error`` runs
+    once."""
+    sc = generate(ScenarioConfig(epochs=60), 5, range(1))
+    cases = ((ISAM2Settings(huber_k=1.345), True), (ISAM2Settings(huber_k=50.0), True),
+             (ISAM2Settings(), False))  # fmt: skip
+    for settings, robust in cases:
+        _, _, isam = solve_run(sc, 0, settings, want_smoothed=False)
+        graph = _CountingGraph(isam.getFactorsUnsafe())
+        _, _, converged = sm.newton_steps(graph, isam.calculateEstimate(), 1e-10, 60, False,
+                                          robust)  # fmt: skip
+        assert converged
+        assert (graph.errors > 2) if robust else (graph.errors == 1)
