@@ -437,28 +437,33 @@ def _add_unicycle_noise(P, o, theta, q0, q1, q2):
 
 
 @njit(cache=True)
-def _predict_cv(x, P, Pi, F, Q):
-    """x <- F x, P <- F P F' + Q, Pi <- F Pi F' + Q in place
+def _predict_cv(x, P, Pi, F, Q, with_pi):
+    """x <- F x, P <- F P F' + Q, and (``with_pi``) Pi <- F Pi F' + Q in place
     (:func:`coopfg.estimators.decentralized.predict` with
     :meth:`coopfg.simulation.motion.ConstantVelocityModel.transition`)."""
     b00, b01, b10, b11 = _cv_state_step(x, 0, F)
     _shear_block(P, 0, 4, b00, b01, b10, b11)
-    _shear_block(Pi, 0, 4, b00, b01, b10, b11)
     for i in range(4):
         for j in range(4):
             P[i, j] += Q[i, j]
-            Pi[i, j] += Q[i, j]
+    if with_pi:
+        _shear_block(Pi, 0, 4, b00, b01, b10, b11)
+        for i in range(4):
+            for j in range(4):
+                Pi[i, j] += Q[i, j]
 
 
 @njit(cache=True)
-def _predict_unicycle(x, P, Pi, u0, u1, u2, q0, q1, q2):
-    """x <- x (+) u, P <- F P F' + Q, Pi <- F Pi F' + Q in place
+def _predict_unicycle(x, P, Pi, u0, u1, u2, q0, q1, q2, with_pi):
+    """x <- x (+) u, P <- F P F' + Q, and (``with_pi``) Pi <- F Pi F' + Q in place
     (:func:`coopfg.estimators.decentralized.predict` with
     :func:`coopfg.simulation.motion.unicycle_step`)."""
     wx, wy = _unicycle_state_step(x, 0, u0, u1, u2)
-    for M in (P, Pi):
-        _shear_block(M, 0, 3, -wy, 0.0, wx, 0.0)
-        _add_unicycle_noise(M, 0, x[2], q0, q1, q2)
+    _shear_block(P, 0, 3, -wy, 0.0, wx, 0.0)
+    _add_unicycle_noise(P, 0, x[2], q0, q1, q2)
+    if with_pi:
+        _shear_block(Pi, 0, 3, -wy, 0.0, wx, 0.0)
+        _add_unicycle_noise(Pi, 0, x[2], q0, q1, q2)
 
 
 @njit(cache=True)
@@ -619,6 +624,13 @@ def _agents_run(
     sent_Pi = np.empty((N, 2, 2))
     K, sig, Y, W, L, y, Py, Pb, zero2 = _scratch(S, n)
     Rf = np.zeros((2, 2))
+    # Pi, the part of P independent of the partners, is read only by SCI: an agent's own
+    # when it fuses a range, and (line-of-sight SCI) the partner's broadcast one; elsewhere
+    # it is not kept (the estimates do not depend on it)
+    keep_pi = np.zeros(N, dtype=np.bool_)
+    for a in range(N):
+        receives = part_ptr[a + 1] > part_ptr[a]
+        keep_pi[a] = (rule == RULE_SCI and receives) or rule == RULE_SCI_RADIAL
     for a in range(N):
         x[a] = x0[r, a]
         P[a] = P0[r, a]
@@ -630,22 +642,24 @@ def _agents_run(
             if rule == RULE_NONE and slot[a] < 0:
                 continue
             if motion == MOTION_CV:
-                _predict_cv(x[a], P[a], Pi[a], F[k], Q[k])
+                _predict_cv(x[a], P[a], Pi[a], F[k], Q[k], keep_pi[a])
             else:
                 _predict_unicycle(x[a], P[a], Pi[a], odom[r, a, k, 0], odom[r, a, k, 1],
                                   odom[r, a, k, 2], density[a, 0] * dt[k],
-                                  density[a, 1] * dt[k], density[a, 2] * dt[k])  # fmt: skip
+                                  density[a, 1] * dt[k], density[a, 2] * dt[k],
+                                  keep_pi[a])  # fmt: skip
             if fix_ok[r, a, k]:
                 Rf[0, 0] = Rf[1, 1] = var_fix[r, a]
                 _fix_update(x[a], P[a], fix[r, a, k, 0], fix[r, a, k, 1], Rf, K, W)
-                _joseph_pos(Pi[a], K, Rf, Pi[a], W)
+                if keep_pi[a]:
+                    _joseph_pos(Pi[a], K, Rf, Pi[a], W)
         if rule != RULE_NONE:
             for a in range(N):
                 sent_p[a, 0], sent_p[a, 1] = x[a, 0], x[a, 1]
                 for i in range(2):
                     for j in range(2):
                         sent_P[a, i, j] = P[a, i, j]
-                        sent_Pi[a, i, j] = Pi[a, i, j]
+                        sent_Pi[a, i, j] = Pi[a, i, j] if keep_pi[a] else 0.0
             for a in range(N):
                 if fix_ok[r, a, k] and not fuse_with_fix:
                     continue
