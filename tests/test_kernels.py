@@ -74,6 +74,29 @@ def test_the_engine_alone_is_a1_track():
     np.testing.assert_allclose(P[:, 0], P_ref, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_agents_returned_with_ranges_are_the_full_results_rows(engine):
+    """``agents`` with ranges names the agents returned, while every agent is filtered
+    (the broadcasts need them): the rows of the full result, on a team whose agent 2 has
+    no partner of its own (it ranges to nobody, agent 1 ranges to it)."""
+    from coopfg.simulation.motion import motion_model
+    from coopfg.simulation.team import AgentSpec, LinkSpec, TeamSpec, generate_team
+
+    agents = (AgentSpec("a", "a1-rectangle", "every", fix_std=0.5),
+              AgentSpec("b", "circle", "periodic", fix_period=5),
+              AgentSpec("c", "donut", "every"))  # fmt: skip
+    links = (LinkSpec(1, 0), LinkSpec(1, 2, mutual=False))
+    team = generate_team(TeamSpec(agents, links), ScenarioConfig(epochs=60), 2, range(6))
+    for name in ("ut-sci", "ut-sci-radial", "naive-ekf"):
+        est = make_estimator(name, FilterConfig(engine=engine))
+        model = motion_model(team, "cv")
+        full = est.run_agents(team, model)
+        some = est.run_agents(team, model, agents=[2, 1])
+        assert full[2].sum() > 0 and some[2].shape == (6, 2, 61)
+        for whole, part in zip(full, some, strict=True):
+            np.testing.assert_array_equal(part, whole[:, [2, 1]])
+
+
 def test_coincident_agents_in_the_kernel():
     sc = generate(ScenarioConfig(epochs=20), 0, range(2))
     sc.x2_0 = sc.x2_0.copy()

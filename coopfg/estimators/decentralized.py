@@ -113,10 +113,10 @@ class DecentralizedFilter(Estimator):
             skipped.pop("fix1")
             return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, None, motion=model.name)
         gate = nis_threshold(self.filter_config.range_gate)
-        xs, Ps, nis_sum, nis_count, rejected = self.run_agents(team, model)
-        skipped.update(rejected_entry(gate, rejected[:, 1].sum()))
-        nis = np.where(nis_count[:, 1] > 0, nis_sum[:, 1], np.nan)
-        return Estimates(self.name, xs[:, 1], Ps[:, 1], skipped, nis, motion=model.name)
+        xs, Ps, nis_sum, nis_count, rejected = self.run_agents(team, model, agents=[1])
+        skipped.update(rejected_entry(gate, rejected[:, 0].sum()))
+        nis = np.where(nis_count[:, 0] > 0, nis_sum[:, 0], np.nan)
+        return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, nis, motion=model.name)
 
     def compiles(self) -> bool:
         """A compiled form of the range rule exists (or there are no ranges) and
@@ -126,8 +126,9 @@ class DecentralizedFilter(Estimator):
 
     def run_agents(self, team: TeamScenario, model: MotionModel,
                    agents: list[int] | None = None):  # fmt: skip
-        """Every agent of ``team`` (or only ``agents``, without ranges) filtered with this
-        estimator's range rule: :func:`filter_agents`'s results, from the compiled engine
+        """Every agent of ``team`` filtered with this estimator's range rule, ``agents``
+        the only ones returned (and, without ranges, filtered): :func:`filter_agents`'s
+        results, from the compiled engine
         where the rule has a compiled form and ``FilterConfig.engine`` allows it (tested
         equal), else from :func:`filter_agents` itself."""
         fc = self.filter_config
@@ -146,17 +147,18 @@ def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_
                   agents: list[int] | None = None, gate: float = math.inf):  # fmt: skip
     """Every agent's decentralized filter over the runs of ``team`` (the steps are in
     :mod:`coopfg.estimators.team`); ``rule.range_update(state, msg)`` fuses one range with
-    the partner's broadcast (None: no ranges, every agent alone, and then ``agents`` may
-    name the only ones to filter, e.g. the pair's A2 alone). A range whose NIS against the
-    agent's prediction exceeds ``gate`` is rejected (:mod:`coopfg.estimators.gate`).
+    the partner's broadcast (None: no ranges, every agent alone). ``agents`` names the only
+    agents returned (e.g. the pair's A2); without ranges, also the only ones filtered (A2
+    alone). A range whose NIS against the agent's prediction exceeds ``gate`` is rejected
+    (:mod:`coopfg.estimators.gate`).
 
-    Returns x (R, N, K+1, n), P (R, N, K+1, n, n), per agent and epoch the sum of the NIS
-    of the ranges it fused and their number (R, N, K+1), and per run and agent the ranges
-    the gate rejected (R, N); N the agents filtered.
+    Returns x (R, M, K+1, n), P (R, M, K+1, n, n), per agent and epoch the sum of the NIS
+    of the ranges it fused and their number (R, M, K+1), and per run and agent the ranges
+    the gate rejected (R, M); M the agents returned.
     """
-    if agents is not None and rule is not None:
-        raise ValueError("filter_agents: with ranges every agent is filtered (broadcasts)")
-    ids = list(range(team.agents)) if agents is None else list(agents)
+    returned = list(range(team.agents)) if agents is None else list(agents)
+    # with ranges every agent is filtered, since every broadcast is needed
+    ids = list(range(team.agents)) if rule is not None else returned
     R, N, K, n = team.runs, len(ids), team.epochs, model.dim
     fix_ok, range_ok = team.usable_fix(), team.usable_ranges()
     R_fix = (team.model_fix_std**2)[..., None, None] * np.eye(2)  # (R, N, 2, 2)
@@ -207,7 +209,10 @@ def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_
                     states[a].put(g, rule.range_update(prior, msg))
         for i in range(N):
             xs[:, i, k], Ps[:, i, k] = states[i].x, states[i].P
-    return xs, Ps, nis_sum, nis_count, rejected
+    if ids == returned:
+        return xs, Ps, nis_sum, nis_count, rejected
+    m = [ids.index(a) for a in returned]
+    return xs[:, m], Ps[:, m], nis_sum[:, m], nis_count[:, m], rejected[:, m]
 
 
 def range_nis(prior: A2State, msg: Broadcast) -> np.ndarray:

@@ -117,7 +117,7 @@ def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, fi
     """Every agent's filter through the compiled kernel with the range rule ``rule`` ('sci',
     'ci', 'ut-kf', 'ekf', 'sci-radial'; None: no ranges): the results of
     :func:`~coopfg.estimators.decentralized.filter_agents` (``agents``: the only agents
-    filtered and returned, allowed without ranges only)."""
+    returned; without ranges, also the only ones filtered)."""
     from coopfg.estimators import kernels as kn
 
     fc = filter_config
@@ -126,8 +126,6 @@ def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, fi
     if rule not in rules:
         raise ValueError(f"compiled_agents: no compiled range rule {rule!r}")
     code = rules[rule]
-    if agents is not None and code != kn.RULE_NONE:
-        raise ValueError("compiled_agents: with ranges every agent is filtered (broadcasts)")
     R, N, K, n = team.runs, team.agents, team.epochs, model.dim
     ids = list(range(N)) if agents is None else list(agents)
     slot = np.full(N, -1, dtype=np.int64)
