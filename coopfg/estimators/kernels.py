@@ -31,6 +31,16 @@ compile time, measured 23.5 s against 15.5 s for the loop body alone). Tested eq
 path to 1e-9 for every rule, both motion models, the pair and teams
 (``tests/test_kernels.py``).
 
+The small helpers of the prediction, the fix, the Joseph update, the EKF range update and
+the store are inlined into the run loop at numba's level (``inline='always'``): called,
+each is a function of its own that LLVM neither unrolls nor proves free of aliasing with
+its caller's arrays; inlined, the run loop's own scratch arrays are seen to be distinct.
+The arithmetic is the same operation for operation (results bit for bit), and it cost
+3.7 s more compile time (18.0 -> 21.7 s) for 0.63 -> 0.43 us per pair step without
+ranges, 1.10 -> 0.83 with naive-ut-kf, 1.62 -> 1.43 with ut-sci (single thread, 1000
+pool runs; inlining only the Joseph update, the gain and the fix kept most of the
+compile time and lost most of the gain).
+
 Used when ``FilterConfig.engine`` is ``numba`` (or ``auto`` and numba imports); the Python
 side is :mod:`coopfg.estimators.engine`.
 """
@@ -50,7 +60,7 @@ RULE_SCI, RULE_CI, RULE_UT_KF, RULE_EKF, RULE_NONE, RULE_SCI_RADIAL = 0, 1, 2, 3
 MOTION_CV, MOTION_UNICYCLE = 0, 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _joseph_pos(P, K, R, out, W):
     """out = sym((I - K H) P (I - K H)' + K R K'), H = [I2 0], K (n, 2), R (2, 2)
     (:func:`coopfg.estimators.fusion.joseph`); W (>= 2, n, n) is scratch; ``out`` may be
@@ -71,7 +81,7 @@ def _joseph_pos(P, K, R, out, W):
             out[i, j] = 0.5 * (M[i, j] + M[j, i])
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _gain_pos(P, R, K):
     """K = P H' (H P H' + R)^-1 for H = [I2 0] (:func:`coopfg.estimators.fusion.kalman_gain`);
     2 x 2 inverse in closed form."""
@@ -383,7 +393,7 @@ def _det3_cols(a, r0, c0, c1, c2):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _shear_block(P, o, nb, b00, b01, b10, b11):
     """P <- F P F' in place where F is the identity but for the agent block [o, o + nb)
     (nb = 3 or 4), whose F = I + D with D zero but for D[0:2, 2:] = B: the form of both
@@ -399,7 +409,7 @@ def _shear_block(P, o, nb, b00, b01, b10, b11):
         P[i, o + 1] += b10 * P[i, o + 2] + (b11 * P[i, o + 3] if nb == 4 else 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _cv_state_step(x, o, F):
     """x[o:o+4] <- F x[o:o+4] for the CV model's F = [[I, B], [0, I]], B = dt I2
     (:func:`coopfg.simulation.models.cv_transitions`); returns B's entries."""
@@ -436,7 +446,7 @@ def _add_unicycle_noise(P, o, theta, q0, q1, q2):
     P[o + 2, o + 2] += q2
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _predict_cv(x, P, Pi, F, Q, with_pi):
     """x <- F x, P <- F P F' + Q, and (``with_pi``) Pi <- F Pi F' + Q in place
     (:func:`coopfg.estimators.decentralized.predict` with
@@ -466,7 +476,7 @@ def _predict_unicycle(x, P, Pi, u0, u1, u2, q0, q1, q2, with_pi):
         _add_unicycle_noise(Pi, 0, x[2], q0, q1, q2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _fix_update(x, P, zx, zy, Rf, K, W):
     """Joseph-form position fix in place; leaves the gain in K (for the split)."""
     _gain_pos(P, Rf, K)
@@ -476,7 +486,7 @@ def _fix_update(x, P, zx, zy, Rf, K, W):
     _joseph_pos(P, K, Rf, P, W)
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _ekf_range_update(x, P, hx, hy, innovation, R_eff, K, W):
     """The EKF range update with h = [u', 0], S = h P h' + R_eff, K = P h' / S, in Joseph
     form (:func:`coopfg.estimators.fusion.ekf_update`, as ``naive-ekf`` calls it): the
@@ -596,7 +606,7 @@ def _range_update(x, P, Pi, p1x, p1y, P1, P1i, r, vr, rule, Wm, Wc, gamma2, iter
     return nis
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _store(xs, Ps, r, m, k, x, P, o, n):
     """xs[r, m, k] = x[o:o+n], Ps[r, m, k] = P[o:o+n, o:o+n] element by element (a slice
     assignment may copy through a temporary first, an allocation per epoch)."""
