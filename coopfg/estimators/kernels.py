@@ -720,39 +720,37 @@ def agents_filter(
         )  # fmt: skip
 
 
-@njit(cache=True)
-def _joint_update(X, P, Hrow, innovation, var, K, AP):
+@njit(cache=True, inline='always')
+def _joint_update(X, P, Hrow, nz, innovation, var, K, AP):
     """The Kalman update of the joint state X, P by one scalar observation with Jacobian
     row Hrow (D,) and variance var, in Joseph form (:func:`coopfg.estimators.fusion.ekf_update`):
-    S = h P h' + var, K = P h' / S, P <- sym((I - K h) P (I - K h)' + K var K')."""
+    S = h P h' + var, K = P h' / S, P <- sym((I - K h) P (I - K h)' + K var K').
+    ``nz`` holds the indices of Hrow's nonzero entries in increasing order (a fix: one; a
+    range: four), so that every sum over h runs over them alone, in the order of the dense
+    sums it equals."""
     D = X.shape[0]
     S = var
-    for i in range(D):
-        if Hrow[i] != 0.0:
-            for j in range(D):
-                if Hrow[j] != 0.0:
-                    S += Hrow[i] * P[i, j] * Hrow[j]
+    for i in nz:
+        for j in nz:
+            S += Hrow[i] * P[i, j] * Hrow[j]
     for i in range(D):
         s = 0.0
-        for j in range(D):
-            if Hrow[j] != 0.0:
-                s += P[i, j] * Hrow[j]
+        for j in nz:
+            s += P[i, j] * Hrow[j]
         K[i] = s / S
     for i in range(D):
         X[i] += K[i] * innovation
     # A P = P - K (h P); (A P) A' = A P - (A P h') K'
     for j in range(D):
         hp = 0.0
-        for m in range(D):
-            if Hrow[m] != 0.0:
-                hp += Hrow[m] * P[m, j]
+        for m in nz:
+            hp += Hrow[m] * P[m, j]
         for i in range(D):
             AP[i, j] = P[i, j] - K[i] * hp
     for i in range(D):
         aph = 0.0
-        for m in range(D):
-            if Hrow[m] != 0.0:
-                aph += AP[i, m] * Hrow[m]
+        for m in nz:
+            aph += AP[i, m] * Hrow[m]
         for j in range(D):
             P[i, j] = AP[i, j] - aph * K[j] + K[i] * var * K[j]
     for i in range(D):
@@ -803,8 +801,8 @@ def _central_run(
                 o = a * n
                 for c in range(2):  # x then y: independent, sequential = joint
                     Hrow[o + c] = 1.0
-                    _joint_update(X, P, Hrow, fix[r, a, k, c] - X[o + c], var_fix[r, a],
-                                  K, AP)  # fmt: skip
+                    _joint_update(X, P, Hrow, (o + c,), fix[r, a, k, c] - X[o + c],
+                                  var_fix[r, a], K, AP)  # fmt: skip
                     Hrow[o + c] = 0.0
         for e in range(E):
             if not range_ok[r, e, k]:
@@ -831,7 +829,8 @@ def _central_run(
                     if slot[a] >= 0:
                         nis_sum[r, slot[a], k] += v
                         nis_count[r, slot[a], k] += 1
-                _joint_update(X, P, Hrow, innov, var_r[r, e], K, AP)
+                lo, hi = min(os_, ot), max(os_, ot)
+                _joint_update(X, P, Hrow, (lo, lo + 1, hi, hi + 1), innov, var_r[r, e], K, AP)
             Hrow[os_] = Hrow[os_ + 1] = Hrow[ot] = Hrow[ot + 1] = 0.0
         for a in range(N):
             if slot[a] >= 0:
