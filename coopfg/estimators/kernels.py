@@ -39,7 +39,11 @@ The arithmetic is the same operation for operation (results bit for bit), and it
 3.7 s more compile time (18.0 -> 21.7 s) for 0.63 -> 0.43 us per pair step without
 ranges, 1.10 -> 0.83 with naive-ut-kf, 1.62 -> 1.43 with ut-sci (single thread, 1000
 pool runs; inlining only the Joseph update, the gain and the fix kept most of the
-compile time and lost most of the gain).
+compile time and lost most of the gain). Inlining the minors and omega's derivative as
+well, which numba compiled once per distinct literal argument (seven and two copies),
+won the compile time back: 22.7 and 26.4 s before, 19.2 and 17.5 s after (interleaved).
+Inlining the SCI update and the sigma points too was 12% faster on ut-sci for 8 s more
+compile time, and was not done.
 
 Used when ``FilterConfig.engine`` is ``numba`` (or ``auto`` and numba imports); the Python
 side is :mod:`coopfg.estimators.engine`.
@@ -107,7 +111,7 @@ def _chol2(a, b, c):
     return 0.0, 0.0, math.sqrt(max(c, 0.0))
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _det3(a, i, j, k):
     """The principal minor of rows and columns (i, j, k)."""
     return (
@@ -176,7 +180,7 @@ def _char_coefficients(N):
     return e1, e2, e3, e4
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _scaled_derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11,
                        c01):  # fmt: skip
     """d/dw log det P(w) with P*_i = 0 (see coopfg.estimators.fusion.SCIObjective.derivative),
@@ -203,7 +207,7 @@ def _scaled_derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c
     return d * (s00 * s11 - s01 * s01) - (d00 * s11 + s00 * d11 - 2.0 * s01 * d01) * p
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _radial_scaled_derivative(w, e1, e2, e3, e4, rd, ri, hdh, hih):
     """d/dw log det P(w) of the line-of-sight SCI (:func:`_sci_radial_update`) times
     p pb S > 0: -t^2 p' pb S + R_d s^2 p S - dS p pb."""
@@ -217,7 +221,7 @@ def _radial_scaled_derivative(w, e1, e2, e3, e4, rd, ri, hdh, hih):
     return -t * t * dp * pb * S + rd * s * s * p * S - dS * p * pb
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _omega_derivative(radial, w, c):
     """The scaled derivative whose root is omega: :func:`_scaled_derivative` (SCI, CI) with
     c = (ci, n, e1..e4, a00, a11, a01, b00, b11, b01, c00, c11, c01), or
@@ -382,7 +386,7 @@ def _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, R2):
     return w
 
 
-@njit(cache=True)
+@njit(cache=True, inline='always')
 def _det3_cols(a, r0, c0, c1, c2):
     """Determinant of rows (r0, r0+1, r0+2) and columns (c0, c1, c2) of a 4 x 4 matrix."""
     r1, r2 = r0 + 1, r0 + 2
@@ -642,9 +646,10 @@ def _agents_run(
         receives = part_ptr[a + 1] > part_ptr[a]
         keep_pi[a] = (rule == RULE_SCI and receives) or rule == RULE_SCI_RADIAL
     for a in range(N):
-        x[a] = x0[r, a]
-        P[a] = P0[r, a]
-        Pi[a] = P0[r, a]
+        for i in range(n):  # element by element: no broadcasting code to compile
+            x[a, i] = x0[r, a, i]
+            for j in range(n):
+                P[a, i, j] = Pi[a, i, j] = P0[r, a, i, j]
         if slot[a] >= 0:
             _store(xs, Ps, r, slot[a], 0, x[a], P[a], 0, n)
     for k in range(1, K1):
