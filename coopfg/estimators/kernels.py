@@ -532,7 +532,7 @@ def _range_update(x, P, Pi, p1x, p1y, P1, P1i, r, vr, rule, Wm, Wc, gamma2, iter
     S = Wm.shape[0]
     # NIS of the range against the predicted positions
     dx, dy = x[0] - p1x, x[1] - p1y
-    dist = math.hypot(dx, dy)
+    dist = math.sqrt(dx * dx + dy * dy)
     if dist > COINCIDENT_EPS:
         hx, hy = dx / dist, dy / dist
     else:
@@ -575,14 +575,14 @@ def _range_update(x, P, Pi, p1x, p1y, P1, P1i, r, vr, rule, Wm, Wc, gamma2, iter
             sig[6 + i, j] = m[j] - L[j, i]
     # T(s) = s_A1 + s_r (s_A2 - s_A1) / ||s_A2 - s_A1||, coincident-safe
     cx, cy = sig[0, 2] - sig[0, 0], sig[0, 3] - sig[0, 1]
-    cd = math.hypot(cx, cy)
+    cd = math.sqrt(cx * cx + cy * cy)
     if cd > COINCIDENT_EPS:
         ux0, uy0 = cx / cd, cy / cd
     else:
         ux0, uy0 = 1.0, 0.0
     for s in range(S):
         ddx, ddy = sig[s, 2] - sig[s, 0], sig[s, 3] - sig[s, 1]
-        dd = math.hypot(ddx, ddy)
+        dd = math.sqrt(ddx * ddx + ddy * ddy)
         if dd > COINCIDENT_EPS:
             ux, uy = ddx / dd, ddy / dd
         else:
@@ -815,7 +815,7 @@ def _central_run(
             s_, t_ = links[e, 0], links[e, 1]
             os_, ot = s_ * n, t_ * n
             dx, dy = X[os_] - X[ot], X[os_ + 1] - X[ot + 1]
-            d = math.hypot(dx, dy)
+            d = math.sqrt(dx * dx + dy * dy)
             if d > COINCIDENT_EPS:
                 ux, uy = dx / d, dy / d
             else:
