@@ -639,12 +639,18 @@ def _agents_run(
     K, sig, Y, W, L, y, Py, Pb, zero2 = _scratch(S, n)
     Rf = np.zeros((2, 2))
     # Pi, the part of P independent of the partners, is read only by SCI: an agent's own
-    # when it fuses a range, and (line-of-sight SCI) the partner's broadcast one; elsewhere
-    # it is not kept (the estimates do not depend on it)
+    # when it fuses a range (it has partners and, unless fuse_with_fix, an epoch without a
+    # fix in this run), and (line-of-sight SCI) the partner's broadcast one; elsewhere it
+    # is not kept (the estimates do not depend on it)
     keep_pi = np.zeros(N, dtype=np.bool_)
     for a in range(N):
-        receives = part_ptr[a + 1] > part_ptr[a]
-        keep_pi[a] = (rule == RULE_SCI and receives) or rule == RULE_SCI_RADIAL
+        fuses = False
+        if part_ptr[a + 1] > part_ptr[a]:
+            for k in range(1, K1):
+                if fuse_with_fix or not fix_ok[r, a, k]:
+                    fuses = True
+                    break
+        keep_pi[a] = (rule == RULE_SCI and fuses) or rule == RULE_SCI_RADIAL
     for a in range(N):
         for i in range(n):  # element by element: no broadcasting code to compile
             x[a, i] = x0[r, a, i]
