@@ -10,7 +10,9 @@ runs" (the commits say so).
 Bit for bit until the compiled engine took over every decentralized filter on both motion
 models (issue #12): its sums run in another order than numpy's, so ``naive-ekf``,
 ``naive-ut-kf`` and, with the unicycle model, ``ut-sci``, ``ut-ci`` and ``a2-only`` moved by
-up to 6.3e-13 relative (measured). Numbers are now compared to 1e-9 relative, every text
+up to 6.3e-13 relative (measured), and the kernels' distances as numpy's norm sums them
+(instead of math.hypot) moved every summary and run figure by at most 1e-13 relative
+(measured against 4a80de4). Numbers are now compared to 1e-9 relative, every text
 field (estimator, verdict, path) exactly; the engine itself is tested equal to the numpy
 path in ``tests/test_kernels.py``. Then ``isam2-smoother`` came to finish the causal pass's
 graph with Gauss-Newton steps from iSAM2's estimate instead of Levenberg-Marquardt first
