@@ -31,8 +31,9 @@ compile time, measured 23.5 s against 15.5 s for the loop body alone). Tested eq
 path to 1e-9 for every rule, both motion models, the pair and teams
 (``tests/test_kernels.py``).
 
-The small helpers of the prediction, the fix, the Joseph update, the EKF range update and
-the store are inlined into the run loop at numba's level (``inline='always'``): called,
+The small helpers of the CV prediction, the fix, the Joseph update, the EKF range update,
+the joint EKF's update and the store are inlined into the run loops at numba's level
+(``inline='always'``): called,
 each is a function of its own that LLVM neither unrolls nor proves free of aliasing with
 its caller's arrays; inlined, the run loop's own scratch arrays are seen to be distinct.
 The arithmetic is the same operation for operation (results bit for bit), and it cost
@@ -736,9 +737,9 @@ def _joint_update(X, P, Hrow, nz, innovation, var, K, AP):
     """The Kalman update of the joint state X, P by one scalar observation with Jacobian
     row Hrow (D,) and variance var, in Joseph form (:func:`coopfg.estimators.fusion.ekf_update`):
     S = h P h' + var, K = P h' / S, P <- sym((I - K h) P (I - K h)' + K var K').
-    ``nz`` holds the indices of Hrow's nonzero entries in increasing order (a fix: one; a
+    ``nz`` holds, in increasing order, the indices where Hrow may be nonzero (a fix: one; a
     range: four), so that every sum over h runs over them alone, in the order of the dense
-    sums it equals."""
+    sums it equals (a zero among them adds nothing)."""
     D = X.shape[0]
     S = var
     for i in nz:
