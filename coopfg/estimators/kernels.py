@@ -43,8 +43,8 @@ pool runs; inlining only the Joseph update, the gain and the fix kept most of th
 compile time and lost most of the gain). Inlining the minors and omega's derivative as
 well, which numba compiled once per distinct literal argument (seven and two copies),
 won the compile time back: 22.7 and 26.4 s before, 19.2 and 17.5 s after (interleaved).
-Inlining the SCI update and the sigma points too was 12% faster on ut-sci for 8 s more
-compile time, and was not done.
+Inlining the SCI update and the sigma points too was 7-12% faster on ut-sci and ut-ci
+(two measurements) for 8 s more compile time, and was not done.
 
 Used when ``FilterConfig.engine`` is ``numba`` (or ``auto`` and numba imports); the Python
 side is :mod:`coopfg.estimators.engine`.
