@@ -107,13 +107,13 @@ class DecentralizedFilter(Estimator):
         team = pair_as_team(scenario)
         model = self.motion(team)
         skipped = scenario.skipped_counts()
-        if not self.uses_ranges:  # A2 alone: A1 is not needed
-            xs, Ps, *_ = self.run_agents(team, model, agents=[1])
+        # A2's rows; A1 is filtered too where ranges need its broadcasts
+        xs, Ps, nis_sum, nis_count, rejected = self.run_agents(team, model, agents=[1])
+        if not self.uses_ranges:  # A2 alone
             skipped.pop("ranges")
             skipped.pop("fix1")
             return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, None, motion=model.name)
         gate = nis_threshold(self.filter_config.range_gate)
-        xs, Ps, nis_sum, nis_count, rejected = self.run_agents(team, model, agents=[1])
         skipped.update(rejected_entry(gate, rejected[:, 0].sum()))
         nis = np.where(nis_count[:, 0] > 0, nis_sum[:, 0], np.nan)
         return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, nis, motion=model.name)
