@@ -33,7 +33,7 @@ path to 1e-9 for every rule, both motion models, the pair and teams
 
 The small helpers of the CV prediction, the fix, the Joseph update, the EKF range update,
 the joint EKF's update and the store are inlined into the run loops at numba's level
-(``inline='always'``): called,
+(``inline="always"``): called,
 each is a function of its own that LLVM neither unrolls nor proves free of aliasing with
 its caller's arrays; inlined, the run loop's own scratch arrays are seen to be distinct.
 The arithmetic is the same operation for operation (results bit for bit), and it cost
@@ -65,7 +65,7 @@ RULE_SCI, RULE_CI, RULE_UT_KF, RULE_EKF, RULE_NONE, RULE_SCI_RADIAL = 0, 1, 2, 3
 MOTION_CV, MOTION_UNICYCLE = 0, 1
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _joseph_pos(P, K, R, out, W):
     """out = sym((I - K H) P (I - K H)' + K R K'), H = [I2 0], K (n, 2), R (2, 2)
     (:func:`coopfg.estimators.fusion.joseph`); W (>= 2, n, n) is scratch; ``out`` may be
@@ -86,7 +86,7 @@ def _joseph_pos(P, K, R, out, W):
             out[i, j] = 0.5 * (M[i, j] + M[j, i])
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _gain_pos(P, R, K):
     """K = P H' (H P H' + R)^-1 for H = [I2 0] (:func:`coopfg.estimators.fusion.kalman_gain`);
     2 x 2 inverse in closed form."""
@@ -112,7 +112,7 @@ def _chol2(a, b, c):
     return 0.0, 0.0, math.sqrt(max(c, 0.0))
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _det3(a, i, j, k):
     """The principal minor of rows and columns (i, j, k)."""
     return (
@@ -181,7 +181,7 @@ def _char_coefficients(N):
     return e1, e2, e3, e4
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _scaled_derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c00, c11,
                        c01):  # fmt: skip
     """d/dw log det P(w) with P*_i = 0 (see coopfg.estimators.fusion.SCIObjective.derivative),
@@ -208,7 +208,7 @@ def _scaled_derivative(w, ci, n, e1, e2, e3, e4, a00, a11, a01, b00, b11, b01, c
     return d * (s00 * s11 - s01 * s01) - (d00 * s11 + s00 * d11 - 2.0 * s01 * d01) * p
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _radial_scaled_derivative(w, e1, e2, e3, e4, rd, ri, hdh, hih):
     """d/dw log det P(w) of the line-of-sight SCI (:func:`_sci_radial_update`) times
     p pb S > 0: -t^2 p' pb S + R_d s^2 p S - dS p pb."""
@@ -222,7 +222,7 @@ def _radial_scaled_derivative(w, e1, e2, e3, e4, rd, ri, hdh, hih):
     return -t * t * dp * pb * S + rd * s * s * p * S - dS * p * pb
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _omega_derivative(radial, w, c):
     """The scaled derivative whose root is omega: :func:`_scaled_derivative` (SCI, CI) with
     c = (ci, n, e1..e4, a00, a11, a01, b00, b11, b01, c00, c11, c01), or
@@ -387,7 +387,7 @@ def _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, R2):
     return w
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _det3_cols(a, r0, c0, c1, c2):
     """Determinant of rows (r0, r0+1, r0+2) and columns (c0, c1, c2) of a 4 x 4 matrix."""
     r1, r2 = r0 + 1, r0 + 2
@@ -398,7 +398,7 @@ def _det3_cols(a, r0, c0, c1, c2):
     )
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _shear_block(P, o, nb, b00, b01, b10, b11):
     """P <- F P F' in place where F is the identity but for the agent block [o, o + nb)
     (nb = 3 or 4), whose F = I + D with D zero but for D[0:2, 2:] = B: the form of both
@@ -414,7 +414,7 @@ def _shear_block(P, o, nb, b00, b01, b10, b11):
         P[i, o + 1] += b10 * P[i, o + 2] + (b11 * P[i, o + 3] if nb == 4 else 0.0)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _cv_state_step(x, o, F):
     """x[o:o+4] <- F x[o:o+4] for the CV model's F = [[I, B], [0, I]], B = dt I2
     (:func:`coopfg.simulation.models.cv_transitions`); returns B's entries."""
@@ -451,7 +451,7 @@ def _add_unicycle_noise(P, o, theta, q0, q1, q2):
     P[o + 2, o + 2] += q2
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _predict_cv(x, P, Pi, F, Q, with_pi):
     """x <- F x, P <- F P F' + Q, and (``with_pi``) Pi <- F Pi F' + Q in place
     (:func:`coopfg.estimators.decentralized.predict` with
@@ -481,7 +481,7 @@ def _predict_unicycle(x, P, Pi, u0, u1, u2, q0, q1, q2, with_pi):
         _add_unicycle_noise(Pi, 0, x[2], q0, q1, q2)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _fix_update(x, P, zx, zy, Rf, K, W):
     """Joseph-form position fix in place; leaves the gain in K (for the split)."""
     _gain_pos(P, Rf, K)
@@ -491,7 +491,7 @@ def _fix_update(x, P, zx, zy, Rf, K, W):
     _joseph_pos(P, K, Rf, P, W)
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _ekf_range_update(x, P, hx, hy, innovation, R_eff, K, W):
     """The EKF range update with h = [u', 0], S = h P h' + R_eff, K = P h' / S, in Joseph
     form (:func:`coopfg.estimators.fusion.ekf_update`, as ``naive-ekf`` calls it): the
@@ -611,7 +611,7 @@ def _range_update(x, P, Pi, p1x, p1y, P1, P1i, r, vr, rule, Wm, Wc, gamma2, iter
     return nis
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _store(xs, Ps, r, m, k, x, P, o, n):
     """xs[r, m, k] = x[o:o+n], Ps[r, m, k] = P[o:o+n, o:o+n] element by element (a slice
     assignment may copy through a temporary first, an allocation per epoch)."""
@@ -732,7 +732,7 @@ def agents_filter(
         )  # fmt: skip
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline="always")
 def _joint_update(X, P, Hrow, nz, innovation, var, K, AP):
     """The Kalman update of the joint state X, P by one scalar observation with Jacobian
     row Hrow (D,) and variance var, in Joseph form (:func:`coopfg.estimators.fusion.ekf_update`):
