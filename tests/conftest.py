@@ -30,6 +30,18 @@ def random_spd(
     return (Q * eig) @ Q.T
 
 
+def dominant_observed_dependence(scale=100.0, Ri=0.05):
+    """A prior whose dependent part lies along the observed position and dwarfs the rest
+    (Pd = scale d d', Pi ~ 0.1 I), with a precise observation: the det-minimising omega
+    is ~1e-8 (the optimum all but discards the prior's dependent part). Batched (B = 1)."""
+    d = np.array([1.0, 0.3, 0.5, -0.2])
+    Pd = scale * np.outer(d, d)
+    Pi = 0.1 * np.eye(4) + 0.02 * np.ones((4, 4))
+    Rd, Ri = 0.05 * np.eye(2), Ri * np.eye(2)
+    x, y = np.array([1.0, 2.0, 0.5, -0.5]), np.array([0.5, -0.2])
+    return tuple(a[None] for a in (x, y, Pd, Pi, Rd, Ri))
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)

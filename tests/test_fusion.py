@@ -2,13 +2,20 @@
 
 import numpy as np
 import pytest
-from conftest import random_spd
+from conftest import dominant_observed_dependence, random_spd
 from filterpy.kalman import KalmanFilter
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import minimize_scalar
 
-from coopfg.estimators.fusion import ci_update, kf_update, optimal_omega, sci_logdet, sci_update
+from coopfg.estimators.fusion import (
+    OMEGA_FLOOR,
+    ci_update,
+    kf_update,
+    optimal_omega,
+    sci_logdet,
+    sci_update,
+)
 from coopfg.simulation.models import H_POS, ConstantVelocity
 
 H = H_POS
@@ -89,6 +96,40 @@ def test_first_update_with_no_dependent_prior_takes_omega_to_zero(rng):
     x, y, _, Pi, Rd, _ = _case(rng, B=5)
     w = optimal_omega(np.zeros_like(Pi), Pi, Rd, np.zeros_like(Rd), H)
     assert np.all(w < 1e-6)
+
+
+def test_the_weight_stays_at_the_floor_where_its_root_would_amplify_rounding(rng):
+    """Near omega = 0, Pa = Pd / omega + Pi is huge along Pd and the update cancels it
+    again, so Pd's rounding comes back multiplied by ~1 / omega (fusion's docstring).
+    sci_update keeps omega at OMEGA_FLOOR where the root lies below it and Pd != 0: the
+    minimiser on [floor, 1) (a grid of determinants), a rounding-level change of Pd moves
+    P by < 1e-9 relative there against > 1e-4 at the root, and the posterior's Pd stays
+    positive semi-definite (at the root it does not). With Pd = 0 the root is kept."""
+    x, y, Pd, Pi, Rd, Ri = dominant_observed_dependence()
+    root = optimal_omega(Pd, Pi, Rd, Ri, H)
+    assert root[0] < 1e-6
+    fused = sci_update(x, Pd, Pi, y, Rd, Ri, H)
+    assert fused.omega[0] == OMEGA_FLOOR
+    grid = np.linspace(OMEGA_FLOOR, 1 - 1e-4, 4001)
+    many = [np.repeat(a, grid.size, axis=0) for a in (Pd, Pi, Rd, Ri)]
+    values = sci_logdet(grid, *many, H)
+    assert values[0] <= values.min() + 1e-12
+    S = rng.standard_normal((4, 4))
+    Pd_rounded = Pd + 1e-16 * np.abs(Pd).max() * (S + S.T)[None]
+
+    def moved(omega):
+        a = sci_update(x, Pd, Pi, y, Rd, Ri, H, omega=omega)
+        b = sci_update(x, Pd_rounded, Pi, y, Rd, Ri, H, omega=omega)
+        L = np.linalg.inv(np.linalg.cholesky(a.Pi[0]))
+        return np.abs(a.P - b.P).max() / np.abs(a.P).max(), np.linalg.eigvalsh(L @ a.Pd[0] @ L.T)
+
+    at_floor, at_root = moved(fused.omega), moved(root)
+    assert at_floor[0] < 1e-9 and at_root[0] > 1e-4
+    assert at_floor[1].min() > -1e-10 and at_root[1].min() < -1e-8
+    no_dependence = sci_update(x, np.zeros_like(Pd), Pi, y, Rd, Ri, H)
+    np.testing.assert_array_equal(no_dependence.omega,
+                                  optimal_omega(np.zeros_like(Pd), Pi, Rd, Ri, H))  # fmt: skip
+    assert no_dependence.omega[0] < 1e-6
 
 
 def _true_fused_cov(K, Pd, Pi, Rd, Ri, C):

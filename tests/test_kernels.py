@@ -46,6 +46,28 @@ def test_kernel_equals_numpy_path(case, name, motion, fuse):
     assert a.skipped == b.skipped and a.motion == b.motion
 
 
+def test_kernel_equals_numpy_path_on_ten_minutes_of_a_recording(mrclam_root, tmp_path):
+    """``coopfg dataset`` on MR.CLAM 4 -> 3 (600 s, 10 runs, the unicycle model and sensor
+    models measured on the recording) with each engine: the same per-run figures. Before
+    the SCI weight was kept off 0 where Pd != 0 (fusion.OMEGA_FLOOR) one engine's RMSE was
+    2.3x the other's in a run (measured: 132% apart; 5e-9 with the floor), from an update
+    at omega ~1e-12 whose rounding the two made differently."""
+    import pandas as pd
+
+    from coopfg.cli import main
+
+    runs = {}
+    for engine in ("numpy", "numba"):
+        out = tmp_path / engine
+        main(["dataset", "mrclam", "--root", str(mrclam_root), "--a1", "4", "--a2", "3",
+              "--duration", "600", "--runs", "10", "--estimators", "ut-sci", "--engine", engine,
+              "--no-progress", "--out", str(out)])  # fmt: skip
+        df = pd.read_csv(out / "runs.csv")
+        runs[engine] = df[df["estimator"] == "ut-sci"]
+    for col in ("rmse", "max_error", "anees_pos_run", "anees_full_run", "nis_run"):
+        np.testing.assert_allclose(runs["numba"][col], runs["numpy"][col], rtol=1e-6, err_msg=col)
+
+
 @pytest.mark.parametrize("name", ["ut-sci", "naive-ekf"])
 def test_the_kernels_gate_on_recorded_odometry_scales(name):
     """The unicycle model with a gate and odometry densities per agent (as on recordings):
@@ -259,6 +281,30 @@ def test_the_kernels_omega_is_the_numpy_bisections_to_its_tolerance(split, rng):
     own = np.array(own)
     assert (own <= 2.0**-40).mean() >= 0.99 and own.max() < 1e-10
     assert worst < 1e-8
+
+
+def test_the_kernels_sci_update_keeps_the_numpy_paths_omega_floor():
+    """Where the det-minimising omega lies below OMEGA_FLOOR and Pd != 0 (the dependent
+    part along the observed position: conftest's case) the kernel's update fuses at the
+    floor, as fusion.sci_update does, and the two posteriors agree to the engines' 1e-9
+    (at the root Pd's rounding would come back amplified ~1 / omega: test_fusion). CI's
+    root never comes near 0 while H leaves part of the state unobserved: det P grows
+    without bound there."""
+    from conftest import dominant_observed_dependence
+
+    from coopfg.estimators import kernels as kn
+    from coopfg.estimators.fusion import OMEGA_FLOOR, optimal_omega, sci_update
+
+    x, y, Pd, Pi, Py, zero = dominant_observed_dependence(Ri=0.0)
+    H = np.hstack([np.eye(2), np.zeros((2, 2))])
+    assert optimal_omega(Pd, Pi, Py, zero, H)[0] < 1e-6
+    ref = sci_update(x, Pd, Pi, y, Py, zero, H)
+    xk, P, Pik = x[0].copy(), (Pd + Pi)[0].copy(), Pi[0].copy()
+    K, _, _, W, _, _, _, Pb, zero2 = kn._scratch(11, 4)
+    w = kn._sci_range_update(xk, P, Pik, y[0].copy(), Py[0].copy(), True, 40, W, K, Pb, zero2)
+    assert w == ref.omega[0] == OMEGA_FLOOR
+    for kernel, numpy in ((xk, ref.x[0]), (P, ref.P[0]), (Pik, ref.Pi[0])):
+        np.testing.assert_allclose(kernel, numpy, rtol=1e-9, atol=1e-12)
 
 
 def test_numba_num_threads_sets_the_kernels_threads():

@@ -16,6 +16,22 @@ observation through H):
 
 w in (0, 1) minimises det(P) = det(Pa) det(Pb) / det(H Pa H' + Pb), found by a batched
 bisection on the sign of d log det P / dw (the objective is convex in w).
+
+Where the prior has a dependent part (Pd != 0) the update uses w >= OMEGA_FLOOR (1e-3):
+the minimiser on [OMEGA_FLOOR, 1), max(root, OMEGA_FLOOR), since the objective is convex.
+Near w = 0, Pa = Pd / w + Pi is large along Pd and the update cancels it again in
+(I - K H) Pa (I - K H)', so the rounding of Pd comes back multiplied by about 1 / w: at the
+root's lower end (w ~ 2^-41, where the optimum discards the prior's dependent part because
+the observation fixes that direction) by ~1e12. Measured on MR.CLAM dataset 7 (every
+ordered pair, 10 runs, unicycle model): without the floor this path and the compiled
+kernel (:mod:`coopfg.estimators.kernels`), the same equations in another order, disagreed
+by up to 35 m on A2's position (``ut-sci-radial``, 4 -> 5) and 5.5 m (``ut-sci``, 4 -> 3);
+with it, by at most 7.4e-8 m (floors of 1e-4 and 1e-2: 8.7e-6 and 2.2e-9 m; on Plaza1 the
+two agree to 4e-11 with or without it). Where the floor binds (at most 1% of a filter's
+updates on a MR.CLAM pair, 48 of 4,850 for ``ut-sci`` on 5 -> 3; 1 of 95,920 on 300 runs of
+the paper's pool scenario; none on the default scenario or Plaza1) det P is at most 0.11%
+above the unconstrained minimum. With Pd = 0 (no dependent part yet: the first range)
+Pa = Pi for every w, nothing is amplified, and w keeps its root (w -> 0, Pb -> Rd + Ri).
 CI is SCI with Pi = Ri = 0; the Kalman update is SCI with Pd = Rd = 0 (then w is moot).
 
 The paper prints ``K = P1 (P1 + P2)^-1`` (full-state observation) and, in its
@@ -93,6 +109,10 @@ def kf_update(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Linear Kalman update in Joseph form, z = H x + v, v ~ N(0, R). Returns (x, P, K)."""
     return ekf_update(x, P, z - observe(H, x), H, R)
+
+
+#: the smallest omega SCI fuses with where the prior has a dependent part (module docstring)
+OMEGA_FLOOR = 1e-3
 
 
 def _logdet(A: np.ndarray) -> np.ndarray:
@@ -323,10 +343,13 @@ def sci_update(
     """Split covariance intersection of (x, Pd + Pi) with y ~ (H x, Rd + Ri); see module doc.
 
     Shapes: x (B, n), Pd/Pi (B, n, n), y (B, m), Rd/Ri (B, m, m), H (m, n) or per run
-    (B, m, n). ``omega`` (B,) overrides the det-minimising weight.
+    (B, m, n). ``omega`` (B,) overrides the det-minimising weight, which is kept at or
+    above :data:`OMEGA_FLOOR` where Pd != 0 (module docstring).
     """
     if omega is None:
         omega = optimal_omega(Pd, Pi, Rd, Ri, H, iterations)
+        dependent = np.any(Pd != 0.0, axis=(-2, -1))
+        omega = np.where(dependent, np.maximum(omega, OMEGA_FLOOR), omega)
     Pa, Pb = _split_parts(omega, Pd, Pi, Rd, Ri)
     K = kalman_gain(Pa, H, Pb)
     x_new = x + np.einsum("bij,bj->bi", K, y - observe(H, x))

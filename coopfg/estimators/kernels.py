@@ -57,6 +57,8 @@ import math
 import numpy as np
 from numba import njit
 
+from coopfg.estimators.fusion import OMEGA_FLOOR  # a compile-time constant here
+
 COINCIDENT_EPS = 1e-9
 
 #: the range rules of :func:`agents_filter`
@@ -293,6 +295,16 @@ def _omega_root(radial, iterations, c):
     return xcur
 
 
+@njit(cache=True, inline="always")
+def _nonzero(A):
+    """Whether any entry of A is nonzero."""
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            if A[i, j] != 0.0:
+                return True
+    return False
+
+
 @njit(cache=True)
 def _weighted_prior(Pd, Pu, w, Pa):
     """Pa = Pd / w + Pi, the prior side of SCI at weight w (Pu holds Pi)."""
@@ -305,8 +317,8 @@ def _weighted_prior(Pd, Pu, w, Pa):
 @njit(cache=True)
 def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
     """SCI of (x, Pd + Pi) with y ~ (H x, P*), P*_d = P*, P*_i = 0 (ut-sci), or CI
-    (:func:`coopfg.estimators.fusion.sci_update`). W (>= 8, n, n), K (n, 2), Pb (2, 2) and
-    zero2 (2, 2, zeros) are scratch."""
+    (:func:`coopfg.estimators.fusion.sci_update`, omega at least ``OMEGA_FLOOR`` where
+    Pd != 0). W (>= 8, n, n), K (n, 2), Pb (2, 2) and zero2 (2, 2, zeros) are scratch."""
     n = x.shape[0]
     Pd, Pu, N, Pa = W[3], W[4], W[5], W[6]
     for i in range(n):
@@ -329,6 +341,8 @@ def _sci_range_update(x, P, Pi, y, Py, split, iterations, W, K, Pb, zero2):
     c00, c11, c01 = Py[0, 0], Py[1, 1], Py[0, 1]
     w = _omega_root(False, iterations, (1.0 if ci else 0.0, float(n), e1, e2, e3, e4, a00, a11,
                                         a01, b00, b11, b01, c00, c11, c01))  # fmt: skip
+    if w < OMEGA_FLOOR and _nonzero(Pd):
+        w = OMEGA_FLOOR
     _weighted_prior(Pd, Pu, w, Pa)
     for i in range(2):
         for j in range(2):
@@ -350,7 +364,7 @@ def _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, R2):
     SCI (:func:`coopfg.estimators.fusion.sci_update`) with omega the root of
     d/dw log det P(w) = -t^2 p'/p + R_d s^2 / pb - (-t^2 h Pd h' + R_d s^2) / S
     (pb = R_d s + R_i, S = t h Pd h' + h Pi h' + pb; multiplied by p pb S > 0;
-    :func:`_omega_root`).
+    :func:`_omega_root`; at least ``OMEGA_FLOOR`` where Pd != 0, as ``sci_update``).
     W (>= 8, n, n), K (n, 2) and R2 (2, 2) are scratch."""
     n = x.shape[0]
     Pd, Pu, N, Pa = W[3], W[4], W[5], W[6]
@@ -370,6 +384,8 @@ def _sci_radial_update(x, P, Pi, y, Py, hx, hy, vr, P1i, iterations, W, K, R2):
     hih = hx * (Pu[0, 0] * hx + Pu[0, 1] * hy) + hy * (Pu[1, 0] * hx + Pu[1, 1] * hy)
     w = _omega_root(True, iterations, (e1, e2, e3, e4, rd, ri, hdh, hih, 0.0, 0.0, 0.0, 0.0,
                                        0.0, 0.0, 0.0))  # fmt: skip
+    if w < OMEGA_FLOOR and _nonzero(Pd):
+        w = OMEGA_FLOOR
     _weighted_prior(Pd, Pu, w, Pa)
     pb = rd / (1.0 - w) + ri
     S = hx * (Pa[0, 0] * hx + Pa[0, 1] * hy) + hy * (Pa[1, 0] * hx + Pa[1, 1] * hy) + pb
