@@ -338,8 +338,9 @@ class FilterConfig(_Validated):
     engine: str = field(
         default="auto",
         metadata=_spec(
-            "how ut-sci/ut-ci run: 'numpy' (the reference, batched), 'numba' (compiled kernel, "
-            "tested equal; CV model only, the unicycle runs numpy), 'auto' (numba if it imports)",
+            "how the decentralized filters and central-ekf run: 'numpy' (the reference, "
+            "batched), 'numba' (the compiled kernels, tested equal; both motion models, pair "
+            "and teams), 'auto' (numba if it imports)",
             choices=("auto", "numpy", "numba"),
         ),
     )
