@@ -33,7 +33,7 @@ class CentralEKF(Estimator):
         return Estimates(self.name, est.x[:, 1], est.P[:, 1], skipped, nis,
                          motion=est.motion)  # fmt: skip
 
-    def compiles(self) -> bool:
-        from coopfg.estimators.engine import use_kernel
+    def kernel(self) -> str | None:
+        from coopfg.estimators.engine import CENTRAL_KERNEL, use_kernel
 
-        return use_kernel(self.filter_config.engine)
+        return CENTRAL_KERNEL if use_kernel(self.filter_config.engine) else None

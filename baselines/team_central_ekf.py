@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopfg.estimators.engine import compiled_central_ekf, use_kernel
+from coopfg.estimators.engine import CENTRAL_KERNEL, compiled_central_ekf, use_kernel
 from coopfg.estimators.fusion import ekf_update, kf_update
 from coopfg.estimators.gate import nis_threshold, rejected_entry, without_rejected
 from coopfg.estimators.ranging import link_range_jacobian
@@ -40,8 +40,8 @@ class TeamCentralEKF(TeamEstimator):
                                  motion=model.name)  # fmt: skip
         return self.estimate_numpy(team, model)
 
-    def compiles(self) -> bool:
-        return use_kernel(self.filter_config.engine)
+    def kernel(self) -> str | None:
+        return CENTRAL_KERNEL if use_kernel(self.filter_config.engine) else None
 
     def estimate_numpy(self, team: TeamScenario, model) -> TeamEstimates:
         """The readable numpy path (module docstring)."""

@@ -53,12 +53,18 @@ class Estimator(ABC):
     def estimate(self, scenario: Scenario) -> Estimates:
         """A2's estimates for every run and epoch of ``scenario``."""
 
+    def kernel(self) -> str | None:
+        """The compiled kernel :meth:`estimate` runs (its entry point's name,
+        :data:`coopfg.estimators.engine.AGENTS_KERNEL` or ``CENTRAL_KERNEL``), which a
+        process compiles (or loads from numba's cache) on its first call; None if it runs
+        none. The Monte Carlo runner evaluates such estimators after the others of a chunk
+        and compiles each kernel once, ahead of its workers and beside the other kernels
+        (:func:`coopfg.runners.montecarlo.compile_chunk_kernels`)."""
+        return None
+
     def compiles(self) -> bool:
-        """Whether :meth:`estimate` runs a compiled kernel, which a process compiles (or
-        loads from numba's cache) on its first call. The Monte Carlo runner evaluates such
-        estimators after the others of a chunk and compiles their kernels once, ahead of
-        its workers (:func:`coopfg.runners.montecarlo.compile_chunk_kernels`)."""
-        return False
+        """Whether :meth:`estimate` runs a compiled kernel (:meth:`kernel`)."""
+        return self.kernel() is not None
 
 
 #: name -> "module:Class"; imported on first use so that the registry costs nothing.

@@ -24,7 +24,7 @@ from typing import ClassVar
 import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
-from coopfg.estimators.engine import compiled_agents, use_kernel
+from coopfg.estimators.engine import AGENTS_KERNEL, compiled_agents, use_kernel
 from coopfg.estimators.fusion import joseph, kf_update
 from coopfg.estimators.gate import nis_threshold, rejected_entry, without_rejected
 from coopfg.estimators.ranging import range_and_direction
@@ -118,11 +118,11 @@ class DecentralizedFilter(Estimator):
         nis = np.where(nis_count[:, 0] > 0, nis_sum[:, 0], np.nan)
         return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, nis, motion=model.name)
 
-    def compiles(self) -> bool:
-        """A compiled form of the range rule exists (or there are no ranges) and
-        ``FilterConfig.engine`` allows it."""
+    def kernel(self) -> str | None:
+        """The agents' kernel where a compiled form of the range rule exists (or there are
+        no ranges) and ``FilterConfig.engine`` allows it."""
         has_kernel = self.kernel_rule is not None or not self.uses_ranges
-        return has_kernel and use_kernel(self.filter_config.engine)
+        return AGENTS_KERNEL if has_kernel and use_kernel(self.filter_config.engine) else None
 
     def run_agents(self, team: TeamScenario, model: MotionModel,
                    agents: list[int] | None = None):  # fmt: skip

@@ -40,19 +40,28 @@ def set_kernel_threads(threads: int) -> None:
     _threads = max(1, int(threads))
 
 
+#: the compiled kernels, by the name of their entry point in :mod:`coopfg.estimators.kernels`
+#: (:meth:`coopfg.estimators.base.Estimator.kernel`)
+AGENTS_KERNEL = "agents_filter"
+CENTRAL_KERNEL = "central_ekf_filter"
+
+
 @contextmanager
-def kernel_compile_lock():
-    """An exclusive lock shared by this user's processes on this machine (a file lock in
-    the temporary directory), held while a kernel is compiled or loaded from numba's cache:
-    a process that needs a kernel another one is compiling waits for the cache instead of
-    compiling it too. No lock where the platform has no ``fcntl``."""
+def kernel_compile_lock(kernel_name: str):
+    """An exclusive lock on one kernel, shared by this user's processes on this machine (a
+    file lock in the temporary directory), held while that kernel is compiled or loaded
+    from numba's cache: a process that needs a kernel another one is compiling waits for
+    the cache instead of compiling it too, while a process after another kernel goes on
+    (numba writes each cache file atomically, so two kernels may compile at once). No
+    lock where the platform has no ``fcntl``."""
     try:
         import fcntl
     except ImportError:  # not POSIX: every process compiles for itself, as numba does
         yield
         return
     user = os.getuid() if hasattr(os, "getuid") else 0
-    with open(os.path.join(tempfile.gettempdir(), f"coopfg-kernels-{user}.lock"), "a") as f:
+    path = os.path.join(tempfile.gettempdir(), f"coopfg-kernels-{user}-{kernel_name}.lock")
+    with open(path, "a") as f:
         fcntl.flock(f, fcntl.LOCK_EX)
         try:
             yield
@@ -62,7 +71,7 @@ def kernel_compile_lock():
 
 def compiled_for(kernel, args: tuple) -> None:
     """``kernel``'s specialization for ``(start, stop, *args)`` compiled, or loaded from
-    numba's cache, once per process and under :func:`kernel_compile_lock`."""
+    numba's cache, once per process and under its :func:`kernel_compile_lock`."""
     import numba
 
     if not hasattr(kernel, "compile"):  # NUMBA_DISABLE_JIT: a plain Python function
@@ -70,7 +79,7 @@ def compiled_for(kernel, args: tuple) -> None:
     signature = (numba.int64, numba.int64, *(numba.typeof(a) for a in args))
     if signature in kernel.signatures:
         return
-    with kernel_compile_lock():
+    with kernel_compile_lock(kernel.__name__):
         if signature not in kernel.signatures:
             kernel.compile(signature)
 

@@ -82,10 +82,14 @@ class TeamEstimator(ABC):
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         """Every agent's estimates for every run and epoch of ``team``."""
 
+    def kernel(self) -> str | None:
+        """The compiled kernel :meth:`estimate` runs, None if none (the pair's
+        :meth:`coopfg.estimators.base.Estimator.kernel`)."""
+        return None
+
     def compiles(self) -> bool:
-        """Whether :meth:`estimate` runs a compiled kernel (the pair's
-        :meth:`coopfg.estimators.base.Estimator.compiles`)."""
-        return False
+        """Whether :meth:`estimate` runs a compiled kernel (:meth:`kernel`)."""
+        return self.kernel() is not None
 
 
 class DecentralizedTeamFilter(TeamEstimator):
@@ -94,8 +98,8 @@ class DecentralizedTeamFilter(TeamEstimator):
 
     rule: ClassVar[str | None]
 
-    def compiles(self) -> bool:
-        return make_estimator(self.rule or "a2-only", self.filter_config).compiles()
+    def kernel(self) -> str | None:
+        return make_estimator(self.rule or "a2-only", self.filter_config).kernel()
 
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         fc = self.filter_config

@@ -10,7 +10,7 @@ running ``dask.distributed`` scheduler (``scheduler="tcp://host:port"``).
 
 from __future__ import annotations
 
-import threading
+import multiprocessing
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -147,23 +147,43 @@ def estimate_compiled_last(estimators: Sequence, data) -> list[tuple[object, flo
     return [done[i] for i in range(len(estimators))]
 
 
-def compile_chunk_kernels(job: Job) -> None:
-    """Compile (or load from numba's cache) the kernels of ``job``'s estimators in this
-    process: they run on one run of a few epochs of the job's own configuration, so the
-    kernels get the argument types the chunks will pass. :func:`map_jobs` calls it for
-    :func:`run_chunk` in a thread of its own process while the local workers start on the
-    estimators without kernels; the workers, meeting a kernel it is compiling, wait for
-    numba's cache (:func:`coopfg.estimators.engine.kernel_compile_lock`) instead of each
-    compiling it again."""
-    names = [n for n in job.estimators if make_estimator(n, job.filters).compiles()]
+def kernel_groups(names: Sequence[str], make: Callable) -> list[tuple[str, ...]]:
+    """The estimators of ``names`` (each built by ``make(name)``) that run compiled
+    kernels, grouped by kernel (:meth:`coopfg.estimators.base.Estimator.kernel`), in the
+    order the kernels first appear: what :func:`map_jobs` compiles ahead, one process per
+    group."""
+    groups: dict[str, list[str]] = {}
+    for name in names:
+        kernel = make(name).kernel()
+        if kernel is not None:
+            groups.setdefault(kernel, []).append(name)
+    return [tuple(group) for group in groups.values()]
+
+
+def compile_chunk_kernels(job: Job, names: Sequence[str] | None = None) -> None:
+    """Compile (or load from numba's cache) the kernels of ``job``'s estimators (of those
+    in ``names`` if given) in this process: they run on one run of a few epochs of the
+    job's own configuration, so the kernels get the argument types the chunks will pass.
+    :func:`map_jobs` calls it for :func:`run_chunk`, in a process of its own per kernel
+    (:func:`chunk_kernel_groups`), while the local workers start on the estimators without
+    kernels; a worker meeting a kernel being compiled waits for numba's cache
+    (:func:`coopfg.estimators.engine.kernel_compile_lock`) instead of compiling it again."""
+    wanted = job.estimators if names is None else names
+    names = [n for n in wanted if make_estimator(n, job.filters).compiles()]
     if names:
         scenario = replace(job.scenario, epochs=min(job.scenario.epochs, 5))
         evaluate_estimators(generate(scenario, job.seed, job.run_indices[:1]), names,
                             job.filters)  # fmt: skip
 
 
-#: what :func:`map_jobs` compiles ahead for :func:`run_chunk`'s jobs
+def chunk_kernel_groups(job: Job) -> list[tuple[str, ...]]:
+    """:func:`kernel_groups` of ``job``'s estimators."""
+    return kernel_groups(job.estimators, lambda name: make_estimator(name, job.filters))
+
+
+#: what :func:`map_jobs` compiles ahead for :func:`run_chunk`'s jobs, and in which groups
 run_chunk.compile_ahead = compile_chunk_kernels
+run_chunk.kernel_groups = chunk_kernel_groups
 
 
 def chunk_indices(runs: int, chunk_size: int, start: int = 0) -> list[tuple[int, ...]]:
@@ -200,23 +220,45 @@ def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int
             yield i, fn(job)
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=single_threaded_kernels)
-    ahead = None
+    aheads = compile_ahead(fn, jobs[0])
     try:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
-        if hasattr(fn, "compile_ahead"):
-            # after the submissions, so that no worker is forked while the thread compiles
-            ahead = threading.Thread(target=_quietly, args=(fn.compile_ahead, jobs[0]),
-                                     name="coopfg-compile-ahead", daemon=True)  # fmt: skip
-            ahead.start()
         for fut in as_completed(futures):
             yield futures[fut], fut.result()
-        if ahead is not None:
-            # done before the workers as a rule (they wait for it); on an interruption the
-            # daemon thread is left behind (numba writes its cache files atomically)
-            ahead.join()
     finally:
-        # on an interruption, drop what has not started; finished chunks are already kept
+        # on an interruption, drop what has not started; finished chunks are already kept.
+        # A compile-ahead process still running (done before the workers as a rule: they
+        # wait for its kernel) is no longer needed and is stopped; numba writes its cache
+        # files atomically, so nothing half-written is read later.
+        for ahead in aheads:
+            if ahead.is_alive():
+                ahead.terminate()
+            ahead.join(timeout=10)
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def compile_ahead(fn: Callable, job) -> list:
+    """Started processes compiling ``fn.compile_ahead(job, names)`` for each group of
+    ``fn.kernel_groups(job)`` (one process per kernel; ``fn.compile_ahead(job)`` in one
+    process where ``fn`` has no ``kernel_groups``), or none if ``fn`` has no
+    ``compile_ahead``. Each is a process of its own, not a thread of this one: a kernel
+    compiles in numba under the GIL, so two threads would compile one kernel after the
+    other (measured on the main job's first run: the central EKF's kernel 43-53 s, after
+    the agents' 3-43 s, with both workers waiting for it). They start as the pool's
+    workers do (multiprocessing's default: forked on Linux), before any submission, so
+    that no thread of the pool is running when they are forked."""
+    if not hasattr(fn, "compile_ahead"):
+        return []
+    groups = fn.kernel_groups(job) if hasattr(fn, "kernel_groups") else [None]
+    context = multiprocessing.get_context()
+    started = []
+    for i, names in enumerate(groups):
+        args = (fn.compile_ahead, job) if names is None else (fn.compile_ahead, job, names)
+        process = context.Process(target=_quietly, args=args, name=f"coopfg-compile-ahead-{i}",
+                                  daemon=True)  # fmt: skip
+        process.start()
+        started.append(process)
+    return started
 
 
 def _quietly(fn: Callable, *args) -> None:

@@ -31,6 +31,7 @@ from coopfg.runners.montecarlo import (
     MonteCarloResult,
     chunk_indices,
     estimate_compiled_last,
+    kernel_groups,
     run_jobs,
 )
 from coopfg.simulation.motion import motion_model
@@ -122,18 +123,26 @@ def run_team_chunk(job: TeamJob) -> ChunkResult:
     return evaluate_team(team, job.estimators, job.filters, job.pcrlb)
 
 
-def compile_team_kernels(job: TeamJob) -> None:
+def compile_team_kernels(job: TeamJob, names: Sequence[str] | None = None) -> None:
     """:func:`coopfg.runners.montecarlo.compile_chunk_kernels` for a team job: its
-    compiled estimators on one run of a few epochs of the job's own team and scenario."""
-    names = [n for n in job.estimators if make_team_estimator(n, job.filters).compiles()]
+    compiled estimators (those in ``names`` if given) on one run of a few epochs of the
+    job's own team and scenario."""
+    wanted = job.estimators if names is None else names
+    names = [n for n in wanted if make_team_estimator(n, job.filters).compiles()]
     if names:
         scenario = replace(job.scenario, epochs=min(job.scenario.epochs, 5))
         team = generate_team(job.team, scenario, job.seed, job.run_indices[:1])
         evaluate_team(team, names, job.filters, pcrlb=False)
 
 
-#: what :func:`coopfg.runners.montecarlo.map_jobs` compiles ahead for team jobs
+def team_kernel_groups(job: TeamJob) -> list[tuple[str, ...]]:
+    """:func:`coopfg.runners.montecarlo.kernel_groups` of a team job's estimators."""
+    return kernel_groups(job.estimators, lambda name: make_team_estimator(name, job.filters))
+
+
+#: what :func:`coopfg.runners.montecarlo.map_jobs` compiles ahead for team jobs, in which groups
 run_team_chunk.compile_ahead = compile_team_kernels
+run_team_chunk.kernel_groups = team_kernel_groups
 
 
 @dataclass
