@@ -118,10 +118,28 @@ class ISAM2Settings:
     #: optimum if it is clearly lower (0: never)
     restart_check: float = 0.0
 
-    def params(self, factorization: str | None = None, team: bool = False) -> gtsam.ISAM2Params:
+    def params(
+        self,
+        factorization: str | None = None,
+        team: bool = False,
+        variables: dict[str, tuple[int, bool]] | None = None,
+    ) -> gtsam.ISAM2Params:
+        """GTSAM's parameters; ``variables`` (a graph model's): each Symbol character's
+        dimension and whether a nonlinear factor involves it. A variable in linear factors
+        only (a CV graph's velocities) is then never relinearized: its linearization is
+        the same at any point, so relinearizing it costs re-elimination and changes nothing
+        (measured on the default scenario: 5% of the relinearized variables, 6-8% of the
+        causal pass's time, estimates equal to 1e-11 m)."""
         p = gtsam.ISAM2Params()
         pose = self.team_pose_relinearize_threshold if team else self.pose_relinearize_threshold
-        p.setRelinearizeThreshold(pose if self.motion == "unicycle" else self.relinearize_threshold)
+        threshold = pose if self.motion == "unicycle" else self.relinearize_threshold
+        if variables is None:
+            p.setRelinearizeThreshold(threshold)
+        else:
+            per_character = gtsam.ISAM2ThresholdMap()
+            for character, (dim, nonlinear) in variables.items():
+                per_character.insert((character, np.full(dim, threshold if nonlinear else np.inf)))
+            p.setRelinearizeThreshold(per_character)
         p.relinearizeSkip = self.relinearize_skip
         p.enablePartialRelinearizationCheck = self.partial_relinearization_check
         kind = factorization or self.factorization
@@ -243,6 +261,10 @@ class CVGraph:
     (module docstring); every state handed in or out is [px, py, vx, vy]."""
 
     dim = 4
+    #: each key character's dimension and whether a nonlinear factor (a range) involves it
+    #: (:meth:`ISAM2Settings.params`): positions yes, velocities no
+    variables = {p: (2, True) for p, _ in AGENT_KEYS.values()} | {
+        v: (2, False) for _, v in AGENT_KEYS.values()}
 
     def __init__(self, scenario: Scenario, run: int):
         sc = scenario
@@ -552,7 +574,8 @@ def solve_run(
     K = sc.epochs
     g = RunGraph(sc, r, settings, keep_history)
     m = g.model
-    isam = gtsam.ISAM2(settings.params())
+    params = settings.params(variables=m.variables)
+    isam = gtsam.ISAM2(params)
     check = FixCheck(settings.restart_check)
     cx, cP = np.empty((K + 1, m.dim)), np.empty((K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
@@ -571,8 +594,7 @@ def solve_run(
             # A2's fixes only: they are the sparse ones, between which iSAM2 can wander into
             # a wrong basin; A1's (every second on recordings) cost 50% more time on MR.CLAM
             # 1 -> 2 for a marginal read per fix, with no restart
-            fresh = restarted(isam, m, k, (2,), g.fixes, g.fix_ok, g.fix_std, check,
-                              settings.params())  # fmt: skip
+            fresh = restarted(isam, m, k, (2,), g.fixes, g.fix_ok, g.fix_std, check, params)
             if fresh is not None:
                 isam, g.restarts = fresh, g.restarts + 1
         newest = m.newest(isam, 2, k)

@@ -52,6 +52,8 @@ class PoseGraph:
     """One run's unicycle graph; states handed in and out are [px, py, theta]."""
 
     dim = 3
+    #: every pose is in a nonlinear factor: one threshold for all (``ISAM2Settings.params``)
+    variables = None
 
     def __init__(self, scenario: Scenario, run: int):
         self.sc, self.r = scenario, run

@@ -51,6 +51,8 @@ class TeamCVGraph:
     """Point2 position and velocity variables of every agent (states [px, py, vx, vy])."""
 
     dim = 4
+    #: as the pair's :attr:`coopfg.baselines.isam2.CVGraph.variables`
+    variables = {"x": (2, True), "v": (2, False)}
 
     def __init__(self, team: TeamScenario, run: int):
         self.team, self.r, self.K1 = team, run, team.epochs + 1
@@ -114,6 +116,8 @@ class TeamPoseGraph:
     """Pose2 variables of every agent (states [px, py, theta]), odometry-driven."""
 
     dim = 3
+    #: every pose is in a nonlinear factor: one threshold for all (:meth:`ISAM2Settings.params`)
+    variables = None
 
     def __init__(self, team: TeamScenario, run: int):
         self.team, self.r, self.K1 = team, run, team.epochs + 1
@@ -285,7 +289,8 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     N, K = team.agents, team.epochs
     g = TeamRunGraph(team, r, settings, keep_history)
     m = g.model
-    isam = gtsam.ISAM2(settings.params(team=True))
+    params = settings.params(team=True, variables=m.variables)
+    isam = gtsam.ISAM2(params)
     check = FixCheck(settings.restart_check)
     sparse = [a for a in range(N) if not team.anchors[a]]
     cx, cP = np.empty((N, K + 1, m.dim)), np.empty((N, K + 1, m.dim, m.dim))
@@ -300,7 +305,7 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
         settle(isam, graph, values, settings)
         if check.on:  # the sparsely fixed agents, as the pair checks A2's fixes
             fresh = restarted(isam, m, k, sparse, team.fix[r], g.fix_ok, g.fix_std, check,
-                              settings.params(team=True))  # fmt: skip
+                              params)  # fmt: skip
             if fresh is not None:
                 isam, g.restarts = fresh, g.restarts + 1
         newest = [m.newest(isam, a, k) for a in range(N)]

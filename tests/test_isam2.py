@@ -261,3 +261,63 @@ def test_the_cv_graphs_key_lists_are_gtsams_symbols(short_runs):
             assert m.p_keys[agent][k] == gtsam.symbol(p, k)
             assert m.v_keys[agent][k] == gtsam.symbol(v, k)
     assert len(m.p_keys[1]) == short_runs.epochs + 1
+
+
+
+def test_velocities_are_never_relinearized_and_that_changes_no_estimate(short_runs):
+    """With the CV graph's per-character thresholds (``ISAM2Settings.params``) no velocity
+    ever leaves the linearization point it was added at, while positions do (the ranges
+    move them), and every causal estimate and marginal equals that of the one threshold
+    for all variables, which relinearizes velocities too: they are in linear factors only."""
+    from coopfg.baselines.isam2 import CVGraph
+
+    from coopfg.runners.bench import isam2_epoch_graphs
+
+    out = {}
+    for per_character in (False, True):
+        graphs = isam2_epoch_graphs(short_runs, 1, SETTINGS)
+        params = SETTINGS.params(variables=CVGraph.variables if per_character else None)
+        isam, first = gtsam.ISAM2(params), {}
+        relinearized, xs, Ps = 0, [], []
+        for k, (graph, values) in enumerate(graphs):
+            for j in values.keys():
+                first[j] = values.atPoint2(j)
+            relinearized += isam.update(graph, values).getVariablesRelinearized()
+            xs.append(isam.calculateEstimatePoint2(key("c", k)))
+            Ps.append(isam.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix())
+        theta = isam.getLinearizationPoint()
+        moved = {c: max(np.abs(theta.atPoint2(j) - first[j]).max() for j in first
+                        if chr(gtsam.Symbol(j).chr()) == c) for c in "abcd"}  # fmt: skip
+        out[per_character] = relinearized, np.array(xs), np.array(Ps), moved
+    (n_all, x_all, P_all, moved_all), (n_pos, x_pos, P_pos, moved_pos) = out[False], out[True]
+    assert moved_pos["b"] == moved_pos["d"] == 0.0
+    assert moved_pos["c"] > SETTINGS.relinearize_threshold
+    assert moved_all["d"] > 0.0  # the one threshold relinearizes velocities
+    assert n_pos < n_all
+    np.testing.assert_allclose(x_pos, x_all, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(P_pos, P_all, rtol=1e-8, atol=1e-12)
+
+
+def test_each_cv_graph_names_its_own_key_characters_and_the_ranges_as_nonlinear(short_runs):
+    """``variables`` covers every character the graph's keys use (GTSAM looks each key's
+    up), and marks nonlinear exactly those the range factors involve."""
+    from coopfg.baselines.isam2 import CVGraph
+    from coopfg.baselines.team_isam2 import TeamCVGraph
+
+    from coopfg.simulation.team import pair_as_team
+
+    def character(j):
+        return chr(gtsam.Symbol(j).chr())
+
+    pair = CVGraph(short_runs, 0)
+    team = TeamCVGraph(pair_as_team(short_runs), 0)
+    for model, graph_keys, range_keys in (
+        (pair, [pair.p_keys[a][3] for a in (1, 2)] + [pair.v_keys[a][3] for a in (1, 2)],
+         pair.range(3, 10.0, None).keys()),
+        (team, [team.pos(a, 3) for a in (0, 1)] + [team.vel(a, 3) for a in (0, 1)],
+         team.range(3, 0, 1, 10.0, None).keys()),
+    ):  # fmt: skip
+        assert {character(j) for j in graph_keys} == set(model.variables)
+        nonlinear = {c for c, (_, is_nonlinear) in model.variables.items() if is_nonlinear}
+        assert {character(j) for j in range_keys} == nonlinear
+        assert all(dim == 2 for dim, _ in model.variables.values())

@@ -145,9 +145,9 @@ def bare_isam2_loop(graphs: list, settings, with_marginals: bool) -> np.ndarray:
     """Plain GTSAM: one ``ISAM2.update`` per epoch, then A2's newest position and velocity
     (and, ``with_marginals``, their joint marginal covariance). Returns the (K+1, 4)
     estimates, so that a test can check it does the estimator's work."""
-    from coopfg.baselines.isam2 import key
+    from coopfg.baselines.isam2 import CVGraph, key
 
-    isam = gtsam.ISAM2(settings.params())
+    isam = gtsam.ISAM2(settings.params(variables=CVGraph.variables))
     out = np.empty((len(graphs), 4))
     for k, (graph, values) in enumerate(graphs):
         isam.update(graph, values)
@@ -379,7 +379,7 @@ def bench_team_isam2(runs: int, epochs: int, agents: int = 8, repeats: int = 2) 
                   for k in range(epochs + 1)]  # fmt: skip
 
         def bare(graphs=graphs, m=m):
-            isam = gtsam.ISAM2(settings.params(team=True))
+            isam = gtsam.ISAM2(settings.params(team=True, variables=m.variables))
             for k, (graph, values) in enumerate(graphs):
                 # the estimator's updates per epoch: more while one relinearizes anything
                 result, n = isam.update(graph, values), 1
