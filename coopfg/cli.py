@@ -744,8 +744,8 @@ def _where(args: argparse.Namespace) -> str:
 
 
 def _paper_argv(args: argparse.Namespace) -> list[str]:
-    """The command's own arguments, for the record."""
-    argv = sys.argv[1:]
+    """The command's own arguments, for the record (those :func:`main` parsed)."""
+    argv = list(getattr(args, "argv", sys.argv[1:]))
     return argv[1:] if argv[:1] == ["paper"] else argv
 
 
@@ -1223,6 +1223,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parser.parse_args(_attach_dash_values(argv, _value_options(parser)))
         args.prog = f"coopfg {args.command}"
+        args.argv = argv  # as given: sys.argv is a script's own where one calls main(argv)
         return COMMANDS[args.command](args)
     except (UsageError, RequestError, SweepMismatch) as err:
         if args is not None and getattr(args, "claimed", None) is not None:

@@ -175,3 +175,16 @@ def test_baselines_install_under_the_projects_namespace(tmp_path):
                          cwd=tmp_path, timeout=120)  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == ["True", "isam2"]
+
+
+def test_run_md_records_the_command_main_was_given_not_the_scripts(tmp_path, monkeypatch):
+    """``experiments/paper_tables.py`` calls ``main([...])``: RUN.md records those arguments,
+    not the script's own (empty) command line."""
+    from coopfg.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["experiments/paper_tables.py"])
+    out = tmp_path / "p"
+    argv = ["paper", "--runs", "10", "--isam2-runs", "2", "--epochs", "20", "--workers", "1",
+            "--no-progress", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert f"\ncoopfg paper {' '.join(argv[1:])}\n" in (out / "RUN.md").read_text()

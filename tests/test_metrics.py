@@ -153,3 +153,22 @@ def test_a_powerless_test_says_not_enough_runs():
     # consistency) from nine
     assert sign_test_can_reject(9, 2, 1.0) and not sign_test_can_reject(8, 2, 1.0)
     assert sign_test_can_reject(6, 2, 5.0) and not sign_test_can_reject(5, 2, 5.0)
+
+
+def test_every_report_that_explains_the_verdict_names_each_one_it_can_print():
+    """summary.md's column glossary and the per-level reuse table explain every verdict
+    nees_test returns, the sign test's among them (they once said 'consistent when the
+    interval covers 2', which the sign test overrules)."""
+    import pandas as pd
+
+    from coopfg.evaluation import metrics
+    from coopfg.runners.paper import reuse_markdown
+    from coopfg.tools.reports import COLUMN_GLOSSARY
+
+    verdicts = (metrics.OPTIMISTIC, metrics.CONSERVATIVE, metrics.CONSISTENT, metrics.MIXED,
+                metrics.TOO_FEW)  # fmt: skip
+    reuse_header = reuse_markdown(pd.DataFrame({"table": []}), 40, 10).split("|")[0]
+    for text in (COLUMN_GLOSSARY, reuse_header):
+        assert "sign test" in text
+        for verdict in verdicts:
+            assert verdict in text, verdict

@@ -414,6 +414,25 @@ def reuse_by_level(
     return pd.DataFrame(rows)
 
 
+def reuse_markdown(reuse: pd.DataFrame, runs: int, isam2_runs: int) -> str:
+    """``reuse_by_level.md``: :func:`reuse_by_level`'s table and what its columns are."""
+    return (
+        "# Cost of information reuse per factor level\n\n"
+        f"`ut-sci` against the centralized `isam2` on the same "
+        f"{isam2_subset(runs, isam2_runs).size}-run subset (every "
+        f"{max(1, runs // isam2_runs)}-th run of the pool), per table and level: mean "
+        "per-run RMSE of each, their paired ratio with its 95% interval, and each one's "
+        "position ANEES (ideal 2) with the 95% t-interval of its per-run averages, and "
+        "its consistency verdict (`nees_test`, README section \"The consistency "
+        "verdict\"): optimistic where the interval lies above 2, conservative below; "
+        "where it covers 2, a sign test on the count of runs above 2 decides: optimistic "
+        "or conservative where it rejects on the mean's side, mixed on the other, "
+        "consistent where it does not reject, and 'not enough runs' where too few runs "
+        "could not have rejected.\n\n"
+        + reuse.to_markdown(index=False, floatfmt=".3f") + "\n"
+    )
+
+
 def comparison_markdown(
     ours: dict[str, pd.DataFrame], pooled_mean: float, header: list[str], runs: pd.DataFrame
 ) -> str:
@@ -506,16 +525,7 @@ def run_paper(
     if isam2_runs > 0:
         reuse = reuse_by_level(per_run)
         reuse.to_csv(out / "reuse_by_level.csv", index=False)
-        (out / "reuse_by_level.md").write_text(
-            "# Cost of information reuse per factor level\n\n"
-            f"`ut-sci` against the centralized `isam2` on the same "
-            f"{isam2_subset(runs, isam2_runs).size}-run subset (every "
-            f"{max(1, runs // isam2_runs)}-th run of the pool), per table and level: mean "
-            "per-run RMSE of each, their paired ratio with its 95% interval, and each one's "
-            "position ANEES (ideal 2) with the 95% t-interval of its per-run averages and the "
-            "verdict it gives (optimistic: above 2, conservative: below, consistent: covers "
-            "it).\n\n" + reuse.to_markdown(index=False, floatfmt=".3f") + "\n"
-        )
+        (out / "reuse_by_level.md").write_text(reuse_markdown(reuse, runs, isam2_runs))
     d = per_run[per_run["estimator"] == "ut-sci"]
     for spec in TABLES:
         t = ours[spec.name].set_index("metric")
