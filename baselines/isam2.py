@@ -128,8 +128,8 @@ class ISAM2Settings:
         dimension and whether a nonlinear factor involves it. A variable in linear factors
         only (a CV graph's velocities) is then never relinearized: its linearization is
         the same at any point, so relinearizing it costs re-elimination and changes nothing
-        (measured on the default scenario: 5% of the relinearized variables, 6-8% of the
-        causal pass's time, estimates equal to 1e-11 m)."""
+        (measured on the default scenario: 5% of the relinearized variables; 7% off the
+        pair's causal pass and 9% off a 4-agent team's, estimates equal to 3e-11 m)."""
         p = gtsam.ISAM2Params()
         pose = self.team_pose_relinearize_threshold if team else self.pose_relinearize_threshold
         threshold = pose if self.motion == "unicycle" else self.relinearize_threshold

@@ -220,7 +220,7 @@ def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int
             yield i, fn(job)
         return
     pool = ProcessPoolExecutor(max_workers=workers, initializer=single_threaded_kernels)
-    aheads = compile_ahead(fn, jobs[0])
+    aheads = start_compile_ahead(fn, jobs[0])
     try:
         futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
         for fut in as_completed(futures):
@@ -237,7 +237,7 @@ def _map_local(fn: Callable, jobs: Sequence, workers: int) -> Iterable[tuple[int
         pool.shutdown(wait=True, cancel_futures=True)
 
 
-def compile_ahead(fn: Callable, job) -> list:
+def start_compile_ahead(fn: Callable, job) -> list:
     """Started processes compiling ``fn.compile_ahead(job, names)`` for each group of
     ``fn.kernel_groups(job)`` (one process per kernel; ``fn.compile_ahead(job)`` in one
     process where ``fn`` has no ``kernel_groups``), or none if ``fn`` has no
