@@ -21,6 +21,7 @@ from pathlib import Path
 import pandas as pd
 
 from coopfg.cli import main
+from coopfg.evaluation.metrics import CONSERVATIVE, CONSISTENT, MIXED, OPTIMISTIC, TOO_FEW
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "mrclam7"
@@ -36,7 +37,8 @@ ORDER = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "solo",
 #: megabytes each; the command remakes them)
 KEEP = {"summary.csv", "summary.md", "runs.csv", "timings.csv", "run_info.json", "nees.png",
         "trajectory_ut-sci.png", "SECONDS"}
-MARK = {"optimistic": "↑", "conservative": "↓", "consistent": "✓", "mixed": "↕"}
+#: a mark for every verdict nees_test gives, in the order the counts list them
+MARK = {OPTIMISTIC: "↑", MIXED: "↕", CONSISTENT: "✓", CONSERVATIVE: "↓", TOO_FEW: "?"}
 
 
 def simulated_cases(runs: int) -> list[tuple[str, list[str]]]:
@@ -137,8 +139,7 @@ def verdict_counts(done: dict, estimator: str, group: str = "others") -> str:
     for d in done.values():
         v = cell(d, estimator, group, "verdict")
         counts[v] = counts.get(v, 0) + 1
-    order = ("optimistic", "mixed", "consistent", "conservative")
-    return ", ".join(f"{v} in {counts[v]}" for v in order if v in counts) + f" of {len(done)}"
+    return ", ".join(f"{v} in {counts[v]}" for v in MARK if v in counts) + f" of {len(done)}"
 
 
 def why_not_consistent(done: dict, estimators) -> list[str]:
@@ -148,7 +149,7 @@ def why_not_consistent(done: dict, estimators) -> list[str]:
     for name, d in done.items():
         for e in estimators:
             verdict = cell(d, e, "others", "verdict")
-            if verdict not in ("mixed", "optimistic"):
+            if verdict not in (MIXED, OPTIMISTIC):
                 continue
             runs = d["runs"]
             v = runs[(runs["estimator"] == e) & (runs["agent"] == "others")]["anees_pos_run"]
@@ -248,7 +249,8 @@ def reading(sim: dict, rec: dict) -> list[str]:
 CAPTION = (
     "Position ANEES of the group (ideal 2) [95% CI] and the verdict (↑ optimistic, "
     "✓ consistent, ↓ conservative, ↕ mixed: the sign test on the per-run values disagrees "
-    "with the mean; README, 'The consistency verdict')."
+    "with the mean, ? not enough runs for either test to tell; README, 'The consistency "
+    "verdict')."
 )
 
 
