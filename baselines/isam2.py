@@ -44,7 +44,13 @@ from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
-from coopfg.baselines.isam2_restart import FixCheck, restarted, restarts_entry
+from coopfg.baselines.isam2_restart import (
+    FixCheck,
+    descended,
+    error_rise,
+    restarted,
+    restarts_entry,
+)
 from coopfg.baselines.isam2_smoother import smoothed
 
 from coopfg.estimators.base import Estimates, Estimator
@@ -117,6 +123,11 @@ class ISAM2Settings:
     #: probability, the graph so far is re-solved in batch and iSAM2 restarts from the
     #: optimum if it is clearly lower (0: never)
     restart_check: float = 0.0
+    #: the descent check (same module): after an epoch whose updates raised the graph's
+    #: error by more than half the chi-square(1) quantile of this probability, the same
+    #: re-solve from iSAM2's estimate (0: never; it costs a whole-graph error evaluation
+    #: before and after every update)
+    descent_check: float = 0.0
 
     def params(
         self,
@@ -142,6 +153,8 @@ class ISAM2Settings:
             p.setRelinearizeThreshold(per_character)
         p.relinearizeSkip = self.relinearize_skip
         p.enablePartialRelinearizationCheck = self.partial_relinearization_check
+        # the descent check reads each update's error before and after (isam2_restart)
+        p.evaluateNonlinearError = self.descent_check > 0
         kind = factorization or self.factorization
         p.setFactorization("QR" if kind == "qr" else "CHOLESKY")
         return p
@@ -576,7 +589,7 @@ def solve_run(
     m = g.model
     params = settings.params(variables=m.variables)
     isam = gtsam.ISAM2(params)
-    check = FixCheck(settings.restart_check)
+    check, descent = FixCheck(settings.restart_check), FixCheck(settings.descent_check)
     cx, cP = np.empty((K + 1, m.dim)), np.empty((K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
     g.epoch_seconds = np.zeros(K + 1)
@@ -584,19 +597,22 @@ def solve_run(
     for k in range(K + 1):
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
-        isam.update(graph, values)
+        rise = error_rise(isam.update(graph, values))
         held = g.gated_range(k, isam)
         if held is not None:
-            isam.update(held, gtsam.Values())
+            rise = max(rise, error_rise(isam.update(held, gtsam.Values())))
         for _ in range(settings.iterations - 1):
-            isam.update()
+            rise = max(rise, error_rise(isam.update()))
+        fresh = None
         if check.on:
             # A2's fixes only: they are the sparse ones, between which iSAM2 can wander into
             # a wrong basin; A1's (every second on recordings) cost 50% more time on MR.CLAM
             # 1 -> 2 for a marginal read per fix, with no restart
             fresh = restarted(isam, m, k, (2,), g.fixes, g.fix_ok, g.fix_std, check, params)
-            if fresh is not None:
-                isam, g.restarts = fresh, g.restarts + 1
+        if fresh is None:
+            fresh = descended(isam, descent, rise, params)
+        if fresh is not None:
+            isam, g.restarts = fresh, g.restarts + 1
         newest = m.newest(isam, 2, k)
         if k < K:
             # initial values of epoch k+1: the predictions of the current estimates. For
@@ -676,6 +692,12 @@ def cached_solve(solver, runs, settings: ISAM2Settings) -> ISAM2Solution:
     return sol
 
 
+def graph_checks(fc) -> tuple[FixCheck, FixCheck]:
+    """The fix and the descent check a FilterConfig asks for (``--isam2-restart-check``,
+    ``--isam2-descent-check``)."""
+    return FixCheck(fc.isam2_restart_check), FixCheck(fc.isam2_descent_check)
+
+
 def settings_from(fc) -> ISAM2Settings:
     """The iSAM2 settings of a FilterConfig (``--isam2-*`` on the command line)."""
     return ISAM2Settings(
@@ -690,6 +712,7 @@ def settings_from(fc) -> ISAM2Settings:
         range_gate=fc.range_gate,
         partial_relinearization_check=fc.isam2_relinearization_check == "partial",
         restart_check=fc.isam2_restart_check,
+        descent_check=fc.isam2_descent_check,
     )
 
 
@@ -713,7 +736,7 @@ class _ISAM2Estimator(Estimator):
             getattr(sol, f"{self.part}_P"),
             {**scenario.skipped_counts(),
              **rejected_entry(nis_threshold(self.filter_config.range_gate), sol.rejected),
-             **restarts_entry(FixCheck(self.filter_config.isam2_restart_check), sol.restarts)},
+             **restarts_entry(graph_checks(self.filter_config), sol.restarts)},
             seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"),
             motion=self.filter_config.motion,
         )

@@ -1,5 +1,6 @@
 """Keeping causal iSAM2 at the causal optimum: a restart from batch Levenberg-Marquardt when
-a fix disagrees with the estimate.
+a fix disagrees with the estimate (the fix check) or an update raised the graph's error (the
+descent check).
 
 iSAM2 takes one Gauss-Newton step per update from a linearization point that is partly
 stale, so on a range-only problem with headings it can settle in a *local* minimum of the
@@ -23,6 +24,42 @@ reckoning re-anchored on its fixes). The lowest error wins; if it is lower than 
 more than half the chi-square(1) quantile of ``probability`` (a likelihood ratio that one
 range could not explain), iSAM2 restarts from it: a new ISAM2 on the same factors, linearized
 at the winner. Otherwise iSAM2 goes on as it was.
+
+A second trigger, the descent check, covers what happens between the fixes. Gauss-Newton is
+not a descent method: far from the optimum, with large residuals (a heading gone wrong on a
+unicycle graph), its step can raise the error, and iSAM2 takes every step it computes. Once
+it has, the linearization it keeps can hold it there: measured on MR.CLAM 4 -> 3 (run 0,
+epoch 594), iSAM2 sat at error 11031.8 while LM from iSAM2's own estimate reached 330.6
+(A2 2.26 m apart); one more update relinearized 1176 variables and raised the error to
+12156.5, further updates changed nothing, a Gauss-Newton optimizer from there stopped at
+12131.7, and GTSAM's dogleg reached 330.6 in 20 iterations. So after each epoch's updates
+(iSAM2 reports the graph's error before and after each, ``evaluateNonlinearError``), a rise
+by more than ``error_margin`` (of the descent check's own probability,
+``--isam2-descent-check``) re-solves the graph so far by LM from iSAM2's estimate and
+restarts iSAM2 from it if it is clearly lower. Measured on run 0 of every ordered MR.CLAM
+pair (dataset 7, the protocol's measured models; causal iSAM2 against LM from its estimate
+at eight epochs, as ``reports/real_data.md`` checks it), before -> after:
+
+- the newest A2 positions more than 0.3 m apart: 8 of 20 pairs -> 3 (3 -> 1 0.58 m, 5 -> 4
+  0.71 m, 2 -> 3 0.99 m); the largest distance 2.26 m (4 -> 3) -> 0.99 m;
+- an error excess above 100: 10 of 20 -> 5; 4 -> 3 10701 -> 12.8, 4 -> 2 6388 -> 153,
+  4 -> 5 4108 -> 188 (A2's RMSE 1.17 -> 0.58 m), 2 -> 5 468 -> 16.5, 1 -> 5 403 -> 31;
+- 0-107 restarts per run with the fix check's, 0-106 of them by the descent check.
+
+It is off by default, also on recordings, for its cost: 1.3-8.8x the time per run on the
+20 MR.CLAM pairs (run 0 each, interleaved with the run without it; median 3.6x, and 3.6x
+also on 5 -> 2, where it never restarts), since iSAM2 then evaluates the whole graph's error
+before and after every update: a time per epoch that grows with the graph, which the
+benchmark's cost must not (issue #11). A detector that reads only the factors an update
+changed would remove that growth; not built.
+
+GTSAM's dogleg for iSAM2 (``ISAM2DoglegParams``, the trust region of Rosen, Kaess & Leonard,
+RISE, IEEE T-RO 2014) was measured on the same 20 runs and not taken: 5 pairs 0.3 m or more
+apart (1 -> 3 0.76 m, 4 -> 3 0.86 m), 6 excesses above 100, 19% more time than the descent
+check over the 20 runs, and a time per epoch that grows more along a run (second half over
+first on 4 -> 5, one measurement each: 2.3-2.6x for its three adaptation modes, 1.2x for
+Gauss-Newton, 1.9x with the descent check), since every dogleg update evaluates the whole
+graph's error, often several times.
 """
 
 from __future__ import annotations
@@ -78,6 +115,11 @@ class FixCheck:
     def error_margin(self) -> float:
         return float(chi2.ppf(self.probability, 1)) / 2 if self.on else np.inf
 
+    def went_uphill(self, rise: float) -> bool:
+        """Whether an epoch's updates raised the graph's error (:func:`error_rise`) by more
+        than ``error_margin``: the descent check's trigger (module docstring)."""
+        return self.on and rise > self.error_margin
+
     def restart(
         self, isam: gtsam.ISAM2, params: gtsam.ISAM2Params, candidates
     ) -> gtsam.ISAM2 | None:
@@ -102,11 +144,29 @@ class FixCheck:
         return fresh
 
 
-def restarts_entry(check: FixCheck, count) -> dict[str, int]:
+def error_rise(result: gtsam.ISAM2Result) -> float:
+    """How much one ``ISAM2.update`` raised the graph's error (negative log-likelihood, new
+    factors included on both sides): after - before, 0 where iSAM2 did not evaluate it
+    (``ISAM2Params.evaluateNonlinearError`` off, as without the check)."""
+    rise = float(result.getErrorAfter()) - float(result.getErrorBefore())  # NaN unevaluated
+    return rise if np.isfinite(rise) else 0.0
+
+
+def descended(isam: gtsam.ISAM2, check: FixCheck, rise: float,
+              params: gtsam.ISAM2Params) -> gtsam.ISAM2 | None:  # fmt: skip
+    """The descent check after an epoch whose updates raised the error by ``rise`` at most:
+    a restarted ISAM2 at LM's optimum from iSAM2's estimate if the rise exceeds the margin
+    and the optimum is clearly lower; None otherwise."""
+    if not check.went_uphill(rise):
+        return None
+    return check.restart(isam, params, [])
+
+
+def restarts_entry(checks: tuple[FixCheck, ...], count) -> dict[str, int]:
     """The ``skipped`` entry of a graph estimator's result (``summary.csv``:
-    ``isam2_restarts``): present only with the check on, so a result without it is what it
-    was before."""
-    return {"isam2_restarts": int(count)} if check.on else {}
+    ``isam2_restarts``, from either check): present only with a check on, so a result
+    without them is what it was before."""
+    return {"isam2_restarts": int(count)} if any(c.on for c in checks) else {}
 
 
 def restarted(isam: gtsam.ISAM2, model, k: int, agents, fixes, fix_ok, fix_std, check: FixCheck,

@@ -33,12 +33,19 @@ from coopfg.baselines.isam2 import (
     cv_factor,
     cv_information,
     gaussian_prior,
+    graph_checks,
     predicted_range_nis,
     settings_from,
     smoothing_outputs,
 )
 from coopfg.baselines.isam2_pose2 import anchored_start, as_pose, as_vector, body_to_world
-from coopfg.baselines.isam2_restart import FixCheck, restarted, restarts_entry
+from coopfg.baselines.isam2_restart import (
+    FixCheck,
+    descended,
+    error_rise,
+    restarted,
+    restarts_entry,
+)
 
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.team import TeamEstimates, TeamEstimator
@@ -261,17 +268,18 @@ class TeamRunGraph:
         return graph
 
 
-def settle(isam: gtsam.ISAM2, graph, values, settings: ISAM2Settings) -> int:
+def settle(isam: gtsam.ISAM2, graph, values, settings: ISAM2Settings) -> tuple[int, float]:
     """One epoch's updates: the new factors and values, ``settings.iterations`` updates in
     all, then more while the last relinearized a variable, up to ``team_iterations``
-    (ISAM2Settings). Returns the number of updates."""
+    (ISAM2Settings). Returns the number of updates and the largest rise of the graph's
+    error among them (:func:`coopfg.baselines.isam2_restart.error_rise`)."""
     result = isam.update(graph, values)
-    n = 1
+    n, rise = 1, error_rise(result)
     while n < settings.iterations or (n < settings.team_iterations
                                       and result.getVariablesRelinearized() > 0):  # fmt: skip
         result = isam.update()
-        n += 1
-    return n
+        n, rise = n + 1, max(rise, error_rise(result))
+    return n, rise
 
 
 def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
@@ -291,7 +299,7 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     m = g.model
     params = settings.params(team=True, variables=m.variables)
     isam = gtsam.ISAM2(params)
-    check = FixCheck(settings.restart_check)
+    check, descent = FixCheck(settings.restart_check), FixCheck(settings.descent_check)
     sparse = [a for a in range(N) if not team.anchors[a]]
     cx, cP = np.empty((N, K + 1, m.dim)), np.empty((N, K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
@@ -299,15 +307,19 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     for k in range(K + 1):
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
+        rise = 0.0
         if np.isfinite(g.gate):  # the epoch without its ranges, then those that pass
-            isam.update(graph, values)
+            rise = error_rise(isam.update(graph, values))
             graph, values = g.gated_ranges(k, isam), gtsam.Values()
-        settle(isam, graph, values, settings)
+        rise = max(rise, settle(isam, graph, values, settings)[1])
+        fresh = None
         if check.on:  # the sparsely fixed agents, as the pair checks A2's fixes
             fresh = restarted(isam, m, k, sparse, team.fix[r], g.fix_ok, g.fix_std, check,
                               params)  # fmt: skip
-            if fresh is not None:
-                isam, g.restarts = fresh, g.restarts + 1
+        if fresh is None:
+            fresh = descended(isam, descent, rise, params)
+        if fresh is not None:
+            isam, g.restarts = fresh, g.restarts + 1
         newest = [m.newest(isam, a, k) for a in range(N)]
         if k < K:
             # initial values of epoch k+1: the prediction of the newest estimate; for an
@@ -362,7 +374,7 @@ class _TeamISAM2(TeamEstimator):
             self.name, getattr(sol, f"{self.part}_x"), getattr(sol, f"{self.part}_P"),
             {**team.skipped_counts(),
              **rejected_entry(nis_threshold(self.filter_config.range_gate), sol.rejected),
-             **restarts_entry(FixCheck(self.filter_config.isam2_restart_check), sol.restarts)},
+             **restarts_entry(graph_checks(self.filter_config), sol.restarts)},
             seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"),
             motion=self.filter_config.motion,
         )  # fmt: skip

@@ -417,6 +417,18 @@ class FilterConfig(_Validated):
             hi=0.999999,
         ),
     )
+    isam2_descent_check: float = field(
+        default=0.0,
+        metadata=_spec(
+            "iSAM2: after an epoch whose Gauss-Newton updates raised the graph's error by "
+            "more than half the chi-square(1) quantile of this probability, re-solve the "
+            "graph so far by batch LM from iSAM2's estimate and restart iSAM2 from the "
+            "optimum if it is clearly lower (0: off, the default everywhere: measured "
+            "1.3-8.8x the time per run on MR.CLAM, median 3.6x, growing with the graph)",
+            lo=0,
+            hi=0.999999,
+        ),
+    )
     isam2_huber_k: float = field(
         default=0.0,
         metadata=_spec(

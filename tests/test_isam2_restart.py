@@ -1,6 +1,7 @@
-"""iSAM2's fix check (:mod:`coopfg.baselines.isam2_restart`): the fix NIS against a closed
-form and its chi-square law, the fix-anchored dead reckoning against a noise-free path, and
-the restart on the recorded run where iSAM2 and the smoother sat in a wrong basin."""
+"""iSAM2's fix and descent checks (:mod:`coopfg.baselines.isam2_restart`): the fix NIS
+against a closed form and its chi-square law, the fix-anchored dead reckoning against a
+noise-free path, the restart on the recorded run where iSAM2 and the smoother sat in a wrong
+basin, and a Gauss-Newton update that raises the error, caught and re-solved."""
 
 import dataclasses
 import warnings
@@ -10,7 +11,13 @@ import numpy as np
 import pytest
 from coopfg.baselines.isam2 import ISAM2Settings, smoothed, solve_run
 from coopfg.baselines.isam2_pose2 import anchored_dead_reckoning, pose_key
-from coopfg.baselines.isam2_restart import FixCheck, fix_nis, lm_optimum
+from coopfg.baselines.isam2_restart import (
+    FixCheck,
+    descended,
+    error_rise,
+    fix_nis,
+    lm_optimum,
+)
 from scipy import stats
 
 from coopfg.config import FilterConfig
@@ -169,3 +176,132 @@ def test_a_team_restart_lowers_the_error_of_the_graph_so_far():
     _, optimum = lm_optimum(isam.getFactorsUnsafe(), isam.calculateEstimate())
     assert optimum < before
     assert after.error(fresh.calculateEstimate()) == pytest.approx(optimum, rel=1e-6)
+
+
+def _uphill_graph():
+    """Seven poses, each odometry step turning 1 rad, a tight position fix on the last one
+    and every pose guessed straight ahead: iSAM2's first Gauss-Newton step raises the error
+    (measured 260012 -> 352467)."""
+    from gtsam.symbol_shorthand import X
+
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(0, 0, 0),
+                                     gtsam.noiseModel.Isotropic.Sigma(3, 1e-3)))  # fmt: skip
+    odometry = gtsam.noiseModel.Diagonal.Sigmas([0.05, 0.05, 0.5])
+    for k in range(6):
+        graph.add(gtsam.BetweenFactorPose2(X(k), X(k + 1), gtsam.Pose2(1, 0, 1.0), odometry))
+    for k in range(7):
+        values.insert(X(k), gtsam.Pose2(k, 0, 0))
+    graph.add(gtsam.PoseTranslationPrior2D(X(6), gtsam.Pose2(0, 4, 0),
+                                           gtsam.noiseModel.Isotropic.Sigma(2, 0.01)))  # fmt: skip
+    return graph, values
+
+
+def test_error_rise_is_what_the_update_did_to_the_graph_error():
+    graph, values = _uphill_graph()
+    settings = ISAM2Settings(motion="unicycle", descent_check=0.999)
+    assert settings.params().evaluateNonlinearError
+    isam = gtsam.ISAM2(settings.params())
+    rise = error_rise(isam.update(graph, values))
+    # the graph's own error at the guess and at iSAM2's estimate, evaluated apart from iSAM2
+    assert rise == pytest.approx(graph.error(isam.calculateEstimate()) - graph.error(values),
+                                 rel=1e-9)  # fmt: skip
+    assert rise > 1e4
+    # without the check iSAM2 evaluates nothing (its cost), and the rise reads 0; the fix
+    # check alone does not ask for it
+    assert not ISAM2Settings(motion="unicycle").params().evaluateNonlinearError
+    assert not ISAM2Settings(motion="unicycle", restart_check=0.999).params().evaluateNonlinearError
+    quiet = gtsam.ISAM2(ISAM2Settings(motion="unicycle").params())
+    assert error_rise(quiet.update(graph, values)) == 0.0
+
+
+def test_the_descent_check_restarts_an_uphill_update_at_the_batch_optimum():
+    graph, values = _uphill_graph()
+    settings = ISAM2Settings(motion="unicycle", descent_check=0.999)
+    params = settings.params()
+    isam = gtsam.ISAM2(params)
+    rise = error_rise(isam.update(graph, values))
+    check = FixCheck(settings.descent_check)
+    assert check.went_uphill(rise) and not check.went_uphill(0.5 * check.error_margin)
+    assert descended(isam, check, 0.5 * check.error_margin, params) is None
+    assert descended(isam, FixCheck(0.0), rise, params) is None  # the check off
+    fresh = descended(isam, check, rise, params)
+    assert fresh is not None
+    assert fresh.getFactorsUnsafe().size() == graph.size()
+    # a second algorithm from the same start: GTSAM's batch dogleg
+    p = gtsam.DoglegParams()
+    p.setRelativeErrorTol(1e-12)
+    p.setAbsoluteErrorTol(0.0)
+    p.setMaxIterations(500)
+    optimum = graph.error(gtsam.DoglegOptimizer(graph, isam.calculateEstimate(), p).optimize())
+    assert graph.error(fresh.calculateEstimate()) == pytest.approx(optimum, rel=1e-4, abs=1e-6)
+    assert graph.error(fresh.calculateEstimate()) < graph.error(isam.calculateEstimate()) / 100
+
+
+def test_the_descent_check_is_asked_for_on_its_own_and_counted():
+    from coopfg.baselines.isam2 import graph_checks, settings_from
+
+    fc = FilterConfig(isam2_descent_check=0.99)
+    assert settings_from(fc).descent_check == 0.99 and settings_from(fc).restart_check == 0.0
+    assert FilterConfig().isam2_descent_check == 0.0
+    fix, descent = graph_checks(fc)
+    assert descent.on and not fix.on
+    # the restarts column appears with either check, and only then
+    sc = generate(ScenarioConfig(epochs=60), 3, range(2))
+    assert "isam2_restarts" in make_estimator("isam2", fc).estimate(sc).skipped
+    assert "isam2_restarts" not in make_estimator("isam2", FilterConfig()).estimate(sc).skipped
+
+
+def test_the_descent_check_brings_causal_isam2_back_towards_the_optimum_on_a_recording(
+    mrclam_root,
+):
+    """MR.CLAM 4 -> 3, the first 180 s, models measured on the pair, run 0: a Gauss-Newton
+    step raises the error between A2's fixes, and without the descent check iSAM2 ends
+    1937 above LM from its own estimate (measured); with it, one restart leaves 154."""
+    from coopfg.datasets.calibration import align_headings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rec = load_mrclam(mrclam_root, 4, 3)
+        rec, _, _ = align_headings(rec, ["robot4", "robot3"])
+        models = calibrate(rec, ["robot4", "robot3"])
+    sc = recorded_scenario(rec, "robot4", "robot3", 1, 0, FixPlan(sensors=models), 0.0, 180.0)
+    base = ISAM2Settings(motion="unicycle", range_gate=0.999, partial_relinearization_check=True,
+                         restart_check=0.999)  # fmt: skip
+
+    def excess(settings):
+        _, g, isam = solve_run(sc, 0, settings, want_smoothed=False, keep_history=False)
+        graph = isam.getFactorsUnsafe()
+        estimate = isam.calculateEstimate()
+        _, optimum = lm_optimum(graph, estimate)
+        return graph.error(estimate) - optimum, g.restarts
+
+    without, restarts_without = excess(base)
+    with_check, restarts_with = excess(dataclasses.replace(base, descent_check=0.999))
+    assert without > 1000 and restarts_with > restarts_without
+    assert with_check < without / 10
+
+
+def test_a_team_takes_the_descent_check_after_each_epoch(monkeypatch):
+    # the team loop hands every epoch's largest rise to the descent check (a spy that
+    # records and declines), and each rise is that of iSAM2's own error evaluation
+    import coopfg.baselines.team_isam2 as team_isam2
+    from coopfg.baselines.team_isam2 import solve_team_run
+
+    from coopfg.simulation.team import generate_team, team_from_options
+
+    cfg = ScenarioConfig(epochs=30, range_std=0.5)
+    team = generate_team(team_from_options(cfg, 3, 1, "all", True), cfg, 5, range(1))
+    seen = []
+
+    def spy(isam, check, rise, params):
+        seen.append((check.on, rise, params.evaluateNonlinearError))
+        return None
+
+    monkeypatch.setattr(team_isam2, "descended", spy)
+    solve_team_run(team, 0, ISAM2Settings(motion="unicycle", descent_check=0.999),
+                   want_smoothed=False)  # fmt: skip
+    assert len(seen) == team.epochs + 1
+    assert all(on and evaluated for on, _, evaluated in seen)
+    assert all(np.isfinite(rise) for _, rise, _ in seen)
+    assert any(rise != 0.0 for _, rise, _ in seen)
