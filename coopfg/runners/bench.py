@@ -196,15 +196,22 @@ def _halves(seconds: np.ndarray) -> dict:
 def bench_isam2_recording(duration: float | None) -> dict:
     """Causal iSAM2's cost per epoch on a recording (Plaza1, in the gtsam wheel: the robot
     and its busiest beacon, the unicycle model, measured sensor models, the outlier gate):
-    the second half's time per epoch over the first half's, with the recording default
-    (partial relinearization check) and the full check, and a bare GTSAM chain of as many
-    poses (GTSAM's own growth, the floor of what the estimator can reach)."""
+    the second half's time per epoch over the first half's, with the partial relinearization
+    check (the recording default) and the full check, then as ``coopfg dataset`` runs it (the
+    fix check on) and with the descent check too (:mod:`coopfg.baselines.isam2_restart`), and
+    a bare GTSAM chain of as many poses (GTSAM's own growth, the floor of what the estimator
+    can reach)."""
     import warnings
 
     from coopfg.baselines.isam2 import ISAM2Settings, solve_run
     from coopfg.datasets.calibration import calibrate
     from coopfg.datasets.plaza import load_plaza
-    from coopfg.datasets.scenario import RECORDING_RANGE_GATE, FixPlan, recorded_scenario
+    from coopfg.datasets.scenario import (
+        RECORDING_RANGE_GATE,
+        RECORDING_RESTART_CHECK,
+        FixPlan,
+        recorded_scenario,
+    )
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -212,13 +219,20 @@ def bench_isam2_recording(duration: float | None) -> dict:
     plan = FixPlan(sensors=calibrate(rec, ["beacon0", "robot"]))
     sc = recorded_scenario(rec, "beacon0", "robot", 1, 0, plan, duration=duration)
     out = {"recording": rec.name, "epochs": sc.epochs, "window_s": float(sc.t[-1] - sc.t[0])}
-    for check, partial in (("partial", True), ("full", False)):
-        s = ISAM2Settings(motion="unicycle", range_gate=RECORDING_RANGE_GATE,
-                          partial_relinearization_check=partial)  # fmt: skip
+    variants = (
+        ("partial_relinearization_check", {}),
+        ("full_relinearization_check", {"partial_relinearization_check": False}),
+        # as coopfg dataset runs it, and with the descent check asked for as well
+        ("with_fix_check", {"restart_check": RECORDING_RESTART_CHECK}),
+        ("with_fix_and_descent_checks", {"restart_check": RECORDING_RESTART_CHECK,
+                                         "descent_check": RECORDING_RESTART_CHECK}),
+    )  # fmt: skip
+    for name, changes in variants:
+        s = ISAM2Settings(**{"motion": "unicycle", "range_gate": RECORDING_RANGE_GATE,
+                             "partial_relinearization_check": True, **changes})  # fmt: skip
         _, g, _ = solve_run(sc, 0, s, want_smoothed=False, keep_history=False)
         seconds = g.epoch_seconds
-        out[f"{check}_relinearization_check"] = {**_halves(seconds),
-                                                 "seconds": float(seconds.sum())}  # fmt: skip
+        out[name] = {**_halves(seconds), "seconds": float(seconds.sum()), "restarts": g.restarts}
     out["bare_gtsam_chain"] = _halves(bare_chain_epoch_seconds(2 * (sc.epochs + 1)))
     return out
 
