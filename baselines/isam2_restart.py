@@ -48,7 +48,8 @@ at eight epochs, as ``reports/real_data.md`` checks it), before -> after:
 
 It is off by default, also on recordings, for its cost: 1.3-8.8x the time per run on the
 20 MR.CLAM pairs (run 0 each, interleaved with the run without it; median 3.6x, and 3.6x
-also on 5 -> 2, where it never restarts), since iSAM2 then evaluates the whole graph's error
+also on 5 -> 2, where it never restarts; on all of Plaza1, 2818 epochs, 3.9 s -> 52.9 s with
+160 restarts in ``coopfg bench``), since iSAM2 then evaluates the whole graph's error
 before and after every update: a time per epoch that grows with the graph, which the
 benchmark's cost must not (issue #11). A detector that reads only the factors an update
 changed would remove that growth; not built.
