@@ -44,13 +44,7 @@ from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
-from coopfg.baselines.isam2_restart import (
-    FixCheck,
-    descended,
-    error_rise,
-    restarted,
-    restarts_entry,
-)
+from coopfg.baselines.isam2_restart import FixCheck, epoch_checks, error_rise, restarts_entry
 from coopfg.baselines.isam2_smoother import smoothed
 
 from coopfg.estimators.base import Estimates, Estimator
@@ -603,14 +597,11 @@ def solve_run(
             rise = max(rise, error_rise(isam.update(held, gtsam.Values())))
         for _ in range(settings.iterations - 1):
             rise = max(rise, error_rise(isam.update()))
-        fresh = None
-        if check.on:
-            # A2's fixes only: they are the sparse ones, between which iSAM2 can wander into
-            # a wrong basin; A1's (every second on recordings) cost 50% more time on MR.CLAM
-            # 1 -> 2 for a marginal read per fix, with no restart
-            fresh = restarted(isam, m, k, (2,), g.fixes, g.fix_ok, g.fix_std, check, params)
-        if fresh is None:
-            fresh = descended(isam, descent, rise, params)
+        # A2's fixes only: they are the sparse ones, between which iSAM2 can wander into a
+        # wrong basin; A1's (every second on recordings) cost 50% more time on MR.CLAM 1 -> 2
+        # for a marginal read per fix, with no restart
+        fresh = epoch_checks(isam, m, k, (2,), g.fixes, g.fix_ok, g.fix_std, check, descent,
+                             rise, params)  # fmt: skip
         if fresh is not None:
             isam, g.restarts = fresh, g.restarts + 1
         newest = m.newest(isam, 2, k)

@@ -153,6 +153,20 @@ def error_rise(result: gtsam.ISAM2Result) -> float:
     return rise if np.isfinite(rise) else 0.0
 
 
+def epoch_checks(isam: gtsam.ISAM2, model, k: int, agents, fixes, fix_ok, fix_std,
+                 fix_check: FixCheck, descent_check: FixCheck, rise: float,
+                 params: gtsam.ISAM2Params) -> gtsam.ISAM2 | None:  # fmt: skip
+    """Both checks after epoch k's updates, the fix check first (:func:`restarted`, for the
+    sparsely fixed ``agents``), then the descent check on the epoch's largest ``rise``
+    (:func:`descended`): a restarted ISAM2, or None where neither restarts."""
+    fresh = None
+    if fix_check.on:  # the fix check reads marginals: only when asked for
+        fresh = restarted(isam, model, k, agents, fixes, fix_ok, fix_std, fix_check, params)
+    if fresh is None:
+        fresh = descended(isam, descent_check, rise, params)
+    return fresh
+
+
 def descended(isam: gtsam.ISAM2, check: FixCheck, rise: float,
               params: gtsam.ISAM2Params) -> gtsam.ISAM2 | None:  # fmt: skip
     """The descent check after an epoch whose updates raised the error by ``rise`` at most:

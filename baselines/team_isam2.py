@@ -39,13 +39,7 @@ from coopfg.baselines.isam2 import (
     smoothing_outputs,
 )
 from coopfg.baselines.isam2_pose2 import anchored_start, as_pose, as_vector, body_to_world
-from coopfg.baselines.isam2_restart import (
-    FixCheck,
-    descended,
-    error_rise,
-    restarted,
-    restarts_entry,
-)
+from coopfg.baselines.isam2_restart import FixCheck, epoch_checks, error_rise, restarts_entry
 
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.team import TeamEstimates, TeamEstimator
@@ -312,12 +306,9 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
             rise = error_rise(isam.update(graph, values))
             graph, values = g.gated_ranges(k, isam), gtsam.Values()
         rise = max(rise, settle(isam, graph, values, settings)[1])
-        fresh = None
-        if check.on:  # the sparsely fixed agents, as the pair checks A2's fixes
-            fresh = restarted(isam, m, k, sparse, team.fix[r], g.fix_ok, g.fix_std, check,
-                              params)  # fmt: skip
-        if fresh is None:
-            fresh = descended(isam, descent, rise, params)
+        # the sparsely fixed agents, as the pair checks A2's fixes
+        fresh = epoch_checks(isam, m, k, sparse, team.fix[r], g.fix_ok, g.fix_std, check,
+                             descent, rise, params)  # fmt: skip
         if fresh is not None:
             isam, g.restarts = fresh, g.restarts + 1
         newest = [m.newest(isam, a, k) for a in range(N)]

@@ -285,7 +285,7 @@ def test_the_descent_check_brings_causal_isam2_back_towards_the_optimum_on_a_rec
 def test_a_team_takes_the_descent_check_after_each_epoch(monkeypatch):
     # the team loop hands every epoch's largest rise to the descent check (a spy that
     # records and declines), and each rise is that of iSAM2's own error evaluation
-    import coopfg.baselines.team_isam2 as team_isam2
+    import coopfg.baselines.isam2_restart as isam2_restart
     from coopfg.baselines.team_isam2 import solve_team_run
 
     from coopfg.simulation.team import generate_team, team_from_options
@@ -298,7 +298,7 @@ def test_a_team_takes_the_descent_check_after_each_epoch(monkeypatch):
         seen.append((check.on, rise, params.evaluateNonlinearError))
         return None
 
-    monkeypatch.setattr(team_isam2, "descended", spy)
+    monkeypatch.setattr(isam2_restart, "descended", spy)
     solve_team_run(team, 0, ISAM2Settings(motion="unicycle", descent_check=0.999),
                    want_smoothed=False)  # fmt: skip
     assert len(seen) == team.epochs + 1
