@@ -44,7 +44,7 @@ from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
-from coopfg.baselines.isam2_restart import FixCheck, epoch_checks, error_rise, restarts_entry
+from coopfg.baselines.isam2_restart import DescentCheck, FixCheck, epoch_checks, restarts_entry
 from coopfg.baselines.isam2_smoother import smoothed
 
 from coopfg.estimators.base import Estimates, Estimator
@@ -119,8 +119,7 @@ class ISAM2Settings:
     restart_check: float = 0.0
     #: the descent check (same module): after an epoch whose updates raised the graph's
     #: error by more than half the chi-square(1) quantile of this probability, the same
-    #: re-solve from iSAM2's estimate (0: never; it costs a whole-graph error evaluation
-    #: before and after every update)
+    #: re-solve from iSAM2's estimate (0: never; coopfg dataset 0.999)
     descent_check: float = 0.0
 
     def params(
@@ -147,8 +146,6 @@ class ISAM2Settings:
             p.setRelinearizeThreshold(per_character)
         p.relinearizeSkip = self.relinearize_skip
         p.enablePartialRelinearizationCheck = self.partial_relinearization_check
-        # the descent check reads each update's error before and after (isam2_restart)
-        p.evaluateNonlinearError = self.descent_check > 0
         kind = factorization or self.factorization
         p.setFactorization("QR" if kind == "qr" else "CHOLESKY")
         return p
@@ -583,7 +580,8 @@ def solve_run(
     m = g.model
     params = settings.params(variables=m.variables)
     isam = gtsam.ISAM2(params)
-    check, descent = FixCheck(settings.restart_check), FixCheck(settings.descent_check)
+    check = FixCheck(settings.restart_check)
+    descent = DescentCheck(FixCheck(settings.descent_check))
     cx, cP = np.empty((K + 1, m.dim)), np.empty((K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
     g.epoch_seconds = np.zeros(K + 1)
@@ -591,17 +589,20 @@ def solve_run(
     for k in range(K + 1):
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
-        rise = error_rise(isam.update(graph, values))
+        descent.begin(values)
+        descent.add(graph)
+        isam.update(graph, values)
         held = g.gated_range(k, isam)
         if held is not None:
-            rise = max(rise, error_rise(isam.update(held, gtsam.Values())))
+            descent.add(held)
+            isam.update(held, gtsam.Values())
         for _ in range(settings.iterations - 1):
-            rise = max(rise, error_rise(isam.update()))
+            isam.update()
         # A2's fixes only: they are the sparse ones, between which iSAM2 can wander into a
         # wrong basin; A1's (every second on recordings) cost 50% more time on MR.CLAM 1 -> 2
         # for a marginal read per fix, with no restart
         fresh = epoch_checks(isam, m, k, (2,), g.fixes, g.fix_ok, g.fix_std, check, descent,
-                             rise, params)  # fmt: skip
+                             params)  # fmt: skip
         if fresh is not None:
             isam, g.restarts = fresh, g.restarts + 1
         newest = m.newest(isam, 2, k)

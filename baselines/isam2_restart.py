@@ -66,6 +66,7 @@ graph's error, often several times.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import gtsam
 import numpy as np
@@ -86,15 +87,21 @@ def fix_nis(position: np.ndarray, covariance: np.ndarray, z: np.ndarray, std: fl
     return float(w @ w)
 
 
-def lm_optimum(
+def batch_optimum(
     graph: gtsam.NonlinearFactorGraph, start: gtsam.Values
 ) -> tuple[gtsam.Values, float]:
-    """Batch Levenberg-Marquardt on ``graph`` from ``start``: (estimate, error)."""
-    p = gtsam.LevenbergMarquardtParams()
+    """The batch re-solve of ``graph`` from ``start``: GTSAM's Powell dogleg (trust region),
+    to a relative decrease of 1e-5: (estimate, error).
+
+    Dogleg rather than Levenberg-Marquardt: on the 42 re-solves of MR.CLAM 5 -> 1 (run 0,
+    the protocol's models) sampled six times, GTSAM's LM with its default damping took
+    4-42 iterations and 265-1003 ms and stopped at errors up to 3.7 above dogleg's (481.19
+    against 477.53), dogleg 4-10 iterations and 110-466 ms."""
+    p = gtsam.DoglegParams()
     p.setRelativeErrorTol(1e-5)
     p.setAbsoluteErrorTol(0.0)
     p.setMaxIterations(100)
-    est = gtsam.LevenbergMarquardtOptimizer(graph, start, p).optimize()
+    est = gtsam.DoglegOptimizer(graph, start, p).optimize()
     return est, float(graph.error(est))
 
 
@@ -108,17 +115,17 @@ class FixCheck:
     def on(self) -> bool:
         return self.probability > 0
 
-    @property
+    @cached_property
     def nis_limit(self) -> float:
         return float(chi2.ppf(self.probability, 2)) if self.on else np.inf
 
-    @property
+    @cached_property
     def error_margin(self) -> float:
         return float(chi2.ppf(self.probability, 1)) / 2 if self.on else np.inf
 
     def went_uphill(self, rise: float) -> bool:
-        """Whether an epoch's updates raised the graph's error (:func:`error_rise`) by more
-        than ``error_margin``: the descent check's trigger (module docstring)."""
+        """Whether an epoch's updates raised the graph's error (:meth:`DescentCheck.rise`) by
+        more than ``error_margin``: the descent check's trigger (module docstring)."""
         return self.on and rise > self.error_margin
 
     def restart(
@@ -130,12 +137,12 @@ class FixCheck:
         graph = isam.getFactorsUnsafe()
         estimate = isam.calculateEstimate()
         current = float(graph.error(estimate))
-        best, best_error = lm_optimum(graph, estimate)
+        best, best_error = batch_optimum(graph, estimate)
         for make in candidates:
             start = make(estimate)
             if start is None:
                 continue
-            est, err = lm_optimum(graph, start)
+            est, err = batch_optimum(graph, start)
             if err < best_error:
                 best, best_error = est, err
         if current - best_error <= self.error_margin:
@@ -145,36 +152,89 @@ class FixCheck:
         return fresh
 
 
-def error_rise(result: gtsam.ISAM2Result) -> float:
-    """How much one ``ISAM2.update`` raised the graph's error (negative log-likelihood, new
-    factors included on both sides): after - before, 0 where iSAM2 did not evaluate it
-    (``ISAM2Params.evaluateNonlinearError`` off, as without the check)."""
-    rise = float(result.getErrorAfter()) - float(result.getErrorBefore())  # NaN unevaluated
-    return rise if np.isfinite(rise) else 0.0
+class DescentCheck:
+    """The descent check of one run (module docstring): the rise of the graph's error over
+    an epoch's updates, and a batch re-solve where it exceeds the margin of ``check``.
 
+    With x+_k iSAM2's estimate after epoch k's updates, x0_k the initial values of the
+    variables new at k, G_k the graph after epoch k and F_k the factors new at k, the rise
+    is the change of the negative log-likelihood that the epoch's updates caused, the new
+    factors counted on both sides:
+
+        rise_k = G_k(x+_k) - [ G_{k-1}(x+_{k-1}) + F_k(x+_{k-1} u x0_k) ].
+
+    G_{k-1}(x+_{k-1}) is kept from the epoch before, so each epoch costs one estimate and
+    one error of the graph in C++. It equals iSAM2's own ``errorAfter - errorBefore`` with
+    ``evaluateNonlinearError`` (tested), which evaluates both before and after every update.
+    """
+
+    def __init__(self, check: FixCheck):
+        self.check = check
+        #: the factors so far (iSAM2's), this epoch's, and the new variables' initial values
+        self._graph = gtsam.NonlinearFactorGraph()
+        self._epoch = gtsam.NonlinearFactorGraph()
+        self._new = gtsam.Values()
+        #: iSAM2's estimate after the last epoch and the graph's error there
+        self._estimate = gtsam.Values()
+        self._error = 0.0
+
+    @property
+    def on(self) -> bool:
+        return self.check.on
+
+    def begin(self, values: gtsam.Values) -> None:
+        """A new epoch, whose new variables start at ``values``."""
+        if self.on:
+            self._new, self._epoch = values, gtsam.NonlinearFactorGraph()
+
+    def add(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        """Factors that enter iSAM2 in this epoch."""
+        if self.on:
+            self._epoch.push_back(graph)
+            self._graph.push_back(graph)
+
+    def rise(self, isam: gtsam.ISAM2) -> float:
+        """After the epoch's updates: the graph's error after them minus before (class
+        docstring)."""
+        if not self.on:
+            return 0.0
+        self._estimate.insert(self._new)
+        before = self._error + self._epoch.error(self._estimate)
+        self._take(isam)
+        return self._error - before
+
+    def _take(self, isam: gtsam.ISAM2) -> None:
+        self._estimate = isam.calculateEstimate()
+        self._error = float(self._graph.error(self._estimate))
+
+    def restarted(self, isam: gtsam.ISAM2, rise: float,
+                  params: gtsam.ISAM2Params) -> gtsam.ISAM2 | None:  # fmt: skip
+        """A restarted ISAM2 at LM's optimum from iSAM2's estimate if ``rise`` exceeds the
+        margin and the optimum is clearly lower; None otherwise."""
+        if not self.check.went_uphill(rise):
+            return None
+        return self.check.restart(isam, params, [])
+
+    def moved_to(self, isam: gtsam.ISAM2) -> None:
+        """iSAM2 was restarted as ``isam``: the next epoch starts from its estimate."""
+        if self.on:
+            self._take(isam)
 
 def epoch_checks(isam: gtsam.ISAM2, model, k: int, agents, fixes, fix_ok, fix_std,
-                 fix_check: FixCheck, descent_check: FixCheck, rise: float,
+                 fix_check: FixCheck, descent: DescentCheck,
                  params: gtsam.ISAM2Params) -> gtsam.ISAM2 | None:  # fmt: skip
-    """Both checks after epoch k's updates, the fix check first (:func:`restarted`, for the
-    sparsely fixed ``agents``), then the descent check on the epoch's largest ``rise``
-    (:func:`descended`): a restarted ISAM2, or None where neither restarts."""
+    """Both checks after epoch k's updates: the epoch's rise (:meth:`DescentCheck.rise`),
+    then the fix check (:func:`restarted`, for the sparsely fixed ``agents``), then the
+    descent check on that rise: a restarted ISAM2, or None where neither restarts."""
+    rise = descent.rise(isam)
     fresh = None
     if fix_check.on:  # the fix check reads marginals: only when asked for
         fresh = restarted(isam, model, k, agents, fixes, fix_ok, fix_std, fix_check, params)
     if fresh is None:
-        fresh = descended(isam, descent_check, rise, params)
+        fresh = descent.restarted(isam, rise, params)
+    if fresh is not None:
+        descent.moved_to(fresh)
     return fresh
-
-
-def descended(isam: gtsam.ISAM2, check: FixCheck, rise: float,
-              params: gtsam.ISAM2Params) -> gtsam.ISAM2 | None:  # fmt: skip
-    """The descent check after an epoch whose updates raised the error by ``rise`` at most:
-    a restarted ISAM2 at LM's optimum from iSAM2's estimate if the rise exceeds the margin
-    and the optimum is clearly lower; None otherwise."""
-    if not check.went_uphill(rise):
-        return None
-    return check.restart(isam, params, [])
 
 
 def restarts_entry(checks: tuple[FixCheck, ...], count) -> dict[str, int]:

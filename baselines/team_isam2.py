@@ -39,7 +39,7 @@ from coopfg.baselines.isam2 import (
     smoothing_outputs,
 )
 from coopfg.baselines.isam2_pose2 import anchored_start, as_pose, as_vector, body_to_world
-from coopfg.baselines.isam2_restart import FixCheck, epoch_checks, error_rise, restarts_entry
+from coopfg.baselines.isam2_restart import DescentCheck, FixCheck, epoch_checks, restarts_entry
 
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.team import TeamEstimates, TeamEstimator
@@ -262,18 +262,17 @@ class TeamRunGraph:
         return graph
 
 
-def settle(isam: gtsam.ISAM2, graph, values, settings: ISAM2Settings) -> tuple[int, float]:
+def settle(isam: gtsam.ISAM2, graph, values, settings: ISAM2Settings) -> int:
     """One epoch's updates: the new factors and values, ``settings.iterations`` updates in
     all, then more while the last relinearized a variable, up to ``team_iterations``
-    (ISAM2Settings). Returns the number of updates and the largest rise of the graph's
-    error among them (:func:`coopfg.baselines.isam2_restart.error_rise`)."""
+    (ISAM2Settings). Returns the number of updates."""
     result = isam.update(graph, values)
-    n, rise = 1, error_rise(result)
+    n = 1
     while n < settings.iterations or (n < settings.team_iterations
                                       and result.getVariablesRelinearized() > 0):  # fmt: skip
         result = isam.update()
-        n, rise = n + 1, max(rise, error_rise(result))
-    return n, rise
+        n += 1
+    return n
 
 
 def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
@@ -293,7 +292,8 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     m = g.model
     params = settings.params(team=True, variables=m.variables)
     isam = gtsam.ISAM2(params)
-    check, descent = FixCheck(settings.restart_check), FixCheck(settings.descent_check)
+    check = FixCheck(settings.restart_check)
+    descent = DescentCheck(FixCheck(settings.descent_check))
     sparse = [a for a in range(N) if not team.anchors[a]]
     cx, cP = np.empty((N, K + 1, m.dim)), np.empty((N, K + 1, m.dim, m.dim))
     t_update = t_causal = 0.0
@@ -301,14 +301,16 @@ def solve_team_run(team: TeamScenario, r: int, settings: ISAM2Settings,
     for k in range(K + 1):
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
-        rise = 0.0
+        descent.begin(values)
         if np.isfinite(g.gate):  # the epoch without its ranges, then those that pass
-            rise = error_rise(isam.update(graph, values))
+            descent.add(graph)
+            isam.update(graph, values)
             graph, values = g.gated_ranges(k, isam), gtsam.Values()
-        rise = max(rise, settle(isam, graph, values, settings)[1])
+        descent.add(graph)
+        settle(isam, graph, values, settings)
         # the sparsely fixed agents, as the pair checks A2's fixes
         fresh = epoch_checks(isam, m, k, sparse, team.fix[r], g.fix_ok, g.fix_std, check,
-                             descent, rise, params)  # fmt: skip
+                             descent, params)  # fmt: skip
         if fresh is not None:
             isam, g.restarts = fresh, g.restarts + 1
         newest = [m.newest(isam, a, k) for a in range(N)]

@@ -379,7 +379,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "and run no estimator")  # fmt: skip
         d.set_defaults(cfg_range_gate=RECORDING_RANGE_GATE,
                        cfg_isam2_relinearization_check="partial",
-                       cfg_isam2_restart_check=RECORDING_RESTART_CHECK)
+                       cfg_isam2_restart_check=RECORDING_RESTART_CHECK,
+                       cfg_isam2_descent_check=RECORDING_RESTART_CHECK)
         if d is not ev:
             d.set_defaults(cfg_motion="unicycle")
         d.description = (
@@ -389,7 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
             f"(--sensor-models); the outlier gate is on (--range-gate {RECORDING_RANGE_GATE:g}; "
             "0 turns it off), iSAM2 checks for relinearization from the top of its tree "
             "(--isam2-relinearization-check partial) and re-solves in batch after an A2 fix "
-            f"that disagrees with it (--isam2-restart-check {RECORDING_RESTART_CHECK:g})."
+            f"that disagrees with it (--isam2-restart-check {RECORDING_RESTART_CHECK:g}) and "
+            "after an epoch whose updates raised the error of its newest factors "
+            f"(--isam2-descent-check {RECORDING_RESTART_CHECK:g})."
         )
         _add_estimators_option(d, teams=True)
         _add_config_options(d, FilterConfig, "filters")

@@ -410,7 +410,7 @@ class FilterConfig(_Validated):
         metadata=_spec(
             "iSAM2: after a position fix whose NIS against iSAM2's posterior exceeds the "
             "chi-square(2) quantile of this probability, re-solve the graph so far by batch "
-            "Levenberg-Marquardt (from iSAM2's estimate and the agent's fix-anchored dead "
+            "dogleg (from iSAM2's estimate and the agent's fix-anchored dead "
             "reckoning) and restart iSAM2 from the optimum if it is clearly lower (0: off; "
             "coopfg dataset: 0.999)",
             lo=0,
@@ -422,9 +422,8 @@ class FilterConfig(_Validated):
         metadata=_spec(
             "iSAM2: after an epoch whose Gauss-Newton updates raised the graph's error by "
             "more than half the chi-square(1) quantile of this probability, re-solve the "
-            "graph so far by batch LM from iSAM2's estimate and restart iSAM2 from the "
-            "optimum if it is clearly lower (0: off, the default everywhere: measured "
-            "1.3-8.8x the time per run on MR.CLAM, median 3.6x, growing with the graph)",
+            "graph so far by batch dogleg from iSAM2's estimate and restart iSAM2 from the "
+            "optimum if it is clearly lower (0: off; coopfg dataset: 0.999)",
             lo=0,
             hi=0.999999,
         ),

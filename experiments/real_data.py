@@ -155,8 +155,16 @@ def run_all(runs: int, force: bool, workers: int) -> dict[str, dict]:
                            f"({float((d / 'SECONDS').read_text()):.0f} s): `coopfg {shown}`",
                            "info": json.loads((d / "run_info.json").read_text()),
                            "lm": checks.get(c["name"]),
-                           "median_anees": _median_anees(d)}  # fmt: skip
+                           "median_anees": _median_anees(d),
+                           "isam2_seconds": _seconds_per_run(d, "isam2")}  # fmt: skip
     return done
+
+
+def _seconds_per_run(d: Path, estimator: str) -> float:
+    """An estimator's seconds per run in a case (its ``timings.csv``; NaN where it did not
+    run)."""
+    timings = pd.read_csv(d / "timings.csv").set_index("estimator")["seconds_per_run"]
+    return float(timings.get(estimator, np.nan))
 
 
 def _median_anees(d: Path) -> dict[str, float]:
@@ -227,6 +235,7 @@ def report(done: dict) -> list[str]:
         acc = acceptance(rmse, anees)
         lm = pd.DataFrame({n: done[n]["lm"] for n in rmse.index}).T
         lm["isam2 restarts (every run)"] = _table(done, "isam2_restarts", group)["isam2"]
+        lm["isam2 s/run"] = pd.Series({n: done[n]["isam2_seconds"] for n in rmse.index})
         median = pd.DataFrame({n: done[n]["median_anees"] for n in rmse.index}).T
         rej = _table(done, "ranges_rejected", group)[[e for e in est if e != "a2-only"]]
         measured = [n for n in rmse.index if done[n]["models"] == "measured"]
@@ -251,8 +260,9 @@ def report(done: dict) -> list[str]:
             median.to_markdown(floatfmt=".2f"), "",
             "Causal iSAM2 against batch Levenberg-Marquardt over the graph so far (run 0, "
             "eight epochs): the largest distance between their newest A2 positions [m] and "
-            "the largest excess of iSAM2's error (negative log-likelihood) over LM's; and "
-            "how often the fix check restarted iSAM2 from a batch optimum over all runs:", "",
+            "the largest excess of iSAM2's error (negative log-likelihood) over LM's; how "
+            "often the fix and descent checks restarted iSAM2 from a batch optimum over all "
+            "runs, and causal iSAM2's seconds per run (`timings.csv`):", "",
             lm.to_markdown(floatfmt=".4f"), "",
             f"Ranges rejected by each estimator's gate (p = {RECORDING_RANGE_GATE:g}), over "
             "every run:", "",
@@ -280,8 +290,10 @@ def report(done: dict) -> list[str]:
         f"truth: A1 every {plan['a1_period']:g} s ({plan['a1_std']:g} m), A2 every "
         f"{plan['a2_gap'][0]:g}-{plan['a2_gap'][1]:g} s ({plan['a2_std']:g} m); the ranges "
         "and odometry are the recorded ones; the unicycle model; iSAM2 with the partial "
-        "relinearization check and the fix check (a batch re-solve after an A2 fix that "
-        f"disagrees with it, p = {RECORDING_RESTART_CHECK:g}); the outlier gate at "
+        "relinearization check, the fix check (a batch re-solve after an A2 fix that "
+        f"disagrees with it, p = {RECORDING_RESTART_CHECK:g}) and the descent check (the "
+        "same after an epoch whose updates raised the graph's error, p = "
+        f"{RECORDING_RESTART_CHECK:g}); the outlier gate at "
         f"p = {RECORDING_RANGE_GATE:g} in every estimator. Sensor models: `measured` cases "
         "calibrate on the recording at hand "
         "(the pair's own robots; `calibration.md` in each case's folder); `_lro` cases use "

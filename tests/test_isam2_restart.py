@@ -11,13 +11,7 @@ import numpy as np
 import pytest
 from coopfg.baselines.isam2 import ISAM2Settings, smoothed, solve_run
 from coopfg.baselines.isam2_pose2 import anchored_dead_reckoning, pose_key
-from coopfg.baselines.isam2_restart import (
-    FixCheck,
-    descended,
-    error_rise,
-    fix_nis,
-    lm_optimum,
-)
+from coopfg.baselines.isam2_restart import DescentCheck, FixCheck, fix_nis
 from scipy import stats
 
 from coopfg.config import FilterConfig
@@ -27,6 +21,17 @@ from coopfg.datasets.scenario import FixPlan, recorded_scenario
 from coopfg.estimators.base import make_estimator
 from coopfg.simulation import se2
 from coopfg.simulation.scenario import ScenarioConfig, generate
+
+
+def converged_lm(graph, start):
+    """GTSAM's batch Levenberg-Marquardt to a relative decrease of 1e-12: the reference
+    optimum, a second algorithm beside the check's dogleg."""
+    p = gtsam.LevenbergMarquardtParams()
+    p.setRelativeErrorTol(1e-12)
+    p.setAbsoluteErrorTol(0.0)
+    p.setMaxIterations(1000)
+    est = gtsam.LevenbergMarquardtOptimizer(graph, start, p).optimize()
+    return est, float(graph.error(est))
 
 
 def _random_cov(rng, n=2):
@@ -137,7 +142,7 @@ def test_the_restart_leaves_a_wrong_basin_on_a_recording(mrclam_root):
     assert g0.restarts == 0 and g1.restarts >= 1
     assert stuck > 1.0 and fixed < 0.4
     graph = isam.getFactorsUnsafe()
-    _, best = lm_optimum(graph, _truth_values(sc, r, K))
+    _, best = converged_lm(graph, _truth_values(sc, r, K))
     est, _ = smoothed(graph, isam.calculateEstimate(), base.smoother_tolerance)
     assert graph.error(est) <= best + 1e-3 * best
 
@@ -173,7 +178,7 @@ def test_a_team_restart_lowers_the_error_of_the_graph_so_far():
     assert fresh is not None
     after = fresh.getFactorsUnsafe()
     assert after.size() == isam.getFactorsUnsafe().size()
-    _, optimum = lm_optimum(isam.getFactorsUnsafe(), isam.calculateEstimate())
+    _, optimum = converged_lm(isam.getFactorsUnsafe(), isam.calculateEstimate())
     assert optimum < before
     assert after.error(fresh.calculateEstimate()) == pytest.approx(optimum, rel=1e-6)
 
@@ -197,45 +202,112 @@ def _uphill_graph():
     return graph, values
 
 
-def test_error_rise_is_what_the_update_did_to_the_graph_error():
+def test_the_rise_of_one_uphill_update_is_gtsams_own_error_change():
+    # one epoch, the uphill graph: the detector's rise against the change that GTSAM itself
+    # reports (evaluateNonlinearError, a whole-graph evaluation on an identical twin) and the
+    # graph's error at the guess and at the estimate, evaluated apart from iSAM2
     graph, values = _uphill_graph()
-    settings = ISAM2Settings(motion="unicycle", descent_check=0.999)
-    assert settings.params().evaluateNonlinearError
-    isam = gtsam.ISAM2(settings.params())
-    rise = error_rise(isam.update(graph, values))
-    # the graph's own error at the guess and at iSAM2's estimate, evaluated apart from iSAM2
+    params = ISAM2Settings(motion="unicycle").params()
+    isam, twin = gtsam.ISAM2(params), gtsam.ISAM2(params)
+    twin.params().evaluateNonlinearError = True
+    descent = DescentCheck(FixCheck(0.999))
+    descent.begin(values)
+    descent.add(graph)
+    isam.update(graph, values)
+    result = twin.update(graph, values)
+    rise = descent.rise(isam)
+    assert rise > 1e4
+    assert rise == pytest.approx(result.getErrorAfter() - result.getErrorBefore(), rel=1e-9)
     assert rise == pytest.approx(graph.error(isam.calculateEstimate()) - graph.error(values),
                                  rel=1e-9)  # fmt: skip
-    assert rise > 1e4
-    # without the check iSAM2 evaluates nothing (its cost), and the rise reads 0; the fix
-    # check alone does not ask for it
-    assert not ISAM2Settings(motion="unicycle").params().evaluateNonlinearError
-    assert not ISAM2Settings(motion="unicycle", restart_check=0.999).params().evaluateNonlinearError
-    quiet = gtsam.ISAM2(ISAM2Settings(motion="unicycle").params())
-    assert error_rise(quiet.update(graph, values)) == 0.0
+    # the check off reads nothing
+    off = DescentCheck(FixCheck(0.0))
+    off.begin(values)
+    off.add(graph)
+    assert off.rise(isam) == 0.0
 
 
-def test_the_descent_check_restarts_an_uphill_update_at_the_batch_optimum():
+def _chain_epochs(epochs=40):
+    """A pose chain epoch by epoch: odometry turning 1 rad a step, guessed straight ahead,
+    and a tight position fix every 4th epoch on the true circle, so that updates move old
+    poses and lower the error, or (Gauss-Newton far from the optimum) raise it. Yields
+    (graph, values) per epoch."""
+    from gtsam.symbol_shorthand import X
+
+    step = gtsam.Pose2(1, 0, 1.0)
+    odometry = gtsam.noiseModel.Diagonal.Sigmas([0.05, 0.05, 0.2])
+    truth = [gtsam.Pose2()]
+    for _ in range(epochs):
+        truth.append(truth[-1].compose(step))
+    for k in range(epochs + 1):
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        values.insert(X(k), gtsam.Pose2(k, 0, 0))
+        if k == 0:
+            tight = gtsam.noiseModel.Isotropic.Sigma(3, 1e-3)
+            graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(), tight))
+        else:
+            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), step, odometry))
+        if k and k % 4 == 0:
+            graph.add(gtsam.PoseTranslationPrior2D(X(k), truth[k],
+                                                   gtsam.noiseModel.Isotropic.Sigma(2, 0.01)))
+        yield graph, values
+
+
+def test_the_rise_epoch_by_epoch_is_gtsams_own_error_change():
+    # a pose chain whose fixes move old poses: the detector's rise (the factors on variables
+    # whose delta changed, against a carried copy of the estimate) against GTSAM's own
+    # whole-graph errorAfter - errorBefore on an identical twin, and against the whole
+    # graph's error on iSAM2's estimate before and after each epoch
+    params = ISAM2Settings(motion="unicycle").params()
+    isam, twin = gtsam.ISAM2(params), gtsam.ISAM2(params)
+    twin.params().evaluateNonlinearError = True
+    descent = DescentCheck(FixCheck(0.999))
+    rises, whole, gtsam_rises, moved = [], [], [], []
+    for graph, values in _chain_epochs():
+        before = isam.calculateEstimate() if isam.size() else gtsam.Values()
+        before.insert(values)
+        descent.begin(values)
+        descent.add(graph)
+        isam.update(graph, values)
+        result = twin.update(graph, values)
+        rises.append(descent.rise(isam))
+        graph_so_far = isam.getFactorsUnsafe()
+        whole.append(graph_so_far.error(isam.calculateEstimate()) - graph_so_far.error(before))
+        gtsam_rises.append(result.getErrorAfter() - result.getErrorBefore())
+        moved.append(sum(not isam.calculateEstimatePose2(key).equals(before.atPose2(key), 0)
+                         for key in before.keys()))  # fmt: skip
+    np.testing.assert_allclose(rises, gtsam_rises, rtol=1e-9, atol=1e-8)
+    np.testing.assert_allclose(rises, whole, rtol=1e-9, atol=1e-8)
+    assert max(abs(r) for r in rises) > 1.0 and max(rises) > 0  # the error did move, both ways
+    assert max(moved) > 5  # updates moved old poses, not just the newest
+
+
+def test_the_descent_check_restarts_an_uphill_update_at_the_converged_lm():
     graph, values = _uphill_graph()
-    settings = ISAM2Settings(motion="unicycle", descent_check=0.999)
-    params = settings.params()
+    params = ISAM2Settings(motion="unicycle").params()
     isam = gtsam.ISAM2(params)
-    rise = error_rise(isam.update(graph, values))
-    check = FixCheck(settings.descent_check)
+    descent = DescentCheck(FixCheck(0.999))
+    descent.begin(values)
+    descent.add(graph)
+    isam.update(graph, values)
+    rise = descent.rise(isam)
+    check = descent.check
     assert check.went_uphill(rise) and not check.went_uphill(0.5 * check.error_margin)
-    assert descended(isam, check, 0.5 * check.error_margin, params) is None
-    assert descended(isam, FixCheck(0.0), rise, params) is None  # the check off
-    fresh = descended(isam, check, rise, params)
+    assert descent.restarted(isam, 0.5 * check.error_margin, params) is None
+    off = DescentCheck(FixCheck(0.0))
+    assert off.restarted(isam, rise, params) is None
+    fresh = descent.restarted(isam, rise, params)
     assert fresh is not None
     assert fresh.getFactorsUnsafe().size() == graph.size()
-    # a second algorithm from the same start: GTSAM's batch dogleg
-    p = gtsam.DoglegParams()
-    p.setRelativeErrorTol(1e-12)
-    p.setAbsoluteErrorTol(0.0)
-    p.setMaxIterations(500)
-    optimum = graph.error(gtsam.DoglegOptimizer(graph, isam.calculateEstimate(), p).optimize())
+    # a second algorithm from the same start: GTSAM's batch Levenberg-Marquardt, converged
+    _, optimum = converged_lm(graph, isam.calculateEstimate())
     assert graph.error(fresh.calculateEstimate()) == pytest.approx(optimum, rel=1e-4, abs=1e-6)
     assert graph.error(fresh.calculateEstimate()) < graph.error(isam.calculateEstimate()) / 100
+    # after the restart the next epoch's rise starts from the restarted estimate: an epoch
+    # with no new factors and no update reads no rise
+    descent.moved_to(fresh)
+    descent.begin(gtsam.Values())
+    assert descent.rise(fresh) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_the_descent_check_is_asked_for_on_its_own_and_counted():
@@ -273,7 +345,7 @@ def test_the_descent_check_brings_causal_isam2_back_towards_the_optimum_on_a_rec
         _, g, isam = solve_run(sc, 0, settings, want_smoothed=False, keep_history=False)
         graph = isam.getFactorsUnsafe()
         estimate = isam.calculateEstimate()
-        _, optimum = lm_optimum(graph, estimate)
+        _, optimum = converged_lm(graph, estimate)
         return graph.error(estimate) - optimum, g.restarts
 
     without, restarts_without = excess(base)
@@ -283,25 +355,41 @@ def test_the_descent_check_brings_causal_isam2_back_towards_the_optimum_on_a_rec
 
 
 def test_a_team_takes_the_descent_check_after_each_epoch(monkeypatch):
-    # the team loop hands every epoch's largest rise to the descent check (a spy that
-    # records and declines), and each rise is that of iSAM2's own error evaluation
-    import coopfg.baselines.isam2_restart as isam2_restart
+    # the team loop hands every epoch's rise to the descent check (a spy that records and
+    # declines); each is the change of the whole graph's error over the epoch (20 updates at
+    # most, relinearizing), evaluated here on iSAM2's whole estimate
+    from coopfg.baselines.isam2_restart import DescentCheck as Real
     from coopfg.baselines.team_isam2 import solve_team_run
 
+    import coopfg.baselines.team_isam2 as team_isam2
     from coopfg.simulation.team import generate_team, team_from_options
 
     cfg = ScenarioConfig(epochs=30, range_std=0.5)
     team = generate_team(team_from_options(cfg, 3, 1, "all", True), cfg, 5, range(1))
     seen = []
 
-    def spy(isam, check, rise, params):
-        seen.append((check.on, rise, params.evaluateNonlinearError))
-        return None
+    class Spy(Real):
+        isam = None  # the previous epoch's, unchanged until this epoch's updates
 
-    monkeypatch.setattr(isam2_restart, "descended", spy)
+        def begin(self, values):
+            super().begin(values)
+            self.before = self.isam.calculateEstimate() if self.isam else gtsam.Values()
+            self.before.insert(values)
+
+        def rise(self, isam):
+            self.isam = isam
+            rise = super().rise(isam)
+            graph = isam.getFactorsUnsafe()
+            seen.append((rise, graph.error(isam.calculateEstimate()) - graph.error(self.before)))
+            return rise
+
+        def restarted(self, isam, rise, params):
+            assert self.on
+            return None
+
+    monkeypatch.setattr(team_isam2, "DescentCheck", Spy)
     solve_team_run(team, 0, ISAM2Settings(motion="unicycle", descent_check=0.999),
                    want_smoothed=False)  # fmt: skip
     assert len(seen) == team.epochs + 1
-    assert all(on and evaluated for on, _, evaluated in seen)
-    assert all(np.isfinite(rise) for _, rise, _ in seen)
-    assert any(rise != 0.0 for _, rise, _ in seen)
+    np.testing.assert_allclose([r for r, _ in seen], [w for _, w in seen], rtol=1e-7, atol=1e-7)
+    assert any(abs(rise) > 1e-3 for rise, _ in seen)

@@ -197,8 +197,9 @@ def bench_isam2_recording(duration: float | None) -> dict:
     """Causal iSAM2's cost per epoch on a recording (Plaza1, in the gtsam wheel: the robot
     and its busiest beacon, the unicycle model, measured sensor models, the outlier gate):
     the second half's time per epoch over the first half's, with the partial relinearization
-    check (the recording default) and the full check, then as ``coopfg dataset`` runs it (the
-    fix check on) and with the descent check too (:mod:`coopfg.baselines.isam2_restart`), and
+    check (the recording default) and the full check, then with the fix check and as
+    ``coopfg dataset`` runs it, with the descent check too
+    (:mod:`coopfg.baselines.isam2_restart`), and
     a bare GTSAM chain of as many poses (GTSAM's own growth, the floor of what the estimator
     can reach)."""
     import warnings
@@ -222,7 +223,7 @@ def bench_isam2_recording(duration: float | None) -> dict:
     variants = (
         ("partial_relinearization_check", {}),
         ("full_relinearization_check", {"partial_relinearization_check": False}),
-        # as coopfg dataset runs it, and with the descent check asked for as well
+        # the fix check alone, then both checks, as coopfg dataset runs it
         ("with_fix_check", {"restart_check": RECORDING_RESTART_CHECK}),
         ("with_fix_and_descent_checks", {"restart_check": RECORDING_RESTART_CHECK,
                                          "descent_check": RECORDING_RESTART_CHECK}),
