@@ -358,10 +358,10 @@ def test_a_team_takes_the_descent_check_after_each_epoch(monkeypatch):
     # the team loop hands every epoch's rise to the descent check (a spy that records and
     # declines); each is the change of the whole graph's error over the epoch (20 updates at
     # most, relinearizing), evaluated here on iSAM2's whole estimate
+    import coopfg.baselines.team_isam2 as team_isam2
     from coopfg.baselines.isam2_restart import DescentCheck as Real
     from coopfg.baselines.team_isam2 import solve_team_run
 
-    import coopfg.baselines.team_isam2 as team_isam2
     from coopfg.simulation.team import generate_team, team_from_options
 
     cfg = ScenarioConfig(epochs=30, range_std=0.5)
