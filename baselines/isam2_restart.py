@@ -1,13 +1,13 @@
-"""Keeping causal iSAM2 at the causal optimum: a restart from batch Levenberg-Marquardt when
-a fix disagrees with the estimate (the fix check) or an update raised the graph's error (the
-descent check).
+"""Keeping causal iSAM2 at the causal optimum: a restart from a batch re-solve when a fix
+disagrees with the estimate (the fix check) or an epoch's updates raised the graph's error
+(the descent check).
 
 iSAM2 takes one Gauss-Newton step per update from a linearization point that is partly
 stale, so on a range-only problem with headings it can settle in a *local* minimum of the
 graph so far and stay there: measured on MR.CLAM 3 -> 5 (run 3, 899 s), iSAM2 and even the
 batch smoother started from it held A2's heading ~1 rad off for 150 s and its position 3 m
-off against a 0.5 m fix, at error (negative log-likelihood) 772.6, while LM started from the
-truth reached 713.1 with RMSE 0.29 m against 1.66 m.
+off against a 0.5 m fix, at error (negative log-likelihood) 772.6, while Levenberg-Marquardt
+(LM) started from the truth reached 713.1 with RMSE 0.29 m against 1.66 m.
 
 The trigger is the fix's consistency. After the update of an epoch with a position fix z
 (std sigma) of an agent, the residual e = z - p against the posterior position p (world-frame
@@ -17,8 +17,9 @@ covariance P+) is, for a linear-Gaussian model, distributed as
 
 the same statistic as the innovation test before the update (Bar-Shalom, Li & Kirubarajan,
 *Estimation with Applications to Tracking and Navigation*, 2001, sec. 5.4). A NIS above the
-chi-square(2) quantile of ``probability`` starts a batch re-solve of the graph so far:
-Levenberg-Marquardt from iSAM2's estimate, and from each candidate the motion model offers
+chi-square(2) quantile of ``probability`` starts a batch re-solve of the graph so far
+(:func:`batch_optimum`, GTSAM's dogleg): from iSAM2's estimate, and from each candidate the
+motion model offers
 (:meth:`coopfg.baselines.isam2_pose2.PoseGraph.restart_candidates`: the agent's dead
 reckoning re-anchored on its fixes). The lowest error wins; if it is lower than iSAM2's by
 more than half the chi-square(1) quantile of ``probability`` (a likelihood ratio that one
@@ -33,34 +34,54 @@ epoch 594), iSAM2 sat at error 11031.8 while LM from iSAM2's own estimate reache
 (A2 2.26 m apart); one more update relinearized 1176 variables and raised the error to
 12156.5, further updates changed nothing, a Gauss-Newton optimizer from there stopped at
 12131.7, and GTSAM's dogleg reached 330.6 in 20 iterations. So after each epoch's updates
-(iSAM2 reports the graph's error before and after each, ``evaluateNonlinearError``), a rise
-by more than ``error_margin`` (of the descent check's own probability,
-``--isam2-descent-check``) re-solves the graph so far by LM from iSAM2's estimate and
-restarts iSAM2 from it if it is clearly lower. Measured on run 0 of every ordered MR.CLAM
-pair (dataset 7, the protocol's measured models; causal iSAM2 against LM from its estimate
-at eight epochs, as ``reports/real_data.md`` checks it), before -> after:
+a rise of the graph's error (:class:`DescentCheck`) by more than ``error_margin`` (of the
+descent check's own probability, ``--isam2-descent-check``; ``coopfg dataset`` 0.999,
+simulations off) re-solves the graph so far from iSAM2's estimate and restarts iSAM2 from
+the optimum if it is clearly lower. Measured on run 0 of every ordered MR.CLAM pair (dataset
+7, the protocol's measured models; causal iSAM2 against LM from its estimate at eight
+epochs, as ``reports/real_data.md`` checks it), without -> with it:
 
-- the newest A2 positions more than 0.3 m apart: 8 of 20 pairs -> 3 (3 -> 1 0.58 m, 5 -> 4
-  0.71 m, 2 -> 3 0.99 m); the largest distance 2.26 m (4 -> 3) -> 0.99 m;
-- an error excess above 100: 10 of 20 -> 5; 4 -> 3 10701 -> 12.8, 4 -> 2 6388 -> 153,
-  4 -> 5 4108 -> 188 (A2's RMSE 1.17 -> 0.58 m), 2 -> 5 468 -> 16.5, 1 -> 5 403 -> 31;
-- 0-107 restarts per run with the fix check's, 0-106 of them by the descent check.
+- the newest A2 positions more than 0.3 m apart: 8 of 20 pairs -> 1 (3 -> 1, 0.58 ->
+  1.33 m: the two-mode posterior of that pair); 4 -> 3 2.26 -> 0.008 m, 5 -> 4 1.14 ->
+  0.04 m, 2 -> 3 0.99 -> 0.03 m;
+- an error excess above 100: 10 of 20 -> 5; 4 -> 3 10701 -> 25, 4 -> 2 6388 -> 147,
+  4 -> 5 4108 -> 187, 2 -> 5 468 -> 6, 1 -> 5 403 -> 31; the excesses left (1 -> 4, 3 -> 2,
+  3 -> 4, 4 -> 2, 4 -> 5: 100-290) sit in the past trajectory, the newest A2 within 8 cm;
+- Plaza1 285 -> 14, Plaza2 143 -> 37;
+- 0-91 restarts per MR.CLAM run and 155 on Plaza1 (fix and descent checks together);
+- 2.4x the time of the 22 runs (108 -> 259 s; 4 -> 3 faster, 36.6 -> 24.8 s, where
+  Gauss-Newton had wandered off and relinearized much of the graph at every update).
 
-It is off by default, also on recordings, for its cost: 1.3-8.8x the time per run on the
-20 MR.CLAM pairs (run 0 each, interleaved with the run without it; median 3.6x, and 3.6x
-also on 5 -> 2, where it never restarts; on all of Plaza1, 2818 epochs, 3.9 s -> 52.9 s with
-160 restarts in ``coopfg bench``), since iSAM2 then evaluates the whole graph's error
-before and after every update: a time per epoch that grows with the graph, which the
-benchmark's cost must not (issue #11). A detector that reads only the factors an update
-changed would remove that growth; not built.
+How the rise is read. GTSAM evaluates it when asked (``evaluateNonlinearError``): the whole
+graph's error before and after every update, two evaluations per update. That cost a median
+3.6x the time per run on MR.CLAM, 3.6x even on 5 -> 2, where nothing restarts. The check
+reads it once per epoch instead (:class:`DescentCheck`: one estimate and one error of the
+graph, both in C++). Two cheaper readings were measured and not taken:
 
-GTSAM's dogleg for iSAM2 (``ISAM2DoglegParams``, the trust region of Rosen, Kaess & Leonard,
-RISE, IEEE T-RO 2014) was measured on the same 20 runs and not taken: 5 pairs 0.3 m or more
-apart (1 -> 3 0.76 m, 4 -> 3 0.86 m), 6 excesses above 100, 19% more time than the descent
-check over the 20 runs, and a time per epoch that grows more along a run (second half over
-first on 4 -> 5, one measurement each: 2.3-2.6x for its three adaptation modes, 1.2x for
-Gauss-Newton, 1.9x with the descent check), since every dogleg update evaluates the whole
-graph's error, often several times.
+- the error over the factors of the newest W epochs (the descent usually goes wrong near
+  the newest factors): with W = 100 it missed rises from old relinearized poses (on 4 -> 2
+  at epoch 1140, 208.7 over the whole graph, -22.1 over the window), and 4 -> 1 ended at
+  an excess of 4921 against 23 with the whole graph;
+- the error over the factors on the variables whose delta iSAM2 changed (exact: an
+  estimate theta (+) delta moves only there), with a copy of the estimate kept: iSAM2's
+  wildfire moved a mean 201 variables per epoch (median 72) on MR.CLAM 2 -> 4, so reading
+  them back one by one from Python cost more (5.2-6.4 s per run against 3.5-3.9 s, 2.0-2.3 s
+  without the check, a loaded machine).
+
+The whole-graph reading grows with the graph, as iSAM2's own update does
+(``coopfg bench``: iSAM2's second half per epoch over its first on Plaza1).
+
+The re-solve is GTSAM's dogleg (:func:`batch_optimum`), not LM: on the re-solves of
+MR.CLAM 5 -> 1 (run 0) GTSAM's LM with its default damping took up to 42 iterations and
+stopped above dogleg's optimum (481.19 against 477.53). With LM, the restarts of the 22
+runs above took 3.4x the time of Gauss-Newton and left 2 -> 3 0.99 m from the optimum.
+
+GTSAM's dogleg for iSAM2 itself (``ISAM2DoglegParams``, the trust region of Rosen, Kaess &
+Leonard, RISE, IEEE T-RO 2014) was measured on the same 20 runs and not taken: 5 pairs 0.3 m
+or more apart (1 -> 3 0.76 m, 4 -> 3 0.86 m), 6 excesses above 100, and a time per epoch
+that grows more along a run (second half over first on 4 -> 5, one measurement each:
+2.3-2.6x for its three adaptation modes, 1.2x for Gauss-Newton), since every dogleg update
+evaluates the whole graph's error, often several times.
 """
 
 from __future__ import annotations

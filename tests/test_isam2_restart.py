@@ -310,6 +310,25 @@ def test_the_descent_check_restarts_an_uphill_update_at_the_converged_lm():
     assert descent.rise(fresh) == pytest.approx(0.0, abs=1e-9)
 
 
+def test_after_a_restart_the_next_rise_starts_from_the_restarted_estimate():
+    # both checks after an epoch (epoch_checks): the descent check restarts iSAM2 on the
+    # uphill graph, and the next epoch's rise is read from the restarted iSAM2's estimate and
+    # error, not from the one it replaced: an epoch that adds nothing rises by nothing
+    from coopfg.baselines.isam2_restart import epoch_checks
+
+    graph, values = _uphill_graph()
+    params = ISAM2Settings(motion="unicycle").params()
+    isam = gtsam.ISAM2(params)
+    descent = DescentCheck(FixCheck(0.999))
+    descent.begin(values)
+    descent.add(graph)
+    isam.update(graph, values)
+    fresh = epoch_checks(isam, None, 0, (), {}, {}, {}, FixCheck(0.0), descent, params)
+    assert fresh is not None
+    descent.begin(gtsam.Values())
+    assert descent.rise(fresh) == pytest.approx(0.0, abs=1e-6)
+
+
 def test_the_descent_check_is_asked_for_on_its_own_and_counted():
     from coopfg.baselines.isam2 import graph_checks, settings_from
 

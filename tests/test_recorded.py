@@ -135,6 +135,10 @@ def test_dataset_command_on_plaza(tmp_path):
     info = json.loads((tmp_path / "run_info.json").read_text())
     # recordings bring odometry: the unicycle model and the measured sensor models by default
     assert info["filters"]["motion"] == "unicycle"
+    # and the gate and both iSAM2 checks, which simulations run without
+    assert info["filters"]["range_gate"] == 0.999
+    assert info["filters"]["isam2_restart_check"] == 0.999
+    assert info["filters"]["isam2_descent_check"] == 0.999
     # Plaza's UWB ranges read 7% long: the measured scale of every beacon
     told = info["fix_plan"]["sensors"]["ranges"]
     assert all(m["scale"] == pytest.approx(1.07, abs=0.005) for m in told.values())
