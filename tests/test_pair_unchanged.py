@@ -19,7 +19,14 @@ graph with Gauss-Newton steps from iSAM2's estimate instead of Levenberg-Marquar
 (issue #12): its RMSE moved by up to 1.8e-9 relative (unicycle case) between two solutions
 whose graph errors agree to 1e-12 relative (measured: the optimum is that flat), so its
 rows are compared to 1e-7; the Newton steps that followed (``baselines/isam2_smoother.py``)
-stay within that."""
+stay within that. Causal iSAM2 (``isam2``, ``isam2-matched``) too: in a fresh
+environment of December 2026 (gtsam 4.3.0, numpy 2.4.6, scipy 1.17.1, numba 0.68.1)
+the unicycle case's graph estimators moved, at the code of 59615f0 (whose CI had passed)
+as at its successors: ``isam2-matched``'s RMSE by 1.6e-9 relative, a run's median error by
+6.0e-7, the ratios to ``isam2`` (``rmse_vs_isam2*``) by up to 3.7e-9, while every other
+figure stayed within 1e-9. iSAM2 relinearizes a variable whose delta crosses a threshold,
+so a last-bit change upstream can flip one such decision. The graph estimators' rows are
+compared to 1e-6, the ratios to isam2 to 1e-7."""
 
 from __future__ import annotations
 
@@ -49,10 +56,12 @@ def test_the_pair_reproduces_the_files_committed_before_teams(case, tmp_path):
         now, before = pd.read_csv(out / name), pd.read_csv(BEFORE / case / name)
         assert list(now.columns) == list(before.columns) and len(now) == len(before), name
         numbers = before.select_dtypes("number").columns
-        smoother = (before["estimator"] == "isam2-smoother").to_numpy()
+        graph = before["estimator"].isin(["isam2", "isam2-smoother", "isam2-matched"]).to_numpy()
         for col in before.columns:
             if col in numbers:
-                for rows, rtol in ((~smoother, 1e-9), (smoother, 1e-7)):
+                relative_to_isam2 = col.startswith("rmse_vs_isam2")
+                for rows, rtol in ((~graph, 1e-7 if relative_to_isam2 else 1e-9),
+                                   (graph, 1e-6)):  # fmt: skip
                     np.testing.assert_allclose(now[col][rows], before[col][rows], rtol=rtol,
                                                atol=0, err_msg=f"{name}: {col}")  # fmt: skip
             else:
