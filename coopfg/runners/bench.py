@@ -543,8 +543,9 @@ def run_bench(quick: bool = False) -> dict:
         "ut_sci_over_filterpy_loop": batched["ut-sci"]["steps_per_s"] / ref,
         "ut_sci_unicycle_over_cv": unicycle["ut-sci"]["steps_per_s"]
         / batched["ut-sci"]["steps_per_s"],
+        # as coopfg dataset runs it (both checks); the other variants are in isam2_recording
         "isam2_recording_second_over_first_half_per_epoch": recording[
-            "partial_relinearization_check"]["second_over_first"],
+            "with_fix_and_descent_checks"]["second_over_first"],
         # the in-process rates already use every core (the kernels' threads)
         "pool_40000x400_batched_seconds_estimate": sum(
             40000 * 400 / v["steps_per_s"] for v in batched.values()),
