@@ -49,8 +49,10 @@ epochs, as ``reports/real_data.md`` checks it), without -> with it:
   3 -> 4, 4 -> 2, 4 -> 5: 100-290) sit in the past trajectory, the newest A2 within 8 cm;
 - Plaza1 285 -> 14, Plaza2 143 -> 37;
 - 0-91 restarts per MR.CLAM run and 155 on Plaza1 (fix and descent checks together);
-- 2.4x the time of the 22 runs (108 -> 259 s; 4 -> 3 faster, 36.6 -> 24.8 s, where
-  Gauss-Newton had wandered off and relinearized much of the graph at every update).
+- 2.4x the time of the 22 runs (108 -> 259 s, measured with the rise read over the
+  variables whose delta changed, below: the same rises at a higher cost; 4 -> 3 faster,
+  36.6 -> 24.8 s, where Gauss-Newton had wandered off and relinearized much of the graph
+  at every update). ``reports/real_data.md`` has causal iSAM2's seconds per run per case.
 
 How the rise is read. GTSAM evaluates it when asked (``evaluateNonlinearError``): the whole
 graph's error before and after every update, two evaluations per update. That cost a median

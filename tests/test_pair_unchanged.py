@@ -19,10 +19,11 @@ graph with Gauss-Newton steps from iSAM2's estimate instead of Levenberg-Marquar
 (issue #12): its RMSE moved by up to 1.8e-9 relative (unicycle case) between two solutions
 whose graph errors agree to 1e-12 relative (measured: the optimum is that flat), so its
 rows are compared to 1e-7; the Newton steps that followed (``baselines/isam2_smoother.py``)
-stay within that. Causal iSAM2 (``isam2``, ``isam2-matched``) too: in a fresh
-environment of December 2026 (gtsam 4.3.0, numpy 2.4.6, scipy 1.17.1, numba 0.68.1)
-the unicycle case's graph estimators moved, at the code of 59615f0 (whose CI had passed)
-as at its successors: ``isam2-matched``'s RMSE by 1.6e-9 relative, a run's median error by
+stay within that. Causal iSAM2 (``isam2``, ``isam2-matched``) too: on another host (the
+same package versions as the committed reports: gtsam 4.3.0, numpy 2.4.6, scipy 1.17.1,
+numba 0.68.1; there the main job's files moved by 1.2e-15 relative at most) the unicycle
+case's graph estimators moved, at the code of 59615f0 (whose CI had passed) as at its
+successors: ``isam2-matched``'s RMSE by 1.6e-9 relative, a run's median error by
 6.0e-7, the ratios to ``isam2`` (``rmse_vs_isam2*``) by up to 3.7e-9, while every other
 figure stayed within 1e-9. iSAM2 relinearizes a variable whose delta crosses a threshold,
 so a last-bit change upstream can flip one such decision. The graph estimators' rows are
