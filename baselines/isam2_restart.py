@@ -45,7 +45,7 @@ epochs, as ``reports/real_data.md`` checks it), without -> with it:
   1.33 m: the two-mode posterior of that pair); 4 -> 3 2.26 -> 0.008 m, 5 -> 4 1.14 ->
   0.04 m, 2 -> 3 0.99 -> 0.03 m;
 - an error excess above 100: 10 of 20 -> 5; 4 -> 3 10701 -> 25, 4 -> 2 6388 -> 147,
-  4 -> 5 4108 -> 187, 2 -> 5 468 -> 6, 1 -> 5 403 -> 31; the excesses left (1 -> 4, 3 -> 2,
+  4 -> 5 4108 -> 187, 2 -> 5 468 -> 6, 1 -> 5 403 -> 30; the excesses left (1 -> 4, 3 -> 2,
   3 -> 4, 4 -> 2, 4 -> 5: 100-290) sit in the past trajectory, the newest A2 within 8 cm;
 - Plaza1 285 -> 14, Plaza2 143 -> 37;
 - 0-91 restarts per MR.CLAM run and 155 on Plaza1 (fix and descent checks together);
