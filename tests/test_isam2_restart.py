@@ -282,7 +282,8 @@ def test_the_rise_epoch_by_epoch_is_gtsams_own_error_change():
     assert max(moved) > 5  # updates moved old poses, not just the newest
 
 
-def test_the_descent_check_restarts_an_uphill_update_at_the_converged_lm():
+def _uphill_epoch():
+    """iSAM2 after the uphill graph's one epoch, its descent check told of the epoch."""
     graph, values = _uphill_graph()
     params = ISAM2Settings(motion="unicycle").params()
     isam = gtsam.ISAM2(params)
@@ -290,6 +291,11 @@ def test_the_descent_check_restarts_an_uphill_update_at_the_converged_lm():
     descent.begin(values)
     descent.add(graph)
     isam.update(graph, values)
+    return graph, params, isam, descent
+
+
+def test_the_descent_check_restarts_an_uphill_update_at_the_batch_optimum():
+    graph, params, isam, descent = _uphill_epoch()
     rise = descent.rise(isam)
     check = descent.check
     assert check.went_uphill(rise) and not check.went_uphill(0.5 * check.error_margin)
@@ -303,11 +309,6 @@ def test_the_descent_check_restarts_an_uphill_update_at_the_converged_lm():
     _, optimum = converged_lm(graph, isam.calculateEstimate())
     assert graph.error(fresh.calculateEstimate()) == pytest.approx(optimum, rel=1e-4, abs=1e-6)
     assert graph.error(fresh.calculateEstimate()) < graph.error(isam.calculateEstimate()) / 100
-    # after the restart the next epoch's rise starts from the restarted estimate: an epoch
-    # with no new factors and no update reads no rise
-    descent.moved_to(fresh)
-    descent.begin(gtsam.Values())
-    assert descent.rise(fresh) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_after_a_restart_the_next_rise_starts_from_the_restarted_estimate():
@@ -316,17 +317,11 @@ def test_after_a_restart_the_next_rise_starts_from_the_restarted_estimate():
     # error, not from the one it replaced: an epoch that adds nothing rises by nothing
     from coopfg.baselines.isam2_restart import epoch_checks
 
-    graph, values = _uphill_graph()
-    params = ISAM2Settings(motion="unicycle").params()
-    isam = gtsam.ISAM2(params)
-    descent = DescentCheck(FixCheck(0.999))
-    descent.begin(values)
-    descent.add(graph)
-    isam.update(graph, values)
+    _, params, isam, descent = _uphill_epoch()
     fresh = epoch_checks(isam, None, 0, (), {}, {}, {}, FixCheck(0.0), descent, params)
     assert fresh is not None
     descent.begin(gtsam.Values())
-    assert descent.rise(fresh) == pytest.approx(0.0, abs=1e-6)
+    assert descent.rise(fresh) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_the_descent_check_is_asked_for_on_its_own_and_counted():
