@@ -193,8 +193,7 @@ class DescentCheck:
 
     def __init__(self, check: FixCheck):
         self.check = check
-        #: the factors so far (iSAM2's), this epoch's, and the new variables' initial values
-        self._graph = gtsam.NonlinearFactorGraph()
+        #: this epoch's factors and the new variables' initial values
         self._epoch = gtsam.NonlinearFactorGraph()
         self._new = gtsam.Values()
         #: iSAM2's estimate after the last epoch and the graph's error there
@@ -214,7 +213,6 @@ class DescentCheck:
         """Factors that enter iSAM2 in this epoch."""
         if self.on:
             self._epoch.push_back(graph)
-            self._graph.push_back(graph)
 
     def rise(self, isam: gtsam.ISAM2) -> float:
         """After the epoch's updates: the graph's error after them minus before (class
@@ -227,8 +225,9 @@ class DescentCheck:
         return self._error - before
 
     def _take(self, isam: gtsam.ISAM2) -> None:
+        # iSAM2's own graph (getFactorsUnsafe hands over a reference: 2 us on 10^4 factors)
         self._estimate = isam.calculateEstimate()
-        self._error = float(self._graph.error(self._estimate))
+        self._error = float(isam.getFactorsUnsafe().error(self._estimate))
 
     def restarted(self, isam: gtsam.ISAM2, rise: float,
                   params: gtsam.ISAM2Params) -> gtsam.ISAM2 | None:  # fmt: skip

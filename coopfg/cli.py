@@ -391,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
             "0 turns it off), iSAM2 checks for relinearization from the top of its tree "
             "(--isam2-relinearization-check partial) and re-solves in batch after an A2 fix "
             f"that disagrees with it (--isam2-restart-check {RECORDING_RESTART_CHECK:g}) and "
-            "after an epoch whose updates raised the error of its newest factors "
+            "after an epoch whose updates raised the graph's error "
             f"(--isam2-descent-check {RECORDING_RESTART_CHECK:g})."
         )
         _add_estimators_option(d, teams=True)
