@@ -179,6 +179,7 @@ def run_all(runs: int, force: bool, workers: int) -> dict[str, dict]:
     pairs = [c for c in cases() if c["group"] != "team" and c["models"] != IN]
     with ProcessPoolExecutor(workers) as pool:
         checks = dict(zip([c["name"] for c in pairs], pool.map(_lm_check, pairs), strict=True))
+    (OUT / "lm_checks.json").write_text(json.dumps(checks, indent=1) + "\n")
     for c in cases():
         d = OUT / c["name"]
         summary = pd.read_csv(d / "summary.csv")
@@ -220,7 +221,8 @@ def _table(done: dict, column: str, group: str, agent: str | None = None) -> pd.
         s = d["summary"]
         if agent is not None:
             s = s[s["agent"] == agent]
-        rows[name] = s.set_index("estimator")[column]
+        # a column only some cases have (isam2_restarts: not in the filters-only `_in` cases)
+        rows[name] = s.set_index("estimator")[column] if column in s else pd.Series(dtype=float)
     return pd.DataFrame(rows).T
 
 
