@@ -899,6 +899,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     lo, hi = _fix_gap(args)
     outages = _outages(args)
     choice = _check_sensor_models(args)
+    _check_folder(args)
     try:
         rec, a1, a2 = _recording(args)
     except DatasetError as err:
@@ -1130,6 +1131,7 @@ def _write_calibration(args: argparse.Namespace, choice: str, runs) -> None:
     from coopfg.tools.provenance import run_info, write_json_atomic
 
     doc, md = calibration_files(choice, runs)
+    _record_request(args)
     write_json_atomic(args.out / "calibration.json", doc)
     (args.out / "calibration.md").write_text(md)
     if args.calibrate_only:
@@ -1237,6 +1239,7 @@ def _dataset_export(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.prog}: error: --root: the {args.source} directory is required")
     if args.source != "mrclam" and args.agents is not None:
         raise UsageError(f"{args.prog}: error: --agents: for mrclam only")
+    _check_folder(args)
     _claim_output(args)
     try:
         if args.source == "mrclam":
@@ -1247,6 +1250,7 @@ def _dataset_export(args: argparse.Namespace) -> int:
             rec = read_events(args.root)
     except DatasetError as err:
         raise UsageError(f"{args.prog}: error: {err}") from None
+    _record_request(args)
     files = write_events(rec, args.out)
     print(f"{rec.name}: {len(rec.tracks)} agents, "
           f"{sum(len(e.t) for e in rec.ranges.values())} ranges; wrote "
@@ -1284,6 +1288,40 @@ def _claim_output(args: argparse.Namespace) -> None:
     from coopfg.runners.validation import output_dir
 
     args.claimed = output_dir(args.out)
+
+
+def _check_folder(args: argparse.Namespace) -> None:
+    """For a command that writes its results whole each time (``dataset``), before any
+    work: its output folder checked as ``compare`` checks its own
+    (:func:`coopfg.runners.sweep.claim_folder`), so that one holding the results of another
+    request is refused rather than mixed with this one's; the same request again rewrites
+    them. :func:`_record_request` writes this request's manifest once nothing can fail any
+    more before results are written."""
+    from coopfg.runners.sweep import claim_folder, fingerprint, holds_files
+
+    args.request = _request(args)
+    claim_folder(args.out, fingerprint(args.request), holds_files(args.out),
+                 "the results of a different request (other recording, agents, options, seed "
+                 "or runs)")  # fmt: skip
+
+
+#: what a request's manifest leaves out: where it writes and how it shows progress
+_NOT_THE_REQUEST = ("out", "no_progress", "prog", "argv", "claimed", "request")
+
+
+def _request(args: argparse.Namespace) -> dict:
+    """What a ``dataset`` request is, for its output folder's manifest: every option but
+    those of :data:`_NOT_THE_REQUEST` (paths made absolute, so that the same recording
+    named from elsewhere is the same request)."""
+    return {k: str(v.resolve()) if isinstance(v, Path) else v
+            for k, v in sorted(vars(args).items()) if k not in _NOT_THE_REQUEST}  # fmt: skip
+
+
+def _record_request(args: argparse.Namespace) -> None:
+    """The manifest of the request :func:`_check_folder` checked, as its first file."""
+    from coopfg.runners.sweep import record_request
+
+    record_request(args.out, args.request)
 
 
 def _value_options(parser: argparse.ArgumentParser) -> set[str]:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -115,6 +116,9 @@ def cases() -> list[dict]:
 
 
 def _run(argv: list[str], out: Path) -> float:
+    # a case is computed whole, into a fresh folder: `coopfg dataset` refuses a folder that
+    # holds another request's results (say, this case run with another --runs)
+    shutil.rmtree(out, ignore_errors=True)
     t0 = time.perf_counter()
     res = subprocess.run([sys.executable, "-m", "coopfg.cli", *argv, "--out", str(out)],
                          capture_output=True, text=True)  # fmt: skip

@@ -422,3 +422,29 @@ def test_json_results_carry_null_and_a_note_for_what_is_not_finite(tmp_path, cap
     assert "NaN" not in text and "Infinity" not in text
     err = capsys.readouterr().err
     assert "m.json: rmse, x[1] not finite (NaN or infinite), written as null" in err
+
+
+def test_a_dataset_folder_of_another_request_is_refused(mrclam, tmp_path, capsys):
+    # as compare refuses a folder of another sweep: a team's results never land beside a
+    # pair's (a stale trajectory_a2-only.png stayed there), while the same request reruns
+    out = tmp_path / "out"
+    pair = ["dataset", "mrclam", "--root", str(mrclam), "--a1", "1", "--a2", "2", "--runs", "2",
+            "--estimators", "a2-only", "--out", str(out)]  # fmt: skip
+    assert main(pair) == 0
+    assert main(pair) == 0  # the same request again: written anew
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert "trajectory_a2-only.png" in before
+    capsys.readouterr()
+    team = ["dataset", "mrclam", "--root", str(mrclam), "--agents", "1,2", "--runs", "2",
+            "--estimators", "ut-sci", "--no-progress", "--out", str(out)]  # fmt: skip
+    rc, lines = _run(team, capsys)
+    assert rc == 2 and len(lines) == 1, lines
+    assert lines[0].startswith("coopfg dataset: error: ") and "different request" in lines[0]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing written
+    rc, lines = _run([*pair[:-1], str(out), "--seed", "1"], capsys)
+    assert rc == 2 and "different request" in lines[0]
+    assert main([*team[:-1], str(tmp_path / "team")]) == 0
+    capsys.readouterr()
+    rc, lines = _run(["dataset", "export", "mrclam", "--root", str(mrclam), "--agents", "1,2",
+                      "--out", str(out)], capsys)  # fmt: skip
+    assert rc == 2 and "different request" in lines[0]

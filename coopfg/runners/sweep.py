@@ -137,6 +137,47 @@ def write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
+#: what a folder of another request holds, as :func:`claim_folder` names it
+SWEEP_CHUNKS = (
+    "chunks of a different sweep (other configuration, seed, runs, estimators, or code: "
+    "coopfg changed since they were computed)"
+)
+
+
+def claim_folder(
+    directory: Path, fingerprint: str, holds_results: bool, what: str = SWEEP_CHUNKS
+) -> dict | None:
+    """The rule of every output folder (``compare``, ``paper``, ``dataset``): a folder whose
+    manifest (``sweep.json``) records another request's fingerprint and that still holds
+    that request's results is refused (:class:`SweepMismatch`), rather than mixed with this
+    one's. The manifest found for this same request is returned (the caller resumes or
+    rewrites); None where the folder is free (the caller writes its own manifest). A
+    manifest alone, without results, binds nothing."""
+    path = Path(directory) / MANIFEST
+    if not (path.exists() and holds_results):
+        return None
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise SweepMismatch(f"{path}: unreadable sweep manifest ({err})") from None
+    if not isinstance(old, dict) or old.get("fingerprint") != fingerprint:
+        raise SweepMismatch(f"{directory} holds {what}; choose another --out or delete it")
+    return old
+
+
+def holds_files(directory: Path) -> bool:
+    """Whether ``directory`` holds anything besides its manifest."""
+    d = Path(directory)
+    return d.is_dir() and any(p.name != MANIFEST for p in d.iterdir())
+
+
+def record_request(directory: Path, spec: dict[str, Any]) -> None:
+    """The manifest of a request whose results are written whole each time (``dataset``):
+    its fingerprint and what it was, for :func:`claim_folder` to check the next one."""
+    payload = {"fingerprint": fingerprint(spec), "spec": spec, "chunks": {}}
+    write_atomic(Path(directory) / MANIFEST, json.dumps(payload, indent=2, default=str).encode())
+
+
 class Sweep:
     """Jobs run by ``fn`` whose results persist in ``directory``; see module docstring."""
 
@@ -154,20 +195,10 @@ class Sweep:
         self._check_manifest()
 
     def _check_manifest(self) -> None:
-        path = self.dir / MANIFEST
         has_chunks = any((self.dir / "chunks").glob("*.npz"))
+        old = claim_folder(self.dir, self.fingerprint, has_chunks)
         self.checksums: dict[str, str] = {}
-        if path.exists() and has_chunks:
-            try:
-                old = json.loads(path.read_text())
-            except (OSError, ValueError) as err:
-                raise SweepMismatch(f"{path}: unreadable sweep manifest ({err})") from None
-            if not isinstance(old, dict) or old.get("fingerprint") != self.fingerprint:
-                raise SweepMismatch(
-                    f"{self.dir} holds chunks of a different sweep (other configuration, seed, "
-                    "runs, estimators, or code: coopfg changed since they were computed); "
-                    "choose another --out or delete it"
-                )
+        if old is not None:
             sums = old.get("chunks", {})
             self.checksums = (
                 {str(k): str(v) for k, v in sums.items()} if isinstance(sums, dict) else {}
