@@ -1354,14 +1354,24 @@ def _attach_dash_values(argv: list[str], options: set[str]) -> list[str]:
     return out
 
 
-def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """Warnings as the one line they mean, on stderr (no source line, no traceback)."""
-    print(f"coopfg: warning: {message}", file=sys.stderr)
+class _OneLineWarnings:
+    """Warnings as the one line they mean, on stderr (no source line, no traceback), each
+    line once per command: a warning raised again with the same text (say, by a library in
+    a loop) adds nothing the first one did not say."""
+
+    def __init__(self) -> None:
+        self.said: set[str] = set()
+
+    def __call__(self, message, category, filename, lineno, file=None, line=None) -> None:
+        text = f"coopfg: warning: {message}"
+        if text not in self.said:
+            self.said.add(text)
+            print(text, file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     with warnings.catch_warnings():
-        warnings.showwarning = _one_line_warning
+        warnings.showwarning = _OneLineWarnings()
         warnings.simplefilter("always", UserWarning)
         return _main(argv)
 

@@ -448,3 +448,25 @@ def test_a_dataset_folder_of_another_request_is_refused(mrclam, tmp_path, capsys
     rc, lines = _run(["dataset", "export", "mrclam", "--root", str(mrclam), "--agents", "1,2",
                       "--out", str(out)], capsys)  # fmt: skip
     assert rc == 2 and "different request" in lines[0]
+
+
+def test_an_identical_warning_is_printed_once(monkeypatch, capsys):
+    import warnings
+
+    import coopfg.cli as cli
+
+    def chatty(args):
+        for _ in range(5):
+            warnings.warn("the same thing again", UserWarning, stacklevel=1)
+            warnings.warn("a library's advice", RuntimeWarning, stacklevel=1)
+        warnings.warn("something else", UserWarning, stacklevel=1)
+        return 0
+
+    monkeypatch.setitem(cli.COMMANDS, "bench", chatty)
+    for _ in range(2):  # each command says each of its warnings, once
+        assert main(["bench"]) == 0
+        assert capsys.readouterr().err.splitlines() == [
+            "coopfg: warning: the same thing again",
+            "coopfg: warning: a library's advice",
+            "coopfg: warning: something else",
+        ]

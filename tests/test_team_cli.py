@@ -113,3 +113,14 @@ def test_the_pair_only_commands_refuse_team_estimators_with_one_line(tmp_path, c
     err = capsys.readouterr().err.strip()
     assert "--estimators" in err and "'ut-sci,solo'" in err and err.count("\n") == 0
     assert not (tmp_path / "p").exists()
+
+
+def test_a_default_team_run_says_nothing_it_need_not(tmp_path, capsys):
+    # issue #29: a team's epochs.csv, built column by column, had pandas warn 61 times that
+    # the frame was fragmented (each one printed as a coopfg warning)
+    out = tmp_path / "quiet"
+    assert main(["compare", "--agents", "4", "--runs", "2", "--epochs", "20", "--workers", "1",
+                 "--no-progress", "--out", str(out)]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "fragmented" not in err and "warning" not in err, err
+    assert len(pd.read_csv(out / "epochs.csv").columns) > 100  # enough to fragment a frame

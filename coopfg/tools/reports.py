@@ -340,16 +340,15 @@ def write_comparison(result: MonteCarloResult, out: Path, info: dict) -> pd.Data
     result.timings().to_csv(out / "timings.csv", index=False)
     warn_not_finite(result, out / "summary.csv")
     result.runs.to_csv(out / "runs.csv", index=False)
-    epochs = pd.DataFrame(
-        {"epoch": np.arange(len(next(iter(result.epoch_sums.values()))["nees_pos_sum"]))}
-    )
+    # the frame built in one go: column by column, pandas warns it is fragmented
+    columns = {"epoch": np.arange(len(next(iter(result.epoch_sums.values()))["nees_pos_sum"]))}
     filters = [name for name in result.estimators if name not in BOUNDS]
     for name in result.estimators:
         if name not in BOUNDS:
-            epochs[f"{name}:anees_pos"] = result.anees_over_time(name, "nees_pos_sum")
-            epochs[f"{name}:anees_full"] = result.anees_over_time(name, "nees_full_sum")
-        epochs[f"{name}:rmse"] = np.sqrt(result.anees_over_time(name, "sq_error_sum"))
-    epochs.to_csv(out / "epochs.csv", index=False)
+            columns[f"{name}:anees_pos"] = result.anees_over_time(name, "nees_pos_sum")
+            columns[f"{name}:anees_full"] = result.anees_over_time(name, "nees_full_sum")
+        columns[f"{name}:rmse"] = np.sqrt(result.anees_over_time(name, "sq_error_sum"))
+    pd.DataFrame(columns).to_csv(out / "epochs.csv", index=False)
     n = int(summary["runs"].min())
     plot_anees(
         {name: result.anees_over_time(name) for name in filters},

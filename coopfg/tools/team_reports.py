@@ -76,13 +76,13 @@ def write_team_comparison(result: TeamResult, out: Path, info: dict) -> pd.DataF
     result.runs.to_csv(out / "runs.csv", index=False)
     team = result.by_group[TEAM_GROUP]
     K1 = len(next(iter(team.epoch_sums.values()))["nees_pos_sum"])
-    epochs = pd.DataFrame({"epoch": np.arange(K1)})
+    columns = {"epoch": np.arange(K1)}  # the frame built in one go (not column by column)
     for g, res in result.by_group.items():
         for name in res.estimators:
             if name not in BOUNDS:
-                epochs[f"{name}:{g}:anees_pos"] = res.anees_over_time(name, "nees_pos_sum")
-            epochs[f"{name}:{g}:rmse"] = np.sqrt(res.anees_over_time(name, "sq_error_sum"))
-    epochs.to_csv(out / "epochs.csv", index=False)
+                columns[f"{name}:{g}:anees_pos"] = res.anees_over_time(name, "nees_pos_sum")
+            columns[f"{name}:{g}:rmse"] = np.sqrt(res.anees_over_time(name, "sq_error_sum"))
+    pd.DataFrame(columns).to_csv(out / "epochs.csv", index=False)
     kinds = [g for g in ("anchors", "others") if g in result.by_group] or [TEAM_GROUP]
     filters = [n for n in result.estimators if n not in BOUNDS]
     n = int(summary["runs"].min())
