@@ -3,6 +3,7 @@ agent column, resuming, and bad teams (one line naming the field, exit status 2)
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -124,3 +125,13 @@ def test_a_default_team_run_says_nothing_it_need_not(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "fragmented" not in err and "warning" not in err, err
     assert len(pd.read_csv(out / "epochs.csv").columns) > 100  # enough to fragment a frame
+    # nor that the links' max_range (no limit by default) was written as null: no limit is
+    # null by design, not an infinity turned into null
+    assert "note" not in err and "not finite" not in err, err
+    links = json.loads((out / "run_info.json").read_text())["team"]["links"]
+    assert len(links) == 6 and all(lk["max_range"] is None for lk in links)
+    limited = tmp_path / "limited"
+    assert main(["compare", "--agents", "2", "--max-range", "150", "--runs", "1", "--epochs",
+                 "5", "--workers", "1", "--no-progress", "--out", str(limited)]) == 0  # fmt: skip
+    links = json.loads((limited / "run_info.json").read_text())["team"]["links"]
+    assert [lk["max_range"] for lk in links] == [150.0]

@@ -163,7 +163,14 @@ class TeamSpec:
         return np.array([a.anchor for a in self.agents])
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The team as plain data (``run_info.json``, a sweep's fingerprint). A link without
+        a range limit (``max_range`` infinite, the default) has ``max_range`` None, JSON's
+        null: no limit, said as such rather than as an infinity JSON cannot hold."""
+        out = dataclasses.asdict(self)
+        for link in out["links"]:
+            if link["max_range"] == float("inf"):
+                link["max_range"] = None
+        return out
 
 
 def topology_pairs(n: int, topology: str) -> list[tuple[int, int]]:
