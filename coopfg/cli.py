@@ -31,7 +31,70 @@ class UsageError(Exception):
     """A one-line message for the user; printed without a traceback."""
 
 
+def _shown_default(action: argparse.Action) -> str | None:
+    """An option's default as its help shows it; None where it has none worth showing (None,
+    a flag's False, a default the command resolves)."""
+    d = action.default
+    if d is None or d is argparse.SUPPRESS or d == "" or action.nargs == 0:
+        return None
+    if isinstance(d, (list, tuple)):
+        return ",".join(map(str, d))
+    return str(d)
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Help a newcomer can scan: a one-line usage (the options are listed below it, each
+    with its default where it has one) and options' help beside them, not under them."""
+
+    def __init__(self, prog: str, indent_increment: int = 2, max_help_position: int = 30,
+                 width: int | None = None) -> None:  # fmt: skip
+        super().__init__(prog, indent_increment, max_help_position, width)
+
+    def add_usage(self, usage, actions, groups, prefix=None):
+        if usage is None:  # what must be given, then [options]
+            must = []
+            for a in actions:
+                if not a.option_strings:
+                    must.append(self._format_args(a, self._get_default_metavar_for_positional(a)))
+                elif a.required:
+                    metavar = self._format_args(a, self._get_default_metavar_for_optional(a))
+                    must.append(f"{a.option_strings[0]} {metavar}")
+            options = ["[options]"] if any(a.option_strings for a in actions) else []
+            usage = " ".join(["%(prog)s", *options, *must])
+        super().add_usage(usage, actions, groups, prefix)
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        import textwrap
+
+        # never inside a name: 'naive-ut-kf', not 'naive-ut-' and 'kf'
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        import textwrap
+
+        return textwrap.fill(" ".join(text.split()), width, initial_indent=indent,
+                             subsequent_indent=indent, break_on_hyphens=False)  # fmt: skip
+
+    def _get_default_metavar_for_optional(self, action: argparse.Action) -> str:
+        if action.type in (Path, _out_path):
+            return "DIR"
+        return getattr(action.type, "metavar", None) or super()._get_default_metavar_for_optional(
+            action
+        )
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        shown = _shown_default(action)
+        if shown is not None and "default" not in text:
+            text += f" (default: {shown.replace('%', '%%')})"
+        return text
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):  # argparse would print the usage block first
         # "argument --x: must be ..." -> "--x: must be ...", the style of every other message
         if message.startswith("argument "):
@@ -57,6 +120,7 @@ def _bounded(kind: type, lo: float, hi: float, lo_open: bool = False, what: str 
             raise argparse.ArgumentTypeError(f"must be {allowed} (got {text!r})")
         return v
 
+    parse.metavar = "N" if kind is int else "X"  # as the help names the value
     return parse
 
 
@@ -133,10 +197,27 @@ def _estimator_name(text: str) -> str:
     return text
 
 
-def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) -> None:
-    group = parser.add_argument_group(title)
+#: option groups of their own within a configuration's (field name prefix: title)
+_SUBGROUPS = {"odom_q_": "unicycle odometry", "init_heading": "unicycle odometry",
+              "isam2_": "iSAM2 (the graph estimators)"}  # fmt: skip
+#: an option's value, as its help names it
+_METAVARS = {"int": "N", "float": "X"}
+
+
+def _add_config_options(
+    parser: argparse.ArgumentParser, cls: type, title: str, shown: dict | None = None
+) -> None:
+    """An option per field of ``cls``, its help showing the default the command uses: the
+    parser's own (``set_defaults``), else ``shown`` (a command's base, say the paper's
+    pool), else the field's."""
+    groups = {title: parser.add_argument_group(title)}
     for f in dataclasses.fields(cls):
         meta = f.metadata
+        sub = next((t for k, t in _SUBGROUPS.items() if f.name.startswith(k)), None)
+        name = f"{title}: {sub}" if sub else title
+        if name not in groups:
+            groups[name] = parser.add_argument_group(name)
+        group = groups[name]
         if f.type == "bool":
             group.add_argument(
                 _flag(f.name),
@@ -147,13 +228,14 @@ def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) 
             )
             continue
         kind = {"int": int, "float": float}.get(f.type, str)
+        default = parser.get_default(f"cfg_{f.name}")
         group.add_argument(
             _flag(f.name),
             dest=f"cfg_{f.name}",
             type=kind,
             default=argparse.SUPPRESS,
-            metavar=f.name.upper(),
-            help=field_help(f, parser.get_default(f"cfg_{f.name}")),
+            metavar=_METAVARS.get(f.type, "NAME"),
+            help=field_help(f, (shown or {}).get(f.name) if default is None else default),
         )
 
 
@@ -189,15 +271,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="one run of one estimator: metrics.json and trajectory.png")
-    run.add_argument("--estimator", default="ut-sci", type=_estimator_name, help=f"one of {names}")
-    run.add_argument("--seed", type=_bounded_int(0, MAX_SEED), default=0, help="seed (>= 0)")
-    run.add_argument(
-        "--run-index",
-        type=_bounded_int(0, MAX_SEED),
-        default=0,
-        help="run index within the seed (>= 0)",
-    )
-    run.add_argument("--out", type=_out_path, default=Path("out/run"), help="output directory")
+    run.add_argument("--estimator", default="ut-sci", type=_estimator_name, metavar="NAME",
+                     help=f"one of {names}")  # fmt: skip
+    run.add_argument("--seed", type=_bounded_int(0, MAX_SEED), default=0, metavar="N",
+                     help="seed, >= 0")  # fmt: skip
+    run.add_argument("--run-index", type=_bounded_int(0, MAX_SEED), default=0, metavar="N",
+                     help="run index within the seed, >= 0")  # fmt: skip
+    run.add_argument("--out", type=_out_path, default=Path("out/run"), metavar="DIR",
+                     help="output directory")  # fmt: skip
     _add_config_options(run, ScenarioConfig, "scenario")
     _add_config_options(run, FilterConfig, "filters")
 
@@ -210,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(cmp, ScenarioConfig, "scenario")
     _add_config_options(cmp, FilterConfig, "filters")
 
-    from coopfg.runners.paper import CALIBRATED, DEFAULT_ESTIMATORS
+    from coopfg.runners.paper import CALIBRATED, DEFAULT_ESTIMATORS, pool_config
 
     pap = sub.add_parser(
         "paper",
@@ -235,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="runs of the pool (every k-th) that iSAM2 also solves, for the cost of "
         "information reuse per level (0: none; default 1000)",
     )
-    _add_config_options(pap, ScenarioConfig, "scenario")
+    _add_config_options(pap, ScenarioConfig, "scenario", pool_config().to_dict())
     _add_config_options(pap, FilterConfig, "filters")
 
     ds = sub.add_parser(
@@ -412,11 +493,14 @@ def build_parser() -> argparse.ArgumentParser:
             f"(--isam2-descent-check {RECORDING_RESTART_CHECK:g})."
         )
         _add_estimators_option(d, teams=True)
-        _add_config_options(d, FilterConfig, "filters")
+        motion = {} if d is not ev else {"motion": "unicycle where every moving agent has "
+                                                   "odometry, else cv"}  # fmt: skip
+        _add_config_options(d, FilterConfig, "filters", motion)
 
     ben = sub.add_parser("bench", help="throughput of every estimator, as one JSON object")
     ben.add_argument("--quick", action="store_true", help="a quarter of the work (noisier)")
-    ben.add_argument("--out", type=_out_path, default=None, help="also write the JSON to this file")
+    ben.add_argument("--out", type=_out_path, default=None, metavar="FILE",
+                     help="also write the JSON to this file")  # fmt: skip
     return p
 
 

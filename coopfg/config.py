@@ -119,8 +119,8 @@ class ScenarioConfig(_Validated):
     q: float = field(
         default=0.1,
         metadata=_spec(
-            "white-noise-acceleration density of the CV model [m^2/s^3] (filters' model; "
-            "also the truth's when truth_motion=cv)",
+            # the filters' model; also the truth's when truth_motion=cv
+            "CV model's acceleration noise density [m^2/s^3] (truth's too with cv truth)",
             lo=0,
             lo_open=True,
             hi=100,
@@ -136,7 +136,7 @@ class ScenarioConfig(_Validated):
     truth_motion: str = field(
         default="path",
         metadata=_spec(
-            "'path': agents follow their geometric paths; 'cv': truth sampled from the CV model",
+            "truth: path (the geometric paths) or cv (drawn from the CV model)",
             choices=("path", "cv"),
         ),
     )
@@ -183,8 +183,9 @@ class ScenarioConfig(_Validated):
     a2_fix_schedule: str = field(
         default="periodic",
         metadata=_spec(
-            "'periodic': every a2_fix_interval epochs from a random phase; "
-            "'random': each epoch with probability 1/a2_fix_interval",
+            # periodic: every a2_fix_interval epochs from a random phase; random: each epoch
+            # with probability 1/a2_fix_interval
+            "A2's fixes: periodic (random phase) or random (probability 1/interval)",
             choices=("periodic", "random"),
         ),
     )
@@ -199,8 +200,9 @@ class ScenarioConfig(_Validated):
     noise_levels: str = field(
         default="nominal",
         metadata=_spec(
-            "'nominal': every run has the stds above; 'pool': each run scales the range and A2 "
-            "positioning stds by |z|, z ~ N(0,1) (the paper's randomized pool)",
+            # nominal: every run has the stds above; pool: each run scales the range and A2
+            # positioning stds by |z|, z ~ N(0,1) (the paper's randomized pool)
+            "nominal (the stds above) or pool (scaled by |z|, z ~ N(0,1): the paper's)",
             choices=("nominal", "pool"),
         ),
     )
@@ -208,8 +210,8 @@ class ScenarioConfig(_Validated):
     odom_q_forward: float = field(
         default=0.01,
         metadata=_spec(
-            "odometry noise density along the body's forward axis [m^2/s] (unicycle model; "
-            "also the simulated odometry's)",
+            # the unicycle model's, and the simulated odometry's
+            "odometry noise density along the body [m^2/s] (unicycle model)",
             lo=0,
             lo_open=True,
             hi=100,
@@ -234,7 +236,8 @@ class ScenarioConfig(_Validated):
     model_std_floor: float = field(
         default=0.05,
         metadata=_spec(
-            "smallest noise std a filter is told [m] (keeps a 0-sigma pool run well-posed)",
+            # keeps a 0-sigma pool run well-posed
+            "smallest noise std a filter is told [m]",
             lo=0,
             lo_open=True,
             hi=100,
@@ -330,24 +333,24 @@ class FilterConfig(_Validated):
     motion: str = field(
         default="cv",
         metadata=_spec(
-            "motion model of every estimator: 'cv' (constant velocity, [p, v]) or 'unicycle' "
-            "(odometry-driven, [p, heading])",
+            # cv: constant velocity, state [p, v]; unicycle: odometry-driven, [p, heading]
+            "every estimator's motion model: cv ([p, v]) or unicycle ([p, heading])",
             choices=("cv", "unicycle"),
         ),
     )
     engine: str = field(
         default="auto",
         metadata=_spec(
-            "how the decentralized filters and central-ekf run: 'numpy' (the reference, "
-            "batched), 'numba' (the compiled kernels, tested equal; both motion models, pair "
-            "and teams), 'auto' (numba if it imports)",
+            # numpy: the reference, batched; numba: the compiled kernels, tested equal (both
+            # motion models, pair and teams); auto: numba if it imports
+            "how the filters and central-ekf run: numpy, numba (tested equal) or auto",
             choices=("auto", "numpy", "numba"),
         ),
     )
     isam2_relinearize_threshold: float = field(
         default=1.0,
         metadata=_spec(
-            "iSAM2 with the CV model: relinearize a variable whose step exceeds this [m, m/s]",
+            "CV model: relinearize a variable whose step exceeds this [m, m/s]",
             lo=0,
             lo_open=True,
             hi=1000,
@@ -356,8 +359,8 @@ class FilterConfig(_Validated):
     isam2_pose_relinearize_threshold: float = field(
         default=0.01,
         metadata=_spec(
-            "iSAM2 with the unicycle model (Pose2 variables, metres and radians): relinearize "
-            "a pose whose step exceeds this",
+            # Pose2 variables: metres and radians
+            "unicycle model: relinearize a pose whose step exceeds this",
             lo=0,
             lo_open=True,
             hi=1000,
@@ -366,22 +369,21 @@ class FilterConfig(_Validated):
     isam2_team_pose_relinearize_threshold: float = field(
         default=0.1,
         metadata=_spec(
-            "iSAM2 on a team with the unicycle model: relinearize a pose whose step exceeds "
-            "this (each epoch settles, so a coarser threshold than the pair's costs nothing "
-            "in accuracy)",
+            # each epoch settles, so a coarser threshold than the pair's costs no accuracy
+            "the same on a team (each epoch settles)",
             lo=0,
             lo_open=True,
             hi=1000,
         ),
     )
     isam2_relinearize_skip: int = field(
-        default=1, metadata=_spec("iSAM2: check for relinearization every n updates", lo=1, hi=1000)
+        default=1, metadata=_spec("check for relinearization every n updates", lo=1, hi=1000)
     )
     isam2_iterations: int = field(
         default=1,
         metadata=_spec(
-            "iSAM2: updates per epoch (1: one Gauss-Newton step; more converge the causal "
-            "estimate to the MAP of the graph so far)",
+            # more converge the causal estimate to the MAP of the graph so far
+            "updates per epoch (1: one Gauss-Newton step)",
             lo=1,
             hi=100,
         ),
@@ -389,9 +391,8 @@ class FilterConfig(_Validated):
     isam2_team_iterations: int = field(
         default=20,
         metadata=_spec(
-            "iSAM2 on a team: up to this many updates per epoch, stopping after one that "
-            "relinearizes nothing (1: only --isam2-iterations; one step diverges on mutual "
-            "range-only teams)",
+            # 1: only --isam2-iterations; one step diverges on mutual range-only teams
+            "on a team: updates per epoch at most, until one relinearizes nothing",
             lo=1,
             hi=100,
         ),
@@ -399,20 +400,20 @@ class FilterConfig(_Validated):
     isam2_relinearization_check: str = field(
         default="full",
         metadata=_spec(
-            "iSAM2: look for variables to relinearize among all of them at every update "
-            "('full', time growing with the graph) or from the top of the Bayes tree down "
-            "('partial', GTSAM's partial check; coopfg dataset's default)",
+            # full: among all variables at every update (time growing with the graph);
+            # partial: from the top of the Bayes tree down (GTSAM's partial check)
+            "where to look for variables to relinearize: all, or the tree's top",
             choices=("full", "partial"),
         ),
     )
     isam2_restart_check: float = field(
         default=0.0,
         metadata=_spec(
-            "iSAM2: after a position fix whose NIS against iSAM2's posterior exceeds the "
-            "chi-square(2) quantile of this probability, re-solve the graph so far by batch "
-            "dogleg (from iSAM2's estimate and the agent's fix-anchored dead "
-            "reckoning) and restart iSAM2 from the optimum if it is clearly lower (0: off; "
-            "coopfg dataset: 0.999)",
+            # after a position fix whose NIS against iSAM2's posterior exceeds the
+            # chi-square(2) quantile of this probability, re-solve the graph so far by batch
+            # dogleg (from iSAM2's estimate and the agent's fix-anchored dead reckoning) and
+            # restart iSAM2 from the optimum if it is clearly lower
+            "re-solve in batch after a fix past this chi2(2) quantile (0: off)",
             lo=0,
             hi=0.999999,
         ),
@@ -420,26 +421,25 @@ class FilterConfig(_Validated):
     isam2_descent_check: float = field(
         default=0.0,
         metadata=_spec(
-            "iSAM2: after an epoch whose Gauss-Newton updates raised the graph's error by "
-            "more than half the chi-square(1) quantile of this probability, re-solve the "
-            "graph so far by batch dogleg from iSAM2's estimate and restart iSAM2 from the "
-            "optimum if it is clearly lower (0: off; coopfg dataset: 0.999)",
+            # after an epoch whose Gauss-Newton updates raised the graph's error by more than
+            # half the chi-square(1) quantile of this probability, re-solve the graph so far
+            # by batch dogleg from iSAM2's estimate and restart iSAM2 from the optimum if it
+            # is clearly lower
+            "re-solve in batch after an epoch that raised the error (0: off)",
             lo=0,
             hi=0.999999,
         ),
     )
     isam2_huber_k: float = field(
         default=0.0,
-        metadata=_spec(
-            "iSAM2: Huber threshold of the range factors in sigmas (0: Gaussian)", lo=0, hi=100
-        ),
+        metadata=_spec("Huber threshold of the range factors [sigmas] (0: Gaussian)", lo=0, hi=100),
     )
     range_gate: float = field(
         default=0.0,
         metadata=_spec(
-            "outlier gate of every estimator and the graph: a range whose NIS against the "
-            "prediction exceeds the chi-square(1) quantile of this probability is rejected "
-            "and counted (0: off; coopfg dataset: 0.999)",
+            # every estimator and the graph: a range whose NIS against the prediction exceeds
+            # the chi-square(1) quantile of this probability is rejected and counted
+            "reject a range past this chi2(1) quantile of its NIS (0: off)",
             lo=0,
             hi=0.999999,
         ),
@@ -447,7 +447,7 @@ class FilterConfig(_Validated):
     omega_iterations: int = field(
         default=40,
         metadata=_spec(
-            "iterations of the omega search (bisection on the derivative: bracket 2^-n)",
+            "SCI's omega search: bisection steps (bracket 2^-n)",
             lo=5,
             hi=200,
         ),
@@ -455,18 +455,30 @@ class FilterConfig(_Validated):
     split_rule: str = field(
         default="private",
         metadata=_spec(
-            "what SCI takes as independent between agents (a team, and the pair's A1 and A2; "
-            "coopfg.estimators.team): 'private', only what no partner can hold yet (issue "
-            "#28); 'legacy', the rule before it (an agent's own information, and what it "
-            "fused of its partners' independent parts, stay independent after they were "
-            "broadcast; optimistic on mutual teams), for comparison",
+            # between agents (a team, and the pair's A1 and A2; coopfg.estimators.team):
+            # private, only what no partner can hold yet (issue #28); legacy, the rule before
+            # it (an agent's own information, and what it fused of its partners' independent
+            # parts, stay independent after they were broadcast; optimistic on mutual teams)
+            "what SCI takes as independent: private (#28) or legacy (optimistic)",
             choices=("private", "legacy"),
         ),
     )
 
 
+def brief_allowed(meta: dict[str, Any]) -> str:
+    """The allowed values, briefly (for a help line): 'in (0, 60]', '> 0', 'a|b'."""
+    if meta["choices"] is not None:
+        return "|".join(meta["choices"])
+    lo, hi = meta["lo"], meta["hi"]
+    if lo is not None and hi is not None:
+        return f"in {'(' if meta['lo_open'] else '['}{_num(lo)}, {_num(hi)}]"
+    if lo is not None:
+        return f"{'>' if meta['lo_open'] else '>='} {_num(lo)}"
+    return "any value" if hi is None else f"<= {_num(hi)}"
+
+
 def field_help(f: dataclasses.Field, default=None) -> str:
-    """A field's 'help (allowed values; default: x)' text, for the CLI and docs; ``default``
+    """A field's 'help; allowed values; default: x' text, for the CLI and docs; ``default``
     where a command sets its own (``coopfg dataset``'s gate, say)."""
     shown = f.default if default is None else default
-    return f"{f.metadata['help']} ({describe_allowed(f.metadata)}; default: {shown})"
+    return f"{f.metadata['help']}; {brief_allowed(f.metadata)}; default: {shown}"

@@ -189,3 +189,102 @@ def test_run_md_records_the_command_main_was_given_not_the_scripts(tmp_path, mon
             "--no-progress", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     assert f"\ncoopfg paper {' '.join(argv[1:])}\n" in (out / "RUN.md").read_text()
+
+
+# --- help: every default shown, and the one the command uses ----------------------------
+
+#: each subcommand, with what it requires to parse
+HELP_COMMANDS = {
+    ("run",): [],
+    ("compare",): [],
+    ("paper",): [],
+    ("dataset", "mrclam"): ["--root", "r"],
+    ("dataset", "plaza"): [],
+    ("dataset", "events"): ["--root", "r"],
+    ("dataset", "export"): ["mrclam", "--out", "o"],
+    ("bench",): [],
+}
+
+
+def _subparser(parser, names):
+    import argparse
+
+    for name in names:
+        action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        parser = action.choices[name]
+    return parser
+
+
+def _option_blocks(text: str) -> dict[str, str]:
+    """Each option's help as one line, keyed by its first option string."""
+    blocks, current = {}, None
+    for line in text.splitlines():
+        if line.startswith("  -"):
+            current = line.split()[0].rstrip(",")
+            blocks[current] = line.strip()
+        elif current is not None and line.startswith("      "):
+            blocks[current] += " " + line.strip()
+        else:
+            current = None
+    return blocks
+
+
+def _used_defaults(names, parsed):
+    """Every option's value when it is not given: as the command resolves it (the scenario
+    and filter settings through the configurations the command builds)."""
+    from coopfg.cli import _configs
+    from coopfg.runners.paper import pool_config
+
+    out = dict(vars(parsed))
+    if any(k.startswith("cfg_") for k in out) or names[0] in ("run", "compare", "paper"):
+        base = pool_config().to_dict() if names == ("paper",) else None
+        parsed.prog = "coopfg"
+        scenario, filters = _configs(parsed, base)
+        out |= {f"cfg_{k}": v for k, v in {**scenario.to_dict(), **filters.to_dict()}.items()}
+    return out
+
+
+@pytest.mark.parametrize("names", list(HELP_COMMANDS), ids=" ".join)
+def test_help_shows_every_default_the_command_uses(names, monkeypatch):
+    import argparse
+    import re
+    from pathlib import Path
+
+    from coopfg.cli import build_parser
+
+    monkeypatch.setenv("COLUMNS", "80")
+    parser = build_parser()
+    sub = _subparser(parser, names)
+    blocks = _option_blocks(sub.format_help())
+    used = _used_defaults(names, parser.parse_args([*names, *HELP_COMMANDS[names]]))
+    checked = 0
+    for action in sub._actions:
+        if not action.option_strings or action.nargs == 0 or action.required:
+            continue  # positionals, flags (off unless given), --help, what must be given
+        value = used[action.dest]
+        if value is None or value == "":
+            continue  # no default: the help says what happens instead
+        if action.dest in ("estimators", "workers"):
+            continue  # resolved by the command (every estimator, one worker per CPU)
+        shown = ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+        if isinstance(value, Path):
+            shown = str(value)
+        block = blocks[action.option_strings[0]]
+        assert "default" in block, block
+        tail = block[block.rfind("default") :]
+        assert re.search(rf"(?<![\w.-]){re.escape(shown)}(?![\w.-])", tail), (shown, block)
+        checked += 1
+    least = {"run": 40, "compare": 40, "paper": 40, "mrclam": 25, "plaza": 25, "events": 25}
+    assert checked >= least.get(names[-1], 0), checked
+    assert argparse.SUPPRESS not in sub.format_help()
+
+
+def test_run_help_is_short(monkeypatch):
+    from coopfg.cli import build_parser
+
+    monkeypatch.setenv("COLUMNS", "80")
+    text = _subparser(build_parser(), ("run",)).format_help()
+    lines = text.splitlines()
+    assert lines[0] == "usage: coopfg run [options]"  # not every option over 38 lines
+    assert len(lines) <= 125, len(lines)  # was 208 (218 with the split rule)
+    assert "naive-ut-\n" not in text  # a name is never cut at its hyphen
