@@ -288,3 +288,34 @@ def test_run_help_is_short(monkeypatch):
     assert lines[0] == "usage: coopfg run [options]"  # not every option over 38 lines
     assert len(lines) <= 125, len(lines)  # was 208 (218 with the split rule)
     assert "naive-ut-\n" not in text  # a name is never cut at its hyphen
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027])
+def test_every_result_file_gets_the_mode_the_umask_gives(tmp_path, umask, capsys):
+    # run_info.json, metrics.json, calibration.json, sweep.json and the chunks were written
+    # 0600 (a temporary file renamed into place) beside 0644 tables and figures
+    import os
+    from pathlib import Path
+
+    from coopfg.cli import main
+
+    example = Path(__file__).parent / "data" / "events_example"
+    old = os.umask(umask)
+    try:
+        assert main(["run", "--epochs", "5", "--out", str(tmp_path / "run")]) == 0
+        compare = ["compare", "--runs", "2", "--epochs", "5", "--estimators", "a2-only",
+                   "--workers", "1", "--no-progress", "--out", str(tmp_path / "cmp")]  # fmt: skip
+        assert main(compare) == 0
+        assert main(["dataset", "events", "--root", str(example), "--calibrate-only",
+                     "--out", str(tmp_path / "cal")]) == 0  # fmt: skip
+    finally:
+        os.umask(old)
+    capsys.readouterr()
+    files = [p for p in tmp_path.rglob("*") if p.is_file()]
+    names = {p.name for p in files}
+    for name in ("metrics.json", "trajectory.png", "run_info.json", "summary.csv",
+                 "sweep.json", "00000.npz", "calibration.json", "calibration.md"):  # fmt: skip
+        assert name in names, name
+    modes = {str(p.relative_to(tmp_path)): oct(p.stat().st_mode & 0o777) for p in files}
+    assert set(modes.values()) == {oct(0o666 & ~umask)}, modes
+    assert not [p for p in files if p.name.endswith(".tmp")]

@@ -8,9 +8,9 @@ import json
 import math
 import os
 import platform
+import secrets
 import subprocess
 import sys
-import tempfile
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
@@ -122,17 +122,37 @@ def finite_json(obj: Any, where: str = "") -> tuple[Any, list[str]]:
     return obj, []
 
 
-def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON to ``path`` via a temporary file and rename: never a half-written file.
-    NaN and infinite values are written as null, and a line on stderr names them."""
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file beside it and a rename: never a
+    half-written file. The file gets the mode every other result file gets (0666 less the
+    umask; a temporary file of :mod:`tempfile` would leave it 0600)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(8)}.tmp"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:  # pragma: no cover - 64 random bits taken
+            continue
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """Write JSON to ``path`` atomically (:func:`write_atomic`). NaN and infinite values are
+    written as null, and a line on stderr names them."""
+    path = Path(path)
     obj, bad = finite_json(obj)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as fh:
-        json.dump(obj, fh, indent=2, sort_keys=False, default=_jsonable, allow_nan=False)
-        fh.write("\n")
-        tmp = fh.name
-    os.replace(tmp, path)
+    text = json.dumps(obj, indent=2, sort_keys=False, default=_jsonable, allow_nan=False)
+    write_atomic(path, (text + "\n").encode())
     if bad:
         print(
             f"coopfg: note: {path.name}: {', '.join(bad)} not finite (NaN or infinite), "
