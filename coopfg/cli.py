@@ -157,12 +157,24 @@ def _estimator_list(text: str, teams: bool = False) -> list[str]:
     known = available_estimators()
     if teams:
         known = list(dict.fromkeys([*known, *team_estimators()]))
+    if not names:
+        raise argparse.ArgumentTypeError(f"must be a comma-separated list of estimators "
+                                         f"(got {text!r}; --help lists them)")  # fmt: skip
     bad = [n for n in names if n not in known]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(
-            f"must be a comma-separated list of {', '.join(known)} (got {text!r})"
-        )
+    if bad:
+        raise argparse.ArgumentTypeError(_unknown_estimator(bad[0], known, "known estimators"))
     return list(dict.fromkeys(names))
+
+
+def _unknown_estimator(name: str, known: list[str], what: str) -> str:
+    """The line for a name that is no estimator: the name, and the nearest one (a typo's
+    fix) rather than every one of them (``--help`` lists those)."""
+    import difflib
+
+    lower = {k.lower(): k for k in known}
+    near = difflib.get_close_matches(name.strip().lower(), list(lower), n=1, cutoff=0.6)
+    hint = f"did you mean {lower[near[0]]!r}?" if near else "none is close; --help lists them"
+    return f"must name {what}: there is no {name!r} ({hint})"
 
 
 def _name_list(text: str) -> list[str]:
@@ -193,7 +205,7 @@ def _estimator_name(text: str) -> str:
 
     known = available_estimators()
     if text not in known:
-        raise argparse.ArgumentTypeError(f"must be one of {', '.join(known)} (got {text!r})")
+        raise argparse.ArgumentTypeError(_unknown_estimator(text, known, "a known estimator"))
     return text
 
 

@@ -319,3 +319,33 @@ def test_every_result_file_gets_the_mode_the_umask_gives(tmp_path, umask, capsys
     modes = {str(p.relative_to(tmp_path)): oct(p.stat().st_mode & 0o777) for p in files}
     assert set(modes.values()) == {oct(0o666 & ~umask)}, modes
     assert not [p for p in files if p.name.endswith(".tmp")]
+
+
+@pytest.mark.parametrize(
+    "args,bad,near",
+    [
+        (["run", "--estimator", "isam"], "isam", "isam2"),
+        (["run", "--estimator", "kalman"], "kalman", None),
+        (["compare", "--estimators", "ut-sci,ut_sci_radial"], "ut_sci_radial", "ut-sci-radial"),
+        (["compare", "--estimators", "UT-SCI"], "UT-SCI", "ut-sci"),
+        (["paper", "--estimators", "ut-sci,naive-ekff"], "naive-ekff", "naive-ekf"),
+        (["dataset", "plaza", "--estimators", "slo"], "slo", "solo"),
+    ],
+)
+def test_an_unknown_estimator_is_named_with_the_nearest(args, bad, near, tmp_path, capsys):
+    from coopfg.cli import main
+    from coopfg.estimators.base import available_estimators
+
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    line = lines[0]
+    assert f"there is no {bad!r}" in line and "must" in line, line
+    if near is None:
+        assert "none is close" in line and "--help" in line, line
+    else:
+        assert f"did you mean {near!r}?" in line, line
+    # the bad name and the nearest, not the whole list again
+    named = [n for n in available_estimators() if f"'{n}'" in line or f" {n}," in line]
+    assert len(named) <= 1, line
+    assert not (tmp_path / "o").exists()
