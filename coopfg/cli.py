@@ -295,7 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(run, FilterConfig, "filters")
 
     cmp = sub.add_parser(
-        "compare", help="every estimator on the same runs: summary.csv/.md, nees.png"
+        "compare", help="every estimator on the same runs: summary.csv/.md, nees.png, rmse.png"
     )
     _add_execution_options(cmp, runs_default=500, out_default="out/compare", chunk_default=50)
     _add_estimators_option(cmp, teams=True)
@@ -333,7 +333,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ds = sub.add_parser(
         "dataset",
-        help="recorded data through every estimator: summary.csv/.md, trajectory.png, nees.png",
+        help="recorded data through every estimator: summary.csv/.md, trajectory.png, nees.png, "
+        "rmse.png",
     )
     dsub = ds.add_subparsers(dest="dataset", required=True, metavar="DATASET")
     mr = dsub.add_parser(
@@ -759,7 +760,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     summary = write_comparison(result, args.out, info)
     write_json_atomic(args.out / "run_info.json", info)
     print(display_table(summary, result.timings()).to_markdown(index=False))
-    print(f"\n{args.runs} runs in {wall:.1f} s; wrote {args.out}/summary.csv, summary.md, nees.png")
+    print(f"\n{args.runs} runs in {wall:.1f} s; wrote {args.out}/summary.csv, summary.md, "
+          "nees.png, rmse.png")  # fmt: skip
     return 0
 
 
@@ -788,7 +790,8 @@ def _compare_team(args, team, scenario_cfg, filter_cfg) -> int:
     table.insert(1, "agent", shown["agent"].to_numpy())
     print(table.to_markdown(index=False))
     print(f"\n{args.runs} runs of a team of {len(team.agents)} in {wall:.1f} s; wrote "
-          f"{args.out}/summary.csv (one row per estimator and agent), summary.md, nees.png")
+          f"{args.out}/summary.csv (one row per estimator and agent), summary.md, nees.png, "
+          "rmse.png")  # fmt: skip
     return 0
 
 

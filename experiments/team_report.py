@@ -47,7 +47,7 @@ ORDER = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "solo",
 #: the files of a case kept in reports/teams/<case>/ (epochs.csv and the sweep's chunks are
 #: megabytes each; the command remakes them)
 KEEP = {"summary.csv", "summary.md", "runs.csv", "timings.csv", "run_info.json", "nees.png",
-        "trajectory_ut-sci.png", "SECONDS"}
+        "rmse.png", "trajectory_ut-sci.png", "SECONDS"}  # fmt: skip
 #: a mark for every verdict nees_test gives, in the order the counts list them
 MARK = {OPTIMISTIC: "↑", MIXED: "↕", CONSISTENT: "✓", CONSERVATIVE: "↓", TOO_FEW: "?",
         TOO_SHORT: "?"}  # fmt: skip

@@ -160,7 +160,7 @@ def test_the_same_inputs_give_byte_identical_result_files(tmp_path):
               "--estimators", "ut-sci,ut-sci-radial,a2-only,isam2"]  # fmt: skip
     for d in ("a", "b"):
         assert coopfg(*common, "--out", str(tmp_path / d)).returncode == 0
-    results = ["summary.csv", "summary.md", "runs.csv", "epochs.csv", "nees.png"]
+    results = ["summary.csv", "summary.md", "runs.csv", "epochs.csv", "nees.png", "rmse.png"]
     for name in results:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     assert (tmp_path / "a" / "timings.csv").exists()
@@ -349,3 +349,71 @@ def test_an_unknown_estimator_is_named_with_the_nearest(args, bad, near, tmp_pat
     named = [n for n in available_estimators() if f"'{n}'" in line or f" {n}," in line]
     assert len(named) <= 1, line
     assert not (tmp_path / "o").exists()
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every figure saved, by file name, as it was when saved."""
+    import matplotlib.figure
+
+    saved = {}
+    real = matplotlib.figure.Figure.savefig
+
+    def keep(fig, path, *args, **kwargs):
+        saved[getattr(path, "name", str(path))] = fig
+        return real(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    return saved
+
+
+def _check_rmse_figure(fig, estimators: list[str], panels: int) -> None:
+    from matplotlib.colors import to_hex
+
+    axes = [ax for ax in fig.axes if ax.get_lines()]
+    assert len(axes) == panels
+    for ax in axes:
+        lines = [ln for ln in ax.get_lines() if not ln.get_label().startswith("_")]
+        assert [ln.get_label() for ln in lines] == estimators  # one line per estimator
+        looks = {(to_hex(ln.get_color()), str(ln.get_linestyle()), str(ln.get_marker()))
+                 for ln in lines}  # fmt: skip
+        assert len(looks) == len(lines)  # no two alike
+        colours = [to_hex(ln.get_color()) for ln in lines if not ln.get_label().startswith("pcrlb")]
+        assert len(set(colours)) == len(colours)  # and each estimator its own colour
+        markers = [ln.get_marker() for ln in lines if not ln.get_label().startswith("pcrlb")]
+        assert all(m not in (None, "None", "") for m in markers)
+        for ln in lines:
+            if ln.get_label().startswith("pcrlb"):  # the references: black, thick, no marker
+                assert to_hex(ln.get_color()) == "#000000" and ln.get_linewidth() >= 2
+                assert ln.get_marker() in (None, "None", "")
+        assert ax.get_ylabel() in ("", "position RMSE [m]")
+    # the legend outside the axes, to their right: it covers no line
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)  # the figure was closed once saved
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    assert len(fig.legends) == 1
+    box = fig.legends[0].get_window_extent(renderer)
+    assert box.x0 >= max(ax.get_window_extent(renderer).x1 for ax in axes)
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == estimators
+
+
+def test_rmse_over_time_is_drawn_beside_nees(tmp_path, saved_figures, capsys):
+    from coopfg.cli import main
+
+    out = tmp_path / "pair"
+    assert main(["compare", "--runs", "3", "--epochs", "20", "--workers", "1", "--no-progress",
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert (out / "rmse.png").stat().st_size > 0 and (out / "nees.png").exists()
+    estimators = list(pd.read_csv(out / "summary.csv")["estimator"])
+    assert "pcrlb" in estimators and len(estimators) >= 10
+    _check_rmse_figure(saved_figures["rmse.png"], estimators, panels=1)
+    assert "(rmse.png)" in (out / "summary.md").read_text()
+    team = tmp_path / "team"
+    assert main(["compare", "--agents", "3", "--runs", "2", "--epochs", "20", "--workers", "1",
+                 "--no-progress", "--out", str(team)]) == 0  # fmt: skip
+    assert (team / "rmse.png").stat().st_size > 0
+    estimators = list(dict.fromkeys(pd.read_csv(team / "summary.csv")["estimator"]))
+    _check_rmse_figure(saved_figures["rmse.png"], estimators, panels=2)  # anchors, others
+    assert "(rmse.png)" in (team / "summary.md").read_text()

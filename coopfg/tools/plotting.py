@@ -1,4 +1,5 @@
-"""Figures: a run's trajectories with 2-sigma ellipses, ANEES over time with its bounds."""
+"""Figures: a run's trajectories with 2-sigma ellipses, ANEES over time with its bounds,
+position RMSE over time."""
 
 from __future__ import annotations
 
@@ -136,6 +137,80 @@ def plot_anees_panels(
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+#: line styles and markers that, with the colours, tell up to 20 estimators apart
+_LINESTYLES = ("-", "--", "-.", ":")
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "<", ">")
+#: how a reference (a bound no estimator can beat) is drawn: black, thick, no marker
+_REFERENCE_STYLES = ({"color": "black", "ls": "-", "lw": 2.4, "alpha": 0.55},
+                     {"color": "black", "ls": (0, (1, 1)), "lw": 2.4})  # fmt: skip
+
+
+def estimator_styles(names: list[str], references: tuple[str, ...] = ()) -> dict[str, dict]:
+    """A line style per estimator, stable in the order given: each estimator its own
+    colour (tab10, then tab20's lighter ones), line style and marker, so that no two share a
+    look even printed in grey; the references (the PCRLBs) black and thick, without marker."""
+    grey = (plt.get_cmap("tab10").colors[7], plt.get_cmap("tab20").colors[15])  # a bound's
+    colours = [c for c in (*plt.get_cmap("tab10").colors, *plt.get_cmap("tab20").colors[1::2])
+               if c not in grey]  # fmt: skip
+    out, i, r = {}, 0, 0
+    for name in names:
+        if name in references:
+            out[name] = {**_REFERENCE_STYLES[r % len(_REFERENCE_STYLES)], "marker": None}
+            r += 1
+            continue
+        out[name] = {"color": colours[i % len(colours)], "ls": _LINESTYLES[i % len(_LINESTYLES)],
+                     "marker": _MARKERS[i % len(_MARKERS)], "lw": 1.3, "ms": 4.5}  # fmt: skip
+        i += 1
+    return out
+
+
+def plot_rmse(
+    panels: Mapping[str, Mapping[str, np.ndarray]],
+    path: Path,
+    title: str,
+    references: tuple[str, ...] = (),
+) -> None:
+    """Position RMSE over time, one panel per group (the pair: one), every estimator its
+    own colour, line style and marker (a marker every ~1/12 of the epochs), the references
+    black and thick; the legend outside the axes, to the right. ``panels`` maps a group to
+    ``{estimator: rmse per epoch}`` (epoch 0, the prior, is not drawn). The y axis is
+    logarithmic where the curves span more than a factor of 20 (a drifting estimator
+    beside a fixed one), else linear from zero."""
+    names = list(dict.fromkeys(n for curves in panels.values() for n in curves))
+    styles = estimator_styles(names, references)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels) + 2.5, 4.5),
+                             squeeze=False, sharey=True)  # fmt: skip
+    values = np.concatenate([np.asarray(c[1:], float) for cs in panels.values()
+                             for c in cs.values()] or [np.zeros(1)])  # fmt: skip
+    values = values[np.isfinite(values) & (values > 0)]
+    log = values.size > 0 and np.percentile(values, 99) > 20 * np.percentile(values, 1)
+    for ax, (group, curves) in zip(axes[0], panels.items(), strict=True):
+        for name, curve in curves.items():
+            x = np.arange(1, len(curve))
+            every = max(1, len(x) // 12)  # each estimator's markers a little apart
+            start = names.index(name) * every // len(names)
+            ax.plot(x, curve[1:], label=name, markevery=(start, every), **styles[name])
+        if log:
+            ax.set_yscale("log")
+        else:
+            ax.set_ylim(bottom=0)
+        ax.set_xlabel("epoch")
+        if group:
+            ax.set_title(group)
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("position RMSE [m]")
+    shown = {}  # every estimator once, in the order of the styles
+    for ax in axes[0]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            shown.setdefault(label, handle)
+    fig.suptitle(title)
+    fig.legend(list(shown.values()), list(shown), loc="upper left", bbox_to_anchor=(1.0, 0.92),
+               fontsize=8, frameon=False)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=120, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
 
 

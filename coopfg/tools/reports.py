@@ -16,7 +16,7 @@ from coopfg.runners.montecarlo import (
     REFERENCE,
     MonteCarloResult,
 )
-from coopfg.tools.plotting import plot_anees
+from coopfg.tools.plotting import plot_anees, plot_rmse
 
 #: Columns shown in the markdown / terminal table, with their headers.
 DISPLAY = {
@@ -332,8 +332,8 @@ def bound_sentence(info: dict) -> str:
 
 
 def write_comparison(result: MonteCarloResult, out: Path, info: dict) -> pd.DataFrame:
-    """summary.csv, summary.md, runs.csv, epochs.csv, nees.png (the results: the same inputs
-    and code give the same bytes) and timings.csv in ``out``."""
+    """summary.csv, summary.md, runs.csv, epochs.csv, nees.png, rmse.png (the results: the
+    same inputs and code give the same bytes) and timings.csv in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
     summary.to_csv(out / "summary.csv", index=False)
@@ -357,6 +357,13 @@ def write_comparison(result: MonteCarloResult, out: Path, info: dict) -> pd.Data
         out / "nees.png",
         f"Position ANEES over time ({n} runs)",
     )
+    plot_rmse(
+        {"": {name: np.sqrt(result.anees_over_time(name, "sq_error_sum"))
+              for name in result.estimators}},
+        out / "rmse.png",
+        f"A2's position RMSE over time ({n} runs)",
+        references=BOUNDS,
+    )  # fmt: skip
     (out / "summary.md").write_text(summary_markdown(summary, result, info))
     return summary
 
@@ -413,5 +420,5 @@ def summary_markdown(summary: pd.DataFrame, result: MonteCarloResult, info: dict
     paired = paired_sentences(result)
     if paired:
         lines += ["## Paired accuracy against A2 alone", "", *paired, ""]
-    lines += ["![ANEES over time](nees.png)", ""]
+    lines += ["![ANEES over time](nees.png)", "", "![RMSE over time](rmse.png)", ""]
     return "\n".join(lines)

@@ -9,7 +9,7 @@ import pandas as pd
 
 from coopfg.runners.montecarlo import BOUNDS, PCRLB, REFERENCE
 from coopfg.runners.team import TEAM_GROUP, TeamResult
-from coopfg.tools.plotting import plot_anees_panels
+from coopfg.tools.plotting import plot_anees_panels, plot_rmse
 from coopfg.tools.reports import (
     bound_meaning,
     column_glossary,
@@ -66,7 +66,8 @@ def reuse_sentences(result: TeamResult, summary: pd.DataFrame) -> list[str]:
 
 def write_team_comparison(result: TeamResult, out: Path, info: dict) -> pd.DataFrame:
     """summary.csv (one row per estimator and group of agents), summary.md, runs.csv,
-    epochs.csv, nees.png (results: byte-identical for the same inputs) and timings.csv."""
+    epochs.csv, nees.png, rmse.png (results: byte-identical for the same inputs) and
+    timings.csv."""
     out.mkdir(parents=True, exist_ok=True)
     summary = result.summary()
     summary.to_csv(out / "summary.csv", index=False)
@@ -89,6 +90,11 @@ def write_team_comparison(result: TeamResult, out: Path, info: dict) -> pd.DataF
     plot_anees_panels(
         {g: {name: result.by_group[g].anees_over_time(name) for name in filters} for g in kinds},
         n, 2, out / "nees.png", f"Position ANEES over time per agent kind ({n} runs)",
+    )  # fmt: skip
+    plot_rmse(
+        {g: {name: np.sqrt(result.by_group[g].anees_over_time(name, "sq_error_sum"))
+             for name in result.by_group[g].estimators} for g in kinds},
+        out / "rmse.png", f"Position RMSE over time per agent kind ({n} runs)", references=BOUNDS,
     )  # fmt: skip
     (out / "summary.md").write_text(team_markdown(summary, result, info))
     return summary
@@ -153,5 +159,6 @@ def team_markdown(summary: pd.DataFrame, result: TeamResult, info: dict) -> str:
             "position error, from the joint motion model of every agent with every fix and "
             "every range counted once, for causal estimators and for smoothers. Compare it with "
             "`pooled RMSE`, the quantity it bounds. " + bound_meaning(info), ""]  # fmt: skip
-    lines += ["![ANEES over time per agent kind](nees.png)", ""]
+    lines += ["![ANEES over time per agent kind](nees.png)", "",
+              "![RMSE over time per agent kind](rmse.png)", ""]  # fmt: skip
     return "\n".join(lines)
