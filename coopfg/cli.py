@@ -134,6 +134,9 @@ def _bounded_float(lo: float, hi: float, lo_open: bool = False):
     return _bounded(float, lo, hi, lo_open)
 
 
+#: runs of ``coopfg paper``'s pool that iSAM2 solves too, unless --isam2-runs says
+PAPER_ISAM2_RUNS = 1000
+
 #: Largest counts a request may name: runs per sweep, seeds and run indices (SeedSequence
 #: entropy), worker processes.
 MAX_RUNS = 10_000_000
@@ -324,9 +327,10 @@ def build_parser() -> argparse.ArgumentParser:
     pap.add_argument(
         "--isam2-runs",
         type=_bounded_int(0),
-        default=1000,
+        default=None,
         help="runs of the pool (every k-th) that iSAM2 also solves, for the cost of "
-        "information reuse per level (0: none; default 1000)",
+        f"information reuse per level (0: none; default: {PAPER_ISAM2_RUNS}, or every run "
+        "where --runs is fewer)",
     )
     _add_config_options(pap, ScenarioConfig, "scenario", pool_config().to_dict())
     _add_config_options(pap, FilterConfig, "filters")
@@ -804,6 +808,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
         raise UsageError(
             f"{args.prog}: error: --estimators: must include ut-sci (the paper's tables)"
         )
+    if args.isam2_runs is None:
+        args.isam2_runs = min(PAPER_ISAM2_RUNS, args.runs)
     if args.isam2_runs > args.runs:
         raise UsageError(
             f"{args.prog}: error: --isam2-runs: must be <= --runs ({args.runs}) "
@@ -1499,6 +1505,30 @@ def _main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
+    except Exception as err:  # a failure, not bad input: the traceback is for a bug report
+        claimed = getattr(args, "claimed", None)
+        if claimed is not None and not _interruption(err):
+            # its chunks would only block the folder (another code, another sweep)
+            n = claimed.discard_new()
+            print(f"coopfg: {type(err).__name__} while working; removed the {n} files this "
+                  f"request wrote in {claimed.path} (what was there before is kept)",
+                  file=sys.stderr)  # fmt: skip
+        raise
+
+
+def _interruption(err: Exception) -> bool:
+    """Whether ``err`` is the machine or a worker giving way (a killed worker, no memory, a
+    full disk) rather than a failure of the request: the finished chunks are then kept, for
+    the same command to resume."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    if isinstance(err, (BrokenProcessPool, MemoryError, OSError)):
+        return True
+    try:
+        from distributed import KilledWorker
+    except ImportError:  # pragma: no cover - a dependency
+        return False
+    return isinstance(err, KilledWorker)
 
 
 if __name__ == "__main__":  # pragma: no cover

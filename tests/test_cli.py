@@ -417,3 +417,47 @@ def test_rmse_over_time_is_drawn_beside_nees(tmp_path, saved_figures, capsys):
     estimators = list(dict.fromkeys(pd.read_csv(team / "summary.csv")["estimator"]))
     _check_rmse_figure(saved_figures["rmse.png"], estimators, panels=2)  # anchors, others
     assert "(rmse.png)" in (team / "summary.md").read_text()
+
+
+def test_paper_of_one_run_works(tmp_path, capsys):
+    # issue #29: `coopfg paper --runs 1` ended in KeyError: 'σ' (pandas cannot get a group
+    # of one row by its label) and left its chunks behind
+    from coopfg.cli import main
+
+    out = tmp_path / "one"
+    assert main(["paper", "--runs", "1", "--epochs", "10", "--workers", "1", "--no-progress",
+                 "--out", str(out)]) == 0  # fmt: skip
+    assert json.loads((out / "run_info.json").read_text())["isam2_runs"] == 1  # all there is
+    table = pd.read_csv(out / "table_range_noise.csv").set_index("metric")
+    assert table.loc["NumRuns"].sum() == 1  # the one run, in its level
+    text = (out / "paper_comparison.md").read_text()
+    assert text.count("**Verdict:** not enough runs to tell") == 5
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_a_request_that_fails_while_working_leaves_no_chunks(tmp_path, monkeypatch, capsys):
+    import coopfg.runners.paper as paper
+    from coopfg.cli import main
+
+    def broken(*args, **kwargs):
+        raise KeyError("σ")
+
+    monkeypatch.setattr(paper, "comparison_markdown", broken)  # after the sweep, a bug
+    argv = ["paper", "--runs", "4", "--isam2-runs", "0", "--epochs", "5", "--chunk-size", "2",
+            "--workers", "1", "--no-progress", "--out"]  # fmt: skip
+    fresh = tmp_path / "fresh" / "out"
+    with pytest.raises(KeyError):
+        main([*argv, str(fresh)])
+    assert not fresh.exists() and not (tmp_path / "fresh").exists()  # as before the request
+    assert "removed the" in capsys.readouterr().err
+    # a folder that was there: what it held stays, nothing of the failed request does
+    kept = tmp_path / "kept"
+    (kept / "notes").mkdir(parents=True)
+    (kept / "notes" / "mine.txt").write_text("mine")
+    with pytest.raises(KeyError):
+        main([*argv, str(kept)])
+    assert sorted(str(p.relative_to(kept)) for p in kept.rglob("*")) == ["notes", "notes/mine.txt"]
+    # and the same folder then takes the request, once it works
+    monkeypatch.undo()
+    assert main([*argv, str(kept)]) == 0
+    assert len(list((kept / "chunks").glob("*.npz"))) == 2

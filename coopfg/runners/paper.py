@@ -129,10 +129,12 @@ def level_of(spec: TableSpec, runs: pd.DataFrame) -> pd.Series:
 
 def paper_table(spec: TableSpec, runs: pd.DataFrame) -> pd.DataFrame:
     """One table in the paper's layout: first column ``metric``, then one column per level."""
-    groups = runs["rmse"].groupby(level_of(spec, runs))
+    levels = level_of(spec, runs).to_numpy()
     cols = {}
     for level in spec.levels:
-        r = groups.get_group(level) if level in groups.groups else pd.Series(dtype=float)
+        # by mask, not groupby().get_group: pandas 3 cannot get a group of one row by a
+        # string key (KeyError: 'σ' on a pool of one run)
+        r = runs["rmse"][levels == level]
         cols[level] = [
             len(r),
             r.mean(),

@@ -38,10 +38,13 @@ def physical_memory() -> int:
 @dataclass
 class OutputDir:
     """An output folder checked to be writable, created if needed; :meth:`discard` removes
-    what the check created (for a request that fails before writing anything)."""
+    what the check created (for a request that fails before writing anything),
+    :meth:`discard_new` what the request wrote there (for one that failed while working)."""
 
     path: Path
     created: list[Path] = field(default_factory=list)
+    #: what the folder held when it was claimed (paths relative to it)
+    found: frozenset[str] = frozenset()
 
     def discard(self) -> None:
         for p in reversed(self.created):
@@ -49,6 +52,46 @@ class OutputDir:
                 p.rmdir()  # only if still empty
             except OSError:
                 break
+
+    def discard_new(self) -> int:
+        """Remove every file the request added to the folder (its chunks, its manifest, its
+        tables), keeping what was there before (a resumable sweep's finished chunks, say),
+        then the folders it created if they are left empty; the number of files removed."""
+        if not self.path.is_dir():
+            return 0
+        removed = 0
+        for p in sorted(_walk(self.path), reverse=True):  # files before their folders
+            if str(p.relative_to(self.path)) in self.found:
+                continue
+            try:
+                if p.is_dir() and not p.is_symlink():
+                    p.rmdir()
+                else:
+                    p.unlink()
+                    removed += 1
+            except OSError:  # a folder that holds something found there
+                pass
+        self.discard()
+        return removed
+
+
+#: how deep a command's results go in its folder (``estimators/NAME/table.csv``)
+RESULT_DEPTH = 3
+
+
+def _walk(path: Path, depth: int = RESULT_DEPTH):
+    """The paths under ``path`` down to ``depth`` levels (never following a link)."""
+    for p in path.iterdir():
+        yield p
+        if depth > 1 and p.is_dir() and not p.is_symlink():
+            yield from _walk(p, depth - 1)
+
+
+def _contents(path: Path) -> frozenset[str]:
+    """The paths under ``path`` (:func:`_walk`), relative to it; none if it does not exist."""
+    if not path.is_dir():
+        return frozenset()
+    return frozenset(str(p.relative_to(path)) for p in _walk(path))
 
 
 def output_dir(path: Path | str, option: str = "--out") -> OutputDir:
@@ -69,7 +112,7 @@ def output_dir(path: Path | str, option: str = "--out") -> OutputDir:
         ancestor = ancestor.parent
     if ancestor.exists() and not ancestor.is_dir():
         raise RequestError(f"{option}: {ancestor} is a file, so {p} cannot be a directory")
-    out = OutputDir(p)
+    out = OutputDir(p, found=_contents(p))
     try:
         for d in reversed(missing):
             d.mkdir()
