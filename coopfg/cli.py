@@ -170,10 +170,16 @@ def _estimator_list(text: str, teams: bool = False) -> list[str]:
 
 
 def _unknown_estimator(name: str, known: list[str], what: str) -> str:
-    """The line for a name that is no estimator: the name, and the nearest one (a typo's
-    fix) rather than every one of them (``--help`` lists those)."""
+    """The line for a name that is no estimator here: the name, and the nearest one (a
+    typo's fix) rather than every one of them (``--help`` lists those); a team's estimator
+    given to a command of the pair's is said to be one."""
     import difflib
 
+    from coopfg.estimators.team import team_estimators
+
+    if name in team_estimators():
+        return (f"must name the pair's estimators: {name!r} runs on teams only (--help "
+                "lists the pair's)")  # fmt: skip
     lower = {k.lower(): k for k in known}
     near = difflib.get_close_matches(name.strip().lower(), list(lower), n=1, cutoff=0.6)
     hint = f"did you mean {lower[near[0]]!r}?" if near else "none is close; --help lists them"

@@ -461,3 +461,11 @@ def test_a_request_that_fails_while_working_leaves_no_chunks(tmp_path, monkeypat
     monkeypatch.undo()
     assert main([*argv, str(kept)]) == 0
     assert len(list((kept / "chunks").glob("*.npz"))) == 2
+
+
+def test_a_team_estimator_given_to_the_pair_is_said_to_be_one(tmp_path, capsys):
+    from coopfg.cli import main
+
+    assert main(["run", "--estimator", "solo", "--out", str(tmp_path / "o")]) == 2
+    line = capsys.readouterr().err.strip()
+    assert "\n" not in line and "'solo' runs on teams only" in line and "there is no" not in line

@@ -112,7 +112,7 @@ def test_the_pair_only_commands_refuse_team_estimators_with_one_line(tmp_path, c
             "--epochs", "20", "--workers", "1", "--out", str(tmp_path / "p")]  # fmt: skip
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert "--estimators" in err and "'ut-sci,solo'" in err and err.count("\n") == 0
+    assert "--estimators" in err and "'solo' runs on teams only" in err and err.count("\n") == 0
     assert not (tmp_path / "p").exists()
 
 
