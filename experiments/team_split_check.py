@@ -29,6 +29,7 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.evaluation.metrics import mean_ci, nees_test, paired_ratio_ci
 from coopfg.runners.team import evaluate_team
 from coopfg.simulation.team import generate_team, team_from_options
+from coopfg.tools.provenance import run_info, write_json_atomic
 
 SPLIT = ("ut-sci", "ut-sci-radial")  # the estimators the split rule changes
 OTHERS = ("ut-ci", "naive-ekf", "central-ekf")
@@ -92,7 +93,8 @@ def run_case(c: dict, runs: int, isam2_agents: int) -> list[dict]:
         if name in SPLIT and rule == "private":
             old = frames[(name, "legacy")]["rmse"].to_numpy()
             row["rmse_vs_legacy"], row["rmse_vs_legacy_lo"], row["rmse_vs_legacy_hi"] = (
-                paired_ratio_ci(d["rmse"].to_numpy(), old))
+                paired_ratio_ci(d["rmse"].to_numpy(), old)
+            )
         rows.append(row)
     return rows
 
@@ -130,8 +132,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--runs", type=int, default=100)
-    ap.add_argument("--isam2-agents", type=int, default=0,
-                    help="run isam2 on teams of at most this many agents (default 0: none)")
+    ap.add_argument(
+        "--isam2-agents",
+        type=int,
+        default=0,
+        help="run isam2 on teams of at most this many agents (default 0: none)",
+    )
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -143,6 +149,19 @@ def main() -> None:
     head = [f"# The team split on every exact-model team case ({args.runs} runs each)", "",
             "Written by `experiments/team_split_check.py`.", ""]  # fmt: skip
     (args.out / "split_check.md").write_text("\n".join(head + markdown(df)))
+    write_json_atomic(
+        args.out / "run_info.json",
+        run_info(
+            runs=args.runs,
+            seed=0,
+            isam2_agents=args.isam2_agents,
+            cases=cases(),
+            scenario=ScenarioConfig(truth_motion="cv").to_dict(),
+            filters={
+                rule: FilterConfig(split_rule=rule).to_dict() for rule in ("private", "legacy")
+            },
+        ),
+    )
     print(f"wrote {args.out / 'split_check.md'}")
 
 
