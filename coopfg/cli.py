@@ -31,7 +31,70 @@ class UsageError(Exception):
     """A one-line message for the user; printed without a traceback."""
 
 
+def _shown_default(action: argparse.Action) -> str | None:
+    """An option's default as its help shows it; None where it has none worth showing (None,
+    a flag's False, a default the command resolves)."""
+    d = action.default
+    if d is None or d is argparse.SUPPRESS or d == "" or action.nargs == 0:
+        return None
+    if isinstance(d, (list, tuple)):
+        return ",".join(map(str, d))
+    return str(d)
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Help a newcomer can scan: a one-line usage (the options are listed below it, each
+    with its default where it has one) and options' help beside them, not under them."""
+
+    def __init__(self, prog: str, indent_increment: int = 2, max_help_position: int = 30,
+                 width: int | None = None) -> None:  # fmt: skip
+        super().__init__(prog, indent_increment, max_help_position, width)
+
+    def add_usage(self, usage, actions, groups, prefix=None):
+        if usage is None:  # what must be given, then [options]
+            must = []
+            for a in actions:
+                if not a.option_strings:
+                    must.append(self._format_args(a, self._get_default_metavar_for_positional(a)))
+                elif a.required:
+                    metavar = self._format_args(a, self._get_default_metavar_for_optional(a))
+                    must.append(f"{a.option_strings[0]} {metavar}")
+            options = ["[options]"] if any(a.option_strings for a in actions) else []
+            usage = " ".join(["%(prog)s", *options, *must])
+        super().add_usage(usage, actions, groups, prefix)
+
+    def _split_lines(self, text: str, width: int) -> list[str]:
+        import textwrap
+
+        # never inside a name: 'naive-ut-kf', not 'naive-ut-' and 'kf'
+        return textwrap.wrap(" ".join(text.split()), width, break_on_hyphens=False)
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        import textwrap
+
+        return textwrap.fill(" ".join(text.split()), width, initial_indent=indent,
+                             subsequent_indent=indent, break_on_hyphens=False)  # fmt: skip
+
+    def _get_default_metavar_for_optional(self, action: argparse.Action) -> str:
+        if action.type in (Path, _out_path):
+            return "DIR"
+        return getattr(action.type, "metavar", None) or super()._get_default_metavar_for_optional(
+            action
+        )
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        shown = _shown_default(action)
+        if shown is not None and "default" not in text:
+            text += f" (default: {shown.replace('%', '%%')})"
+        return text
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str):  # argparse would print the usage block first
         # "argument --x: must be ..." -> "--x: must be ...", the style of every other message
         if message.startswith("argument "):
@@ -57,6 +120,7 @@ def _bounded(kind: type, lo: float, hi: float, lo_open: bool = False, what: str 
             raise argparse.ArgumentTypeError(f"must be {allowed} (got {text!r})")
         return v
 
+    parse.metavar = "N" if kind is int else "X"  # as the help names the value
     return parse
 
 
@@ -69,6 +133,9 @@ def _bounded_float(lo: float, hi: float, lo_open: bool = False):
     """A finite number in [lo, hi] ((lo, hi] with ``lo_open``)."""
     return _bounded(float, lo, hi, lo_open)
 
+
+#: runs of ``coopfg paper``'s pool that iSAM2 solves too, unless --isam2-runs says
+PAPER_ISAM2_RUNS = 1000
 
 #: Largest counts a request may name: runs per sweep, seeds and run indices (SeedSequence
 #: entropy), worker processes.
@@ -93,12 +160,30 @@ def _estimator_list(text: str, teams: bool = False) -> list[str]:
     known = available_estimators()
     if teams:
         known = list(dict.fromkeys([*known, *team_estimators()]))
+    if not names:
+        raise argparse.ArgumentTypeError(f"must be a comma-separated list of estimators "
+                                         f"(got {text!r}; --help lists them)")  # fmt: skip
     bad = [n for n in names if n not in known]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(
-            f"must be a comma-separated list of {', '.join(known)} (got {text!r})"
-        )
+    if bad:
+        raise argparse.ArgumentTypeError(_unknown_estimator(bad[0], known, "known estimators"))
     return list(dict.fromkeys(names))
+
+
+def _unknown_estimator(name: str, known: list[str], what: str) -> str:
+    """The line for a name that is no estimator here: the name, and the nearest one (a
+    typo's fix) rather than every one of them (``--help`` lists those); a team's estimator
+    given to a command of the pair's is said to be one."""
+    import difflib
+
+    from coopfg.estimators.team import team_estimators
+
+    if name in team_estimators():
+        return (f"must name the pair's estimators: {name!r} runs on teams only (--help "
+                "lists the pair's)")  # fmt: skip
+    lower = {k.lower(): k for k in known}
+    near = difflib.get_close_matches(name.strip().lower(), list(lower), n=1, cutoff=0.6)
+    hint = f"did you mean {lower[near[0]]!r}?" if near else "none is close; --help lists them"
+    return f"must name {what}: there is no {name!r} ({hint})"
 
 
 def _name_list(text: str) -> list[str]:
@@ -129,14 +214,31 @@ def _estimator_name(text: str) -> str:
 
     known = available_estimators()
     if text not in known:
-        raise argparse.ArgumentTypeError(f"must be one of {', '.join(known)} (got {text!r})")
+        raise argparse.ArgumentTypeError(_unknown_estimator(text, known, "a known estimator"))
     return text
 
 
-def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) -> None:
-    group = parser.add_argument_group(title)
+#: option groups of their own within a configuration's (field name prefix: title)
+_SUBGROUPS = {"odom_q_": "unicycle odometry", "init_heading": "unicycle odometry",
+              "isam2_": "iSAM2 (the graph estimators)"}  # fmt: skip
+#: an option's value, as its help names it
+_METAVARS = {"int": "N", "float": "X"}
+
+
+def _add_config_options(
+    parser: argparse.ArgumentParser, cls: type, title: str, shown: dict | None = None
+) -> None:
+    """An option per field of ``cls``, its help showing the default the command uses: the
+    parser's own (``set_defaults``), else ``shown`` (a command's base, say the paper's
+    pool), else the field's."""
+    groups = {title: parser.add_argument_group(title)}
     for f in dataclasses.fields(cls):
         meta = f.metadata
+        sub = next((t for k, t in _SUBGROUPS.items() if f.name.startswith(k)), None)
+        name = f"{title}: {sub}" if sub else title
+        if name not in groups:
+            groups[name] = parser.add_argument_group(name)
+        group = groups[name]
         if f.type == "bool":
             group.add_argument(
                 _flag(f.name),
@@ -147,13 +249,14 @@ def _add_config_options(parser: argparse.ArgumentParser, cls: type, title: str) 
             )
             continue
         kind = {"int": int, "float": float}.get(f.type, str)
+        default = parser.get_default(f"cfg_{f.name}")
         group.add_argument(
             _flag(f.name),
             dest=f"cfg_{f.name}",
             type=kind,
             default=argparse.SUPPRESS,
-            metavar=f.name.upper(),
-            help=field_help(f, parser.get_default(f"cfg_{f.name}")),
+            metavar=_METAVARS.get(f.type, "NAME"),
+            help=field_help(f, (shown or {}).get(f.name) if default is None else default),
         )
 
 
@@ -189,20 +292,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = sub.add_parser("run", help="one run of one estimator: metrics.json and trajectory.png")
-    run.add_argument("--estimator", default="ut-sci", type=_estimator_name, help=f"one of {names}")
-    run.add_argument("--seed", type=_bounded_int(0, MAX_SEED), default=0, help="seed (>= 0)")
-    run.add_argument(
-        "--run-index",
-        type=_bounded_int(0, MAX_SEED),
-        default=0,
-        help="run index within the seed (>= 0)",
-    )
-    run.add_argument("--out", type=_out_path, default=Path("out/run"), help="output directory")
+    run.add_argument("--estimator", default="ut-sci", type=_estimator_name, metavar="NAME",
+                     help=f"one of {names}")  # fmt: skip
+    run.add_argument("--seed", type=_bounded_int(0, MAX_SEED), default=0, metavar="N",
+                     help="seed, >= 0")  # fmt: skip
+    run.add_argument("--run-index", type=_bounded_int(0, MAX_SEED), default=0, metavar="N",
+                     help="run index within the seed, >= 0")  # fmt: skip
+    run.add_argument("--out", type=_out_path, default=Path("out/run"), metavar="DIR",
+                     help="output directory")  # fmt: skip
     _add_config_options(run, ScenarioConfig, "scenario")
     _add_config_options(run, FilterConfig, "filters")
 
     cmp = sub.add_parser(
-        "compare", help="every estimator on the same runs: summary.csv/.md, nees.png"
+        "compare", help="every estimator on the same runs: summary.csv/.md, nees.png, rmse.png"
     )
     _add_execution_options(cmp, runs_default=500, out_default="out/compare", chunk_default=50)
     _add_estimators_option(cmp, teams=True)
@@ -210,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_options(cmp, ScenarioConfig, "scenario")
     _add_config_options(cmp, FilterConfig, "filters")
 
-    from coopfg.runners.paper import CALIBRATED, DEFAULT_ESTIMATORS
+    from coopfg.runners.paper import CALIBRATED, DEFAULT_ESTIMATORS, pool_config
 
     pap = sub.add_parser(
         "paper",
@@ -231,16 +333,18 @@ def build_parser() -> argparse.ArgumentParser:
     pap.add_argument(
         "--isam2-runs",
         type=_bounded_int(0),
-        default=1000,
+        default=None,
         help="runs of the pool (every k-th) that iSAM2 also solves, for the cost of "
-        "information reuse per level (0: none; default 1000)",
+        f"information reuse per level (0: none; default: {PAPER_ISAM2_RUNS}, or every run "
+        "where --runs is fewer)",
     )
-    _add_config_options(pap, ScenarioConfig, "scenario")
+    _add_config_options(pap, ScenarioConfig, "scenario", pool_config().to_dict())
     _add_config_options(pap, FilterConfig, "filters")
 
     ds = sub.add_parser(
         "dataset",
-        help="recorded data through every estimator: summary.csv/.md, trajectory.png, nees.png",
+        help="recorded data through every estimator: summary.csv/.md, trajectory.png, nees.png, "
+        "rmse.png",
     )
     dsub = ds.add_subparsers(dest="dataset", required=True, metavar="DATASET")
     mr = dsub.add_parser(
@@ -412,11 +516,14 @@ def build_parser() -> argparse.ArgumentParser:
             f"(--isam2-descent-check {RECORDING_RESTART_CHECK:g})."
         )
         _add_estimators_option(d, teams=True)
-        _add_config_options(d, FilterConfig, "filters")
+        motion = {} if d is not ev else {"motion": "unicycle where every moving agent has "
+                                                   "odometry, else cv"}  # fmt: skip
+        _add_config_options(d, FilterConfig, "filters", motion)
 
     ben = sub.add_parser("bench", help="throughput of every estimator, as one JSON object")
     ben.add_argument("--quick", action="store_true", help="a quarter of the work (noisier)")
-    ben.add_argument("--out", type=_out_path, default=None, help="also write the JSON to this file")
+    ben.add_argument("--out", type=_out_path, default=None, metavar="FILE",
+                     help="also write the JSON to this file")  # fmt: skip
     return p
 
 
@@ -663,7 +770,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     summary = write_comparison(result, args.out, info)
     write_json_atomic(args.out / "run_info.json", info)
     print(display_table(summary, result.timings()).to_markdown(index=False))
-    print(f"\n{args.runs} runs in {wall:.1f} s; wrote {args.out}/summary.csv, summary.md, nees.png")
+    print(f"\n{args.runs} runs in {wall:.1f} s; wrote {args.out}/summary.csv, summary.md, "
+          "nees.png, rmse.png")  # fmt: skip
     return 0
 
 
@@ -692,7 +800,8 @@ def _compare_team(args, team, scenario_cfg, filter_cfg) -> int:
     table.insert(1, "agent", shown["agent"].to_numpy())
     print(table.to_markdown(index=False))
     print(f"\n{args.runs} runs of a team of {len(team.agents)} in {wall:.1f} s; wrote "
-          f"{args.out}/summary.csv (one row per estimator and agent), summary.md, nees.png")
+          f"{args.out}/summary.csv (one row per estimator and agent), summary.md, nees.png, "
+          "rmse.png")  # fmt: skip
     return 0
 
 
@@ -705,6 +814,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
         raise UsageError(
             f"{args.prog}: error: --estimators: must include ut-sci (the paper's tables)"
         )
+    if args.isam2_runs is None:
+        args.isam2_runs = min(PAPER_ISAM2_RUNS, args.runs)
     if args.isam2_runs > args.runs:
         raise UsageError(
             f"{args.prog}: error: --isam2-runs: must be <= --runs ({args.runs}) "
@@ -899,6 +1010,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     lo, hi = _fix_gap(args)
     outages = _outages(args)
     choice = _check_sensor_models(args)
+    _check_folder(args)
     try:
         rec, a1, a2 = _recording(args)
     except DatasetError as err:
@@ -1130,6 +1242,7 @@ def _write_calibration(args: argparse.Namespace, choice: str, runs) -> None:
     from coopfg.tools.provenance import run_info, write_json_atomic
 
     doc, md = calibration_files(choice, runs)
+    _record_request(args)
     write_json_atomic(args.out / "calibration.json", doc)
     (args.out / "calibration.md").write_text(md)
     if args.calibrate_only:
@@ -1237,6 +1350,7 @@ def _dataset_export(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.prog}: error: --root: the {args.source} directory is required")
     if args.source != "mrclam" and args.agents is not None:
         raise UsageError(f"{args.prog}: error: --agents: for mrclam only")
+    _check_folder(args)
     _claim_output(args)
     try:
         if args.source == "mrclam":
@@ -1247,6 +1361,7 @@ def _dataset_export(args: argparse.Namespace) -> int:
             rec = read_events(args.root)
     except DatasetError as err:
         raise UsageError(f"{args.prog}: error: {err}") from None
+    _record_request(args)
     files = write_events(rec, args.out)
     print(f"{rec.name}: {len(rec.tracks)} agents, "
           f"{sum(len(e.t) for e in rec.ranges.values())} ranges; wrote "
@@ -1286,6 +1401,40 @@ def _claim_output(args: argparse.Namespace) -> None:
     args.claimed = output_dir(args.out)
 
 
+def _check_folder(args: argparse.Namespace) -> None:
+    """For a command that writes its results whole each time (``dataset``), before any
+    work: its output folder checked as ``compare`` checks its own
+    (:func:`coopfg.runners.sweep.claim_folder`), so that one holding the results of another
+    request is refused rather than mixed with this one's; the same request again rewrites
+    them. :func:`_record_request` writes this request's manifest once nothing can fail any
+    more before results are written."""
+    from coopfg.runners.sweep import claim_folder, fingerprint, holds_files
+
+    args.request = _request(args)
+    claim_folder(args.out, fingerprint(args.request), holds_files(args.out),
+                 "the results of a different request (other recording, agents, options, seed "
+                 "or runs)")  # fmt: skip
+
+
+#: what a request's manifest leaves out: where it writes and how it shows progress
+_NOT_THE_REQUEST = ("out", "no_progress", "prog", "argv", "claimed", "request")
+
+
+def _request(args: argparse.Namespace) -> dict:
+    """What a ``dataset`` request is, for its output folder's manifest: every option but
+    those of :data:`_NOT_THE_REQUEST` (paths made absolute, so that the same recording
+    named from elsewhere is the same request)."""
+    return {k: str(v.resolve()) if isinstance(v, Path) else v
+            for k, v in sorted(vars(args).items()) if k not in _NOT_THE_REQUEST}  # fmt: skip
+
+
+def _record_request(args: argparse.Namespace) -> None:
+    """The manifest of the request :func:`_check_folder` checked, as its first file."""
+    from coopfg.runners.sweep import record_request
+
+    record_request(args.out, args.request)
+
+
 def _value_options(parser: argparse.ArgumentParser) -> set[str]:
     """Every option string of ``parser`` and its subcommands that takes a value."""
     out: set[str] = set()
@@ -1316,14 +1465,24 @@ def _attach_dash_values(argv: list[str], options: set[str]) -> list[str]:
     return out
 
 
-def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """Warnings as the one line they mean, on stderr (no source line, no traceback)."""
-    print(f"coopfg: warning: {message}", file=sys.stderr)
+class _OneLineWarnings:
+    """Warnings as the one line they mean, on stderr (no source line, no traceback), each
+    line once per command: a warning raised again with the same text (say, by a library in
+    a loop) adds nothing the first one did not say."""
+
+    def __init__(self) -> None:
+        self.said: set[str] = set()
+
+    def __call__(self, message, category, filename, lineno, file=None, line=None) -> None:
+        text = f"coopfg: warning: {message}"
+        if text not in self.said:
+            self.said.add(text)
+            print(text, file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     with warnings.catch_warnings():
-        warnings.showwarning = _one_line_warning
+        warnings.showwarning = _OneLineWarnings()
         warnings.simplefilter("always", UserWarning)
         return _main(argv)
 
@@ -1352,6 +1511,30 @@ def _main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
+    except Exception as err:  # a failure, not bad input: the traceback is for a bug report
+        claimed = getattr(args, "claimed", None)
+        if claimed is not None and not _interruption(err):
+            # its chunks would only block the folder (another code, another sweep)
+            n = claimed.discard_new()
+            print(f"coopfg: {type(err).__name__} while working; removed the {n} files this "
+                  f"request wrote in {claimed.path} (what was there before is kept)",
+                  file=sys.stderr)  # fmt: skip
+        raise
+
+
+def _interruption(err: Exception) -> bool:
+    """Whether ``err`` is the machine or a worker giving way (a killed worker, no memory, a
+    full disk) rather than a failure of the request: the finished chunks are then kept, for
+    the same command to resume."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    if isinstance(err, (BrokenProcessPool, MemoryError, OSError)):
+        return True
+    try:
+        from distributed import KilledWorker
+    except ImportError:  # pragma: no cover - a dependency
+        return False
+    return isinstance(err, KilledWorker)
 
 
 if __name__ == "__main__":  # pragma: no cover

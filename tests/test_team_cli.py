@@ -3,6 +3,7 @@ agent column, resuming, and bad teams (one line naming the field, exit status 2)
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -111,5 +112,26 @@ def test_the_pair_only_commands_refuse_team_estimators_with_one_line(tmp_path, c
             "--epochs", "20", "--workers", "1", "--out", str(tmp_path / "p")]  # fmt: skip
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert "--estimators" in err and "'ut-sci,solo'" in err and err.count("\n") == 0
+    assert "--estimators" in err and "'solo' runs on teams only" in err and err.count("\n") == 0
     assert not (tmp_path / "p").exists()
+
+
+def test_a_default_team_run_says_nothing_it_need_not(tmp_path, capsys):
+    # issue #29: a team's epochs.csv, built column by column, had pandas warn 61 times that
+    # the frame was fragmented (each one printed as a coopfg warning)
+    out = tmp_path / "quiet"
+    assert main(["compare", "--agents", "4", "--runs", "2", "--epochs", "20", "--workers", "1",
+                 "--no-progress", "--out", str(out)]) == 0  # fmt: skip
+    err = capsys.readouterr().err
+    assert "fragmented" not in err and "warning" not in err, err
+    assert len(pd.read_csv(out / "epochs.csv").columns) > 100  # enough to fragment a frame
+    # nor that the links' max_range (no limit by default) was written as null: no limit is
+    # null by design, not an infinity turned into null
+    assert "note" not in err and "not finite" not in err, err
+    links = json.loads((out / "run_info.json").read_text())["team"]["links"]
+    assert len(links) == 6 and all(lk["max_range"] is None for lk in links)
+    limited = tmp_path / "limited"
+    assert main(["compare", "--agents", "2", "--max-range", "150", "--runs", "1", "--epochs",
+                 "5", "--workers", "1", "--no-progress", "--out", str(limited)]) == 0  # fmt: skip
+    links = json.loads((limited / "run_info.json").read_text())["team"]["links"]
+    assert [lk["max_range"] for lk in links] == [150.0]
