@@ -112,18 +112,27 @@ def evaluate_estimators(
 ) -> ChunkResult:
     """Every estimator on the same runs ``sc`` (simulated or recorded): per-run metrics,
     per-epoch sums, timings and skipped measurements."""
-    done = estimate_compiled_last([make_estimator(name, filters) for name in estimators], sc)
-    estimates = {name: est for name, (est, _) in zip(estimators, done, strict=True)}
+    # where the truth is random (CV truth, CV model) the bound's expectation over it is the
+    # mean over this chunk's runs, a Monte Carlo estimate (coopfg.evaluation.pcrlb)
+    bound = (lambda: pcrlb_traces(sc, motion=filters.motion)) if pcrlb else None
+    made = [make_estimator(name, filters) for name in estimators]
+    return pair_chunk(sc, *estimate_all(estimators, made, sc, bound))
+
+
+def estimate_all(names: Sequence[str], made: Sequence, data, bound=None) -> tuple:
+    """Each estimator's estimates of ``data`` (pair or team) by name, its compute seconds (its
+    own count, else the wall time) and, where ``bound`` (a function of nothing) is given,
+    the PCRLB traces it returns with their seconds, else None: the arguments after the data
+    of :func:`pair_chunk` and ``team_chunk``."""
+    done = estimate_compiled_last(made, data)
+    estimates = {name: est for name, (est, _) in zip(names, done, strict=True)}
     seconds = {name: est.seconds if est.seconds is not None else wall
-               for name, (est, wall) in zip(estimators, done, strict=True)}  # fmt: skip
-    bounds = None
-    if pcrlb:
-        # where the truth is random (CV truth, CV model) the bound's expectation over it is
-        # the mean over this chunk's runs, a Monte Carlo estimate (coopfg.evaluation.pcrlb)
-        t0 = time.perf_counter()
-        traces = pcrlb_traces(sc, motion=filters.motion)
-        bounds = (traces, time.perf_counter() - t0)
-    return pair_chunk(sc, estimates, seconds, bounds)
+               for name, (est, wall) in zip(names, done, strict=True)}  # fmt: skip
+    if bound is None:
+        return estimates, seconds, None
+    t0 = time.perf_counter()
+    traces = bound()
+    return estimates, seconds, (traces, time.perf_counter() - t0)
 
 
 def pair_chunk(

@@ -11,7 +11,6 @@ gives on independent per-run values, exactly as for the pair.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -30,7 +29,7 @@ from coopfg.runners.montecarlo import (
     ChunkResult,
     MonteCarloResult,
     chunk_indices,
-    estimate_compiled_last,
+    estimate_all,
     kernel_groups,
     run_jobs,
 )
@@ -87,17 +86,10 @@ def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: Filter
                   pcrlb: bool = True) -> ChunkResult:  # fmt: skip
     """Every team estimator on the same runs: rows per (estimator, group, run); epoch sums
     keyed 'estimator@group'."""
-    done = estimate_compiled_last([make_team_estimator(n, filters) for n in estimators], team)
-    estimates = {name: est for name, (est, _) in zip(estimators, done, strict=True)}
-    seconds = {name: est.seconds if est.seconds is not None else wall
-               for name, (est, wall) in zip(estimators, done, strict=True)}  # fmt: skip
-    bounds = None
-    if pcrlb:
-        # where the truth is random the expectation over it is the mean over this chunk's runs
-        t0 = time.perf_counter()
-        traces = team_pcrlb_traces(team, motion=filters.motion)
-        bounds = (traces, time.perf_counter() - t0)
-    return team_chunk(team, estimates, seconds, bounds)
+    # where the truth is random the expectation over it is the mean over this chunk's runs
+    bound = (lambda: team_pcrlb_traces(team, motion=filters.motion)) if pcrlb else None
+    made = [make_team_estimator(n, filters) for n in estimators]
+    return team_chunk(team, *estimate_all(estimators, made, team, bound))
 
 
 def team_chunk(
