@@ -128,6 +128,42 @@ def markdown(df: pd.DataFrame) -> list[str]:
     ]  # fmt: skip
 
 
+SOUND = ("consistent", "conservative")
+
+
+def reading(df: pd.DataFrame) -> list[str]:
+    """What the verdicts say, in numbers taken from them: whether each split estimator is
+    consistent or conservative on every case, one-way and mutual apart, and why not."""
+    lines = []
+    private = df[df["rule"] == "private"]
+    for e in SPLIT:
+        d = private[private["estimator"] == e]
+        bad = d[~d["verdict"].isin(SOUND)]
+        lines.append(
+            f"- `{e}`: consistent or conservative on {len(d) - len(bad)} of {len(d)} cases"
+            + ("" if bad.empty else "; " + ", ".join(
+                f"{r.verdict} on `{r.case}` (ANEES {r.anees:.3g} [{r.anees_lo:.3g}, "
+                f"{r.anees_hi:.3g}])" for r in bad.itertuples())) + "."  # fmt: skip
+        )
+    d = df[df["estimator"] == "ut-sci"]
+    oneway = d[d["case"].str.contains("_oneway_")]
+    same = oneway.pivot(index="case", columns="rule", values="verdict")
+    if (oneway["verdict"] == "optimistic").any():
+        n_same = int((same["private"] == same["legacy"]).sum())
+        lines.append(
+            f"- `ut-sci` is optimistic on {int((same['private'] == 'optimistic').sum())} "
+            f"one-way cases under the sound split and {int((same['legacy'] == 'optimistic').sum())}"
+            f" under the legacy one; the two rules' verdicts agree on {n_same} of {len(same)} "
+            "one-way cases: not the split "
+            "but the paper's pseudo-measurement, y* = x_j + r u(x_a - x_j), which carries the "
+            "receiver's own prior error across the line of sight, (r/d)(I - uu') e_a, and "
+            "fuses it as independent (its `consistency_caveat`). `ut-sci` stays the paper's "
+            "method, reported with that reason as the naive fusions are with theirs; "
+            "`ut-sci-radial` keeps only the line-of-sight part and claims consistency."
+        )
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
@@ -147,7 +183,7 @@ def main() -> None:
         df = pd.DataFrame(rows)
         df.to_csv(args.out / "split_check.csv", index=False)
     head = [f"# The team split on every exact-model team case ({args.runs} runs each)", "",
-            "Written by `experiments/team_split_check.py`.", ""]  # fmt: skip
+            "Written by `experiments/team_split_check.py`.", "", *reading(df), ""]  # fmt: skip
     (args.out / "split_check.md").write_text("\n".join(head + markdown(df)))
     write_json_atomic(
         args.out / "run_info.json",
