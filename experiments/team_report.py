@@ -307,8 +307,7 @@ CAPTION = (
     "Position ANEES of the group (ideal 2) [95% CI] and the verdict (↑ optimistic, "
     "✓ consistent, ↓ conservative, ↕ mixed: the sign test on the per-run values disagrees "
     "with the mean, ? not enough runs (on a recording: data) to tell: the interval covers 2 "
-    "but reaches outside [1.54, 2.6], or fewer than 5 units; README, 'The consistency "
-    "verdict')."
+    "but reaches outside [1.54, 2.6], or fewer than 5 units; docs/verdicts.md)."
 )
 
 
