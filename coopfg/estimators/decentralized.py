@@ -176,8 +176,20 @@ class DecentralizedFilter(Estimator):
     def kernel(self) -> str | None:
         """The agents' kernel where a compiled form of the range rule exists (or there are
         no ranges) and ``FilterConfig.engine`` allows it."""
-        has_kernel = self.kernel_rule is not None or not self.uses_ranges
+        has_kernel = (self.kernel_rule is not None or not self.uses_ranges) and \
+            self._kernel_is_own()  # fmt: skip
         return AGENTS_KERNEL if has_kernel and use_kernel(self.filter_config.engine) else None
+
+    def _kernel_is_own(self) -> bool:
+        """Whether the compiled rule is this class's: a subclass that overrides
+        ``range_update`` (or ``run_agents``) below the class that named ``kernel_rule``
+        runs its own method, never the inherited kernel (a user's subclass of
+        ``NaiveEKFFilter`` with its own range noise would otherwise run naive-ekf's)."""
+        cls = type(self)
+        owner = next(c for c in cls.__mro__ if "kernel_rule" in c.__dict__ or
+                     c is DecentralizedFilter)  # fmt: skip
+        return all(getattr(cls, m) is getattr(owner, m)
+                   for m in ("range_update", "run_agents", "estimate"))  # fmt: skip
 
     def run_agents(self, team: TeamScenario, model: MotionModel,
                    agents: list[int] | None = None):  # fmt: skip
