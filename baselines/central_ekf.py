@@ -19,6 +19,10 @@ from coopfg.simulation.team import pair_as_team
 
 class CentralEKF(Estimator):
     name = "central-ekf"
+    consistency_caveat = (
+        "an EKF: linearizes each range once, at the prediction, and is optimistic where that is"
+        " far from the truth"
+    )
     summary = "EKF over both agents' joint state with all raw measurements (causal reference)"
 
     def estimate(self, scenario: Scenario) -> Estimates:

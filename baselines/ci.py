@@ -15,6 +15,10 @@ from coopfg.estimators.ut_sci import UTSCIFilter
 
 class UTCIFilter(UTSCIFilter):
     name = "ut-ci"
+    consistency_caveat = (
+        "CI is only as safe as its inputs: the pseudo-measurement understates its dependence on"
+        " the receiver's own prior"
+    )
     summary = "UT range pseudo-measurement fused by plain covariance intersection"
     split = False
     kernel_rule = "ci"

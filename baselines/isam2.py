@@ -742,6 +742,7 @@ class ISAM2Causal(_ISAM2Estimator):
 
 class ISAM2Smoother(_ISAM2Estimator):
     name = "isam2-smoother"
+    causal = False
     summary = "GTSAM iSAM2 over both agents: every A2 state after the last update (smoothed)"
     part = "smoothed"
 

@@ -23,6 +23,10 @@ from coopfg.estimators.ranging import range_and_direction
 
 class NaiveEKFFilter(DecentralizedFilter):
     name = "naive-ekf"
+    consistency_caveat = (
+        "takes the partner's broadcast as independent of its own estimate: information reuse "
+        "once estimates flow both ways"
+    )
     summary = "A2 EKF range update treating A1's broadcast as independent"
     kernel_rule = "ekf"
 

@@ -18,6 +18,10 @@ from coopfg.simulation.motion import position_map
 
 class NaiveUTKFFilter(DecentralizedFilter):
     name = "naive-ut-kf"
+    consistency_caveat = (
+        "fuses a pseudo-measurement built from its own prior, and the partner's estimate, as "
+        "independent: information reuse"
+    )
     summary = "UT range pseudo-measurement fused by a Kalman update, as if independent"
     kernel_rule = "ut-kf"
 

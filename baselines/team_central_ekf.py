@@ -27,6 +27,10 @@ from coopfg.simulation.team import TeamScenario
 
 class TeamCentralEKF(TeamEstimator):
     name = "central-ekf"
+    consistency_caveat = (
+        "an EKF: linearizes each range once, at the prediction, and is optimistic where that is"
+        " far from the truth"
+    )
     summary = "EKF over the whole team's joint state with every raw measurement"
 
     def estimate(self, team: TeamScenario) -> TeamEstimates:

@@ -381,5 +381,6 @@ class TeamISAM2Causal(_TeamISAM2):
 
 class TeamISAM2Smoother(_TeamISAM2):
     name = "isam2-smoother"
+    causal = False
     summary = "GTSAM iSAM2 over the whole team: every state after the last update (smoothed)"
     part = "smoothed"

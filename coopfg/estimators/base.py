@@ -70,6 +70,12 @@ class Estimator(ABC):
 
     name: ClassVar[str]
     summary: ClassVar[str]
+    #: whether its estimate at epoch k uses only the data up to k (``coopfg.testing``
+    #: checks it); a smoother says False
+    causal: ClassVar[bool] = True
+    #: None: it claims consistency on an exact-model case (``coopfg.testing`` judges its
+    #: verdict); else why it does not, in a line (its verdict is reported, not judged)
+    consistency_caveat: ClassVar[str | None] = None
 
     def __init__(self, filter_config: FilterConfig | None = None):
         self.filter_config = filter_config or FilterConfig()
@@ -109,12 +115,28 @@ REGISTRY: dict[str, str] = {
 
 
 def available_estimators() -> list[str]:
-    return list(REGISTRY)
+    """The pair's built-in estimators, then those from outside coopfg that this process
+    knows (:mod:`coopfg.estimators.registry`: installed entry points, registered
+    ``module:Class``)."""
+    from coopfg.estimators.registry import plugin_names
+
+    return [*REGISTRY, *plugin_names()]
 
 
 def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Estimator:
-    """The estimator called ``name``; ValueError naming the known ones otherwise."""
-    if name not in REGISTRY:
-        raise ValueError(f"unknown estimator {name!r}; known: {', '.join(REGISTRY)}")
-    module, cls = REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), cls)(filter_config)
+    """The pair estimator called ``name`` (a built-in, an installed entry point, a
+    registered or a ``module:Class`` one; :mod:`coopfg.estimators.registry`). A team
+    estimator runs on the pair as its team of two
+    (:class:`~coopfg.estimators.team.PairFromTeam`). ValueError in one line otherwise."""
+    if name in REGISTRY:
+        module, cls = REGISTRY[name].split(":")
+        return getattr(importlib.import_module(module), cls)(filter_config)
+    from coopfg.estimators import registry
+    from coopfg.estimators.team import PairFromTeam, TeamEstimator, team_estimators
+
+    if name in team_estimators():
+        raise registry.EstimatorError(f"{name!r} runs on teams only (--agents N or --team FILE)")
+    cls = registry.plugin_class(registry.resolve(name))
+    if issubclass(cls, TeamEstimator):
+        return PairFromTeam(cls(filter_config))
+    return cls(filter_config)

@@ -127,11 +127,11 @@ from typing import ClassVar
 import numpy as np
 
 from coopfg.config import FilterConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.base import Estimates, Estimator, make_estimator
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.simulation.motion import motion_model
-from coopfg.simulation.scenario import add_counts, join_epochs
-from coopfg.simulation.team import TeamScenario
+from coopfg.simulation.scenario import Scenario, add_counts, join_epochs
+from coopfg.simulation.team import TeamScenario, pair_as_team
 
 
 @dataclass
@@ -181,6 +181,12 @@ class TeamEstimator(ABC):
 
     name: ClassVar[str]
     summary: ClassVar[str]
+    #: whether its estimate at epoch k uses only the data up to k (``coopfg.testing``
+    #: checks it); a smoother says False
+    causal: ClassVar[bool] = True
+    #: None: it claims consistency on an exact-model case (``coopfg.testing`` judges its
+    #: verdict); else why it does not, in a line (its verdict is reported, not judged)
+    consistency_caveat: ClassVar[str | None] = None
 
     def __init__(self, filter_config: FilterConfig | None = None):
         self.filter_config = filter_config or FilterConfig()
@@ -204,6 +210,11 @@ class DecentralizedTeamFilter(TeamEstimator):
     ``range_update`` (None: no ranges, the agent alone). Module docstring for the steps."""
 
     rule: ClassVar[str | None]
+
+    @property
+    def consistency_caveat(self) -> str | None:  # the range rule's
+        return make_estimator(self.rule, self.filter_config).consistency_caveat \
+            if self.rule else None  # fmt: skip
 
     def kernel(self) -> str | None:
         return make_estimator(self.rule or "a2-only", self.filter_config).kernel()
@@ -258,17 +269,61 @@ TEAM_ALIASES = {"a2-only": "solo"}
 
 
 def team_estimators() -> list[str]:
-    """Every team estimator's name: the decentralized ones, then the centralized."""
+    """Every built-in team estimator's name: the decentralized ones, then the centralized."""
     return [*DECENTRALIZED, *CENTRALIZED]
 
 
 def make_team_estimator(name: str, filter_config: FilterConfig | None = None) -> TeamEstimator:
-    """The team estimator called ``name``; ValueError naming the known ones otherwise."""
+    """The team estimator called ``name``: a built-in, or one from outside coopfg
+    (:mod:`coopfg.estimators.registry`) that is a :class:`TeamEstimator` or a pair range
+    rule (:class:`~coopfg.estimators.decentralized.DecentralizedFilter`, which every agent
+    then applies to its partners' broadcasts). ValueError in one line otherwise."""
     name = TEAM_ALIASES.get(name, name)
     if name in DECENTRALIZED:
         return DECENTRALIZED[name](filter_config)
-    if name not in CENTRALIZED:
-        known = ", ".join(team_estimators())
-        raise ValueError(f"unknown team estimator {name!r}; known: {known}")
-    module, cls = CENTRALIZED[name].split(":")
-    return getattr(importlib.import_module(module), cls)(filter_config)
+    if name in CENTRALIZED:
+        module, cls = CENTRALIZED[name].split(":")
+        return getattr(importlib.import_module(module), cls)(filter_config)
+    from coopfg.estimators import registry
+    from coopfg.estimators.base import REGISTRY
+    from coopfg.estimators.decentralized import DecentralizedFilter
+
+    if name in REGISTRY:
+        raise registry.EstimatorError(f"{name!r} runs on the pair only; on a team: "
+                                      + ", ".join(team_estimators()))  # fmt: skip
+    name = registry.resolve(name)
+    cls = registry.plugin_class(name)
+    if issubclass(cls, TeamEstimator):
+        return cls(filter_config)
+    if issubclass(cls, DecentralizedFilter):
+        rule = None if not cls.uses_ranges else name
+        return _decentralized(name, rule, cls.summary)(filter_config)
+    raise registry.EstimatorError(f"{name!r} ({cls.__module__}:{cls.__qualname__}) runs on "
+                                  "the pair only: a team needs a TeamEstimator or a range "
+                                  "rule (a DecentralizedFilter)")
+
+
+class PairFromTeam(Estimator):
+    """A team estimator on the pair: the pair is the team of two it makes
+    (:func:`~coopfg.simulation.team.pair_as_team`: A1 the anchor, one one-way link that A2
+    measures), and A2's rows of the team's estimates are the pair's."""
+
+    def __init__(self, team_estimator: TeamEstimator):
+        super().__init__(team_estimator.filter_config)
+        self.team_estimator = team_estimator
+        self.name = team_estimator.name
+        self.summary = team_estimator.summary
+        self.causal = team_estimator.causal
+        self.consistency_caveat = team_estimator.consistency_caveat
+
+    def kernel(self) -> str | None:
+        return self.team_estimator.kernel()
+
+    def estimate(self, scenario: Scenario) -> Estimates:
+        est = self.team_estimator.estimate(pair_as_team(scenario))
+        nis = None
+        if est.nis_sum is not None and est.nis_count is not None:
+            nis = np.where(est.nis_count[:, 1] > 0, est.nis_sum[:, 1], np.nan)
+        skipped = {k: v for k, v in est.skipped.items()}
+        return Estimates(self.name, est.x[:, 1], est.P[:, 1], skipped, nis, est.seconds,
+                         est.motion)  # fmt: skip

@@ -44,6 +44,10 @@ class UTSCIFilter(DecentralizedFilter):
     """UT pseudo-measurement + split covariance intersection (the paper's estimator)."""
 
     name = "ut-sci"
+    consistency_caveat = (
+        "its pseudo-measurement carries the receiver's own prior across the line of sight and "
+        "fuses it as independent (counted twice; ut-sci-radial does not)"
+    )
     summary = "UT range pseudo-measurement fused by split CI (the paper's method)"
     #: True: fuse with the tracked split Pd/Pi (SCI); False: everything dependent (CI).
     split = True
