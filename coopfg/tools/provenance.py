@@ -65,9 +65,22 @@ def source_digest(roots: list[Path]) -> str:
 
 
 @functools.lru_cache(maxsize=1)
-def code_digest() -> str:
-    """:func:`source_digest` of the code this process runs (computed once per process)."""
+def coopfg_digest() -> str:
+    """:func:`source_digest` of coopfg's own code (computed once per process)."""
     return source_digest(code_roots())
+
+
+def code_digest() -> str:
+    """The digest of the code this process's results come from: coopfg's
+    (:func:`coopfg_digest`) and, where it has loaded estimators from outside coopfg, theirs
+    (:func:`coopfg.estimators.registry.plugin_digest`), so that editing a user's estimator
+    makes its results a different request's."""
+    from coopfg.estimators.registry import plugin_digest, used_plugins
+
+    extra = plugin_digest(used_plugins())
+    if not extra:
+        return coopfg_digest()
+    return hashlib.sha256(f"{coopfg_digest()}\0{extra}".encode()).hexdigest()
 
 
 def git_commit() -> str | None:
@@ -98,7 +111,17 @@ def run_info(**fields: Any) -> dict[str, Any]:
         "cpus": os.cpu_count(),
         "git_commit": git_commit(),
         "code_sha256": code_digest(),
+        **_estimator_code(),
     }
+
+
+def _estimator_code() -> dict[str, Any]:
+    """``estimator_code``: the class, files, digests and text of every estimator from
+    outside coopfg this process loaded (none: nothing)."""
+    from coopfg.estimators.registry import plugin_code, used_plugins
+
+    code = plugin_code(used_plugins())
+    return {"estimator_code": code} if code else {}
 
 
 def finite_json(obj: Any, where: str = "") -> tuple[Any, list[str]]:
