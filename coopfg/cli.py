@@ -150,40 +150,57 @@ def _out_path(text: str) -> Path:
     return Path(text)
 
 
+#: in ``--estimators``, the command's default set (every built-in one), to add one's own to
+ALL_ESTIMATORS = "all"
+
+
 def _estimator_list(text: str, teams: bool = False) -> list[str]:
-    """A comma-separated list of the pair's estimators (with ``teams``, of the team's too;
-    the command then checks each against the mode it runs in)."""
-    from coopfg.estimators.base import available_estimators
-    from coopfg.estimators.team import team_estimators
+    """A comma-separated list of estimators: built-in names, installed ones
+    (``coopfg.estimators`` entry points), ``module:Class`` for a class on the import path
+    (:mod:`coopfg.estimators.registry`), and ``all`` for the command's default set (with
+    ``teams``, the command checks each against the mode it runs in)."""
+    from coopfg.estimators.registry import EstimatorError, resolve
 
     names = [n.strip() for n in text.split(",") if n.strip()]
-    known = available_estimators()
-    if teams:
-        known = list(dict.fromkeys([*known, *team_estimators()]))
     if not names:
         raise argparse.ArgumentTypeError(f"must be a comma-separated list of estimators "
                                          f"(got {text!r}; --help lists them)")  # fmt: skip
-    bad = [n for n in names if n not in known]
-    if bad:
-        raise argparse.ArgumentTypeError(_unknown_estimator(bad[0], known, "known estimators"))
-    return list(dict.fromkeys(names))
+    out = []
+    for name in names:
+        try:
+            out.append(name if name == ALL_ESTIMATORS else resolve(name))
+        except EstimatorError as err:
+            raise argparse.ArgumentTypeError(_unknown_estimator(name, err)) from None
+        if not teams:
+            _refuse_team_only(out[-1])
+    return list(dict.fromkeys(out))
 
 
-def _unknown_estimator(name: str, known: list[str], what: str) -> str:
-    """The line for a name that is no estimator here: the name, and the nearest one (a
-    typo's fix) rather than every one of them (``--help`` lists those); a team's estimator
-    given to a command of the pair's is said to be one."""
-    import difflib
-
+def _refuse_team_only(name: str) -> None:
+    from coopfg.estimators.base import available_estimators
     from coopfg.estimators.team import team_estimators
 
-    if name in team_estimators():
-        return (f"must name the pair's estimators: {name!r} runs on teams only (--help "
-                "lists the pair's)")  # fmt: skip
-    lower = {k.lower(): k for k in known}
-    near = difflib.get_close_matches(name.strip().lower(), list(lower), n=1, cutoff=0.6)
-    hint = f"did you mean {lower[near[0]]!r}?" if near else "none is close; --help lists them"
-    return f"must name {what}: there is no {name!r} ({hint})"
+    if name in team_estimators() and name not in available_estimators():
+        raise argparse.ArgumentTypeError(f"must name the pair's estimators: {name!r} runs on "
+                                         "teams only (--help lists the pair's)")  # fmt: skip
+
+
+def _unknown_estimator(name: str, err: Exception) -> str:
+    """The line for a word that is no estimator here (the registry's: the nearest name, a
+    typo's fix, rather than every one; ``--help`` lists those), or for a class of the
+    user's that is none."""
+    return f"must name estimators: {err}"
+
+
+def _pair_or_team_estimator_list(text: str) -> list[str]:
+    return _estimator_list(text, teams=True)
+
+
+def _estimator_name(text: str) -> str:
+    names = _estimator_list(text)
+    if len(names) != 1 or names[0] == ALL_ESTIMATORS:
+        raise argparse.ArgumentTypeError(f"must name one estimator (got {text!r})")
+    return names[0]
 
 
 def _name_list(text: str) -> list[str]:
@@ -203,19 +220,6 @@ def _robot_list(text: str) -> list[int]:
             f"must be different robot numbers, comma-separated, e.g. 1,2,3 (got {text!r})"
         )
     return robots
-
-
-def _pair_or_team_estimator_list(text: str) -> list[str]:
-    return _estimator_list(text, teams=True)
-
-
-def _estimator_name(text: str) -> str:
-    from coopfg.estimators.base import available_estimators
-
-    known = available_estimators()
-    if text not in known:
-        raise argparse.ArgumentTypeError(_unknown_estimator(text, known, "a known estimator"))
-    return text
 
 
 #: option groups of their own within a configuration's (field name prefix: title)
@@ -326,9 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--estimators",
         type=_estimator_list,
         default=list(DEFAULT_ESTIMATORS),
-        help="estimators over the whole pool (must include ut-sci; default: "
+        help="estimators over the whole pool (must include ut-sci; default, and 'all': "
         + ",".join(DEFAULT_ESTIMATORS)
-        + ")",
+        + "; an installed one, or your own as module:Class)",
     )
     pap.add_argument(
         "--isam2-runs",
@@ -539,15 +543,17 @@ def _add_estimators_option(parser: argparse.ArgumentParser, teams: bool = False)
             "--estimators",
             type=_pair_or_team_estimator_list,
             default=None,
-            help=f"comma-separated subset of {names} (default: all); on a team, of "
-            + ", ".join(team_estimators()),
+            help=f"comma-separated estimators: of {names} (default: all), on a team of "
+            + ", ".join(team_estimators())
+            + "; 'all', an installed one, or your own as module:Class",
         )
         return
     parser.add_argument(
         "--estimators",
         type=_estimator_list,
-        default=available_estimators(),
-        help=f"comma-separated subset of {names} (default: all)",
+        default=None,
+        help=f"comma-separated estimators: of {names}, 'all' (the default), an installed "
+        "one, or your own as module:Class",
     )
 
 
@@ -810,6 +816,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     from coopfg.tools.provenance import write_json_atomic
 
     scenario_cfg, filter_cfg = _configs(args, pool_config().to_dict())
+    from coopfg.runners.paper import DEFAULT_ESTIMATORS
+
+    args.estimators = _expand_all(args.estimators, list(DEFAULT_ESTIMATORS))
     if "ut-sci" not in args.estimators:
         raise UsageError(
             f"{args.prog}: error: --estimators: must include ut-sci (the paper's tables)"
@@ -1259,28 +1268,40 @@ def _write_calibration(args: argparse.Namespace, choice: str, runs) -> None:
               "calibration.md")  # fmt: skip
 
 
-def _pair_estimators(args: argparse.Namespace) -> list[str]:
-    """--estimators of the pair (default: every pair estimator), team-only names refused."""
-    from coopfg.estimators.base import available_estimators
+def _expand_all(names, default: list[str]) -> list[str]:
+    """``names`` with ``all`` replaced by ``default`` (None: ``default``)."""
+    if not names:
+        return list(default)
+    return list(dict.fromkeys(n for m in names for n in (default if m == ALL_ESTIMATORS
+                                                         else [m])))  # fmt: skip
 
-    names = args.estimators or available_estimators()
-    bad = [n for n in names if n not in available_estimators()]
+
+def _pair_estimators(args: argparse.Namespace) -> list[str]:
+    """--estimators of the pair (default: every built-in pair estimator), team-only names
+    refused; a team estimator from outside coopfg runs on the pair as its team of two."""
+    from coopfg.estimators.base import REGISTRY
+    from coopfg.estimators.team import team_estimators
+
+    names = _expand_all(args.estimators, list(REGISTRY))
+    bad = [n for n in names if n in team_estimators() and n not in REGISTRY]
     if bad:
         raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on teams only "
                          "(--agents N or --team FILE); the pair's are "
-                         + ", ".join(available_estimators()))  # fmt: skip
+                         + ", ".join(REGISTRY))  # fmt: skip
     return names
 
 
 def _team_estimators(args: argparse.Namespace) -> list[str]:
-    """--estimators of a team (default: every team estimator), pair-only names refused."""
-    from coopfg.estimators.team import TEAM_ALIASES, team_estimators
+    """--estimators of a team (default: every built-in team estimator), pair-only names
+    refused in one line."""
+    from coopfg.estimators.team import TEAM_ALIASES, make_team_estimator, team_estimators
 
-    names = [TEAM_ALIASES.get(n, n) for n in args.estimators or team_estimators()]
-    bad = [n for n in names if n not in team_estimators()]
-    if bad:
-        raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on the pair only; "
-                         "a team's are " + ", ".join(team_estimators()))  # fmt: skip
+    names = [TEAM_ALIASES.get(n, n) for n in _expand_all(args.estimators, team_estimators())]
+    for name in names:
+        try:
+            make_team_estimator(name)
+        except ValueError as err:
+            raise UsageError(f"{args.prog}: error: --estimators: {err}") from None
     return list(dict.fromkeys(names))
 
 
