@@ -6,7 +6,8 @@ consistency.
 """
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
-from coopfg.estimators.base import Estimates, Estimator, available_estimators, make_estimator
+from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.registry import available_estimators, make_estimator
 from coopfg.simulation.scenario import Scenario, generate
 
 __version__ = "0.1.0"

@@ -177,8 +177,7 @@ def _estimator_list(text: str, teams: bool = False) -> list[str]:
 
 
 def _refuse_team_only(name: str) -> None:
-    from coopfg.estimators.base import available_estimators
-    from coopfg.estimators.team import team_estimators
+    from coopfg.estimators.registry import available_estimators, team_estimators
 
     if name in team_estimators() and name not in available_estimators():
         raise argparse.ArgumentTypeError(f"must name the pair's estimators: {name!r} runs on "
@@ -287,7 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
         RECORDING_RESTART_CHECK,
     )
     from coopfg.datasets.scenario import SAME_EPOCH as MIN_EVENT_GAP
-    from coopfg.estimators.base import available_estimators
+    from coopfg.estimators.registry import available_estimators
 
     names = ", ".join(available_estimators())
     p = _Parser(
@@ -534,8 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_estimators_option(parser: argparse.ArgumentParser, teams: bool = False) -> None:
     """``--estimators``; with ``teams`` (compare) the default is resolved by the command:
     every pair estimator, or every team estimator for a team."""
-    from coopfg.estimators.base import available_estimators
-    from coopfg.estimators.team import team_estimators
+    from coopfg.estimators.registry import available_estimators, team_estimators
 
     names = ", ".join(available_estimators())
     if teams:
@@ -699,7 +697,7 @@ def _resolve_workers(args: argparse.Namespace, epochs: int) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from coopfg.estimators.base import make_estimator
+    from coopfg.estimators.registry import make_estimator
     from coopfg.evaluation.metrics import evaluate
     from coopfg.simulation.scenario import generate
     from coopfg.tools.plotting import plot_run
@@ -1010,7 +1008,8 @@ def _dataset_motion(args: argparse.Namespace, rec, agents) -> list[str]:
 
 def cmd_dataset(args: argparse.Namespace) -> int:
     from coopfg.datasets import DatasetError
-    from coopfg.datasets.scenario import DATASET_DEFAULTS, FixPlan
+    from coopfg.datasets.defaults import DATASET_DEFAULTS
+    from coopfg.datasets.scenario import FixPlan
 
     if args.dataset == "export":
         return _dataset_export(args)
@@ -1161,7 +1160,7 @@ def _segment_runs(args: argparse.Namespace, choice: str, rec, agents: list[str],
     them), and notes to print."""
     from coopfg.datasets import DatasetError
     from coopfg.datasets.calibration import SensorModels, align_headings, calibrate
-    from coopfg.datasets.scenario import DATASET_DEFAULTS
+    from coopfg.datasets.defaults import DATASET_DEFAULTS
     from coopfg.runners import recording as rc
 
     d = DATASET_DEFAULTS[args.dataset]
@@ -1279,8 +1278,7 @@ def _expand_all(names, default: list[str]) -> list[str]:
 def _pair_estimators(args: argparse.Namespace) -> list[str]:
     """--estimators of the pair (default: every built-in pair estimator), team-only names
     refused; a team estimator from outside coopfg runs on the pair as its team of two."""
-    from coopfg.estimators.base import REGISTRY
-    from coopfg.estimators.team import team_estimators
+    from coopfg.estimators.registry import REGISTRY, team_estimators
 
     names = _expand_all(args.estimators, list(REGISTRY))
     bad = [n for n in names if n in team_estimators() and n not in REGISTRY]
@@ -1294,7 +1292,7 @@ def _pair_estimators(args: argparse.Namespace) -> list[str]:
 def _team_estimators(args: argparse.Namespace) -> list[str]:
     """--estimators of a team (default: every built-in team estimator), pair-only names
     refused in one line."""
-    from coopfg.estimators.team import TEAM_ALIASES, make_team_estimator, team_estimators
+    from coopfg.estimators.registry import TEAM_ALIASES, make_team_estimator, team_estimators
 
     names = [TEAM_ALIASES.get(n, n) for n in _expand_all(args.estimators, team_estimators())]
     for name in names:

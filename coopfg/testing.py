@@ -32,14 +32,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import Estimator, make_estimator
-from coopfg.estimators.registry import register, resolve
-from coopfg.estimators.team import (
-    PairFromTeam,
-    TeamEstimates,
-    TeamEstimator,
-    make_team_estimator,
-)
+from coopfg.estimators.base import Estimator
+from coopfg.estimators.registry import make_estimator, make_team_estimator, register, resolve
+from coopfg.estimators.team import PairFromTeam, TeamEstimates, TeamEstimator
 from coopfg.evaluation.metrics import CONSERVATIVE, CONSISTENT, evaluate, nees_test
 from coopfg.runners.team import agent_errors, group_metrics
 from coopfg.simulation.scenario import Scenario, generate

@@ -23,7 +23,7 @@ from pathlib import Path
 import pandas as pd
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import available_estimators
+from coopfg.estimators.registry import available_estimators
 from coopfg.evaluation.metrics import VERDICT_RULE
 from coopfg.runners.montecarlo import BOUNDS, run_monte_carlo
 from coopfg.tools.plotting import plot_anees

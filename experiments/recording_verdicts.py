@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import (
     CONSERVATIVE,
     CONSISTENT,

@@ -5,7 +5,7 @@ import pytest
 
 from coopfg.config import ScenarioConfig
 from coopfg.estimators.agent1 import a1_track
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import anees_bounds, evaluate, nees
 from coopfg.simulation.scenario import generate
 

@@ -392,7 +392,7 @@ def test_api_run_indices_must_be_whole_numbers(indices):
 
 
 def test_api_a_zero_covariance_is_judged_not_raised():
-    from coopfg.estimators.base import make_estimator
+    from coopfg.estimators.registry import make_estimator
     from coopfg.evaluation.metrics import evaluate, nees_test
     from coopfg.simulation.scenario import generate
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimators.base import available_estimators, make_estimator
+from coopfg.estimators.registry import available_estimators, make_estimator
 from coopfg.evaluation.metrics import anees_bounds, evaluate, nees_test
 from coopfg.evaluation.pcrlb import pcrlb_position
 from coopfg.simulation.scenario import generate

@@ -4,8 +4,8 @@ is measured by ``coopfg bench``, never asserted in a test.)"""
 import numpy as np
 from coopfg.baselines.isam2 import ISAM2Settings
 
-from coopfg.estimators.base import available_estimators, make_estimator
 from coopfg.estimators.reference import ut_sci_reference
+from coopfg.estimators.registry import available_estimators, make_estimator
 from coopfg.runners import bench
 from coopfg.runners.paper import pool_config
 from coopfg.simulation.scenario import generate

@@ -4,8 +4,7 @@ team of four. What the checks catch is tested with planted faults in test_plugin
 
 import pytest
 
-from coopfg.estimators.base import REGISTRY
-from coopfg.estimators.team import CENTRALIZED, team_estimators
+from coopfg.estimators.registry import CENTRALIZED, REGISTRY, team_estimators
 from coopfg.testing import check_estimator
 
 #: the graph estimators solve a factor graph per run: fewer, shorter runs on a team

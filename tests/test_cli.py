@@ -107,7 +107,7 @@ def test_compare_writes_the_contract(tmp_path):
     assert res.returncode == 0, res.stderr
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert list(summary.columns[: len(SUMMARY_COLUMNS)]) == SUMMARY_COLUMNS
-    from coopfg.estimators.base import available_estimators
+    from coopfg.estimators.registry import available_estimators
 
     assert list(summary["estimator"]) == [*available_estimators(), "pcrlb", "pcrlb-smoother"]
     assert (summary["runs"] == 6).all()
@@ -334,7 +334,7 @@ def test_every_result_file_gets_the_mode_the_umask_gives(tmp_path, umask, capsys
 )
 def test_an_unknown_estimator_is_named_with_the_nearest(args, bad, near, tmp_path, capsys):
     from coopfg.cli import main
-    from coopfg.estimators.base import available_estimators
+    from coopfg.estimators.registry import available_estimators
 
     assert main([*args, "--out", str(tmp_path / "o")]) == 2
     lines = capsys.readouterr().err.strip().splitlines()

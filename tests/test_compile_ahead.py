@@ -14,8 +14,9 @@ import pandas as pd
 
 import coopfg.estimators.engine as engine
 import coopfg.runners.montecarlo as mc
+import coopfg.runners.parallel as parallel
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.simulation.scenario import generate
 
 _WAITER = textwrap.dedent(
@@ -172,25 +173,25 @@ def test_the_local_pool_compiles_ahead_once_per_kernel_each_in_a_process_of_its_
         tmp_path, monkeypatch):  # fmt: skip
     _record_ahead.path = tmp_path / "ahead.txt"
     monkeypatch.setattr(_square, "compile_ahead", _record_ahead, raising=False)
-    assert mc.map_jobs(_square, [3, 4, 5], workers=2, progress=False) == [9, 16, 25]
+    assert parallel.map_jobs(_square, [3, 4, 5], workers=2, progress=False) == [9, 16, 25]
     assert _record_ahead.path.read_text() == "3\n"
     # with kernel groups: one process per group, none of them this one or another's
     _record_ahead.path.unlink()
     monkeypatch.setattr(_square, "compile_ahead", _record_group)
     monkeypatch.setattr(_square, "kernel_groups", lambda job: [("a", "b"), ("c",)],
                         raising=False)  # fmt: skip
-    assert mc.map_jobs(_square, [3, 4, 5], workers=2, progress=False) == [9, 16, 25]
+    assert parallel.map_jobs(_square, [3, 4, 5], workers=2, progress=False) == [9, 16, 25]
     rows = sorted(line.split() for line in _record_ahead.path.read_text().splitlines())
     assert [row[:2] for row in rows] == [["3", "a,b"], ["3", "c"]]
     pids = {int(row[2]) for row in rows}
     assert len(pids) == 2 and os.getpid() not in pids
     # a warm-up that fails costs the job nothing
     monkeypatch.setattr(_square, "compile_ahead", _fail_ahead)
-    assert mc.map_jobs(_square, [3, 4], workers=2, progress=False) == [9, 16]
+    assert parallel.map_jobs(_square, [3, 4], workers=2, progress=False) == [9, 16]
     # nor does one that is still compiling when the workers are done: it is stopped
     monkeypatch.setattr(_square, "compile_ahead", _sleep_ahead)
     started = time.perf_counter()
-    assert mc.map_jobs(_square, [3, 4], workers=2, progress=False) == [9, 16]
+    assert parallel.map_jobs(_square, [3, 4], workers=2, progress=False) == [9, 16]
     assert time.perf_counter() - started < 30
 
 
@@ -225,7 +226,7 @@ def test_with_numba_jit_disabled_the_kernels_run_as_python():
     code = textwrap.dedent(
         """
         from coopfg.config import ScenarioConfig
-        from coopfg.estimators.base import make_estimator
+        from coopfg.estimators.registry import make_estimator
         from coopfg.simulation.scenario import generate
         sc = generate(ScenarioConfig(epochs=4), 0, range(1))
         for name in ("ut-sci", "central-ekf"):

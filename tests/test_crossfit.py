@@ -18,8 +18,8 @@ from coopfg.datasets.io import DatasetError, Odometry, RangeEvents, RecordingWar
 from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
 from coopfg.datasets.recorded_team import recorded_team
 from coopfg.datasets.scenario import FixPlan, Segment, recorded_scenario
-from coopfg.estimators.base import Estimates, make_estimator
-from coopfg.estimators.team import make_team_estimator
+from coopfg.estimators.base import Estimates
+from coopfg.estimators.registry import make_estimator, make_team_estimator
 from coopfg.runners import recording as rc
 from coopfg.runners.montecarlo import EPOCH_SUMS, evaluate_estimators
 from coopfg.simulation import se2

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import available_estimators, make_estimator
+from coopfg.estimators.registry import available_estimators, make_estimator
 from coopfg.evaluation.pcrlb import pcrlb_position
 from coopfg.simulation.models import cv_transitions
 from coopfg.simulation.scenario import generate

@@ -9,8 +9,8 @@ import pytest
 from scipy.stats import binomtest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import available_estimators, make_estimator
 from coopfg.estimators.gate import nis_threshold
+from coopfg.estimators.registry import available_estimators, make_estimator
 from coopfg.runners.montecarlo import MonteCarloResult, evaluate_estimators
 from coopfg.simulation.scenario import generate
 
@@ -124,7 +124,7 @@ def test_the_kernel_gates_as_the_numpy_path(name):
 
 
 def test_the_team_kernel_gates_as_the_numpy_agents_loop():
-    from coopfg.estimators.team import make_team_estimator
+    from coopfg.estimators.registry import make_team_estimator
     from coopfg.simulation.team import AgentSpec, LinkSpec, TeamSpec, generate_team
 
     agents = (AgentSpec("a", "a1-rectangle", "every", fix_std=0.5),

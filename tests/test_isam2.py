@@ -18,7 +18,7 @@ from coopfg.baselines.isam2 import (
 )
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.simulation.models import ConstantVelocity
 from coopfg.simulation.scenario import generate
 

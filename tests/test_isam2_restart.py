@@ -18,7 +18,7 @@ from coopfg.config import FilterConfig
 from coopfg.datasets.calibration import calibrate
 from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
 from coopfg.datasets.scenario import FixPlan, recorded_scenario
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.simulation import se2
 from coopfg.simulation.scenario import ScenarioConfig, generate
 

@@ -7,7 +7,7 @@ import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.agent1 import a1_track
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.runners.paper import pool_config
 from coopfg.simulation.scenario import generate
 
@@ -137,7 +137,7 @@ def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
     """The compiled team filter against filter_agents (the numpy path): every agent's x, P
     and the NIS of every range it fused, on a team with one-way and mutual links, lost
     broadcasts, anchors fixed every epoch and sporadic fixes."""
-    from coopfg.estimators.team import make_team_estimator
+    from coopfg.estimators.registry import make_team_estimator
     from coopfg.simulation.team import AgentSpec, LinkSpec, TeamSpec, generate_team
 
     cfg = ScenarioConfig(epochs=80, truth_motion="cv" if motion == "cv" else "path",
@@ -176,7 +176,7 @@ def test_team_kernel_equals_the_numpy_agents_loop_under_either_split(mutual, top
     """The split's bookkeeping (coopfg.estimators.team) in both engines: a mutual ring (every
     agent on a cycle: both parts given up after a fused broadcast) and a one-way chain (no
     cycle: only the broadcast part), a third of the broadcasts lost, each split rule."""
-    from coopfg.estimators.team import make_team_estimator
+    from coopfg.estimators.registry import make_team_estimator
     from coopfg.simulation.team import generate_team, team_from_options
 
     cfg = ScenarioConfig(epochs=80, truth_motion="cv", range_std=2.0)

@@ -12,7 +12,7 @@ from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 from coopfg.baselines.isam2_pose2 import body_to_world, pose_key
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import anees_bounds, evaluate, nees_test
 from coopfg.evaluation.pcrlb import pcrlb_traces
 from coopfg.simulation import se2

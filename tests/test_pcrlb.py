@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import evaluate
 from coopfg.evaluation.pcrlb import pcrlb_position, pcrlb_traces
 from coopfg.evaluation.team_pcrlb import (

@@ -16,8 +16,7 @@ import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators import registry
-from coopfg.estimators.base import make_estimator
-from coopfg.estimators.team import make_team_estimator
+from coopfg.estimators.registry import make_estimator, make_team_estimator
 from coopfg.simulation.scenario import generate
 from coopfg.testing import check_estimator
 

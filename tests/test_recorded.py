@@ -12,11 +12,12 @@ from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 
 from coopfg.config import ConfigError, FilterConfig
 from coopfg.datasets.calibration import calibrate
+from coopfg.datasets.defaults import DATASET_DEFAULTS
 from coopfg.datasets.io import Odometry, RangeEvents, Recording, Track
 from coopfg.datasets.mrclam import load_mrclam
 from coopfg.datasets.plaza import load_plaza
-from coopfg.datasets.scenario import DATASET_DEFAULTS, FixPlan, recorded_scenario
-from coopfg.estimators.base import make_estimator
+from coopfg.datasets.scenario import FixPlan, recorded_scenario
+from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import evaluate
 from coopfg.simulation import se2
 

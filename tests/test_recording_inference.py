@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import (
     evaluate,
     nees_test,

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import make_estimator
 from coopfg.estimators.reference import ut_sci_reference
+from coopfg.estimators.registry import make_estimator
 from coopfg.simulation.scenario import generate
 
 

@@ -10,7 +10,7 @@ from scipy import stats
 
 import coopfg.runners.montecarlo as mc
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.registry import make_estimator
 from coopfg.runners.paper import SIGMA_EDGES, pool_config, run_paper
 from coopfg.runners.sweep import Sweep, SweepMismatch
 from coopfg.simulation.scenario import generate

@@ -10,14 +10,9 @@ import numpy as np
 import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import make_estimator
-from coopfg.estimators.decentralized import (
-    broadcast_fused,
-    fusion_cycles,
-    split_schedule,
-    unrevealed,
-)
-from coopfg.estimators.team import make_team_estimator
+from coopfg.estimators.decentralized import unrevealed
+from coopfg.estimators.registry import make_estimator, make_team_estimator
+from coopfg.estimators.split_schedule import broadcast_fused, fusion_cycles, split_schedule
 from coopfg.evaluation.metrics import (
     CONSERVATIVE,
     CONSISTENT,

@@ -10,7 +10,7 @@ errors, process noise, fix and range noise). Run 0 draws none of them; run r > 0
 response to primitive r at one standard deviation, so the rows of the error maps are
 exact square roots of the true joint error covariance: nothing is sampled. The split itself
 is the project's: :func:`~coopfg.estimators.decentralized.filter_agents`,
-:func:`~coopfg.estimators.decentralized.split_schedule`, ``unrevealed``, ``A2State.fused``,
+:func:`~coopfg.estimators.split_schedule.split_schedule`, ``unrevealed``, ``A2State.fused``,
 ``Broadcast.kept``.
 """
 

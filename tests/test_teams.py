@@ -14,8 +14,12 @@ from coopfg.baselines.team_isam2 import solve_team_run
 from scipy import stats
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
-from coopfg.estimators.base import make_estimator
-from coopfg.estimators.team import DECENTRALIZED, make_team_estimator, team_estimators
+from coopfg.estimators.registry import (
+    DECENTRALIZED,
+    make_estimator,
+    make_team_estimator,
+    team_estimators,
+)
 from coopfg.evaluation.metrics import nees, nees_test
 from coopfg.evaluation.pcrlb import pcrlb_traces
 from coopfg.evaluation.team_pcrlb import team_pcrlb_traces

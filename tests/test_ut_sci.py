@@ -6,9 +6,9 @@ from conftest import random_spd
 from scipy import stats
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import make_estimator
 from coopfg.estimators.decentralized import A2State, fix_update, predict
 from coopfg.estimators.fusion import joseph, kalman_gain
+from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import evaluate
 from coopfg.simulation.models import H_POS, ConstantVelocity
 from coopfg.simulation.scenario import generate

@@ -63,6 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coopfg.datasets.defaults import DATASET_DEFAULTS
 from coopfg.datasets.io import DatasetError, Recording
 from coopfg.datasets.odometry import odometry_increments, true_poses
 from coopfg.simulation import se2
@@ -533,8 +534,6 @@ def calibrate(rec: Recording, agents: list[str] | None = None, horizon: float = 
             fallbacks.append(f"no odometry of {', '.join(moving)} to fit on{where}: the "
                              f"odometry model of {fallback.source}")  # fmt: skip
         else:
-            from coopfg.datasets.scenario import DATASET_DEFAULTS
-
             d = DATASET_DEFAULTS["events"]
             q = (d["odom_q_forward"], d["odom_q_lateral"], d["odom_q_turn"])
             odometry[POOLED] = OdometryModel(q, turn_measured=False)

@@ -1,4 +1,5 @@
-"""The one interface every estimator implements, and the registry of estimators by name.
+"""The one interface every estimator of the pair implements (the registry of estimators by
+name is :mod:`coopfg.estimators.registry`).
 
 An estimator turns a batch of runs (a :class:`~coopfg.simulation.scenario.Scenario`) into A2's state
 estimate and covariance at every epoch. Estimators never see the truth.
@@ -6,7 +7,6 @@ estimate and covariance at every epoch. Estimators never see the truth.
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -96,47 +96,3 @@ class Estimator(ABC):
     def compiles(self) -> bool:
         """Whether :meth:`estimate` runs a compiled kernel (:meth:`kernel`)."""
         return self.kernel() is not None
-
-
-#: name -> "module:Class"; imported on first use so that the registry costs nothing.
-REGISTRY: dict[str, str] = {
-    "ut-sci": "coopfg.estimators.ut_sci:UTSCIFilter",
-    "ut-sci-radial": "coopfg.estimators.ut_sci_radial:UTSCIRadialFilter",
-    "ut-ci": "coopfg.baselines.ci:UTCIFilter",
-    "naive-ut-kf": "coopfg.baselines.naive_ut_kf:NaiveUTKFFilter",
-    "naive-ekf": "coopfg.baselines.naive_ekf:NaiveEKFFilter",
-    "central-ekf": "coopfg.baselines.central_ekf:CentralEKF",
-    "isam2": "coopfg.baselines.isam2:ISAM2Causal",
-    "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
-    "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
-    "central-ekf-matched": "coopfg.baselines.central_ekf:CentralEKFMatched",
-    "a2-only": "coopfg.baselines.a2_only:A2OnlyFilter",
-}
-
-
-def available_estimators() -> list[str]:
-    """The pair's built-in estimators, then those from outside coopfg that this process
-    knows (:mod:`coopfg.estimators.registry`: installed entry points, registered
-    ``module:Class``)."""
-    from coopfg.estimators.registry import plugin_names
-
-    return [*REGISTRY, *plugin_names()]
-
-
-def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Estimator:
-    """The pair estimator called ``name`` (a built-in, an installed entry point, a
-    registered or a ``module:Class`` one; :mod:`coopfg.estimators.registry`). A team
-    estimator runs on the pair as its team of two
-    (:class:`~coopfg.estimators.team.PairFromTeam`). ValueError in one line otherwise."""
-    if name in REGISTRY:
-        module, cls = REGISTRY[name].split(":")
-        return getattr(importlib.import_module(module), cls)(filter_config)
-    from coopfg.estimators import registry
-    from coopfg.estimators.team import PairFromTeam, TeamEstimator, team_estimators
-
-    if name in team_estimators():
-        raise registry.EstimatorError(f"{name!r} runs on teams only (--agents N or --team FILE)")
-    cls = registry.plugin_class(registry.resolve(name))
-    if issubclass(cls, TeamEstimator):
-        return PairFromTeam(cls(filter_config))
-    return cls(filter_config)

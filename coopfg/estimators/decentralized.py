@@ -16,9 +16,9 @@ Estimators differ only in the range update (``DecentralizedFilter.range_update``
 agents the split is kept as :mod:`coopfg.estimators.team` writes out, with why it is
 sound: what an agent broadcasts as independent (``A2State.Pi_sent``) and what of its
 independent part survives a broadcast a partner may have fused (``A2State.Pi_kept``,
-:func:`unrevealed`), when (:func:`split_schedule`, from what each agent can know) and
-what of a fusion stays its own (:meth:`Broadcast.kept`). The compiled kernel takes the
-same schedule, computed here once.
+:func:`unrevealed`), when (:func:`~coopfg.estimators.split_schedule.split_schedule`, from
+what each agent can know) and what of a fusion stays its own (:meth:`Broadcast.kept`).
+The compiled kernel takes the same schedule, computed once.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ from coopfg.estimators.engine import AGENTS_KERNEL, compiled_agents, use_kernel
 from coopfg.estimators.fusion import Fused, inv_small, joseph, kf_update, symmetrize
 from coopfg.estimators.gate import nis_threshold, rejected_entry, without_rejected
 from coopfg.estimators.ranging import range_and_direction
+from coopfg.estimators.split_schedule import split_schedule
 from coopfg.simulation.motion import MotionModel, motion_model, position_map
 from coopfg.simulation.scenario import Scenario
 from coopfg.simulation.team import TeamScenario, pair_as_team
@@ -220,7 +221,7 @@ def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_
     also the only ones filtered (A2 alone). A range whose NIS against the agent's
     prediction exceeds ``gate`` is rejected (:mod:`coopfg.estimators.gate`).
     ``split_rule`` ('private' or 'legacy', ``FilterConfig.split_rule``): the bookkeeping
-    of :func:`split_schedule`.
+    of :func:`~coopfg.estimators.split_schedule.split_schedule`.
 
     Returns x (R, M, K+1, n), P (R, M, K+1, n, n), per agent and epoch the sum of the NIS
     of the ranges it fused and their number (R, M, K+1), and per run and agent the ranges
@@ -308,67 +309,6 @@ def unrevealed(Pi: np.ndarray) -> np.ndarray:
         rest = Pi[:, 2:, 2:] - np.swapaxes(C, -1, -2) @ inv_small(S) @ C
     out[:, 2:, 2:] = np.where(ok[:, None, None], symmetrize(rest), 0.0)
     return out
-
-
-def fusion_cycles(team: TeamScenario) -> np.ndarray:
-    """(N,) bool: whether agent a lies on a cycle of the team's flow of information, the
-    directed graph with an edge j -> i wherever i fuses ranges with j's broadcasts (i
-    measures a link to j, or the link is mutual): whether what a broadcasts can come back
-    to a in a partner's broadcast. Static (the links), so every agent can know it."""
-    N = team.agents
-    reach = np.zeros((N, N), dtype=bool)
-    for e, (s, t) in enumerate(team.links):
-        reach[t, s] = True
-        if team.mutual[e]:
-            reach[s, t] = True
-    for m in range(N):  # Warshall's transitive closure
-        reach |= reach[:, m, None] & reach[None, m, :]
-    return np.diagonal(reach).copy()
-
-
-def broadcast_fused(team: TeamScenario, fuse_range_with_fix: bool) -> np.ndarray:
-    """(R, N, K+1) bool: whether agent a must take it that a partner may fuse its
-    epoch-k broadcast, from what a knows at the end of epoch k (:mod:`coopfg.estimators.team`).
-
-    A partner j fuses a's broadcast only over a link whose range j fuses, only if the range
-    is usable and only if j has no fix of its own this epoch (unless
-    ``fuse_range_with_fix``). j's own broadcast of epoch k says which of its ranges it will
-    fuse this epoch (it knows its fix and its ranges when it sends; not whether a's
-    broadcast reaches it, nor what its gate will do). Where that broadcast reached a, a
-    knows it; where it was lost, a takes it that j fuses, except that a mutual range a
-    measured too exists or not for both ends. The pair: A1 hears A2 in every epoch, so A1's
-    broadcast counts as fused exactly where A2 has a usable range and no fix."""
-    fix_ok, range_ok = team.usable_fix(), team.usable_ranges()
-    fuses = np.ones_like(fix_ok) if fuse_range_with_fix else ~fix_ok  # (R, N, K+1)
-    out = np.zeros(fix_ok.shape, dtype=bool)
-    for e, (s, t) in enumerate(team.links):
-        ends = ((s, t), (t, s)) if team.mutual[e] else ((s, t),)
-        for fuser, sender in ends:
-            said = range_ok[:, e] & fuses[:, fuser]  # in the fuser's broadcast
-            unheard = range_ok[:, e] if team.mutual[e] else True
-            out[:, sender] |= np.where(team.delivered[:, sender, fuser], said, unheard)
-    return out
-
-
-def split_schedule(team: TeamScenario, fuse_range_with_fix: bool, split_rule: str = "private"):
-    """The split's bookkeeping on ``team`` (:mod:`coopfg.estimators.team`):
-    ``(reset_kept, reset_sent, keep)``. After agent a's epoch-k broadcast,
-    ``reset_sent[r, a, k]``: its broadcast part Pi_sent keeps only what that broadcast did
-    not reveal (:func:`unrevealed`; a partner may have fused it, :func:`broadcast_fused`);
-    ``reset_kept[r, a, k]``: so does the Pi its own fusions use after this epoch (that,
-    and it can come back to a, :func:`fusion_cycles`). ``keep[e]``: what of a fusion over
-    link e stays the receiver's own (:attr:`Broadcast.keep`: 'range' on a one-way link,
-    'none' on a mutual one). 'legacy' (the rule before issue #28): nothing is given up and
-    everything stays ('all')."""
-    shape = team.usable_fix().shape
-    if split_rule == "legacy":
-        never = np.zeros(shape, dtype=bool)
-        return never, never, ["all"] * len(team.links)
-    if split_rule != "private":
-        raise ValueError(f"split_schedule: unknown split rule {split_rule!r}")
-    fused = broadcast_fused(team, fuse_range_with_fix)
-    keep = ["none" if m else "range" for m in team.mutual]
-    return fused & fusion_cycles(team)[None, :, None], fused, keep
 
 
 def range_nis(prior: A2State, msg: Broadcast) -> np.ndarray:

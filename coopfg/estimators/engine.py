@@ -128,7 +128,7 @@ def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, fi
     :func:`~coopfg.estimators.decentralized.filter_agents` (``agents``: the only agents
     returned; without ranges, also the only ones filtered)."""
     from coopfg.estimators import kernels as kn
-    from coopfg.estimators.decentralized import split_schedule
+    from coopfg.estimators.split_schedule import split_schedule
 
     fc = filter_config
     rules = {"sci": kn.RULE_SCI, "ci": kn.RULE_CI, "ut-kf": kn.RULE_UT_KF, "ekf": kn.RULE_EKF,

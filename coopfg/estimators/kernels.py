@@ -22,7 +22,7 @@ function (each docstring names the numpy function it equals):
   :func:`coopfg.estimators.fusion.kf_update`), or the EKF range update with the partner's
   covariance added to the range's (``naive-ekf``: :func:`coopfg.estimators.fusion.ekf_update`);
 * the split between agents (:mod:`coopfg.estimators.team`): the schedule of
-  :func:`coopfg.estimators.decentralized.split_schedule`, computed once on the Python side
+  :func:`coopfg.estimators.split_schedule.split_schedule`, computed once on the Python side
   and passed in, :func:`coopfg.estimators.decentralized.unrevealed` (:func:`_unrevealed`)
   and the parts :meth:`coopfg.estimators.decentralized.A2State.fused` carries.
 
@@ -856,7 +856,7 @@ def agents_filter(
     part_agent[m] over links part_link[m], m in part_ptr[a]:part_ptr[a+1]
     (TeamScenario.partners' order), where the range is usable, the partner's broadcast
     delivered, and (unless fuse_with_fix) a has no fix this epoch. The split's bookkeeping
-    (coopfg.estimators.decentralized.split_schedule): reset_kept, reset_sent (R, N, K+1)
+    (coopfg.estimators.split_schedule.split_schedule): reset_kept, reset_sent (R, N, K+1)
     bool, whether an agent's Pi and broadcast part keep only what its epoch-k broadcast
     does not reveal after epoch k, part_keep[m] what of a fusion stays its own (KEEP_*).
     Arrays as TeamScenario's: x0 (R, N, n), fix (R, N, K+1, 2), ranges (R, E, K+1),

@@ -3,8 +3,8 @@ own class named as ``module:Class``.
 
 Three sources, looked up in this order (as pytest finds its plugins):
 
-1. the built-in estimators (:data:`coopfg.estimators.base.REGISTRY` for the pair,
-   :mod:`coopfg.estimators.team` for teams);
+1. the built-in estimators (:data:`REGISTRY` for the pair; :data:`DECENTRALIZED` and
+   :data:`CENTRALIZED` for teams);
 2. the entry-point group ``coopfg.estimators`` of every installed distribution: a package
    whose ``pyproject.toml`` says ::
 
@@ -38,6 +38,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import importlib
+import importlib.util
 import inspect
 import os
 import re
@@ -45,6 +46,10 @@ import sys
 from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
+
+from coopfg.config import FilterConfig
+from coopfg.estimators.base import Estimator
+from coopfg.estimators.team import PairFromTeam, TeamEstimator, decentralized_team_filter
 
 #: the entry-point group an installed package declares its estimators in
 ENTRY_POINT_GROUP = "coopfg.estimators"
@@ -59,21 +64,105 @@ class EstimatorError(ValueError):
     """A name or class that is no usable estimator here, in one line."""
 
 
-def _builtin_pair() -> dict[str, str]:
-    from coopfg.estimators.base import REGISTRY
+#: the pair's estimators, name -> "module:Class"; imported on first use so that the
+#: registry costs nothing
+REGISTRY: dict[str, str] = {
+    "ut-sci": "coopfg.estimators.ut_sci:UTSCIFilter",
+    "ut-sci-radial": "coopfg.estimators.ut_sci_radial:UTSCIRadialFilter",
+    "ut-ci": "coopfg.baselines.ci:UTCIFilter",
+    "naive-ut-kf": "coopfg.baselines.naive_ut_kf:NaiveUTKFFilter",
+    "naive-ekf": "coopfg.baselines.naive_ekf:NaiveEKFFilter",
+    "central-ekf": "coopfg.baselines.central_ekf:CentralEKF",
+    "isam2": "coopfg.baselines.isam2:ISAM2Causal",
+    "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
+    "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
+    "central-ekf-matched": "coopfg.baselines.central_ekf:CentralEKFMatched",
+    "a2-only": "coopfg.baselines.a2_only:A2OnlyFilter",
+}
 
-    return REGISTRY
+#: the decentralized team filters: name -> (the pair estimator whose range rule every
+#: agent runs, summary)
+DECENTRALIZED: dict[str, tuple[str, str]] = {
+    "ut-sci": ("ut-sci", "every agent: UT pseudo-measurement, split CI"),
+    "ut-sci-radial": ("ut-sci-radial", "every agent: line-of-sight UT pseudo-measurement, SCI"),
+    "ut-ci": ("ut-ci", "every agent: UT pseudo-measurement, plain CI"),
+    "naive-ut-kf": ("naive-ut-kf", "every agent: UT pseudo-measurement as if independent"),
+    "naive-ekf": ("naive-ekf", "every agent: EKF range update, partner taken as independent"),
+    "solo": ("a2-only", "every agent alone: its own fixes (and odometry)"),
+}
+
+#: the centralized team estimators, name -> "module:Class", imported on first use
+CENTRALIZED: dict[str, str] = {
+    "central-ekf": "coopfg.baselines.team_central_ekf:TeamCentralEKF",
+    "isam2": "coopfg.baselines.team_isam2:TeamISAM2Causal",
+    "isam2-smoother": "coopfg.baselines.team_isam2:TeamISAM2Smoother",
+}
+#: the pair's name of the agent alone is 'a2-only'; on a team it is 'solo'
+TEAM_ALIASES = {"a2-only": "solo"}
 
 
-def _builtin_team() -> list[str]:
-    from coopfg.estimators.team import CENTRALIZED, DECENTRALIZED, TEAM_ALIASES
+def _load_builtin(spec: str) -> type:
+    module, cls = spec.split(":")
+    return getattr(importlib.import_module(module), cls)
 
-    return [*DECENTRALIZED, *CENTRALIZED, *TEAM_ALIASES]
+
+def available_estimators() -> list[str]:
+    """The pair's built-in estimators, then those from outside coopfg that this process
+    knows (installed entry points, registered ``module:Class``)."""
+    return [*REGISTRY, *plugin_names()]
+
+
+def team_estimators() -> list[str]:
+    """Every built-in team estimator's name: the decentralized ones, then the centralized."""
+    return [*DECENTRALIZED, *CENTRALIZED]
+
+
+def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Estimator:
+    """The pair estimator called ``name``: a built-in, an installed entry point, a
+    registered or a ``module:Class`` one. A team estimator runs on the pair as its team of
+    two (:class:`~coopfg.estimators.team.PairFromTeam`). :class:`EstimatorError` (a
+    ValueError) in one line otherwise."""
+    if name in REGISTRY:
+        return _load_builtin(REGISTRY[name])(filter_config)
+    if name in team_estimators():
+        raise EstimatorError(f"{name!r} runs on teams only (--agents N or --team FILE)")
+    cls = plugin_class(resolve(name))
+    if issubclass(cls, TeamEstimator):
+        return PairFromTeam(cls(filter_config))
+    return cls(filter_config)
+
+
+def make_team_estimator(name: str, filter_config: FilterConfig | None = None) -> TeamEstimator:
+    """The team estimator called ``name``: a built-in, or one from outside coopfg that is a
+    :class:`~coopfg.estimators.team.TeamEstimator` or a pair range rule
+    (:class:`~coopfg.estimators.decentralized.DecentralizedFilter`, which every agent then
+    applies to its partners' broadcasts). :class:`EstimatorError` in one line otherwise."""
+    from coopfg.estimators.decentralized import DecentralizedFilter
+
+    name = TEAM_ALIASES.get(name, name)
+    if name in DECENTRALIZED:
+        rule, summary = DECENTRALIZED[name]
+        rule_class = _load_builtin(REGISTRY[rule])
+        return decentralized_team_filter(name, rule_class, summary)(filter_config)
+    if name in CENTRALIZED:
+        return _load_builtin(CENTRALIZED[name])(filter_config)
+    if name in REGISTRY:
+        raise EstimatorError(f"{name!r} runs on the pair only; on a team: "
+                             + ", ".join(team_estimators()))  # fmt: skip
+    name = resolve(name)
+    cls = plugin_class(name)
+    if issubclass(cls, TeamEstimator):
+        return cls(filter_config)
+    if issubclass(cls, DecentralizedFilter):
+        return decentralized_team_filter(name, cls, cls.summary)(filter_config)
+    raise EstimatorError(f"{name!r} ({cls.__module__}:{cls.__qualname__}) runs on the pair "
+                         "only: a team needs a TeamEstimator or a range rule (a "
+                         "DecentralizedFilter)")
 
 
 def builtin_names() -> list[str]:
     """Every built-in estimator's name, the pair's and the teams'."""
-    return list(dict.fromkeys([*_builtin_pair(), *_builtin_team()]))
+    return list(dict.fromkeys([*REGISTRY, *DECENTRALIZED, *CENTRALIZED, *TEAM_ALIASES]))
 
 
 @lru_cache(maxsize=1)
@@ -137,9 +226,6 @@ def _import_class(spec: str) -> type:
 
 def _checked(cls: object, where: str) -> type:
     """``cls`` if it is an estimator class with a usable ``name``."""
-    from coopfg.estimators.base import Estimator
-    from coopfg.estimators.team import TeamEstimator
-
     if not (inspect.isclass(cls) and issubclass(cls, (Estimator, TeamEstimator))):
         raise EstimatorError(f"{where}: {cls!r} is no subclass of coopfg's Estimator or "
                              "TeamEstimator")
@@ -244,10 +330,8 @@ def is_plugin(name: str) -> bool:
 def _source_files(cls: type) -> list[Path]:
     """The files of ``cls`` and of every class it inherits from outside coopfg: the whole
     package where a class lives in one (its helpers are its code too), else its module."""
-    import coopfg
-    from coopfg import baselines
-
-    ours = (Path(coopfg.__file__).resolve().parent, Path(baselines.__file__).resolve().parent)
+    baselines = importlib.util.find_spec("coopfg.baselines")
+    ours = (Path(__file__).resolve().parents[1], Path(baselines.origin).resolve().parent)
     files: set[Path] = set()
     for c in inspect.getmro(cls):
         top_name = c.__module__.split(".")[0]

@@ -23,9 +23,9 @@ is ``A2State.Pi_kept``). Each epoch k:
    fuses, whether it will fuse it this epoch (it has the range and no fix of its own,
    unless ``fuse_range_with_fix``);
 4. what stays independent after the epoch: where a must take it that a partner may fuse
-   b_a (:func:`~coopfg.estimators.decentralized.broadcast_fused`), Ps_a <- U(Ps_a) and,
+   b_a (:func:`~coopfg.estimators.split_schedule.broadcast_fused`), Ps_a <- U(Ps_a) and,
    if what a broadcasts can come back to it
-   (:func:`~coopfg.estimators.decentralized.fusion_cycles`), the part its own fusions keep,
+   (:func:`~coopfg.estimators.split_schedule.fusion_cycles`), the part its own fusions keep,
    Pk_a = U(Pi_a) (else Pk_a = Pi_a). U keeps what a broadcast of the position does not
    reveal: the other states given the position,
    :func:`~coopfg.estimators.decentralized.unrevealed`;
@@ -118,7 +118,6 @@ links, which relabelling the agents keeps (tested: relabelling permutes every re
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -127,7 +126,7 @@ from typing import ClassVar
 import numpy as np
 
 from coopfg.config import FilterConfig
-from coopfg.estimators.base import Estimates, Estimator, make_estimator
+from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.simulation.motion import motion_model
 from coopfg.simulation.scenario import Scenario, add_counts, join_epochs
@@ -206,27 +205,32 @@ class TeamEstimator(ABC):
 
 
 class DecentralizedTeamFilter(TeamEstimator):
-    """Each agent's own filter; the range rule is the pair estimator ``rule``'s
-    ``range_update`` (None: no ranges, the agent alone). Module docstring for the steps."""
+    """Each agent's own filter, running the pair range rule ``rule_class``'s
+    ``range_update`` (a :class:`~coopfg.estimators.decentralized.DecentralizedFilter`;
+    one without ranges: the agent alone). Module docstring for the steps. The classes are
+    made by :func:`decentralized_team_filter`."""
 
+    #: the pair estimator whose range rule every agent runs (None: none, the agent alone)
     rule: ClassVar[str | None]
+    rule_class: ClassVar[type]
+
+    def _runner(self):
+        return self.rule_class(self.filter_config)
 
     @property
     def consistency_caveat(self) -> str | None:  # the range rule's
-        return make_estimator(self.rule, self.filter_config).consistency_caveat \
-            if self.rule else None  # fmt: skip
+        return self.rule_class.consistency_caveat
 
     def kernel(self) -> str | None:
-        return make_estimator(self.rule or "a2-only", self.filter_config).kernel()
+        return self._runner().kernel()
 
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         fc = self.filter_config
         model = motion_model(team, fc.motion)
-        rule = make_estimator(self.rule, fc) if self.rule else None
-        runner = rule or make_estimator("a2-only", fc)  # no ranges: each agent alone
+        runner = self._runner()
         xs, Ps, nis_sum, nis_count, rejected = runner.run_agents(team, model)
         skipped = team.skipped_counts()
-        if rule is None:
+        if not runner.uses_ranges:
             skipped.pop("ranges")
             nis_sum = nis_count = None
         else:
@@ -234,73 +238,15 @@ class DecentralizedTeamFilter(TeamEstimator):
         return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count, motion=model.name)
 
 
-def _decentralized(name: str, rule: str | None, summary: str) -> type[DecentralizedTeamFilter]:
+def decentralized_team_filter(name: str, rule_class: type,
+                              summary: str) -> type[DecentralizedTeamFilter]:  # fmt: skip
+    """The team filter ``name`` whose agents each run ``rule_class``'s range rule."""
     return type(
         "Team_" + name.replace("-", "_"),
         (DecentralizedTeamFilter,),
-        {"name": name, "rule": rule, "summary": summary, "__module__": __name__},
-    )
-
-
-#: the decentralized team filters: name -> the pair estimator whose range rule they run
-DECENTRALIZED = {
-    "ut-sci": _decentralized("ut-sci", "ut-sci", "every agent: UT pseudo-measurement, split CI"),
-    "ut-sci-radial": _decentralized(
-        "ut-sci-radial", "ut-sci-radial", "every agent: line-of-sight UT pseudo-measurement, SCI"
-    ),
-    "ut-ci": _decentralized("ut-ci", "ut-ci", "every agent: UT pseudo-measurement, plain CI"),
-    "naive-ut-kf": _decentralized(
-        "naive-ut-kf", "naive-ut-kf", "every agent: UT pseudo-measurement as if independent"
-    ),
-    "naive-ekf": _decentralized(
-        "naive-ekf", "naive-ekf", "every agent: EKF range update, partner taken as independent"
-    ),
-    "solo": _decentralized("solo", None, "every agent alone: its own fixes (and odometry)"),
-}
-
-#: the centralized team estimators, name -> "module:Class", imported on first use
-CENTRALIZED: dict[str, str] = {
-    "central-ekf": "coopfg.baselines.team_central_ekf:TeamCentralEKF",
-    "isam2": "coopfg.baselines.team_isam2:TeamISAM2Causal",
-    "isam2-smoother": "coopfg.baselines.team_isam2:TeamISAM2Smoother",
-}
-#: the pair's name of the agent alone is 'a2-only'; on a team it is 'solo'
-TEAM_ALIASES = {"a2-only": "solo"}
-
-
-def team_estimators() -> list[str]:
-    """Every built-in team estimator's name: the decentralized ones, then the centralized."""
-    return [*DECENTRALIZED, *CENTRALIZED]
-
-
-def make_team_estimator(name: str, filter_config: FilterConfig | None = None) -> TeamEstimator:
-    """The team estimator called ``name``: a built-in, or one from outside coopfg
-    (:mod:`coopfg.estimators.registry`) that is a :class:`TeamEstimator` or a pair range
-    rule (:class:`~coopfg.estimators.decentralized.DecentralizedFilter`, which every agent
-    then applies to its partners' broadcasts). ValueError in one line otherwise."""
-    name = TEAM_ALIASES.get(name, name)
-    if name in DECENTRALIZED:
-        return DECENTRALIZED[name](filter_config)
-    if name in CENTRALIZED:
-        module, cls = CENTRALIZED[name].split(":")
-        return getattr(importlib.import_module(module), cls)(filter_config)
-    from coopfg.estimators import registry
-    from coopfg.estimators.base import REGISTRY
-    from coopfg.estimators.decentralized import DecentralizedFilter
-
-    if name in REGISTRY:
-        raise registry.EstimatorError(f"{name!r} runs on the pair only; on a team: "
-                                      + ", ".join(team_estimators()))  # fmt: skip
-    name = registry.resolve(name)
-    cls = registry.plugin_class(name)
-    if issubclass(cls, TeamEstimator):
-        return cls(filter_config)
-    if issubclass(cls, DecentralizedFilter):
-        rule = None if not cls.uses_ranges else name
-        return _decentralized(name, rule, cls.summary)(filter_config)
-    raise registry.EstimatorError(f"{name!r} ({cls.__module__}:{cls.__qualname__}) runs on "
-                                  "the pair only: a team needs a TeamEstimator or a range "
-                                  "rule (a DecentralizedFilter)")
+        {"name": name, "rule": rule_class.name if rule_class.uses_ranges else None,
+         "rule_class": rule_class, "summary": summary, "__module__": __name__},
+    )  # fmt: skip
 
 
 class PairFromTeam(Estimator):

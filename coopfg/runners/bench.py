@@ -20,8 +20,8 @@ import gtsam
 import numpy as np
 
 from coopfg.config import FilterConfig
-from coopfg.estimators.base import make_estimator
 from coopfg.estimators.reference import ut_sci_reference
+from coopfg.estimators.registry import make_estimator
 from coopfg.runners.montecarlo import run_monte_carlo
 from coopfg.runners.paper import pool_config
 from coopfg.simulation.scenario import generate
@@ -252,7 +252,7 @@ def bench_team_filters(runs: int, epochs: int, agents: int = 4) -> dict:
     engine (compiled for ut-sci and ut-ci; a team of ``agents``, one anchor, mutual
     all-to-all ranging) against the pair's per update, on the pair's numpy path and on its
     default engine (the compiled kernel where there is one)."""
-    from coopfg.estimators.team import make_team_estimator
+    from coopfg.estimators.registry import make_team_estimator
 
     team = _team(agents, epochs, runs)
     pair = generate(pool_config(epochs=epochs), 0, range(runs))
@@ -282,7 +282,7 @@ def bench_team_curve(epochs: int, updates: int = 400_000,
     every size does about ``updates`` updates. For each size the pair and the team are
     timed in turn, ``repeats`` times, and the fastest of each kept, so that each ratio is
     measured within one stretch of this shared machine."""
-    from coopfg.estimators.team import make_team_estimator
+    from coopfg.estimators.registry import make_team_estimator
 
     pair_runs = max(2, updates // epochs)
     pair = generate(pool_config(epochs=epochs), 0, range(pair_runs))

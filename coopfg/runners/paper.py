@@ -338,7 +338,8 @@ def isam2_subset(runs: int, isam2_runs: int) -> np.ndarray:
 
 
 def paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size, isam2_chunk=20):
-    from coopfg.runners.montecarlo import Job, chunk_indices
+    from coopfg.runners.chunks import chunk_indices
+    from coopfg.runners.montecarlo import Job
 
     jobs = [
         Job(scenario, filters, seed, idx, tuple(estimators))

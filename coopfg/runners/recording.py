@@ -61,15 +61,15 @@ from coopfg.datasets.calibration import (
 from coopfg.datasets.io import Recording, RecordingWarning
 from coopfg.datasets.recorded_team import recorded_team
 from coopfg.datasets.scenario import FixPlan, Segment, recorded_scenario
-from coopfg.estimators.base import Estimates, make_estimator
-from coopfg.estimators.team import TeamEstimates, make_team_estimator
+from coopfg.estimators.base import Estimates
+from coopfg.estimators.registry import make_estimator, make_team_estimator
+from coopfg.estimators.team import TeamEstimates
 from coopfg.evaluation.pcrlb import pcrlb_traces
 from coopfg.evaluation.team_pcrlb import team_pcrlb_traces
+from coopfg.runners.chunks import ChunkResult, chunk_indices
 from coopfg.runners.montecarlo import (
     BOUNDS,
-    ChunkResult,
     MonteCarloResult,
-    chunk_indices,
     estimate_compiled_last,
     pair_chunk,
     run_jobs,

@@ -8,7 +8,7 @@ configuration and the code itself); a directory holding a different sweep is ref
 rather than mixed. Running the same sweep again computes only the chunks that are missing.
 
 A chunk is reused only if its bytes match the recorded checksum, it decodes, and (for a
-:class:`~coopfg.runners.montecarlo.ChunkResult`) it holds exactly the runs its job names;
+:class:`~coopfg.runners.chunks.ChunkResult`) it holds exactly the runs its job names;
 otherwise a warning names it and it is recomputed. Chunks are NumPy ``.npz`` archives read
 with ``allow_pickle=False`` (plain JSON for other results), so a results folder someone
 sends you can never execute code when read: nothing in it is unpickled.
@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from coopfg.runners.montecarlo import ChunkResult, map_jobs
+from coopfg.runners.chunks import ChunkResult
+from coopfg.runners.parallel import map_jobs
 from coopfg.tools.provenance import write_atomic
 
 MANIFEST = "sweep.json"

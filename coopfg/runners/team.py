@@ -19,16 +19,16 @@ import numpy as np
 import pandas as pd
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.team import TeamEstimates, make_team_estimator
+from coopfg.estimators.registry import make_team_estimator
+from coopfg.estimators.team import TeamEstimates
 from coopfg.evaluation.metrics import RunMetrics, nees, pooled_metrics
 from coopfg.evaluation.team_pcrlb import team_pcrlb_traces
+from coopfg.runners.chunks import ChunkResult, chunk_indices
 from coopfg.runners.montecarlo import (
     BOUNDS,
     EPOCH_SUMS,
     RUN_COLUMNS,
-    ChunkResult,
     MonteCarloResult,
-    chunk_indices,
     estimate_all,
     kernel_groups,
     run_jobs,
@@ -152,7 +152,7 @@ def team_kernel_groups(job: TeamJob) -> list[tuple[str, ...]]:
     return kernel_groups(job.estimators, lambda name: make_team_estimator(name, job.filters))
 
 
-#: what :func:`coopfg.runners.montecarlo.map_jobs` compiles ahead for team jobs, in which groups
+#: what :func:`coopfg.runners.parallel.map_jobs` compiles ahead for team jobs, in which groups
 run_team_chunk.compile_ahead = compile_team_kernels
 run_team_chunk.kernel_groups = team_kernel_groups
 
