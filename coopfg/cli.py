@@ -21,8 +21,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig, field_help
+from coopfg.limits import RequestError
 from coopfg.runners.sweep import SweepMismatch
-from coopfg.runners.validation import MAX_WORKERS, RequestError
+from coopfg.runners.validation import MAX_WORKERS
 
 EXIT_USAGE = 2
 
@@ -745,9 +746,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from coopfg.reports.comparison import display_table, write_comparison
     from coopfg.runners.montecarlo import run_monte_carlo
     from coopfg.tools.provenance import write_json_atomic
-    from coopfg.tools.reports import display_table, write_comparison
 
     scenario_cfg, filter_cfg = _configs(args)
     team = _team_spec(args, scenario_cfg)
@@ -781,10 +782,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _compare_team(args, team, scenario_cfg, filter_cfg) -> int:
     """``coopfg compare`` on a team: every team estimator on the same runs."""
+    from coopfg.reports.comparison import display_table
+    from coopfg.reports.team_comparison import write_team_comparison
     from coopfg.runners.team import run_team_monte_carlo
     from coopfg.tools.provenance import write_json_atomic
-    from coopfg.tools.reports import display_table
-    from coopfg.tools.team_reports import write_team_comparison
 
     args.estimators = _team_estimators(args)
     _resolve_workers(args, scenario_cfg.epochs * len(team.agents))
@@ -1046,10 +1047,10 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         return 0
     if team:
         return _dataset_team(args, runs, a1, a2, filter_cfg, said, choice)
+    from coopfg.reports.comparison import display_table, write_comparison
     from coopfg.runners.recording import pair_scenarios, run_pair, segments_info
     from coopfg.tools.plotting import plot_run
     from coopfg.tools.provenance import run_info, write_json_atomic
-    from coopfg.tools.reports import display_table, write_comparison
 
     args.estimators = _pair_estimators(args)
     with _plan_errors(args):
@@ -1305,11 +1306,11 @@ def _team_estimators(args: argparse.Namespace) -> list[str]:
 
 def _dataset_team(args, runs, agents, anchors, filter_cfg, said, choice) -> int:
     """``coopfg dataset`` on a team of a recording: every team estimator on the same runs."""
+    from coopfg.reports.comparison import display_table
+    from coopfg.reports.team_comparison import write_team_comparison
     from coopfg.runners.recording import run_team, segments_info, team_scenarios
     from coopfg.tools.plotting import plot_team_run
     from coopfg.tools.provenance import run_info, write_json_atomic
-    from coopfg.tools.reports import display_table
-    from coopfg.tools.team_reports import write_team_comparison
 
     args.estimators = _team_estimators(args)
     with _plan_errors(args):

@@ -25,9 +25,9 @@ import pandas as pd
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import available_estimators
 from coopfg.evaluation.metrics import VERDICT_RULE
+from coopfg.reports.comparison import EXPECTED, TRAJECTORY_CRB, bound_kind, reuse_cost_sentence
 from coopfg.runners.montecarlo import BOUNDS, run_monte_carlo
 from coopfg.tools.plotting import plot_anees
-from coopfg.tools.reports import EXPECTED, TRAJECTORY_CRB, bound_kind, reuse_cost_sentence
 
 REPORTS = Path(__file__).resolve().parents[1] / "reports"
 DECENTRALIZED = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only")
@@ -91,7 +91,7 @@ def _capitalized_tail(sentence: str) -> str:
 
 def _bounds(rows: pd.DataFrame, kind: str) -> str:
     """Every estimator's pooled RMSE beside the bound that applies to it; ``kind`` what the
-    bound is (:func:`coopfg.tools.reports.bound_kind`)."""
+    bound is (:func:`coopfg.reports.comparison.bound_kind`)."""
     causal, smooth = rows.loc["pcrlb", "rmse_pooled"], rows.loc["pcrlb-smoother", "rmse_pooled"]
     below = [
         f"`{n}` {rows.loc[n, 'rmse_pooled']:.3f}"

@@ -188,8 +188,8 @@ def test_every_report_that_explains_the_verdict_names_each_one_it_can_print():
     import pandas as pd
 
     from coopfg.evaluation import metrics
+    from coopfg.reports.comparison import COLUMN_GLOSSARY, column_glossary
     from coopfg.runners.paper import reuse_markdown
-    from coopfg.tools.reports import COLUMN_GLOSSARY, column_glossary
 
     reuse_header = reuse_markdown(pd.DataFrame({"table": []}), 40, 10).split("|")[0]
     for text in (COLUMN_GLOSSARY, column_glossary(recording=True), reuse_header):

@@ -18,9 +18,7 @@ from coopfg.evaluation.team_pcrlb import (
     team_pcrlb_traces,
     truth_is_model_draw,
 )
-from coopfg.simulation.scenario import generate
-from coopfg.simulation.team import generate_team, pair_as_team, team_from_options
-from coopfg.tools.reports import (
+from coopfg.reports.comparison import (
     EXPECTED,
     TRAJECTORY,
     TRAJECTORY_CRB,
@@ -28,6 +26,8 @@ from coopfg.tools.reports import (
     bound_sentence,
     bounds_are_floors,
 )
+from coopfg.simulation.scenario import generate
+from coopfg.simulation.team import generate_team, pair_as_team, team_from_options
 
 CV = ScenarioConfig(truth_motion="cv", epochs=60)
 

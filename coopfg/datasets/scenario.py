@@ -53,6 +53,7 @@ from coopfg.config import ConfigError, ScenarioConfig
 from coopfg.datasets.calibration import POOLED, SensorModels
 from coopfg.datasets.io import RANGE_MARGIN, RANGE_SLACK, DatasetError, Recording, RecordingWarning
 from coopfg.datasets.odometry import odometry_increments
+from coopfg.limits import batch_size
 from coopfg.simulation.scenario import Scenario, run_rng
 
 #: [s] events closer than this share an epoch (at the first one's time): a gap of a few
@@ -149,8 +150,6 @@ MAX_EPOCHS = 1_000_000
 def _check_event_count(window: float, runs: int, plan: FixPlan) -> None:
     """Refuse a window whose synthetic fixes alone would make more epochs than the limit or
     than memory holds, naming the option that makes them."""
-    from coopfg.runners.validation import batch_size
-
     fix1, fix2 = window / plan.a1_period, window / plan.a2_gap[0]
     name = "a1_period" if fix1 >= fix2 else "a2_gap"
     value = plan.a1_period if fix1 >= fix2 else plan.a2_gap

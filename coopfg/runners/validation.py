@@ -5,34 +5,18 @@ memory and work a request implies. Each failure is one line naming the option, r
 
 from __future__ import annotations
 
-import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-#: Bytes one run-epoch takes at the peak of a chunk (the scenario's arrays, A1's track, one
-#: estimator's estimates and covariances, the metrics' temporaries; the joint 8-state filter
-#: is the largest). Measured with tracemalloc on 100 runs x 400 epochs through every batched
-#: estimator and the PCRLB: 1970 bytes with the CV model, 1212 with the unicycle.
-BYTES_PER_RUN_EPOCH = 2048
+from coopfg.limits import BYTES_PER_RUN_EPOCH, RequestError, physical_memory
+
 #: A sweep larger than this many run-epochs is refused: the paper's pool is 1.6e7, and at
 #: the batched filters' ~1e6 steps/s a sweep of 1e10 already takes hours per estimator.
 MAX_RUN_EPOCHS = 10_000_000_000
 #: Local worker processes at most (and never more than there are chunks).
 MAX_WORKERS = 256
 SCHEMES = ("tcp", "tls")
-
-
-class RequestError(ValueError):
-    """A request that cannot run as given: the message is one line naming the option."""
-
-
-def physical_memory() -> int:
-    """Bytes of physical memory (a large number if the platform does not say)."""
-    try:
-        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - non-POSIX
-        return 1 << 40
 
 
 @dataclass
@@ -192,16 +176,4 @@ def sweep_size(runs: int, epochs: int, chunk_size: int, workers: int) -> None:
             f"--chunk-size: {parallel} chunk(s) of {chunk} runs x {epochs} epochs in memory at "
             f"once need about {need / 2**30:.1f} GiB, more than this machine's "
             f"{have / 2**30:.1f} GiB allows; use a smaller --chunk-size (or fewer --workers)"
-        )
-
-
-def batch_size(runs: int, epochs: int, option: str) -> None:
-    """Refuse one batch (all runs at once, as ``coopfg dataset`` holds them) that would not
-    fit in memory; ``option`` is the option that sets the number of epochs."""
-    need = runs * epochs * BYTES_PER_RUN_EPOCH
-    have = physical_memory()
-    if need > 0.8 * have:
-        raise RequestError(
-            f"{option}: {runs} runs x {epochs} epochs need about {need / 2**30:.1f} GiB, more "
-            f"than this machine's {have / 2**30:.1f} GiB allows"
         )

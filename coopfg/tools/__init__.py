@@ -1,1 +1,2 @@
-"""Tools: tables and text of a comparison, figures, provenance of every result."""
+"""Tools: figures and the provenance of every result (what made it), below the runners
+that write them."""

@@ -7,15 +7,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from coopfg.runners.montecarlo import BOUNDS, PCRLB, REFERENCE
-from coopfg.runners.team import TEAM_GROUP, TeamResult
-from coopfg.tools.plotting import plot_anees_panels, plot_rmse
-from coopfg.tools.reports import (
+from coopfg.reports.comparison import (
     bound_meaning,
     column_glossary,
     display_table,
     warn_not_finite,
 )
+from coopfg.runners.montecarlo import BOUNDS, PCRLB, REFERENCE
+from coopfg.runners.team import TEAM_GROUP, TeamResult
+from coopfg.tools.plotting import plot_anees_panels, plot_rmse
 
 #: decentralized estimators whose reuse the summary puts in words, in this order
 REUSERS = ("ut-sci", "ut-sci-radial", "naive-ekf")
