@@ -232,7 +232,7 @@ def _option_blocks(text: str) -> dict[str, str]:
 def _used_defaults(names, parsed):
     """Every option's value when it is not given: as the command resolves it (the scenario
     and filter settings through the configurations the command builds)."""
-    from coopfg.cli import _configs
+    from coopfg.cli.options import _configs
     from coopfg.runners.paper import pool_config
 
     out = dict(vars(parsed))
