@@ -6,7 +6,7 @@ same one-line message (naming the option and its allowed values) whether it come
 Python or from the shell.
 
 The values where the paper (Olawoye, Kilic, Gross) is silent are *choices*; they are
-documented here, in the README's table, and nowhere else.
+documented here, in the choices table of docs/estimators.md, and nowhere else.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Three robots drive for 90 s around a static beacon; each robot reports odometry 
 speed and turn rate) at 10 Hz, every pair of agents ranges about once a second, ``alpha``
 has a position fix every second and the others one every ~20 s. Made from a fixed seed, so
 running this again writes the same files; every file of the format is there, so the folder
-doubles as its example (README, 'Recordings').
+doubles as its example (docs/recordings.md).
 
     python experiments/make_events_example.py
 """

@@ -364,7 +364,7 @@ def report(done: dict) -> list[str]:
             "and the verdict (↑ optimistic, ✓ consistent, ↓ conservative, ↕ mixed, ? not "
             "enough data to tell; no interval below 5 blocks). The runs share the recording "
             "and differ only in the synthetic fixes and initial errors, so time, not the run, "
-            "is the independent unit (README, \"The consistency verdict\"):", "",
+            "is the independent unit (docs/verdicts.md):", "",
             verdict_table(done, bench, est).to_markdown(), "",
             "Verdicts over the cross-fitted cases (counts, not a test: the cases share robots, "
             "truth and odometry):", "",

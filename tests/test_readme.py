@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+#: the pages that show the example with its output: the README and the docs' first page
+SHOWN = (README, README.parent / "docs" / "getting-started.md")
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```$", re.MULTILINE | re.DOTALL)
 NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
@@ -44,8 +46,11 @@ def test_the_comparison_is_loose_only_where_it_should_be():
 
 
 def test_the_readme_python_example_prints_what_it_says():
-    pairs = python_blocks_with_output(README.read_text())
-    assert pairs, "the README's Python example has no output block after it"
+    pairs = {}
+    for page in SHOWN:
+        found = python_blocks_with_output(page.read_text())
+        assert found, f"{page.name}'s Python example has no output block after it"
+        pairs.update(dict.fromkeys(found))  # the same example on both pages runs once
     for code, expected in pairs:
         buf = io.StringIO()
         with contextlib.redirect_stdout(buf):

@@ -76,7 +76,7 @@ def add_parser(sub) -> None:
     pl.add_argument("--beacons", default=None, metavar="all|ID,ID",
                     help="a team: the robot and these beacons (or all), each a static anchor")
     ev = dsub.add_parser(
-        "events", help="any recording in the generic events format (README, 'Recordings')"
+        "events", help="any recording in the generic events format (docs/recordings.md)"
     )
     ev.add_argument("--root", type=Path, required=True,
                     help="directory with truth.csv, ranges.csv [odometry, fixes, agents].csv")

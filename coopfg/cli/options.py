@@ -298,7 +298,7 @@ def _add_estimators_option(parser: argparse.ArgumentParser, teams: bool = False)
 def _add_team_options(parser: argparse.ArgumentParser) -> None:
     from coopfg.simulation.team import MAX_AGENTS, TOPOLOGIES
 
-    team = parser.add_argument_group("teams (README, 'Teams'); without them, the paper's pair")
+    team = parser.add_argument_group("teams (docs/teams.md); without them, the paper's pair")
     team.add_argument("--team", type=Path, default=None, metavar="FILE",
                       help="a team written in a TOML file")
     team.add_argument("--agents", type=_bounded_int(2, MAX_AGENTS), default=None,

@@ -93,7 +93,7 @@ VERDICT_RULE = (
     "reject (it needs Gaussian errors); where that test rejects on the side opposite to the "
     f"mean, `{MIXED}`; where the interval covers 2 but is wider than that band, `{TOO_FEW}` "
     f"(`{TOO_SHORT}` on a recording); with fewer than {MIN_UNITS} independent units no "
-    "interval is given at all (README, \"The consistency verdict\")."
+    "interval is given at all (docs/verdicts.md)."
 )
 
 

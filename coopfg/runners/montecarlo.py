@@ -60,7 +60,7 @@ RUN_COLUMNS = [
 EPOCH_SUMS = ["nees_pos_sum", "nees_full_sum", "sq_error_sum", "nis_sum", "nis_count"]
 
 
-#: The leading columns of ``summary.csv``, in order (README); more follow.
+#: The leading columns of ``summary.csv``, in order (docs/commands.md); more follow.
 SUMMARY_COLUMNS = [
     "estimator",
     "runs",
@@ -297,7 +297,7 @@ class MonteCarloResult:
         return pooled_rmse_ci(self.per_run(name)["rmse"].to_numpy() ** 2)
 
     def summary(self) -> pd.DataFrame:
-        """One row per estimator, the ``summary.csv`` contract (README, ``summary.md``);
+        """One row per estimator, the ``summary.csv`` contract (docs/commands.md, ``summary.md``);
         with the outlier gate on, ``ranges_rejected`` counts what each estimator's gate
         rejected over every run (:mod:`coopfg.estimators.gate`); with iSAM2's fix check on,
         ``isam2_restarts`` counts its batch restarts over every run

@@ -1,6 +1,6 @@
 """A team written in a TOML file (``coopfg compare --team FILE``), checked field by field.
 
-Example (README, "Teams")::
+Example (docs/teams.md)::
 
     comm_drop = 0.1                 # a broadcast is lost with this probability
 
