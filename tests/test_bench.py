@@ -61,7 +61,15 @@ def test_targets_sit_beside_their_figures_and_can_fail():
                 "ratios": {"pool_40000x400_batched_seconds_estimate": 30.0}}  # fmt: skip
 
     good = bench.targets(result(2e6, 0.8, 1.1, 1.2, 1.2, 30.0, 10.0, 0.2))
-    assert all(row["met"] for row in good) and len(good) == 2 * len(names) + 4 + 7
+    assert all(row["met"] for row in good) and len(good) == 2 * len(names) + 4 + 6
+    # the lead's decisions: the main job's 40 s withdrawn (no target, however slow), the
+    # smoother's marginals at ~1.6x of the causal pass accepted
+    slow_job = bench.targets(result(2e6, 0.8, 1.1, 1.2, 1.55, 90.0, 10.0, 0.2))
+    assert all(row["met"] for row in slow_job)
+    assert not any("main job, warm" in row["target"] for row in slow_job)
+    heavy = bench.targets(result(2e6, 0.8, 1.1, 1.2, 1.7, 30.0, 10.0, 0.2))
+    assert [r["target"] for r in heavy if not r["met"]] == [
+        "isam2 + isam2-smoother / isam2 alone (one pass)"]
     bad = bench.targets(result(2e6, 0.8, 1.5, 1.2, 1.2, 30.0, 10.0, 0.2))
     failed = [row["target"] for row in bad if not row["met"]]
     assert failed == ["ut-sci: team per agent-range-update / pair per step, 2 agents",

@@ -453,15 +453,17 @@ def machine() -> dict:
     }
 
 
-#: issue #12's targets: (key, what, goal, "min" or "max")
+#: issue #12's targets: (key, what, goal, "min" or "max"), as the lead's decisions left them:
+#: the main job's 40 s is withdrawn (its time is bounded by its iSAM2 passes; measured and
+#: reported in ``main_job``, no target), and the smoother's marginals at ~1.6x of the causal
+#: pass are accepted (1.3 -> 1.6)
 TARGETS = (
     ("cv_steps_per_s", "{name}: filter steps/s, CV model, 2 cores", 1e6, "min"),
     ("unicycle_over_cv", "{name}: unicycle rate / CV rate", 0.7, "min"),
     ("team_over_pair", "{name}: team per agent-range-update / pair per step, {n} agents", 1.2,
      "max"),
     ("isam2_over_bare", "isam2 / bare GTSAM loop with the same marginals", 1.3, "max"),
-    ("smoother_over_isam2", "isam2 + isam2-smoother / isam2 alone (one pass)", 1.3, "max"),
-    ("main_job_warm_s", "README main job, warm [s]", 40.0, "max"),
+    ("smoother_over_isam2", "isam2 + isam2-smoother / isam2 alone (one pass)", 1.6, "max"),
     ("first_minus_warm_s", "README main job, first run after install - warm [s]", 15.0, "max"),
     ("import_s", "import coopfg [s]", 0.5, "max"),
     ("pool_s", "paper pool 40,000 x 400, every batched estimator [s] (from the rates)", 60.0,
@@ -495,7 +497,6 @@ def targets(result: dict) -> list[dict]:
     add("isam2_over_bare", result["isam2"]["estimator_over_bare_with_marginals"])
     add("smoother_over_isam2", result["smoother"]["both_over_isam2"])
     if "main_job" in result:
-        add("main_job_warm_s", result["main_job"]["warm_s"])
         add("first_minus_warm_s", result["main_job"]["first_minus_warm_s"])
     add("import_s", result["import"]["import_coopfg_s"])
     add("pool_s", result["ratios"]["pool_40000x400_batched_seconds_estimate"])
