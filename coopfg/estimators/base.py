@@ -1,4 +1,5 @@
-"""The one interface every estimator implements, and the registry of estimators by name.
+"""The one interface every estimator of the pair implements (the registry of estimators by
+name is :mod:`coopfg.estimators.registry`).
 
 An estimator turns a batch of runs (a :class:`~coopfg.simulation.scenario.Scenario`) into A2's state
 estimate and covariance at every epoch. Estimators never see the truth.
@@ -6,7 +7,6 @@ estimate and covariance at every epoch. Estimators never see the truth.
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -70,6 +70,12 @@ class Estimator(ABC):
 
     name: ClassVar[str]
     summary: ClassVar[str]
+    #: whether its estimate at epoch k uses only the data up to k (``coopfg.testing``
+    #: checks it); a smoother says False
+    causal: ClassVar[bool] = True
+    #: None: it claims consistency on an exact-model case (``coopfg.testing`` judges its
+    #: verdict); else why it does not, in a line (its verdict is reported, not judged)
+    consistency_caveat: ClassVar[str | None] = None
 
     def __init__(self, filter_config: FilterConfig | None = None):
         self.filter_config = filter_config or FilterConfig()
@@ -90,31 +96,3 @@ class Estimator(ABC):
     def compiles(self) -> bool:
         """Whether :meth:`estimate` runs a compiled kernel (:meth:`kernel`)."""
         return self.kernel() is not None
-
-
-#: name -> "module:Class"; imported on first use so that the registry costs nothing.
-REGISTRY: dict[str, str] = {
-    "ut-sci": "coopfg.estimators.ut_sci:UTSCIFilter",
-    "ut-sci-radial": "coopfg.estimators.ut_sci_radial:UTSCIRadialFilter",
-    "ut-ci": "coopfg.baselines.ci:UTCIFilter",
-    "naive-ut-kf": "coopfg.baselines.naive_ut_kf:NaiveUTKFFilter",
-    "naive-ekf": "coopfg.baselines.naive_ekf:NaiveEKFFilter",
-    "central-ekf": "coopfg.baselines.central_ekf:CentralEKF",
-    "isam2": "coopfg.baselines.isam2:ISAM2Causal",
-    "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
-    "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
-    "central-ekf-matched": "coopfg.baselines.central_ekf:CentralEKFMatched",
-    "a2-only": "coopfg.baselines.a2_only:A2OnlyFilter",
-}
-
-
-def available_estimators() -> list[str]:
-    return list(REGISTRY)
-
-
-def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Estimator:
-    """The estimator called ``name``; ValueError naming the known ones otherwise."""
-    if name not in REGISTRY:
-        raise ValueError(f"unknown estimator {name!r}; known: {', '.join(REGISTRY)}")
-    module, cls = REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), cls)(filter_config)

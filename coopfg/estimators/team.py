@@ -23,9 +23,9 @@ is ``A2State.Pi_kept``). Each epoch k:
    fuses, whether it will fuse it this epoch (it has the range and no fix of its own,
    unless ``fuse_range_with_fix``);
 4. what stays independent after the epoch: where a must take it that a partner may fuse
-   b_a (:func:`~coopfg.estimators.decentralized.broadcast_fused`), Ps_a <- U(Ps_a) and,
+   b_a (:func:`~coopfg.estimators.split_schedule.broadcast_fused`), Ps_a <- U(Ps_a) and,
    if what a broadcasts can come back to it
-   (:func:`~coopfg.estimators.decentralized.fusion_cycles`), the part its own fusions keep,
+   (:func:`~coopfg.estimators.split_schedule.fusion_cycles`), the part its own fusions keep,
    Pk_a = U(Pi_a) (else Pk_a = Pi_a). U keeps what a broadcast of the position does not
    reveal: the other states given the position,
    :func:`~coopfg.estimators.decentralized.unrevealed`;
@@ -118,7 +118,6 @@ links, which relabelling the agents keeps (tested: relabelling permutes every re
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -127,11 +126,11 @@ from typing import ClassVar
 import numpy as np
 
 from coopfg.config import FilterConfig
-from coopfg.estimators.base import make_estimator
+from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.simulation.motion import motion_model
-from coopfg.simulation.scenario import add_counts, join_epochs
-from coopfg.simulation.team import TeamScenario
+from coopfg.simulation.scenario import Scenario, add_counts, join_epochs
+from coopfg.simulation.team import TeamScenario, pair_as_team
 
 
 @dataclass
@@ -181,6 +180,12 @@ class TeamEstimator(ABC):
 
     name: ClassVar[str]
     summary: ClassVar[str]
+    #: whether its estimate at epoch k uses only the data up to k (``coopfg.testing``
+    #: checks it); a smoother says False
+    causal: ClassVar[bool] = True
+    #: None: it claims consistency on an exact-model case (``coopfg.testing`` judges its
+    #: verdict); else why it does not, in a line (its verdict is reported, not judged)
+    consistency_caveat: ClassVar[str | None] = None
 
     def __init__(self, filter_config: FilterConfig | None = None):
         self.filter_config = filter_config or FilterConfig()
@@ -200,22 +205,32 @@ class TeamEstimator(ABC):
 
 
 class DecentralizedTeamFilter(TeamEstimator):
-    """Each agent's own filter; the range rule is the pair estimator ``rule``'s
-    ``range_update`` (None: no ranges, the agent alone). Module docstring for the steps."""
+    """Each agent's own filter, running the pair range rule ``rule_class``'s
+    ``range_update`` (a :class:`~coopfg.estimators.decentralized.DecentralizedFilter`;
+    one without ranges: the agent alone). Module docstring for the steps. The classes are
+    made by :func:`decentralized_team_filter`."""
 
+    #: the pair estimator whose range rule every agent runs (None: none, the agent alone)
     rule: ClassVar[str | None]
+    rule_class: ClassVar[type]
+
+    def _runner(self):
+        return self.rule_class(self.filter_config)
+
+    @property
+    def consistency_caveat(self) -> str | None:  # the range rule's
+        return self.rule_class.consistency_caveat
 
     def kernel(self) -> str | None:
-        return make_estimator(self.rule or "a2-only", self.filter_config).kernel()
+        return self._runner().kernel()
 
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         fc = self.filter_config
         model = motion_model(team, fc.motion)
-        rule = make_estimator(self.rule, fc) if self.rule else None
-        runner = rule or make_estimator("a2-only", fc)  # no ranges: each agent alone
+        runner = self._runner()
         xs, Ps, nis_sum, nis_count, rejected = runner.run_agents(team, model)
         skipped = team.skipped_counts()
-        if rule is None:
+        if not runner.uses_ranges:
             skipped.pop("ranges")
             nis_sum = nis_count = None
         else:
@@ -223,52 +238,38 @@ class DecentralizedTeamFilter(TeamEstimator):
         return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count, motion=model.name)
 
 
-def _decentralized(name: str, rule: str | None, summary: str) -> type[DecentralizedTeamFilter]:
+def decentralized_team_filter(name: str, rule_class: type,
+                              summary: str) -> type[DecentralizedTeamFilter]:  # fmt: skip
+    """The team filter ``name`` whose agents each run ``rule_class``'s range rule."""
     return type(
         "Team_" + name.replace("-", "_"),
         (DecentralizedTeamFilter,),
-        {"name": name, "rule": rule, "summary": summary, "__module__": __name__},
-    )
+        {"name": name, "rule": rule_class.name if rule_class.uses_ranges else None,
+         "rule_class": rule_class, "summary": summary, "__module__": __name__},
+    )  # fmt: skip
 
 
-#: the decentralized team filters: name -> the pair estimator whose range rule they run
-DECENTRALIZED = {
-    "ut-sci": _decentralized("ut-sci", "ut-sci", "every agent: UT pseudo-measurement, split CI"),
-    "ut-sci-radial": _decentralized(
-        "ut-sci-radial", "ut-sci-radial", "every agent: line-of-sight UT pseudo-measurement, SCI"
-    ),
-    "ut-ci": _decentralized("ut-ci", "ut-ci", "every agent: UT pseudo-measurement, plain CI"),
-    "naive-ut-kf": _decentralized(
-        "naive-ut-kf", "naive-ut-kf", "every agent: UT pseudo-measurement as if independent"
-    ),
-    "naive-ekf": _decentralized(
-        "naive-ekf", "naive-ekf", "every agent: EKF range update, partner taken as independent"
-    ),
-    "solo": _decentralized("solo", None, "every agent alone: its own fixes (and odometry)"),
-}
+class PairFromTeam(Estimator):
+    """A team estimator on the pair: the pair is the team of two it makes
+    (:func:`~coopfg.simulation.team.pair_as_team`: A1 the anchor, one one-way link that A2
+    measures), and A2's rows of the team's estimates are the pair's."""
 
-#: the centralized team estimators, name -> "module:Class", imported on first use
-CENTRALIZED: dict[str, str] = {
-    "central-ekf": "coopfg.baselines.team_central_ekf:TeamCentralEKF",
-    "isam2": "coopfg.baselines.team_isam2:TeamISAM2Causal",
-    "isam2-smoother": "coopfg.baselines.team_isam2:TeamISAM2Smoother",
-}
-#: the pair's name of the agent alone is 'a2-only'; on a team it is 'solo'
-TEAM_ALIASES = {"a2-only": "solo"}
+    def __init__(self, team_estimator: TeamEstimator):
+        super().__init__(team_estimator.filter_config)
+        self.team_estimator = team_estimator
+        self.name = team_estimator.name
+        self.summary = team_estimator.summary
+        self.causal = team_estimator.causal
+        self.consistency_caveat = team_estimator.consistency_caveat
 
+    def kernel(self) -> str | None:
+        return self.team_estimator.kernel()
 
-def team_estimators() -> list[str]:
-    """Every team estimator's name: the decentralized ones, then the centralized."""
-    return [*DECENTRALIZED, *CENTRALIZED]
-
-
-def make_team_estimator(name: str, filter_config: FilterConfig | None = None) -> TeamEstimator:
-    """The team estimator called ``name``; ValueError naming the known ones otherwise."""
-    name = TEAM_ALIASES.get(name, name)
-    if name in DECENTRALIZED:
-        return DECENTRALIZED[name](filter_config)
-    if name not in CENTRALIZED:
-        known = ", ".join(team_estimators())
-        raise ValueError(f"unknown team estimator {name!r}; known: {known}")
-    module, cls = CENTRALIZED[name].split(":")
-    return getattr(importlib.import_module(module), cls)(filter_config)
+    def estimate(self, scenario: Scenario) -> Estimates:
+        est = self.team_estimator.estimate(pair_as_team(scenario))
+        nis = None
+        if est.nis_sum is not None and est.nis_count is not None:
+            nis = np.where(est.nis_count[:, 1] > 0, est.nis_sum[:, 1], np.nan)
+        skipped = {k: v for k, v in est.skipped.items()}
+        return Estimates(self.name, est.x[:, 1], est.P[:, 1], skipped, nis, est.seconds,
+                         est.motion)  # fmt: skip
