@@ -104,3 +104,17 @@ def test_team_curve_and_smoother_share_measure_like_with_like():
             row["team_over_pair"])
     share = bench.bench_smoother(1, 20)
     assert share["both_over_isam2"] > 1 and share["smoothing_s_per_run"] > 0
+
+
+def test_import_coopfg_leaves_the_heavy_libraries_for_later():
+    """``import coopfg`` (bench target: under 0.5 s) loads none of the libraries that cost
+    most to import; each is loaded where it is used (measured: scipy.stats alone took
+    0.84 s of a 1.0 s import when the registry's import of the gate pulled it in)."""
+    import subprocess
+    import sys
+
+    heavy = ("scipy.stats", "gtsam", "matplotlib", "pandas", "numba", "dask")
+    code = f"import sys, coopfg; print([m for m in {heavy!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()  # fmt: skip
+    assert out == "[]", out

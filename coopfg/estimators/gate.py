@@ -25,11 +25,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import chi2
 
 
 def nis_threshold(probability: float) -> float:
     """The chi-square(1) quantile of ``probability``; infinite (no gate) for 0."""
+    from scipy.stats import chi2  # here: scipy.stats costs ~0.8 s, and `import coopfg` needs it not
+
     return math.inf if probability <= 0 else float(chi2.ppf(probability, 1))
 
 
