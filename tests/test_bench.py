@@ -5,7 +5,7 @@ import numpy as np
 from coopfg.baselines.isam2 import ISAM2Settings
 
 from coopfg.estimators.reference import ut_sci_reference
-from coopfg.estimators.registry import available_estimators, make_estimator
+from coopfg.estimators.registry import REGISTRY, make_estimator
 from coopfg.runners import bench
 from coopfg.runners.paper import pool_config
 from coopfg.simulation.scenario import generate
@@ -13,7 +13,7 @@ from coopfg.simulation.scenario import generate
 
 def test_bench_times_every_batched_estimator():
     centralized = {"isam2", "isam2-smoother", "isam2-matched"}
-    assert set(bench.BATCHED) == set(available_estimators()) - centralized
+    assert set(bench.BATCHED) == set(REGISTRY) - centralized  # the built-ins
     both = bench.bench_batched(4, 20, repeats=2)
     assert set(both) == {"cv", "unicycle"}
     for batched in both.values():

@@ -107,9 +107,10 @@ def test_compare_writes_the_contract(tmp_path):
     assert res.returncode == 0, res.stderr
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert list(summary.columns[: len(SUMMARY_COLUMNS)]) == SUMMARY_COLUMNS
-    from coopfg.estimators.registry import available_estimators
+    from coopfg.estimators.registry import REGISTRY
 
-    assert list(summary["estimator"]) == [*available_estimators(), "pcrlb", "pcrlb-smoother"]
+    # the default set: every built-in (an estimator from outside coopfg runs when named)
+    assert list(summary["estimator"]) == [*REGISTRY, "pcrlb", "pcrlb-smoother"]
     assert (summary["runs"] == 6).all()
     isam2 = summary.set_index("estimator").loc["isam2"]
     assert isam2["rmse_vs_isam2"] == 1.0

@@ -112,7 +112,9 @@ def plugin_dir(tmp_path, monkeypatch):
     (info / "entry_points.txt").write_text(
         "[coopfg.estimators]\ndouble-ekf = my_filters.double:DoubleRangeEKF\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.delenv(registry.ENV_VAR, raising=False)
+    # register() writes the variable itself: set it here so that monkeypatch puts back
+    # what was there before (nothing), and later tests see no estimator of these
+    monkeypatch.setenv(registry.ENV_VAR, "")
     registry._entry_points.cache_clear()
     yield tmp_path
     registry._entry_points.cache_clear()
