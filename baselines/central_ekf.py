@@ -10,11 +10,8 @@ ranges it is an exact Kalman filter (tested equal to iSAM2).
 
 from __future__ import annotations
 
-import numpy as np
-
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.simulation.scenario import Scenario
-from coopfg.simulation.team import pair_as_team
 
 
 class CentralEKF(Estimator):
@@ -27,15 +24,14 @@ class CentralEKF(Estimator):
 
     def estimate(self, scenario: Scenario) -> Estimates:
         """The team's EKF (:mod:`coopfg.baselines.team_central_ekf`) on the pair run as a
-        team of two; A2's part of it."""
+        team of two; A2's part of it (:class:`~coopfg.estimators.team.PairFromTeam`)."""
         from coopfg.baselines.team_central_ekf import TeamCentralEKF
 
-        est = TeamCentralEKF(self.filter_config).estimate(pair_as_team(scenario))
-        nis = np.where(est.nis_count[:, 1] > 0, est.nis_sum[:, 1], np.nan)
-        rejected = {k: v for k, v in est.skipped.items() if k == "ranges_rejected"}
-        skipped = {**scenario.skipped_counts(), **rejected}
-        return Estimates(self.name, est.x[:, 1], est.P[:, 1], skipped, nis,
-                         motion=est.motion)  # fmt: skip
+        from coopfg.estimators.team import PairFromTeam
+
+        est = PairFromTeam(TeamCentralEKF(self.filter_config)).estimate(scenario)
+        est.name, est.seconds = self.name, None
+        return est
 
     def kernel(self) -> str | None:
         from coopfg.estimators.engine import CENTRAL_KERNEL, use_kernel

@@ -166,6 +166,8 @@ def test_a_team_estimator_runs_on_the_pair_as_its_team_of_two(plugin_dir, pair):
     ref = make_estimator("central-ekf").estimate(pair)
     np.testing.assert_allclose(as_pair.x, ref.x, atol=1e-8)
     np.testing.assert_allclose(as_pair.P, ref.P, atol=1e-8)
+    # the pair's own counts (fix1, fix2, ranges) and the estimator's own (its gate's)
+    assert as_pair.skipped == ref.skipped and "fix1" in as_pair.skipped
 
 
 def test_names_that_are_no_estimator_get_one_line(plugin_dir):

@@ -252,7 +252,9 @@ def decentralized_team_filter(name: str, rule_class: type,
 class PairFromTeam(Estimator):
     """A team estimator on the pair: the pair is the team of two it makes
     (:func:`~coopfg.simulation.team.pair_as_team`: A1 the anchor, one one-way link that A2
-    measures), and A2's rows of the team's estimates are the pair's."""
+    measures), and A2's rows of the team's estimates are the pair's. The skipped counts are
+    the pair's own (``fix1``, ``fix2``, ``ranges``) with what the estimator adds to the
+    team's (its gate's rejections, iSAM2's restarts)."""
 
     def __init__(self, team_estimator: TeamEstimator):
         super().__init__(team_estimator.filter_config)
@@ -266,10 +268,13 @@ class PairFromTeam(Estimator):
         return self.team_estimator.kernel()
 
     def estimate(self, scenario: Scenario) -> Estimates:
-        est = self.team_estimator.estimate(pair_as_team(scenario))
+        team = pair_as_team(scenario)
+        est = self.team_estimator.estimate(team)
         nis = None
         if est.nis_sum is not None and est.nis_count is not None:
             nis = np.where(est.nis_count[:, 1] > 0, est.nis_sum[:, 1], np.nan)
-        skipped = {k: v for k, v in est.skipped.items()}
+        base = team.skipped_counts()
+        skipped = {**scenario.skipped_counts(),
+                   **{k: v for k, v in est.skipped.items() if k not in base}}  # fmt: skip
         return Estimates(self.name, est.x[:, 1], est.P[:, 1], skipped, nis, est.seconds,
                          est.motion)  # fmt: skip
