@@ -1,10 +1,10 @@
 """The unicycle (odometry-driven) form of the iSAM2 benchmark's graph: ``Pose2`` variables.
 
-The graph of one run::
+The graph of one run (every agent of a team; the pair is the team of two)::
 
-    A1:  prior(pose1_0) - [Between] - pose1_1 - [Between] - ...   fix1_k -> PoseTranslationPrior2D
-                                         |  RangeFactorPose2(pose1_k, pose2_k, r_k)
-    A2:  prior(pose2_0) - [Between] - pose2_1 - [Between] - ...   fix2_k -> PoseTranslationPrior2D
+    agent 0:  prior(pose_0) - [Between] - pose_1 - [Between] - ...  fix_k -> PoseTranslationPrior2D
+                                            |  RangeFactorPose2(pose_s,k, pose_t,k, r_e,k)
+    agent 1:  prior(pose_0) - [Between] - pose_1 - [Between] - ...  fix_k -> PoseTranslationPrior2D
 
 ``BetweenFactorPose2(x_{k-1}, x_k, u_k, Sigma_k)`` is the odometry step of
 :class:`coopfg.simulation.motion.UnicycleModel` (error Log(u_k^-1 x_{k-1}^-1 x_k) ~ N(0, Sigma_k)),
@@ -23,15 +23,8 @@ import gtsam
 import numpy as np
 
 from coopfg.simulation import se2
-from coopfg.simulation.motion import UnicycleModel
-from coopfg.simulation.scenario import Scenario
-
-#: pose keys of A1 and A2 (the CV graph uses 'a'..'d' for Point2 variables)
-POSE_KEYS = {1: "p", 2: "q"}
-
-
-def pose_key(agent: int, k: int) -> int:
-    return gtsam.symbol(POSE_KEYS[agent], k)
+from coopfg.simulation.motion import motion_model
+from coopfg.simulation.team import TeamScenario
 
 
 def body_to_world(theta: float) -> np.ndarray:
@@ -49,78 +42,71 @@ def as_vector(pose: gtsam.Pose2) -> np.ndarray:
 
 
 class PoseGraph:
-    """One run's unicycle graph; states handed in and out are [px, py, theta]."""
+    """One run's unicycle graph over every agent of a team (keys ``y`` with index
+    a (K+1) + k); states handed in and out are [px, py, theta]."""
 
     dim = 3
     #: every pose is in a nonlinear factor: one threshold for all (``ISAM2Settings.params``)
     variables = None
 
-    def __init__(self, scenario: Scenario, run: int):
-        self.sc, self.r = scenario, run
-        self.motion = UnicycleModel(scenario.subset([run]))
-        self.odom = {1: scenario.odom1[run], 2: scenario.odom2[run]}
-        self._initial = {a: tuple(m[0] for m in self.motion.initial(a)) for a in (1, 2)}
+    def __init__(self, team: TeamScenario, run: int):
+        self.team, self.r, self.K1 = team, run, team.epochs + 1
+        self._y0 = gtsam.symbol("y", 0)
+        self.motion = motion_model(team.subset([run]), "unicycle")
+        self.odom = team.odom[run]
+        self._initial = {a: tuple(m[0] for m in self.motion.initial(a)) for a in range(team.agents)}
 
-    def initial(self, agent: int) -> tuple[np.ndarray, np.ndarray]:
-        return self._initial[agent]
+    def key(self, a: int, k: int) -> int:
+        """The key of agent a's pose at epoch k."""
+        return self._y0 + a * self.K1 + k
 
-    def insert(self, values: gtsam.Values, agent: int, k: int, x: np.ndarray) -> None:
-        values.insert(pose_key(agent, k), as_pose(x))
+    position_key = key
 
-    def prior(self, agent: int) -> gtsam.NonlinearFactor:
-        x0, P0 = self.initial(agent)
+    def initial(self, a: int) -> tuple[np.ndarray, np.ndarray]:
+        return self._initial[a]
+
+    def insert(self, values: gtsam.Values, a: int, k: int, x: np.ndarray) -> None:
+        values.insert(self.key(a, k), as_pose(x))
+
+    def prior(self, a: int) -> gtsam.NonlinearFactor:
+        x0, P0 = self.initial(a)
         T = body_to_world(x0[2])
-        cov = T.T @ P0 @ T
-        return gtsam.PriorFactorPose2(
-            pose_key(agent, 0), as_pose(x0), gtsam.noiseModel.Gaussian.Covariance(cov)
-        )
+        noise = gtsam.noiseModel.Gaussian.Covariance(T.T @ P0 @ T)
+        return gtsam.PriorFactorPose2(self.key(a, 0), as_pose(x0), noise)
 
-    def fix(self, agent: int, k: int, z: np.ndarray, noise) -> gtsam.NonlinearFactor:
-        return gtsam.PoseTranslationPrior2D(pose_key(agent, k), gtsam.Point2(*z), noise)
+    def fix(self, a: int, k: int, z: np.ndarray, noise) -> gtsam.NonlinearFactor:
+        return gtsam.PoseTranslationPrior2D(self.key(a, k), gtsam.Point2(*z), noise)
 
     def transitions(self, k: int) -> list[tuple[tuple, gtsam.NonlinearFactor]]:
         return [
-            (
-                ("odometry", agent, k),
-                gtsam.BetweenFactorPose2(
-                    pose_key(agent, k - 1),
-                    pose_key(agent, k),
-                    as_pose(self.odom[agent][k]),
-                    gtsam.noiseModel.Gaussian.Covariance(self.motion.noise(k, agent)),
-                ),
-            )
-            for agent in (1, 2)
-        ]
+            (("odometry", a, k), gtsam.BetweenFactorPose2(
+                self.key(a, k - 1), self.key(a, k), as_pose(self.odom[a, k]),
+                gtsam.noiseModel.Gaussian.Covariance(self.motion.noise(k, a))))
+            for a in range(self.team.agents)
+        ]  # fmt: skip
 
-    def range(self, k: int, r: float, noise) -> gtsam.NonlinearFactor:
-        return gtsam.RangeFactorPose2(pose_key(1, k), pose_key(2, k), r, noise)
+    def range(self, k: int, s: int, t: int, r: float, noise) -> gtsam.NonlinearFactor:
+        return gtsam.RangeFactorPose2(self.key(s, k), self.key(t, k), r, noise)
 
-    def predict(self, x: np.ndarray, k: int, agent: int) -> np.ndarray:
-        return se2.compose(x, self.odom[agent][k])
+    def predict(self, x: np.ndarray, k: int, a: int) -> np.ndarray:
+        return se2.compose(x, self.odom[a, k])
 
-    def newest(self, isam: gtsam.ISAM2, agent: int, k: int) -> np.ndarray:
-        return as_vector(isam.calculateEstimatePose2(pose_key(agent, k)))
+    def newest(self, isam: gtsam.ISAM2, a: int, k: int) -> np.ndarray:
+        return as_vector(isam.calculateEstimatePose2(self.key(a, k)))
 
-    def state(self, est: gtsam.Values, agent: int, k: int) -> np.ndarray:
-        return as_vector(est.atPose2(pose_key(agent, k)))
+    def state(self, est: gtsam.Values, a: int, k: int) -> np.ndarray:
+        return as_vector(est.atPose2(self.key(a, k)))
 
-    def position_key(self, agent: int, k: int) -> int:
-        return pose_key(agent, k)
-
-    def a2_covariance(self, solver, k: int, x2: np.ndarray) -> np.ndarray:
-        return self.covariance(solver, 2, k, x2)
-
-    def covariance(self, solver, agent: int, k: int, x: np.ndarray) -> np.ndarray:
-        """World-frame covariance of ``agent``'s pose x at epoch k (ISAM2 or Marginals)."""
+    def covariance(self, solver, a: int, k: int, x: np.ndarray) -> np.ndarray:
+        """World-frame covariance of agent a's pose x at epoch k (ISAM2 or Marginals)."""
         T = body_to_world(x[2])
-        return T @ solver.marginalCovariance(pose_key(agent, k)) @ T.T
+        return T @ solver.marginalCovariance(self.key(a, k)) @ T.T
 
-    def restart_candidates(self, fixes, fix_ok, agent: int, k: int) -> list:
+    def restart_candidates(self, fixes, fix_ok, a: int, k: int) -> list:
         """Starting points for a batch re-solve at epoch k
-        (:mod:`coopfg.baselines.isam2_restart`): the agent's fix-anchored dead reckoning."""
-        keys = [pose_key(agent, j) for j in range(k + 1)]
-        return [anchored_start(keys, self.initial(agent)[0], self.odom[agent], fixes[agent],
-                               fix_ok[agent])]  # fmt: skip
+        (:mod:`coopfg.baselines.isam2_restart`): agent a's fix-anchored dead reckoning."""
+        keys = [self.key(a, j) for j in range(k + 1)]
+        return [anchored_start(keys, self.initial(a)[0], self.odom[a], fixes[a], fix_ok[a])]
 
 
 def anchored_start(keys: list[int], x0: np.ndarray, odometry, fixes, fix_ok):

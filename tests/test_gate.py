@@ -160,11 +160,11 @@ def test_with_the_gate_off_a_simulation_is_unchanged():
 
 
 def test_the_graph_keeps_rejected_ranges_out():
-    from coopfg.baselines.isam2 import ISAM2Settings, solve_run
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
 
     sc, planted = _with_outliers(runs=2)
-    _, graph, _ = solve_run(sc, 0, ISAM2Settings(range_gate=0.999))
-    kept = {int(lbl[1]) for lbl in graph.seen if lbl[0] == "range"}
+    _, graph, _ = solve_pair_run(sc, 0, ISAM2Settings(range_gate=0.999))
+    kept = {int(lbl[2]) for lbl in graph.seen if lbl[0] == "range"}  # ("range", link, k)
     planted_epochs = set(np.flatnonzero(planted[0]))
     clean = set(np.flatnonzero(sc.range_mask[0])) - planted_epochs
     assert len(kept & planted_epochs) <= 0.2 * len(planted_epochs)

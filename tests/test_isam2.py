@@ -1,26 +1,27 @@
-"""iSAM2 over both agents against batch Levenberg-Marquardt, gtsam.Marginals and the
-centralized EKF; the duplicate-factor guard; bad measurements."""
+"""iSAM2 on the pair (its team of two: A1 agent 0, A2 agent 1) against batch
+Levenberg-Marquardt, gtsam.Marginals and the centralized EKF; the duplicate-factor guard;
+bad measurements."""
 
 import dataclasses
 
 import gtsam
 import numpy as np
 import pytest
-from coopfg.baselines.isam2 import (
+from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
+from coopfg.baselines.isam2_graph import (
     CVBlocks,
+    CVGraph,
     DuplicateFactorError,
-    ISAM2Settings,
     RunGraph,
     cv_factor,
     cv_information,
-    key,
-    solve_run,
 )
 
 from coopfg.config import ScenarioConfig
 from coopfg.estimators.registry import make_estimator
 from coopfg.simulation.models import ConstantVelocity
 from coopfg.simulation.scenario import generate
+from coopfg.simulation.team import pair_as_team
 
 SETTINGS = ISAM2Settings()
 
@@ -33,12 +34,13 @@ def short_runs():
 @pytest.mark.parametrize("run", [0, 1, 2])
 def test_smoother_equals_batch_lm_and_marginals(short_runs, run, converged_lm):
     sc = short_runs
-    (_, _, sx, sP, *_), graph, _ = solve_run(sc, run, SETTINGS)
+    (_, _, sx, sP, *_), graph, _ = solve_pair_run(sc, run, SETTINGS)
     lm = converged_lm(graph.full_graph, graph.initial)
     marginals = gtsam.Marginals(graph.full_graph, lm)
+    m = graph.model
     for k in range(sc.epochs + 1):
-        ref_x = np.concatenate([lm.atPoint2(key("c", k)), lm.atPoint2(key("d", k))])
-        ref_P = marginals.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix()
+        ref_x = np.concatenate([lm.atPoint2(m.pos(1, k)), lm.atPoint2(m.vel(1, k))])
+        ref_P = marginals.jointMarginalCovariance([m.pos(1, k), m.vel(1, k)]).fullMatrix()
         np.testing.assert_allclose(sx[k], ref_x, rtol=0, atol=1e-6)
         np.testing.assert_allclose(sP[k], ref_P, rtol=1e-6, atol=1e-8)
 
@@ -62,6 +64,7 @@ def test_cv_factor_copies_stay_the_built_factor_on_their_own_keys(rng, agents):
     m = ConstantVelocity(0.7, 0.3)
     blocks = CVBlocks(cv_information(0.7, m.Q))
     chars = "abcdefgh"[: 2 * agents]
+    key = gtsam.symbol
 
     def quads(k):
         return [(key(chars[2 * a], k - 1), key(chars[2 * a + 1], k - 1), key(chars[2 * a], k),
@@ -94,15 +97,15 @@ def test_without_ranges_isam2_is_the_kalman_filter(short_runs):
 
 def test_no_factor_enters_twice(short_runs):
     sc = short_runs
-    (*_,), graph, isam = solve_run(sc, 0, SETTINGS)
+    (*_,), graph, isam = solve_pair_run(sc, 0, SETTINGS)
     # iSAM2 holds exactly the distinct factors handed out, once each
     assert isam.getFactorsUnsafe().nrFactors() == len(graph.seen) == graph.full_graph.size()
     # two priors, one CV factor per epoch (both agents), every fix and range
     expected = 2 + sc.epochs + sc.usable_fix1()[0].sum() + sc.usable_fix2()[0].sum()
     expected += sc.usable_ranges()[0].sum()
     assert len(graph.seen) == expected
-    fresh = RunGraph(sc, 0, SETTINGS)
-    guess = {1: sc.x1_0[0], 2: sc.x2_0[0]}
+    fresh = RunGraph(pair_as_team(sc), 0, SETTINGS)
+    guess = [sc.x1_0[0], sc.x2_0[0]]
     fresh.epoch(0, guess)
     with pytest.raises(DuplicateFactorError):
         fresh.epoch(0, guess)
@@ -112,11 +115,11 @@ def test_bad_ranges_are_skipped_and_counted(short_runs):
     sc = short_runs.subset([0])
     sc.ranges = sc.ranges.copy()
     sc.ranges[0, [3, 4, 5]] = [np.nan, np.inf, -2.0]
-    g = RunGraph(sc, 0, SETTINGS)
+    g = RunGraph(pair_as_team(sc), 0, SETTINGS)
     for k in range(sc.epochs + 1):
-        g.epoch(k, {1: sc.truth1[0, k], 2: sc.truth2[0, k]})
-    assert not {("range", 3), ("range", 4), ("range", 5)} & g.seen
-    assert ("range", 6) in g.seen
+        g.epoch(k, [sc.truth1[0, k], sc.truth2[0, k]])
+    assert not {("range", 0, 3), ("range", 0, 4), ("range", 0, 5)} & g.seen
+    assert ("range", 0, 6) in g.seen
     for name in ("isam2", "central-ekf", "naive-ekf"):
         est = make_estimator(name).estimate(sc)
         assert est.skipped["ranges"] == 3 + short_runs.subset([0]).skipped_counts()["ranges"]
@@ -140,7 +143,7 @@ def _range_noise_models(graph):
 
 def test_huber_kernel_is_an_option(short_runs):
     sc = short_runs.subset([0])
-    (cx, *_), g, _ = solve_run(sc, 0, ISAM2Settings(huber_k=1.345))
+    (cx, *_), g, _ = solve_pair_run(sc, 0, ISAM2Settings(huber_k=1.345))
     assert np.all(np.isfinite(cx))
     models = _range_noise_models(g.full_graph)
     assert models and all(isinstance(m, gtsam.noiseModel.Robust) for m in models)
@@ -150,7 +153,7 @@ def test_huber_kernel_is_an_option(short_runs):
     assert huber.weight(1.0) == 1.0 and np.isclose(huber.weight(3 * 1.345), 1 / 3)
     np.testing.assert_allclose(models[0].noise().sigmas(), sc.model_range_std[:1])
     # and without the option the ranges are plain Gaussian
-    (_, *_), g, _ = solve_run(sc, 0, ISAM2Settings())
+    (_, *_), g, _ = solve_pair_run(sc, 0, ISAM2Settings())
     plain = _range_noise_models(g.full_graph)
     assert plain and not any(isinstance(m, gtsam.noiseModel.Robust) for m in plain)
 
@@ -187,7 +190,7 @@ def test_isam2_alone_never_smooths_and_the_smoother_finishes_its_pass(short_runs
     assert len(solves) == 1 and sol.pending is None and sol.smoothed_seconds > 0
     assert smooth.seconds > causal.seconds
     for r in range(sc.runs):
-        (cx, cP, sx, sP, *_), _, _ = solve_run(sc, r, SETTINGS, keep_history=False)
+        (cx, cP, sx, sP, *_), _, _ = solve_pair_run(sc, r, SETTINGS, keep_history=False)
         np.testing.assert_array_equal(causal.x[r], cx)
         np.testing.assert_array_equal(causal.P[r], cP)
         np.testing.assert_array_equal(smooth.x[r], sx)
@@ -203,15 +206,15 @@ def test_the_smoothers_bayes_tree_is_linearized_where_it_stops(short_runs):
     gtsam.Marginals' covariances at the estimate it returns."""
     from coopfg.baselines.isam2_smoother import newton_steps
 
-    _, graph, isam = solve_run(short_runs, 1, SETTINGS, want_smoothed=False)
-    factors = isam.getFactorsUnsafe()
+    _, graph, isam = solve_pair_run(short_runs, 1, SETTINGS, want_smoothed=False)
+    factors, m = isam.getFactorsUnsafe(), graph.model
     for steps, tolerance in ((1, 1e-10), (60, 1e-10)):
         est, tree, converged = newton_steps(factors, isam.calculateEstimate(), tolerance,
                                             steps, False)  # fmt: skip
         assert converged == (steps == 60)
         reference = gtsam.Marginals(factors, est)
         for k in (0, 60, short_runs.epochs):
-            keys = [key("c", k), key("d", k)]
+            keys = [m.pos(1, k), m.vel(1, k)]
             np.testing.assert_allclose(tree.jointMarginalCovariance(keys).fullMatrix(),
                                        reference.jointMarginalCovariance(keys).fullMatrix(),
                                        rtol=1e-7, atol=1e-10)  # fmt: skip
@@ -223,18 +226,18 @@ def test_a_linearizations_zero_update_error_is_the_graph_error_without_robust_no
     with a Huber kernel and a range beyond its threshold it is not (the reweighted square),
     which is why a robust graph keeps ``graph.error``."""
     rng = np.random.default_rng(3)
-    _, _, isam = solve_run(short_runs, 0, SETTINGS, want_smoothed=False)
-    factors, est = isam.getFactorsUnsafe(), isam.calculateEstimate()
+    _, g, isam = solve_pair_run(short_runs, 0, SETTINGS, want_smoothed=False)
+    factors, est, m = isam.getFactorsUnsafe(), isam.calculateEstimate(), g.model
     zero = est.zeroVectors()
     for scale in (0.0, 0.1, 3.0):
         moved = gtsam.VectorValues()
-        for k in (key("a", 5), key("c", 50), key("d", 100)):
+        for k in (m.pos(0, 5), m.pos(1, 50), m.vel(1, 100)):
             moved.insert(k, rng.normal(0, scale, 2))
         at = est.retract(est.zeroVectors().update(moved))
         assert np.isclose(factors.linearize(at).error(zero), factors.error(at), rtol=1e-12)
     sc = dataclasses.replace(short_runs, ranges=short_runs.ranges.copy())
     sc.ranges[0, 40] += 30.0  # an outlier far beyond 0.5 standard deviations
-    _, _, robust = solve_run(sc, 0, ISAM2Settings(huber_k=0.5), want_smoothed=False)
+    _, _, robust = solve_pair_run(sc, 0, ISAM2Settings(huber_k=0.5), want_smoothed=False)
     factors, est = robust.getFactorsUnsafe(), robust.calculateEstimate()
     assert not np.isclose(factors.linearize(est).error(zero), factors.error(est), rtol=1e-6)
 
@@ -245,23 +248,23 @@ def test_with_a_huber_kernel_the_smoother_is_batch_lm(short_runs, converged_lm):
     sc = dataclasses.replace(short_runs, ranges=short_runs.ranges.copy())
     sc.ranges[1, 30:100:7] += 8.0
     settings = ISAM2Settings(huber_k=1.345)
-    (_, _, sx, _, *_), graph, _ = solve_run(sc, 1, settings)
+    (_, _, sx, _, *_), graph, _ = solve_pair_run(sc, 1, settings)
     lm = converged_lm(graph.full_graph, graph.initial)
-    ref = np.stack([lm.atPoint2(key("c", k)) for k in range(sc.epochs + 1)])
+    ref = np.stack([lm.atPoint2(graph.model.pos(1, k)) for k in range(sc.epochs + 1)])
     np.testing.assert_allclose(sx[:, :2], ref, rtol=0, atol=1e-6)
 
 
-def test_the_cv_graphs_key_lists_are_gtsams_symbols(short_runs):
-    """The per-run key lists (index-0 key plus the index) are the keys gtsam.symbol makes."""
-    from coopfg.baselines.isam2 import CVGraph
-
-    m = CVGraph(short_runs, 0)
-    for agent, (p, v) in ((1, ("a", "b")), (2, ("c", "d"))):
+def test_the_cv_graphs_keys_are_gtsams_symbols_one_per_agent_and_epoch(short_runs):
+    """The computed keys (index-0 key plus the index a (K+1) + k) are the keys gtsam.symbol
+    makes, and no two agents' or epochs' coincide."""
+    m = CVGraph(pair_as_team(short_runs), 0)
+    K1 = short_runs.epochs + 1
+    for a in (0, 1):
         for k in (0, 1, 57, short_runs.epochs):
-            assert m.p_keys[agent][k] == gtsam.symbol(p, k)
-            assert m.v_keys[agent][k] == gtsam.symbol(v, k)
-    assert len(m.p_keys[1]) == short_runs.epochs + 1
-
+            assert m.pos(a, k) == gtsam.symbol("x", a * K1 + k)
+            assert m.vel(a, k) == gtsam.symbol("v", a * K1 + k)
+    keys = {f(a, k) for f in (m.pos, m.vel) for a in (0, 1) for k in range(K1)}
+    assert len(keys) == 4 * K1
 
 
 def test_velocities_are_never_relinearized_and_that_changes_no_estimate(short_runs):
@@ -269,10 +272,9 @@ def test_velocities_are_never_relinearized_and_that_changes_no_estimate(short_ru
     ever leaves the linearization point it was added at, while positions do (the ranges
     move them), and every causal estimate and marginal equals that of the one threshold
     for all variables, which relinearizes velocities too: they are in linear factors only."""
-    from coopfg.baselines.isam2 import CVGraph
-
     from coopfg.runners.bench import isam2_epoch_graphs
 
+    m = CVGraph(pair_as_team(short_runs), 1)
     out = {}
     for per_character in (False, True):
         graphs = isam2_epoch_graphs(short_runs, 1, SETTINGS)
@@ -283,16 +285,16 @@ def test_velocities_are_never_relinearized_and_that_changes_no_estimate(short_ru
             for j in values.keys():
                 first[j] = values.atPoint2(j)
             relinearized += isam.update(graph, values).getVariablesRelinearized()
-            xs.append(isam.calculateEstimatePoint2(key("c", k)))
-            Ps.append(isam.jointMarginalCovariance([key("c", k), key("d", k)]).fullMatrix())
+            xs.append(isam.calculateEstimatePoint2(m.pos(1, k)))
+            Ps.append(isam.jointMarginalCovariance([m.pos(1, k), m.vel(1, k)]).fullMatrix())
         theta = isam.getLinearizationPoint()
         moved = {c: max(np.abs(theta.atPoint2(j) - first[j]).max() for j in first
-                        if chr(gtsam.Symbol(j).chr()) == c) for c in "abcd"}  # fmt: skip
+                        if chr(gtsam.Symbol(j).chr()) == c) for c in "xv"}  # fmt: skip
         out[per_character] = relinearized, np.array(xs), np.array(Ps), moved
     (n_all, x_all, P_all, moved_all), (n_pos, x_pos, P_pos, moved_pos) = out[False], out[True]
-    assert moved_pos["b"] == moved_pos["d"] == 0.0
-    assert moved_pos["c"] > SETTINGS.relinearize_threshold
-    assert moved_all["d"] > 0.0  # the one threshold relinearizes velocities
+    assert moved_pos["v"] == 0.0
+    assert moved_pos["x"] > SETTINGS.relinearize_threshold
+    assert moved_all["v"] > 0.0  # the one threshold relinearizes velocities
     assert n_pos < n_all
     np.testing.assert_allclose(x_pos, x_all, rtol=0, atol=1e-9)
     np.testing.assert_allclose(P_pos, P_all, rtol=1e-8, atol=1e-12)
@@ -301,23 +303,13 @@ def test_velocities_are_never_relinearized_and_that_changes_no_estimate(short_ru
 def test_each_cv_graph_names_its_own_key_characters_and_the_ranges_as_nonlinear(short_runs):
     """``variables`` covers every character the graph's keys use (GTSAM looks each key's
     up), and marks nonlinear exactly those the range factors involve."""
-    from coopfg.baselines.isam2 import CVGraph
-    from coopfg.baselines.team_isam2 import TeamCVGraph
-
-    from coopfg.simulation.team import pair_as_team
-
     def character(j):
         return chr(gtsam.Symbol(j).chr())
 
-    pair = CVGraph(short_runs, 0)
-    team = TeamCVGraph(pair_as_team(short_runs), 0)
-    for model, graph_keys, range_keys in (
-        (pair, [pair.p_keys[a][3] for a in (1, 2)] + [pair.v_keys[a][3] for a in (1, 2)],
-         pair.range(3, 10.0, None).keys()),
-        (team, [team.pos(a, 3) for a in (0, 1)] + [team.vel(a, 3) for a in (0, 1)],
-         team.range(3, 0, 1, 10.0, None).keys()),
-    ):  # fmt: skip
-        assert {character(j) for j in graph_keys} == set(model.variables)
-        nonlinear = {c for c, (_, is_nonlinear) in model.variables.items() if is_nonlinear}
-        assert {character(j) for j in range_keys} == nonlinear
-        assert all(dim == 2 for dim, _ in model.variables.values())
+    model = CVGraph(pair_as_team(short_runs), 0)
+    graph_keys = [model.pos(a, 3) for a in (0, 1)] + [model.vel(a, 3) for a in (0, 1)]
+    range_keys = model.range(3, 0, 1, 10.0, None).keys()
+    assert {character(j) for j in graph_keys} == set(model.variables)
+    nonlinear = {c for c, (_, is_nonlinear) in model.variables.items() if is_nonlinear}
+    assert {character(j) for j in range_keys} == nonlinear
+    assert all(dim == 2 for dim, _ in model.variables.values())

@@ -9,8 +9,8 @@ import warnings
 import gtsam
 import numpy as np
 import pytest
-from coopfg.baselines.isam2 import ISAM2Settings, smoothed, solve_run
-from coopfg.baselines.isam2_pose2 import anchored_dead_reckoning, pose_key
+from coopfg.baselines.isam2 import ISAM2Settings, smoothed, solve_pair_run, solve_run
+from coopfg.baselines.isam2_pose2 import PoseGraph, anchored_dead_reckoning
 from coopfg.baselines.isam2_restart import DescentCheck, FixCheck, fix_nis
 from scipy import stats
 
@@ -112,10 +112,12 @@ def test_simulation_is_unchanged_by_the_default():
 
 
 def _truth_values(sc, r, K):
-    v = gtsam.Values()
-    for a, T, H in ((1, sc.truth1[r], sc.heading1[r]), (2, sc.truth2[r], sc.heading2[r])):
+    from coopfg.simulation.team import pair_as_team
+
+    v, m = gtsam.Values(), PoseGraph(pair_as_team(sc), r)
+    for a, T, H in ((0, sc.truth1[r], sc.heading1[r]), (1, sc.truth2[r], sc.heading2[r])):
         for k in range(K + 1):
-            v.insert(pose_key(a, k), gtsam.Pose2(T[k, 0], T[k, 1], H[k]))
+            v.insert(m.key(a, k), gtsam.Pose2(T[k, 0], T[k, 1], H[k]))
     return v
 
 
@@ -137,7 +139,7 @@ def test_the_restart_leaves_a_wrong_basin_on_a_recording(mrclam_root):
 
     def smoothed_rmse(p):
         settings = dataclasses.replace(base, restart_check=p)
-        (_, _, sx, _, *_), g, isam = solve_run(sc, r, settings, keep_history=False)
+        (_, _, sx, _, *_), g, isam = solve_pair_run(sc, r, settings, keep_history=False)
         return float(np.sqrt(((sx[:, :2] - sc.truth2[r][:, :2]) ** 2).sum(1).mean())), g, isam
 
     stuck, g0, _ = smoothed_rmse(0.0)
@@ -155,15 +157,15 @@ def test_a_team_restart_lowers_the_error_of_the_graph_so_far():
     # (p tiny: every NIS exceeds its quantile, any decrease beats its margin), the fix-anchored
     # start among the candidates; the restarted iSAM2 holds the same factors at the error of
     # batch LM's optimum (a separate solve)
+    from coopfg.baselines.isam2_graph import RunGraph
     from coopfg.baselines.isam2_restart import restarted
-    from coopfg.baselines.team_isam2 import TeamRunGraph
 
     from coopfg.simulation.team import generate_team, team_from_options
 
     cfg = ScenarioConfig(epochs=60, range_std=0.5)
     team = generate_team(team_from_options(cfg, 3, 1, "all", True), cfg, 5, range(1))
     settings = ISAM2Settings(motion="unicycle")
-    g = TeamRunGraph(team, 0, settings)
+    g = RunGraph(team, 0, settings)
     m = g.model
     isam = gtsam.ISAM2(settings.params(team=True))
     guess = [m.initial(a)[0].copy() for a in range(team.agents)]
@@ -362,7 +364,7 @@ def test_the_descent_check_brings_causal_isam2_back_towards_the_optimum_on_a_rec
                          restart_check=0.999)  # fmt: skip
 
     def excess(settings):
-        _, g, isam = solve_run(sc, 29, settings, want_smoothed=False, keep_history=False)
+        _, g, isam = solve_pair_run(sc, 29, settings, want_smoothed=False, keep_history=False)
         graph = isam.getFactorsUnsafe()
         estimate = isam.calculateEstimate()
         _, optimum = converged_lm(graph, estimate)
@@ -378,9 +380,8 @@ def test_a_team_takes_the_descent_check_after_each_epoch(monkeypatch):
     # the team loop hands every epoch's rise to the descent check (a spy that records and
     # declines); each is the change of the whole graph's error over the epoch (20 updates at
     # most, relinearizing), evaluated here on iSAM2's whole estimate
-    import coopfg.baselines.team_isam2 as team_isam2
+    import coopfg.baselines.isam2 as isam2
     from coopfg.baselines.isam2_restart import DescentCheck as Real
-    from coopfg.baselines.team_isam2 import solve_team_run
 
     from coopfg.simulation.team import generate_team, team_from_options
 
@@ -407,8 +408,8 @@ def test_a_team_takes_the_descent_check_after_each_epoch(monkeypatch):
             assert self.on
             return None
 
-    monkeypatch.setattr(team_isam2, "DescentCheck", Spy)
-    solve_team_run(team, 0, ISAM2Settings(motion="unicycle", descent_check=0.999),
+    monkeypatch.setattr(isam2, "DescentCheck", Spy)
+    solve_run(team, 0, ISAM2Settings(motion="unicycle", descent_check=0.999),
                    want_smoothed=False)  # fmt: skip
     assert len(seen) == team.epochs + 1
     np.testing.assert_allclose([r for r, _ in seen], [w for _, w in seen], rtol=1e-7, atol=1e-7)

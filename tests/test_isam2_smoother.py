@@ -6,17 +6,25 @@ import coopfg.baselines.isam2_smoother as sm
 import gtsam
 import numpy as np
 import pytest
-from coopfg.baselines.isam2 import ISAM2Settings, key, solve_run
+from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
+from coopfg.baselines.isam2_graph import CVGraph
 
 from coopfg.config import ScenarioConfig
 from coopfg.simulation.scenario import generate
+from coopfg.simulation.team import pair_as_team
 
 
 @pytest.fixture(scope="module")
 def final_graph():
     sc = generate(ScenarioConfig(epochs=60), 5, range(1))
-    _, _, isam = solve_run(sc, 0, ISAM2Settings(), want_smoothed=False)
+    _, _, isam = solve_pair_run(sc, 0, ISAM2Settings(), want_smoothed=False)
     return isam.getFactorsUnsafe(), isam.calculateEstimate()
+
+
+def _a2_keys(k: int) -> tuple[int, int]:
+    """A2's position and velocity keys at epoch k in :func:`final_graph`'s graph."""
+    m = CVGraph(pair_as_team(generate(ScenarioConfig(epochs=60), 5, range(1))), 0)
+    return m.pos(1, k), m.vel(1, k)
 
 
 def _hessian(system: gtsam.GaussianFactorGraph, keys: list) -> np.ndarray:
@@ -96,7 +104,7 @@ def test_an_indefinite_newton_system_falls_back_to_gauss_newton(final_graph, mon
         calls.append(1)
         system = gtsam.GaussianFactorGraph()
         system.push_back(lin)
-        system.push_back(gtsam.HessianFactor(key("c", 3), -1e9 * np.eye(2), np.zeros(2), 0.0))
+        system.push_back(gtsam.HessianFactor(_a2_keys(3)[0], -1e9 * np.eye(2), np.zeros(2), 0.0))
         return system
 
     monkeypatch.setattr(sm.RangeCurvature, "newton_system", indefinite)
@@ -104,7 +112,7 @@ def test_an_indefinite_newton_system_falls_back_to_gauss_newton(final_graph, mon
     assert converged and len(calls) > 3
     for k in est.keys():
         np.testing.assert_allclose(x.atPoint2(k), reference.atPoint2(k), rtol=0, atol=1e-8)
-    keys = [key("c", 30), key("d", 30)]
+    keys = list(_a2_keys(30))
     np.testing.assert_allclose(fallback_tree.jointMarginalCovariance(keys).fullMatrix(),
                                tree.jointMarginalCovariance(keys).fullMatrix(),
                                rtol=1e-7)  # fmt: skip
@@ -113,7 +121,7 @@ def test_an_indefinite_newton_system_falls_back_to_gauss_newton(final_graph, mon
 def test_no_curvature_on_robust_ranges_or_pose_variables():
     sc = generate(ScenarioConfig(epochs=30), 5, range(1))
     for settings in (ISAM2Settings(huber_k=1.345), ISAM2Settings(motion="unicycle")):
-        _, _, isam = solve_run(sc, 0, settings, want_smoothed=False)
+        _, _, isam = solve_pair_run(sc, 0, settings, want_smoothed=False)
         assert sm.RangeCurvature.of(isam.getFactorsUnsafe(), isam.calculateEstimate()) is None
 
 
@@ -141,7 +149,7 @@ def test_a_robust_graph_evaluates_every_trial_on_the_graph():
     cases = ((ISAM2Settings(huber_k=1.345), True), (ISAM2Settings(huber_k=50.0), True),
              (ISAM2Settings(), False))  # fmt: skip
     for settings, robust in cases:
-        _, _, isam = solve_run(sc, 0, settings, want_smoothed=False)
+        _, _, isam = solve_pair_run(sc, 0, settings, want_smoothed=False)
         graph = _CountingGraph(isam.getFactorsUnsafe())
         _, _, converged = sm.newton_steps(graph, isam.calculateEstimate(), 1e-10, 60, False,
                                           robust)  # fmt: skip

@@ -205,7 +205,7 @@ def test_central_ekf_kernel_equals_its_numpy_path_on_the_pair(motion):
 def test_central_ekf_kernel_equals_its_numpy_path_on_a_team(motion):
     """Five agents, mutual all-to-all ranging, two anchors: every agent's block of the
     joint state and covariance and the NIS of every range."""
-    from coopfg.baselines.team_central_ekf import TeamCentralEKF
+    from coopfg.baselines.central_ekf import CentralEKF
 
     from coopfg.simulation.motion import motion_model
     from coopfg.simulation.team import generate_team, team_from_options
@@ -214,7 +214,7 @@ def test_central_ekf_kernel_equals_its_numpy_path_on_a_team(motion):
                          range_std=1.0)  # fmt: skip
     team = generate_team(team_from_options(cfg, 5, 2, "all", True), cfg, 2, range(6))
     fc = FilterConfig(engine="numba", motion=motion)
-    est = TeamCentralEKF(fc)
+    est = CentralEKF(fc)
     a = est.estimate(team)
     b = est.estimate_numpy(team, motion_model(team, motion))
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-8)

@@ -8,8 +8,8 @@ import dataclasses
 import gtsam
 import numpy as np
 import pytest
-from coopfg.baselines.isam2 import ISAM2Settings, solve_run
-from coopfg.baselines.isam2_pose2 import body_to_world, pose_key
+from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
+from coopfg.baselines.isam2_pose2 import body_to_world
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import make_estimator
@@ -140,16 +140,17 @@ def test_pose_smoother_equals_batch_lm(converged_lm):
     sc = generate(ScenarioConfig(epochs=60), 5, range(2))
     settings = ISAM2Settings(motion="unicycle")
     for run in range(sc.runs):
-        (_, _, sx, sP, *_), graph, _ = solve_run(sc, run, settings)
+        (_, _, sx, sP, *_), graph, _ = solve_pair_run(sc, run, settings)
+        a2 = graph.model.key  # A2 is agent 1 of the pair's team
         lm = converged_lm(graph.full_graph, graph.initial)
         marginals = gtsam.Marginals(graph.full_graph, lm)
         for k in range(sc.epochs + 1):
-            pose = lm.atPose2(pose_key(2, k))
+            pose = lm.atPose2(a2(1, k))
             ref = np.array([pose.x(), pose.y(), pose.theta()])
             T = body_to_world(ref[2])
             np.testing.assert_allclose(sx[k], ref, atol=1e-6)
             np.testing.assert_allclose(
-                sP[k], T @ marginals.marginalCovariance(pose_key(2, k)) @ T.T, rtol=1e-5, atol=1e-7
+                sP[k], T @ marginals.marginalCovariance(a2(1, k)) @ T.T, rtol=1e-5, atol=1e-7
             )
 
 

@@ -5,10 +5,9 @@ import json
 import subprocess
 import sys
 
-import gtsam
 import numpy as np
 import pytest
-from coopfg.baselines.isam2 import ISAM2Settings, solve_run
+from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
 
 from coopfg.config import ConfigError, FilterConfig
 from coopfg.datasets.calibration import calibrate
@@ -73,9 +72,9 @@ def test_pose_smoother_converges_where_gauss_newton_cycles(converged_lm):
     rec = load_plaza("Plaza1")
     sc = recorded_scenario(rec, "beacon0", "robot", 1, 0, plan, duration=200.0)
     sc = sc.at_epochs(np.arange(144))
-    (_, _, sx, *_), graph, _ = solve_run(sc, 0, ISAM2Settings(motion="unicycle"))
+    (_, _, sx, *_), graph, _ = solve_pair_run(sc, 0, ISAM2Settings(motion="unicycle"))
     lm = converged_lm(graph.full_graph, graph.initial)
-    last = lm.atPose2(gtsam.symbol("q", 143))
+    last = lm.atPose2(graph.model.key(1, 143))  # A2, agent 1 of the pair's team
     np.testing.assert_allclose(sx[143, :2], [last.x(), last.y()], atol=1e-3)
 
 
@@ -215,7 +214,7 @@ def test_the_partial_relinearization_check_keeps_the_estimate(mrclam_root):
     rec = load_mrclam(mrclam_root, 1, 2)
     plan = FixPlan(sensors=calibrate(rec, ["robot1", "robot2"]))
     sc = recorded_scenario(rec, "robot1", "robot2", 1, 0, plan, duration=300.0)
-    out = [solve_run(sc, 0, ISAM2Settings(motion="unicycle", partial_relinearization_check=p),
+    out = [solve_pair_run(sc, 0, ISAM2Settings(motion="unicycle", partial_relinearization_check=p),
                      want_smoothed=False, keep_history=False)[0][0]
            for p in (False, True)]  # fmt: skip
     assert np.abs(out[0][:, :2] - out[1][:, :2]).max() < 0.25

@@ -9,8 +9,7 @@ import dataclasses
 import gtsam
 import numpy as np
 import pytest
-from coopfg.baselines.isam2 import ISAM2Settings
-from coopfg.baselines.team_isam2 import solve_team_run
+from coopfg.baselines.isam2 import ISAM2Settings, solve_run
 from scipy import stats
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
@@ -174,7 +173,7 @@ def test_isam2_is_at_or_below_every_decentralized_estimator_on_the_median_run(mu
 
 def test_team_isam2_equals_batch_levenberg_marquardt(converged_lm):
     team = _team(n=3, anchors=1, topology="all", epochs=40, runs=1)
-    (_, _, sx, sP, *_), graph, _ = solve_team_run(team, 0, ISAM2Settings(), keep_history=True)
+    (_, _, sx, sP, *_), graph, _ = solve_run(team, 0, ISAM2Settings(), keep_history=True)
     lm = converged_lm(graph.full_graph, graph.initial)
     marginals = gtsam.Marginals(graph.full_graph, lm)
     m = graph.model
@@ -194,7 +193,7 @@ def test_team_isam2_equals_batch_levenberg_marquardt(converged_lm):
 
 def test_every_range_enters_the_team_graph_once():
     team = _team(n=3, anchors=1, topology="all", epochs=20, runs=1)
-    _, graph, _ = solve_team_run(team, 0, ISAM2Settings(), keep_history=True)
+    _, graph, _ = solve_run(team, 0, ISAM2Settings(), keep_history=True)
     ranges = [label for label in graph.seen if label[0] == "range"]
     assert len(ranges) == int(team.usable_ranges()[0].sum())
 

@@ -199,7 +199,7 @@ def _motion_arrays(team: TeamScenario, model: MotionModel):
 def compiled_central_ekf(team: TeamScenario, model: MotionModel, filter_config):
     """The team's joint EKF through :func:`coopfg.estimators.kernels.central_ekf_filter`:
     x (R, N, K+1, n), P, NIS sums and counts (R, N, K+1) and the ranges the gate rejected
-    (R,), as :class:`coopfg.baselines.team_central_ekf.TeamCentralEKF` computes them."""
+    (R,), as :class:`coopfg.baselines.central_ekf.CentralEKF` computes them."""
     from coopfg.estimators import kernels as kn
 
     R, N, K, n = team.runs, team.agents, team.epochs, model.dim

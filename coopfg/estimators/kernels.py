@@ -997,7 +997,7 @@ def central_ekf_filter(start, stop, X0, P0, fix, fix_ok, var_fix, ranges, range_
                        nis_count, rejected):  # fmt: skip
     """One EKF over the team's joint state X = [x_0, ..., x_{N-1}] (n states each) with
     every raw measurement, over runs start..stop-1 without the GIL (its numpy path:
-    coopfg.baselines.team_central_ekf.TeamCentralEKF): per epoch every agent's block
+    coopfg.baselines.central_ekf.CentralEKF): per epoch every agent's block
     predicts (``motion`` as in :func:`agents_filter`), every agent's usable fix in agent
     order, then every usable range of link e = (s, t) in link order, linearised at the
     current estimate (h: -u' at t's position, u' at s's, u from p_t to p_s), gated on its

@@ -93,9 +93,11 @@ DECENTRALIZED: dict[str, tuple[str, str]] = {
 
 #: the centralized team estimators, name -> "module:Class", imported on first use
 CENTRALIZED: dict[str, str] = {
-    "central-ekf": "coopfg.baselines.team_central_ekf:TeamCentralEKF",
-    "isam2": "coopfg.baselines.team_isam2:TeamISAM2Causal",
-    "isam2-smoother": "coopfg.baselines.team_isam2:TeamISAM2Smoother",
+    "central-ekf": "coopfg.baselines.central_ekf:CentralEKF",
+    "isam2": "coopfg.baselines.isam2:ISAM2Causal",
+    "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
+    "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
+    "central-ekf-matched": "coopfg.baselines.central_ekf:CentralEKFMatched",
 }
 #: the pair's name of the agent alone is 'a2-only'; on a team it is 'solo'
 TEAM_ALIASES = {"a2-only": "solo"}
@@ -123,7 +125,10 @@ def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Esti
     two (:class:`~coopfg.estimators.team.PairFromTeam`). :class:`EstimatorError` (a
     ValueError) in one line otherwise."""
     if name in REGISTRY:
-        return _load_builtin(REGISTRY[name])(filter_config)
+        cls = _load_builtin(REGISTRY[name])
+        if issubclass(cls, TeamEstimator):  # one implementation: the team's, on the pair
+            return PairFromTeam(cls(filter_config))
+        return cls(filter_config)
     if name in team_estimators():
         raise EstimatorError(f"{name!r} runs on teams only (--agents N or --team FILE)")
     cls = plugin_class(resolve(name))

@@ -4,8 +4,8 @@ A team estimator turns a :class:`~coopfg.simulation.team.TeamScenario` into ever
 estimate and covariance at every epoch (:class:`TeamEstimates`). The decentralized ones
 run the pair's range rules (:mod:`coopfg.estimators.ut_sci`, :mod:`coopfg.baselines`)
 unchanged, once per agent and partner; the centralized ones hold one joint state or graph
-over the whole team (:mod:`coopfg.baselines.team_central_ekf`,
-:mod:`coopfg.baselines.team_isam2`).
+over the whole team (:mod:`coopfg.baselines.central_ekf`,
+:mod:`coopfg.baselines.isam2`).
 
 **Decentralized bookkeeping** (split covariance intersection, SCI: Li & Nashashibi, "Split
 covariance intersection filter: theory and its application to vehicle localization", IEEE
@@ -194,6 +194,12 @@ class TeamEstimator(ABC):
     def estimate(self, team: TeamScenario) -> TeamEstimates:
         """Every agent's estimates for every run and epoch of ``team``."""
 
+    def estimate_pair(self, team: TeamScenario) -> TeamEstimates:
+        """The estimates on the pair, given as its team of two (A2 agent 1, whose rows
+        :class:`PairFromTeam` reports): :meth:`estimate`, unless the pair has a rule of its
+        own (iSAM2's update rule, which keeps the pair's numbers those pinned)."""
+        return self.estimate(team)
+
     def kernel(self) -> str | None:
         """The compiled kernel :meth:`estimate` runs, None if none (the pair's
         :meth:`coopfg.estimators.base.Estimator.kernel`)."""
@@ -269,7 +275,7 @@ class PairFromTeam(Estimator):
 
     def estimate(self, scenario: Scenario) -> Estimates:
         team = pair_as_team(scenario)
-        est = self.team_estimator.estimate(team)
+        est = self.team_estimator.estimate_pair(team)
         nis = None
         if est.nis_sum is not None and est.nis_count is not None:
             nis = np.where(est.nis_count[:, 1] > 0, est.nis_sum[:, 1], np.nan)

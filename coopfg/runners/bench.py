@@ -95,7 +95,7 @@ def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
     over the same factors and initial values, prebuilt: updates and the newest A2 estimate
     only, and the same plus the per-epoch marginal the estimator needs for NEES. Each is
     timed ``repeats`` times per run, interleaved, and the fastest kept (noise only adds)."""
-    from coopfg.baselines.isam2 import ISAM2Settings, solve_run
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
 
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
     settings = ISAM2Settings()
@@ -108,7 +108,7 @@ def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
         graphs = isam2_epoch_graphs(sc, r, settings)
         times = {n: [] for n in best}
         for _ in range(repeats):
-            times["estimator"].append(_timed(solve_run, sc, r, settings, False, False)[1])
+            times["estimator"].append(_timed(solve_pair_run, sc, r, settings, False, False)[1])
             times["bare"].append(_timed(bare, graphs, False)[1])
             times["bare_marginals"].append(_timed(bare, graphs, True)[1])
         for n in best:
@@ -128,34 +128,33 @@ def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
 def isam2_epoch_graphs(sc, r: int, settings) -> list:
     """Run ``r``'s per-epoch (factors, initial values), exactly as the estimator adds them
     (its own initial guesses), prebuilt for the bare loop."""
-    from coopfg.baselines.isam2 import RunGraph, key, solve_run
+    from coopfg.baselines.isam2 import solve_pair_run
+    from coopfg.baselines.isam2_graph import RunGraph
+    from coopfg.simulation.team import pair_as_team
 
-    _, used, _ = solve_run(sc, r, settings, want_smoothed=False)
-    g = RunGraph(sc, r, settings)
-
-    def guess(k: int, v=used.initial) -> dict[int, np.ndarray]:
-        return {
-            a: np.concatenate([v.atPoint2(key(p, k)), v.atPoint2(key(q, k))])
-            for a, (p, q) in ((1, ("a", "b")), (2, ("c", "d")))
-        }
-
-    return [g.epoch(k, guess(k)) for k in range(sc.epochs + 1)]
+    _, used, _ = solve_pair_run(sc, r, settings, want_smoothed=False)
+    g = RunGraph(pair_as_team(sc), r, settings)
+    m = g.model
+    return [g.epoch(k, [m.state(used.initial, a, k) for a in (0, 1)])
+            for k in range(sc.epochs + 1)]  # fmt: skip
 
 
 def bare_isam2_loop(graphs: list, settings, with_marginals: bool) -> np.ndarray:
     """Plain GTSAM: one ``ISAM2.update`` per epoch, then A2's newest position and velocity
     (and, ``with_marginals``, their joint marginal covariance). Returns the (K+1, 4)
     estimates, so that a test can check it does the estimator's work."""
-    from coopfg.baselines.isam2 import CVGraph, key
+    from coopfg.baselines.isam2_graph import CVGraph
 
     isam = gtsam.ISAM2(settings.params(variables=CVGraph.variables))
     out = np.empty((len(graphs), 4))
+    # A2's keys: agent 1 of the pair's team, x/v at index (K+1) + k (CVGraph.pos, .vel)
+    x0, v0 = gtsam.symbol("x", len(graphs)), gtsam.symbol("v", len(graphs))
     for k, (graph, values) in enumerate(graphs):
         isam.update(graph, values)
-        out[k, :2] = isam.calculateEstimatePoint2(key("c", k))
-        out[k, 2:] = isam.calculateEstimatePoint2(key("d", k))
+        out[k, :2] = isam.calculateEstimatePoint2(x0 + k)
+        out[k, 2:] = isam.calculateEstimatePoint2(v0 + k)
         if with_marginals:
-            isam.jointMarginalCovariance([key("c", k), key("d", k)])
+            isam.jointMarginalCovariance([x0 + k, v0 + k])
     return out
 
 
@@ -205,7 +204,7 @@ def bench_isam2_recording(duration: float | None) -> dict:
     can reach)."""
     import warnings
 
-    from coopfg.baselines.isam2 import ISAM2Settings, solve_run
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
     from coopfg.datasets.calibration import calibrate
     from coopfg.datasets.plaza import load_plaza
     from coopfg.datasets.scenario import (
@@ -232,7 +231,7 @@ def bench_isam2_recording(duration: float | None) -> dict:
     for name, changes in variants:
         s = ISAM2Settings(**{"motion": "unicycle", "range_gate": RECORDING_RANGE_GATE,
                              "partial_relinearization_check": True, **changes})  # fmt: skip
-        _, g, _ = solve_run(sc, 0, s, want_smoothed=False, keep_history=False)
+        _, g, _ = solve_pair_run(sc, 0, s, want_smoothed=False, keep_history=False)
         seconds = g.epoch_seconds
         out[name] = {**_halves(seconds), "seconds": float(seconds.sum()), "restarts": g.restarts}
     out["bare_gtsam_chain"] = _halves(bare_chain_epoch_seconds(2 * (sc.epochs + 1)))
@@ -319,7 +318,7 @@ def bench_smoother(runs: int, epochs: int, repeats: int = 3) -> dict:
     share: per run, the causal pass (its updates and causal reads) and then the smoothing of
     its final graph, ``repeats`` times in turn, the fastest of each kept (noise only adds;
     measured minutes apart the two moved by 2x with the machine's other tenant)."""
-    from coopfg.baselines.isam2 import ISAM2Settings, solve_run
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
 
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
     settings = ISAM2Settings()
@@ -327,7 +326,7 @@ def bench_smoother(runs: int, epochs: int, repeats: int = 3) -> dict:
     for r in range(runs):
         times = {"causal": [], "smoothing": []}
         for _ in range(repeats):
-            (_, _, finish, _, t_update, t_causal, _), _, _ = solve_run(
+            (_, _, finish, _, t_update, t_causal, _), _, _ = solve_pair_run(
                 sc, r, settings, want_smoothed="later", keep_history=False)
             times["causal"].append(t_update + t_causal)
             times["smoothing"].append(finish()[2])
@@ -381,15 +380,15 @@ def bench_team_isam2(runs: int, epochs: int, agents: int = 8, repeats: int = 2) 
     """Team iSAM2 (graph building, updates, every agent's newest state and marginal) against
     a bare GTSAM loop over the same prebuilt graphs doing the same updates, newest states and
     marginals; fastest of ``repeats`` per run."""
-    from coopfg.baselines.isam2 import ISAM2Settings
-    from coopfg.baselines.team_isam2 import TeamRunGraph, solve_team_run
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_run
+    from coopfg.baselines.isam2_graph import RunGraph
 
     team = _team(agents, epochs, runs)
     settings = ISAM2Settings()
     best = {"estimator": 0.0, "bare": 0.0}
     for r in range(runs):
-        _, used, _ = solve_team_run(team, r, settings, want_smoothed=False, keep_history=True)
-        g = TeamRunGraph(team, r, settings)
+        _, used, _ = solve_run(team, r, settings, want_smoothed=False, keep_history=True)
+        g = RunGraph(team, r, settings)
         m = g.model
         graphs = [g.epoch(k, [m.state(used.initial, a, k) for a in range(agents)])
                   for k in range(epochs + 1)]  # fmt: skip
@@ -406,7 +405,7 @@ def bench_team_isam2(runs: int, epochs: int, agents: int = 8, repeats: int = 2) 
 
         times = {n: [] for n in best}
         for _ in range(repeats):
-            times["estimator"].append(_timed(solve_team_run, team, r, settings, False)[1])
+            times["estimator"].append(_timed(solve_run, team, r, settings, False)[1])
             times["bare"].append(_timed(bare)[1])
         for n in best:
             best[n] += min(times[n])

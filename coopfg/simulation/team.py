@@ -30,6 +30,7 @@ they were.
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
@@ -321,6 +322,28 @@ class TeamScenario:
                 out.append((e, int(s)))
         return out
 
+    def fused_ranges(self, fuse_range_with_fix: bool = False) -> np.ndarray:
+        """(R, E, K+1) bool: the usable ranges that some end of their link fuses in the
+        decentralized filters (:mod:`coopfg.estimators.team`): an end that fuses the link's
+        range (:meth:`partners`), received its partner's broadcast of the epoch and has no
+        usable fix of its own there (unless ``fuse_range_with_fix``). Before any gate."""
+        fix_ok = self.usable_fix()
+        out = np.zeros(self.range_mask.shape, dtype=bool)
+        for a in range(self.agents):
+            free = np.ones_like(fix_ok[:, a]) if fuse_range_with_fix else ~fix_ok[:, a]
+            for e, j in self.partners(a):
+                out[:, e] |= self.delivered[:, a, j] & free
+        return out & self.usable_ranges()
+
+    def decentralized_measurements(self, fuse_range_with_fix: bool = False) -> TeamScenario:
+        """The measurement set the decentralized filters use: only the ranges some end
+        fuses (:meth:`fused_ranges`); the pair's is its own (no range in an epoch where A2
+        has a usable fix, unless ``fuse_range_with_fix``). Centralized estimators run on it
+        to compare with those filters on the same data. The unusable ranges stay reported
+        (and counted skipped), as they are."""
+        mask = self.range_mask & (self.fused_ranges(fuse_range_with_fix) | ~self.usable_ranges())
+        return dataclasses.replace(self, range_mask=mask)
+
     def subset(self, idx) -> TeamScenario:
         """The runs ``idx`` as a team scenario of their own."""
         values = {}
@@ -522,9 +545,26 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
     )  # fmt: skip
 
 
+#: the last pair made a team (:func:`pair_as_team`) and its team
+_last_pair: list = [None, None, None]
+
+
 def pair_as_team(sc: Scenario) -> TeamScenario:
     """The pair as the team of two it is: A1 (anchor) and A2, one one-way link from A2
-    (which measures and fuses the range) to A1, every broadcast delivered."""
+    (which measures and fuses the range) to A1, every broadcast delivered. The same pair
+    object gives the same team object, so that estimators sharing one solution on a pair
+    (``isam2`` and ``isam2-smoother``) find it."""
+    # the fields' objects too: a field given a new array makes a new team
+    held = tuple(id(getattr(sc, f.name)) for f in fields(sc))
+    ref, team, was = _last_pair
+    if ref is not None and ref() is sc and was == held:
+        return team
+    team = _pair_as_team(sc)
+    _last_pair[:] = [weakref.ref(sc), team, held]
+    return team
+
+
+def _pair_as_team(sc: Scenario) -> TeamScenario:
     R, K1 = sc.runs, sc.t.size
 
     def both(a, b):
