@@ -8,7 +8,7 @@ from coopfg.estimators.registry import CENTRALIZED, REGISTRY, team_estimators
 from coopfg.testing import check_estimator
 
 #: the graph estimators solve a factor graph per run: fewer, shorter runs on a team
-GRAPH = ("isam2", "isam2-smoother")
+GRAPH = ("isam2", "isam2-smoother", "isam2-matched")
 
 
 @pytest.mark.parametrize("name", list(REGISTRY))
@@ -20,5 +20,5 @@ def test_every_pair_estimator_passes_the_check(name):
 def test_every_team_estimator_passes_the_check(name):
     runs, epochs = (16, 100) if name in GRAPH else (30, 150)
     report = check_estimator(name, team=True, runs=runs, epochs=epochs).raise_if_failed()
-    if name in CENTRALIZED:
-        assert report.checks[-1].judged == (name != "central-ekf")
+    if name in CENTRALIZED:  # the EKFs state why they do not claim consistency
+        assert report.checks[-1].judged == (not name.startswith("central-ekf"))

@@ -12,9 +12,10 @@ import pytest
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import evaluate
-from coopfg.evaluation.pcrlb import pcrlb_position, pcrlb_traces
-from coopfg.evaluation.team_pcrlb import (
+from coopfg.evaluation.pcrlb import (
     expected_range_geometry,
+    pcrlb_position,
+    pcrlb_traces,
     team_pcrlb_traces,
     truth_is_model_draw,
 )

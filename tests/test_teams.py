@@ -20,8 +20,7 @@ from coopfg.estimators.registry import (
     team_estimators,
 )
 from coopfg.evaluation.metrics import nees, nees_test
-from coopfg.evaluation.pcrlb import pcrlb_traces
-from coopfg.evaluation.team_pcrlb import team_pcrlb_traces
+from coopfg.evaluation.pcrlb import pcrlb_traces, team_pcrlb_traces
 from coopfg.simulation.scenario import generate
 from coopfg.simulation.team import (
     AgentSpec,
@@ -40,14 +39,14 @@ NUMPY = FilterConfig(engine="numpy")
 def test_the_pair_as_a_team_gives_the_pair_estimators_results(motion):
     sc = generate(ScenarioConfig(epochs=60, path="donut"), 3, range(4))
     team = pair_as_team(sc)
-    # the team's iSAM2 updating as the pair's does (one update per epoch): the pair keeps
-    # its one Gauss-Newton step, teams settle each epoch (ISAM2Settings.team_iterations)
+    # one iSAM2 code: on the pair its update rule is 'fixed' (one update per epoch, the
+    # pair's pose threshold; ISAM2Settings.update_rule), on a team it settles each epoch;
+    # capped at one update and given the pair's threshold, the team's rule is the pair's
     fc = FilterConfig(engine="numpy", motion=motion, isam2_team_iterations=1,
                       isam2_team_pose_relinearize_threshold=0.01)  # the pair's threshold
-    # the pair's decentralized filters and central-ekf run the pair through the team code
-    # itself, so they are checked against files the old pair code wrote
-    # (test_pair_unchanged) and the filterpy reference loop (test_reference); the iSAM2
-    # graphs are separate codes
+    # every estimator runs the pair through the team code itself, checked against files
+    # the old pair code wrote (test_pair_unchanged) and the filterpy reference loop
+    # (test_reference)
     for name in ["isam2", "isam2-smoother"]:
         pair = make_estimator(name, fc).estimate(sc)
         teamed = make_team_estimator(name, fc).estimate(team)
@@ -245,3 +244,54 @@ def test_specs_built_in_python_are_checked_as_the_team_file_is(make, field):
     with pytest.raises(ConfigError) as err:
         make()
     assert err.value.name == field
+
+
+@pytest.mark.parametrize("mutual, topology, comm_drop", [
+    (True, "all", 0.0), (True, "ring", 0.5), (False, "chain", 0.5), (False, "star", 0.0)])
+def test_the_decentralized_measurement_set_is_what_the_filters_fuse(mutual, topology, comm_drop):
+    """``decentralized_measurements`` leaves out only ranges no decentralized filter fuses:
+    on it every decentralized estimator fuses the same ranges at every agent and epoch as on
+    all the data, the naive EKF (no split bookkeeping) with bit for bit the same estimates,
+    and leaving out one range more than it does changes them (the set is the filters', not
+    a subset). (A split filter's bookkeeping can differ where a broadcast was lost: its
+    sender assumes that a range that exists may have been fused.) ``isam2-matched`` and
+    ``central-ekf-matched`` run on it."""
+    cfg = ScenarioConfig(epochs=40, truth_motion="cv", range_std=2.0, a2_fix_interval=4)
+    spec = team_from_options(cfg, 4, 1, topology, mutual, comm_drop=comm_drop)
+    team = generate_team(spec, cfg, 3, range(3))
+    matched = team.decentralized_measurements()
+    kept, usable = matched.usable_ranges(), team.usable_ranges()
+    assert kept.sum() < usable.sum() and not (kept & ~usable).any()
+    for name in DECENTRALIZED:
+        full = make_team_estimator(name, NUMPY).estimate(team)
+        same = make_team_estimator(name, NUMPY).estimate(matched)
+        if full.nis_count is not None:
+            np.testing.assert_array_equal(same.nis_count, full.nis_count, err_msg=name)
+        if name in ("naive-ekf", "solo") or comm_drop == 0:
+            np.testing.assert_array_equal(same.x, full.x, err_msg=name)
+            np.testing.assert_array_equal(same.P, full.P, err_msg=name)
+    # each range kept is fused at least once (by one end of a one-way link, by one or both
+    # of a mutual one): per run and epoch, the ranges kept against the fusions counted
+    fusions = make_team_estimator("naive-ekf", NUMPY).estimate(team).nis_count.sum(axis=1)
+    per_epoch = kept.sum(axis=1)
+    assert (per_epoch <= fusions).all() and (fusions <= (2 if mutual else 1) * per_epoch).all()
+    r, e, k = (int(i[0]) for i in np.nonzero(kept))
+    fewer = dataclasses.replace(matched, range_mask=matched.range_mask.copy())
+    fewer.range_mask[r, e, k] = False
+    ekf = [make_team_estimator("naive-ekf", NUMPY).estimate(s) for s in (matched, fewer)]
+    assert not np.array_equal(ekf[0].x, ekf[1].x)
+    for name in ("isam2-matched", "central-ekf-matched"):
+        est = make_team_estimator(name, NUMPY).estimate(team)
+        whole = make_team_estimator(name.removesuffix("-matched"), NUMPY).estimate(matched)
+        np.testing.assert_allclose(est.x, whole.x, rtol=0, atol=1e-9, err_msg=name)
+        assert np.isfinite(est.x).all()
+
+
+def test_the_pairs_decentralized_measurement_set_is_its_team_of_twos():
+    sc = generate(ScenarioConfig(epochs=60), 2, range(3))
+    team = pair_as_team(sc)
+    np.testing.assert_array_equal(team.decentralized_measurements().usable_ranges()[:, 0],
+                                  sc.decentralized_measurements().usable_ranges())  # fmt: skip
+    np.testing.assert_array_equal(
+        team.decentralized_measurements(fuse_range_with_fix=True).usable_ranges()[:, 0],
+        sc.usable_ranges())

@@ -64,8 +64,7 @@ from coopfg.datasets.scenario import FixPlan, Segment, recorded_scenario
 from coopfg.estimators.base import Estimates
 from coopfg.estimators.registry import make_estimator, make_team_estimator
 from coopfg.estimators.team import TeamEstimates
-from coopfg.evaluation.pcrlb import pcrlb_traces
-from coopfg.evaluation.team_pcrlb import team_pcrlb_traces
+from coopfg.evaluation.pcrlb import pcrlb_traces, team_pcrlb_traces
 from coopfg.runners.chunks import ChunkResult, chunk_indices
 from coopfg.runners.montecarlo import (
     BOUNDS,

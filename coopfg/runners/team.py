@@ -22,7 +22,7 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import make_team_estimator
 from coopfg.estimators.team import TeamEstimates
 from coopfg.evaluation.metrics import RunMetrics, nees, pooled_metrics
-from coopfg.evaluation.team_pcrlb import team_pcrlb_traces
+from coopfg.evaluation.pcrlb import team_pcrlb_traces
 from coopfg.runners.chunks import ChunkResult, chunk_indices
 from coopfg.runners.montecarlo import (
     BOUNDS,

@@ -340,7 +340,10 @@ class TeamScenario:
         fuses (:meth:`fused_ranges`); the pair's is its own (no range in an epoch where A2
         has a usable fix, unless ``fuse_range_with_fix``). Centralized estimators run on it
         to compare with those filters on the same data. The unusable ranges stay reported
-        (and counted skipped), as they are."""
+        (and counted skipped), as they are. (On it the filters fuse the same ranges; a split
+        filter's bookkeeping can still differ where a broadcast was lost, since its sender
+        takes it that a range that exists may have been fused:
+        :func:`~coopfg.estimators.split_schedule.broadcast_fused`.)"""
         mask = self.range_mask & (self.fused_ranges(fuse_range_with_fix) | ~self.usable_ranges())
         return dataclasses.replace(self, range_mask=mask)
 
