@@ -135,3 +135,49 @@ def test_a_default_team_run_says_nothing_it_need_not(tmp_path, capsys):
                  "5", "--workers", "1", "--no-progress", "--out", str(limited)]) == 0  # fmt: skip
     links = json.loads((limited / "run_info.json").read_text())["team"]["links"]
     assert [lk["max_range"] for lk in links] == [150.0]
+
+
+@pytest.mark.parametrize("argv", [["--agents", "3", "--one-way", "--topology", "chain"],
+                                  ["--team", str(EXAMPLE)]])
+def test_run_on_a_team_reports_every_agent_of_that_run(tmp_path, argv):
+    """``coopfg run`` on a team: one run (seed, run index) of one estimator, each moving
+    agent's metrics and the team's pooled, as the estimator gives them on that run made
+    apart from the command line."""
+    import numpy as np
+
+    from coopfg.cli.options import _team_spec
+    from coopfg.config import FilterConfig
+    from coopfg.estimators.registry import make_team_estimator
+    from coopfg.simulation.team import generate_team
+
+    out = tmp_path / "one"
+    assert main(["run", *argv, "--estimator", "central-ekf", "--seed", "4", "--run-index", "2",
+                 "--epochs", "60", "--out", str(out)]) == 0  # fmt: skip
+    got = json.loads((out / "metrics.json").read_text())
+    assert (out / "trajectory.png").stat().st_size > 10_000
+    m = got["metrics"]
+    cfg = ScenarioConfig(epochs=60)
+    ns = type("Args", (), {"team": None, "agents": None, "anchors": None, "topology": None,
+                           "max_range": None, "direction": None, "comm_drop": None,
+                           "prog": "test"})()  # fmt: skip
+    if argv[0] == "--team":
+        ns.team = EXAMPLE
+    else:
+        ns.agents, ns.direction, ns.topology = 3, "one-way", "chain"
+    team = generate_team(_team_spec(ns, cfg), cfg, 4, [2])
+    est = make_team_estimator("central-ekf", FilterConfig()).estimate(team)
+    moving = [a for a in range(team.agents) if not team.static[a]]
+    assert sorted(m["agents"]) == sorted(team.names[a] for a in moving)
+    d = np.linalg.norm(est.x[0, :, 1:, :2] - team.truth[0, :, 1:, :2], axis=-1)
+    for a in moving:
+        assert np.isclose(m["agents"][team.names[a]]["rmse"], np.sqrt((d[a] ** 2).mean()))
+    assert np.isclose(m["team"]["rmse"], np.sqrt((d[moving] ** 2).mean()))
+    assert got["run_info"]["team"]["agents"][0]["name"] == team.names[0]
+
+
+def test_run_on_a_team_refuses_the_pairs_noise_pool_with_one_line(tmp_path, capsys):
+    out = tmp_path / "no"
+    assert main(["run", "--agents", "3", "--estimator", "ut-sci", "--noise-levels", "pool",
+                 "--out", str(out)]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert "'pool'" in err and err.count("\n") == 0 and not out.exists()

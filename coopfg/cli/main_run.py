@@ -1,4 +1,5 @@
-"""``coopfg run``: one run of one estimator, its metrics.json and trajectory.png."""
+"""``coopfg run``: one run of one estimator on the pair or a team, its metrics.json and
+trajectory.png."""
 
 from __future__ import annotations
 
@@ -9,12 +10,15 @@ from pathlib import Path
 
 from coopfg.cli.options import (
     MAX_SEED,
+    UsageError,
     _add_config_options,
+    _add_team_options,
     _bounded_int,
     _claim_output,
     _configs,
     _estimator_name,
     _out_path,
+    _team_spec,
 )
 from coopfg.config import FilterConfig, ScenarioConfig
 
@@ -33,11 +37,20 @@ def add_parser(sub) -> None:
                      help="run index within the seed, >= 0")  # fmt: skip
     run.add_argument("--out", type=_out_path, default=Path("out/run"), metavar="DIR",
                      help="output directory")  # fmt: skip
+    _add_team_options(run)
     _add_config_options(run, ScenarioConfig, "scenario")
     _add_config_options(run, FilterConfig, "filters")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    scenario_cfg, _ = _configs(args)
+    team = _team_spec(args, scenario_cfg)
+    if team is not None:
+        return _run_team(args, team)
+    return _run_pair(args)
+
+
+def _run_pair(args: argparse.Namespace) -> int:
     import numpy as np
 
     from coopfg.estimators.registry import make_estimator
@@ -82,6 +95,61 @@ def cmd_run(args: argparse.Namespace) -> int:
         args.out / "trajectory.png",
         f"{args.estimator} on {metrics['path']}: RMSE {metrics['rmse']:.2f} m",
     )
+    print(json.dumps(metrics, indent=2))
+    print(f"wrote {args.out / 'metrics.json'} and {args.out / 'trajectory.png'}")
+    return 0
+
+
+def _run_team(args: argparse.Namespace, spec) -> int:
+    """``coopfg run`` on a team: every agent's metrics (and the team's, pooled)."""
+    import numpy as np
+
+    from coopfg.estimators.registry import make_team_estimator
+    from coopfg.runners.team import agent_errors
+    from coopfg.simulation.team import generate_team
+    from coopfg.tools.plotting import plot_team_run
+    from coopfg.tools.provenance import run_info, write_json_atomic
+
+    scenario_cfg, filter_cfg = _configs(args)
+    try:
+        estimator = make_team_estimator(args.estimator, filter_cfg)
+    except ValueError as err:
+        raise UsageError(f"{args.prog}: error: --estimator: {err}") from None
+    _claim_output(args)
+    team = generate_team(spec, scenario_cfg, args.seed, [args.run_index])
+    t0 = time.perf_counter()
+    est = estimator.estimate(team)
+    seconds = time.perf_counter() - t0
+    errors = agent_errors(est, team)
+    dist = np.linalg.norm(errors["e_pos"][0, :, 1:], axis=-1)  # (N, K)
+    nees_pos, nees_full = errors["nees_pos"][0, :, 1:], errors["nees_full"][0, :, 1:]
+
+    def row(agents: list[int]) -> dict:
+        d = dist[agents]
+        out = {"rmse": float(np.sqrt((d**2).mean())), "mean_error": float(d.mean()),
+               "median_error": float(np.median(d)), "max_error": float(d.max()),
+               "anees_pos": float(nees_pos[agents].mean()),
+               "anees_full": float(nees_full[agents].mean())}  # fmt: skip
+        if est.nis_count is not None:
+            count = est.nis_count[0, agents, 1:].sum()
+            out["anis_range"] = float(est.nis_sum[0, agents, 1:].sum() / count) if count else None
+        return out
+
+    moving = [a for a in range(team.agents) if not team.static[a]]
+    metrics = {
+        "estimator": estimator.name,
+        "agents": {name: row([a]) for a, name in enumerate(team.names) if not team.static[a]},
+        "team": row(moving),
+        "skipped": est.skipped,
+        "seconds": seconds,
+    }
+    info = run_info(seed=args.seed, run_index=args.run_index, estimator=estimator.name,
+                    team=spec.to_dict(), scenario=scenario_cfg.to_dict(),
+                    filters=filter_cfg.to_dict())  # fmt: skip
+    write_json_atomic(args.out / "metrics.json", {"metrics": metrics, "run_info": info})
+    plot_team_run(team, est, 0, args.out / "trajectory.png",
+                  f"{estimator.name}, a team of {team.agents}: RMSE {metrics['team']['rmse']:.2f} m"
+                  " (every moving agent)")  # fmt: skip
     print(json.dumps(metrics, indent=2))
     print(f"wrote {args.out / 'metrics.json'} and {args.out / 'trajectory.png'}")
     return 0
