@@ -39,3 +39,47 @@ def test_a_few_runs_are_not_enough(n):
     v = verdicts(_pool(n, seed=3), resamples=200)
     assert any("not enough runs" in line for line in v.values()), v
     assert not all(line.startswith("reproduces") for line in v.values())
+
+
+def _as_team(pool: pd.DataFrame, agents: int) -> pd.DataFrame:
+    """Each run's row as ``agents`` identical agent rows (a team whose agents are one)."""
+    frame = pool.assign(run=np.arange(len(pool)))
+    return pd.concat([frame.assign(agent=f"A{a + 2}") for a in range(agents)]).sort_values(
+        ["run", "agent"], kind="stable").reset_index(drop=True)
+
+
+def test_a_teams_verdicts_resample_whole_runs():
+    """The agents of one run are not independent: copies of a run's row add no evidence, so
+    the verdicts and their intervals on a team of identical agents are the pool's own (the
+    bootstrap draws one weight per run); resampling rows would narrow them by sqrt(3)."""
+    from coopfg.runners.paper import trend_support
+
+    pool = _pool(60, seed=5)
+    one = trend_support(pool.assign(run=np.arange(len(pool))), resamples=300)
+    three = trend_support(_as_team(pool, 3), resamples=300)
+    assert one["share"] == three["share"]
+    for k, (lo, hi) in one["interval"].items():
+        np.testing.assert_allclose(three["interval"][k], (lo, hi), rtol=1e-12, err_msg=k)
+    assert verdicts(_as_team(pool, 3), resamples=300) == verdicts(
+        pool.assign(run=np.arange(len(pool))), resamples=300)
+
+
+def test_a_teams_reuse_intervals_are_over_runs():
+    from coopfg.runners.paper import reuse_by_level
+
+    pool = _pool(80, seed=2).assign(anees_pos_run=lambda d: 2.0 + 0.1 * d["rmse"])
+    rng = np.random.default_rng(1)
+    ref = pool.assign(rmse=pool["rmse"] * rng.uniform(0.6, 0.9, len(pool)),
+                      anees_pos_run=rng.uniform(1.5, 2.5, len(pool)))  # fmt: skip
+
+    def both(frame_of):
+        return pd.concat([frame_of(pool).assign(estimator="ut-sci"),
+                          frame_of(ref).assign(estimator="isam2")], ignore_index=True)  # fmt: skip
+
+    alone = reuse_by_level(both(lambda d: d.assign(run=np.arange(len(d)))))
+    team = reuse_by_level(both(lambda d: _as_team(d, 2)))
+    assert (team["runs"] == 2 * alone["runs"]).all()
+    assert (team["independent_runs"] == alone["runs"]).all()
+    cols = ["ratio", "ratio_lo", "ratio_hi", "ut-sci_anees", "ut-sci_anees_lo", "isam2_anees_hi"]
+    np.testing.assert_allclose(team[cols].to_numpy(float), alone[cols].to_numpy(float),
+                               rtol=1e-9, equal_nan=True)  # fmt: skip

@@ -92,10 +92,9 @@ BAD_OPTIONS = [
     (["--agents", "3", "--mutual", "--one-way"], "--one-way"),
     (["--agents", "3", "--team", "x.toml"], "--team and --agents"),
     (["--team", "missing.toml"], "no such file"),
-    (["--agents", "3", "--estimators", "isam2-matched"], "--estimators"),
+    (["--agents", "3", "--estimators", "isam2-matched,kalman"], "--estimators"),
     (["--estimators", "solo"], "--estimators: 'solo' runs on teams only"),
-    (["--agents", "3", "--noise-levels", "pool"], "--noise-levels"),
-    (["--team", str(EXAMPLE), "--noise-levels", "pool"], "--noise-levels"),
+    (["--agents", "3", "--noise-levels", "sometimes"], "--noise-levels"),
 ]
 
 
@@ -175,9 +174,56 @@ def test_run_on_a_team_reports_every_agent_of_that_run(tmp_path, argv):
     assert got["run_info"]["team"]["agents"][0]["name"] == team.names[0]
 
 
-def test_run_on_a_team_refuses_the_pairs_noise_pool_with_one_line(tmp_path, capsys):
+def test_run_on_a_team_refuses_a_pair_only_estimator_with_one_line(tmp_path, capsys,
+                                                                   monkeypatch):  # fmt: skip
+    (tmp_path / "pair_only.py").write_text(
+        "from coopfg.baselines.a2_only import A2OnlyFilter\n"
+        "from coopfg.estimators.base import Estimator\n\n\n"
+        "class Mine(Estimator):\n"
+        "    name = 'mine'\n"
+        "    summary = 'A2 alone, by another name'\n\n"
+        "    def estimate(self, scenario):\n"
+        "        return A2OnlyFilter(self.filter_config).estimate(scenario)\n")  # fmt: skip
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("COOPFG_ESTIMATORS", raising=False)
     out = tmp_path / "no"
-    assert main(["run", "--agents", "3", "--estimator", "ut-sci", "--noise-levels", "pool",
-                 "--out", str(out)]) == 2  # fmt: skip
+    assert main(["run", "--agents", "3", "--estimator", "pair_only:Mine", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "'pool'" in err and err.count("\n") == 0 and not out.exists()
+    assert "--estimator" in err and "pair only" in err and err.count("\n") == 0, err
+    assert not out.exists()
+
+
+def test_paper_on_a_team_bins_each_non_anchor_of_every_run_by_its_own_factors(tmp_path):
+    """``coopfg paper --agents 3``: the pool drawn per run and agent, the five tables over
+    the two non-anchors of every run, each level's figures those of its rows in runs.csv.gz
+    (whose factors are the generator's), and iSAM2 on the documented subset."""
+    import numpy as np
+
+    from coopfg.runners.paper import TABLES, level_of, paper_table, pool_config
+    from coopfg.simulation.team import generate_team, team_from_options
+
+    out = tmp_path / "paper"
+    assert main(["paper", "--agents", "3", "--topology", "chain", "--runs", "30",
+                 "--isam2-runs", "3", "--epochs", "40", "--workers", "1", "--no-progress",
+                 "--out", str(out)]) == 0  # fmt: skip
+    runs = pd.read_csv(out / "runs.csv.gz")
+    ut = runs[runs["estimator"] == "ut-sci"]
+    assert sorted(set(ut["agent"])) == ["A2", "A3"] and len(ut) == 60
+    assert set(runs["estimator"]) == {"ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf",
+                                      "central-ekf", "solo", "isam2"}  # fmt: skip
+    assert sorted(set(runs.loc[runs["estimator"] == "isam2", "run"])) == [0, 10, 20]
+    cfg = pool_config(epochs=40)
+    team = generate_team(team_from_options(cfg, 3, 1, "chain", True), cfg, 0, range(30))
+    a3 = ut[ut["agent"] == "A3"].sort_values("run")
+    np.testing.assert_allclose(a3["z_pos"], team.z_pos[:, 2])
+    np.testing.assert_allclose(a3["z_range"], team.z_range)
+    np.testing.assert_allclose(a3["pos_offset"], team.pos_offset[:, 2])
+    for spec in TABLES:
+        table = pd.read_csv(out / f"{spec.name}.csv")
+        assert table.iloc[0, 1:].sum() == 60, spec.name  # NumRuns: every agent-run once
+        pd.testing.assert_frame_equal(table, paper_table(spec, ut), check_dtype=False)
+        assert set(level_of(spec, ut)) <= set(spec.levels)
+    text = (out / "paper_comparison.md").read_text()
+    assert "a team of 3" in text and "resample whole runs" in text
+    info = json.loads((out / "run_info.json").read_text())
+    assert [a["name"] for a in info["team"]["agents"]] == ["A1", "A2", "A3"]

@@ -295,3 +295,37 @@ def test_the_pairs_decentralized_measurement_set_is_its_team_of_twos():
     np.testing.assert_array_equal(
         team.decentralized_measurements(fuse_range_with_fix=True).usable_ranges()[:, 0],
         sc.usable_ranges())
+
+
+def test_the_pool_on_a_team_scales_each_agents_fixes_and_every_range_by_its_factor():
+    """``noise_levels="pool"`` on a team (the paper's pool, as for the pair's A2): the same
+    draws as without it (common random numbers), every non-anchor's fix errors times its
+    |z_p|, every range error times the run's |z_r|, the anchors' as they were; the offsets
+    and paths recorded are the ones the initial estimates and the truth have."""
+    from coopfg.config import PATHS
+
+    fixed = ScenarioConfig(epochs=40, path="random")
+    pool = dataclasses.replace(fixed, noise_levels="pool")
+    a = generate_team(team_from_options(fixed, 4, 1, "ring", True), fixed, 5, range(30))
+    b = generate_team(team_from_options(pool, 4, 1, "ring", True), pool, 5, range(30))
+    np.testing.assert_array_equal(a.truth, b.truth)
+    np.testing.assert_array_equal(a.fix_mask, b.fix_mask)
+    scale = np.where(b.anchors[None], 1.0, np.abs(b.z_pos))
+    np.testing.assert_allclose(b.fix - b.truth[..., :2],
+                               scale[:, :, None, None] * (a.fix - a.truth[..., :2]),
+                               rtol=1e-12, atol=1e-12)  # fmt: skip
+    d = np.linalg.norm(b.truth[:, b.links[:, 0], :, :2] - b.truth[:, b.links[:, 1], :, :2], axis=-1)
+    np.testing.assert_allclose(b.ranges - d, np.abs(b.z_range)[:, None, None] * (a.ranges - d),
+                               rtol=1e-10, atol=1e-10)  # fmt: skip
+    others = ~b.anchors
+    offset = np.linalg.norm(b.x0[:, :, :2] - b.truth[:, :, 0, :2], axis=-1)
+    np.testing.assert_allclose(offset[:, others], b.pos_offset[:, others], atol=1e-9)
+    speed = np.linalg.norm(b.x0[:, :, 2:] - b.truth[:, :, 0, 2:], axis=-1)
+    np.testing.assert_allclose(speed[:, others], pool.vel_offset_std * np.abs(b.z_vel[:, others]),
+                               atol=1e-9)  # fmt: skip
+    assert set(np.unique(b.path[:, others])) <= set(range(len(PATHS)))
+    assert len(np.unique(b.path[:, others])) == len(PATHS) and (b.path[:, ~others] == -1).all()
+    assert a.z_pos is None and stats.kstest(b.z_pos[:, others].ravel(), "norm").pvalue > 1e-3
+    sub = b.subset([3, 7])
+    np.testing.assert_array_equal(sub.z_range, b.z_range[[3, 7]])
+    np.testing.assert_array_equal(b.relabelled([2, 0, 1, 3]).z_pos[:, 0], b.z_pos[:, 2])

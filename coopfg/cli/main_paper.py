@@ -11,6 +11,7 @@ from coopfg.cli.options import (
     UsageError,
     _add_config_options,
     _add_execution_options,
+    _add_team_options,
     _bounded_int,
     _claim_output,
     _configs,
@@ -19,6 +20,7 @@ from coopfg.cli.options import (
     _flag,
     _resolve_workers,
     _sweep_info,
+    _team_spec,
 )
 from coopfg.config import FilterConfig, ScenarioConfig
 
@@ -51,6 +53,7 @@ def add_parser(sub) -> None:
         f"information reuse per level (0: none; default: {PAPER_ISAM2_RUNS}, or every run "
         "where --runs is fewer)",
     )
+    _add_team_options(pap)
     _add_config_options(pap, ScenarioConfig, "scenario", pool_config().to_dict())
     _add_config_options(pap, FilterConfig, "filters")
 
@@ -67,6 +70,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     from coopfg.runners.paper import DEFAULT_ESTIMATORS
 
     args.estimators = _expand_all(args.estimators, list(DEFAULT_ESTIMATORS))
+    team = _team_spec(args, scenario_cfg)
+    if team is not None:
+        args.estimators = _paper_team_estimators(args)
     if "ut-sci" not in args.estimators:
         raise UsageError(
             f"{args.prog}: error: --estimators: must include ut-sci (the paper's tables)"
@@ -78,7 +84,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
             f"{args.prog}: error: --isam2-runs: must be <= --runs ({args.runs}) "
             f"(got {args.isam2_runs})"
         )
-    _resolve_workers(args, scenario_cfg.epochs)
+    _resolve_workers(args, scenario_cfg.epochs * (1 if team is None else len(team.agents)))
     _claim_output(args)
     t0 = time.perf_counter()
     res = run_paper(
@@ -93,12 +99,18 @@ def cmd_paper(args: argparse.Namespace) -> int:
         args.workers,
         args.scheduler,
         not args.no_progress,
+        team,
     )
     wall = time.perf_counter() - t0
     header = [
         "# The paper's tables beside ours",
         "",
-        f"{args.runs} runs of {scenario_cfg.epochs} epochs, seed {args.seed}; the tables are "
+        f"{args.runs} runs of {scenario_cfg.epochs} epochs, seed {args.seed}"
+        + ("" if team is None else
+           f", a team of {len(team.agents)} ({', '.join(team.names)}; the tables' units are "
+           "its non-anchor agents of every run, each binned by its own pool factors, and "
+           "the verdicts resample whole runs)")  # fmt: skip
+        + "; the tables are "
         "`ut-sci`'s (those of the other estimators are in `estimators/`). Scenario: "
         + ", ".join(f"{k}={v}" for k, v in scenario_cfg.to_dict().items())
         + ". The command and its run time are in `RUN.md`.",
@@ -113,6 +125,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         wall,
         isam2_runs=args.isam2_runs,
         estimator_seconds=res["seconds"],
+        **({} if team is None else {"team": team.to_dict()}),
     )
     write_json_atomic(args.out / "run_info.json", info)
     per_estimator = ", ".join(f"{k} {v:.1f} s" for k, v in res["seconds"].items())
@@ -125,6 +138,20 @@ def cmd_paper(args: argparse.Namespace) -> int:
     print((args.out / "paper_comparison.md").read_text().split("## ")[0])
     print(f"{args.runs} runs in {wall:.1f} s; wrote {args.out}")
     return 0
+
+
+def _paper_team_estimators(args: argparse.Namespace) -> list[str]:
+    """--estimators on a team: the pair's name of the agent alone is the team's 'solo'; a
+    name that runs on no team is refused in one line."""
+    from coopfg.estimators.registry import TEAM_ALIASES, make_team_estimator
+
+    names = [TEAM_ALIASES.get(n, n) for n in args.estimators]
+    for name in names:
+        try:
+            make_team_estimator(name)
+        except ValueError as err:
+            raise UsageError(f"{args.prog}: error: --estimators: {err}") from None
+    return list(dict.fromkeys(names))
 
 
 def _where(args: argparse.Namespace) -> str:

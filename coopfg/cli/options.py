@@ -335,9 +335,6 @@ def _team_spec(args: argparse.Namespace, scenario_cfg):
                "--comm-drop": args.comm_drop}  # fmt: skip
     if args.team is not None and args.agents is not None:
         raise UsageError(f"{args.prog}: error: --team and --agents: give one of them")
-    if (args.team is not None or args.agents is not None) and scenario_cfg.noise_levels == "pool":
-        raise UsageError(f"{args.prog}: error: --noise-levels: 'pool' is the paper's pair "
-                         "experiment; a team uses 'fixed'")  # fmt: skip
     if args.team is not None:
         given = [k for k, v in shaping.items() if v is not None]
         if given:

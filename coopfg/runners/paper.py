@@ -8,6 +8,13 @@ holds NumRuns, mean, std, median, max and min of the per-run RMS position error.
 
 The paper labels the velocity-offset table's rows "(m/s)"; they are position errors like
 the others, so every table here says "(m)".
+
+On a team (``run_paper(team=...)``) the pool is drawn per run and agent
+(:func:`coopfg.simulation.team.generate_team`: one range-noise factor per run for all its
+links, each non-anchor's own positioning-noise factor, offsets and path), and a table's
+units are the non-anchor agents of every run, each binned by its own factors; the trend
+verdicts resample whole runs (a cluster bootstrap), since the agents of one run share its
+truth, its range noise and each other's errors.
 """
 
 from __future__ import annotations
@@ -233,12 +240,16 @@ INVOLVES = {
 def trend_support(runs: pd.DataFrame, resamples: int = BOOTSTRAP, seed: int = 0) -> dict:
     """Per trend, the share of bootstrap resamples of the runs (Poisson weights, one draw
     per run and resample, the same draws for every table) in which it holds, and the 95%
-    percentile intervals of the quoted figures."""
+    percentile intervals of the quoted figures. Rows of one run (a team's agents) share
+    their run's weight: the resample is of runs, whose agents are not independent."""
     rng = np.random.default_rng(seed)
     held = {spec.name: 0 for spec in TABLES}
     figures: dict[str, list[float]] = {}
+    ids = runs["run"].to_numpy() if "run" in runs else np.arange(len(runs))
+    _, cluster = np.unique(ids, return_inverse=True)
+    n_runs = int(cluster.max()) + 1 if len(cluster) else 0
     for start in range(0, resamples, 100):
-        w = rng.poisson(1.0, (min(100, resamples - start), len(runs))).astype(float)
+        w = rng.poisson(1.0, (min(100, resamples - start), n_runs)).astype(float)[:, cluster]
         means = level_means(runs, w)
         for b in range(w.shape[0]):
             holds, figs = trend_criteria({k: v[b] for k, v in means.items()})
@@ -337,26 +348,33 @@ def isam2_subset(runs: int, isam2_runs: int) -> np.ndarray:
     return np.arange(0, runs, stride)[:isam2_runs]
 
 
-def paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size, isam2_chunk=20):
+def paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size, isam2_chunk=20,
+               team=None):  # fmt: skip
+    """The sweep's chunks: every estimator over the pool, then ``isam2`` over its subset
+    (:func:`isam2_subset`); the pair's jobs, or a team's (``team``, a TeamSpec)."""
     from coopfg.runners.chunks import chunk_indices
     from coopfg.runners.montecarlo import Job
+    from coopfg.runners.team import TeamJob
 
-    jobs = [
-        Job(scenario, filters, seed, idx, tuple(estimators))
-        for idx in chunk_indices(runs, chunk_size)
-    ]
+    def job(idx, names):
+        if team is None:
+            return Job(scenario, filters, seed, tuple(idx), tuple(names))
+        return TeamJob(team, scenario, filters, seed, tuple(idx), tuple(names), pcrlb=False)
+
+    jobs = [job(idx, estimators) for idx in chunk_indices(runs, chunk_size)]
     subset = isam2_subset(runs, isam2_runs)
     for a in range(0, subset.size, isam2_chunk):
-        jobs.append(
-            Job(
-                scenario,
-                filters,
-                seed,
-                tuple(int(i) for i in subset[a : a + isam2_chunk]),
-                ("isam2",),
-            )
-        )
+        jobs.append(job([int(i) for i in subset[a : a + isam2_chunk]], ("isam2",)))
     return jobs
+
+
+def table_units(per_run: pd.DataFrame, team) -> pd.DataFrame:
+    """The rows the tables bin: the pair's runs, or each run's non-anchor agents that move
+    (a team's single-agent rows; ``agent`` names the agent)."""
+    if team is None:
+        return per_run
+    units = [ag.name for ag in team.agents if not ag.anchor and ag.path != "static"]
+    return per_run[per_run["agent"].isin(units)].reset_index(drop=True)
 
 
 def write_tables(runs: pd.DataFrame, directory, estimator: str) -> dict[str, pd.DataFrame]:
@@ -367,8 +385,11 @@ def write_tables(runs: pd.DataFrame, directory, estimator: str) -> dict[str, pd.
     for spec in TABLES:
         t = paper_table(spec, d)
         t.to_csv(directory / f"{spec.name}.csv", index=False)
+        units = (f"{len(d)} runs" if "agent" not in d else
+                 f"{len(d)} agent-runs ({d['run'].nunique()} runs, agents "
+                 f"{', '.join(dict.fromkeys(d['agent']))})")  # fmt: skip
         (directory / f"{spec.name}.md").write_text(
-            f"# {spec.title}: `{estimator}`, {len(d)} runs\n\nPer-run RMS position error.\n\n"
+            f"# {spec.title}: `{estimator}`, {units}\n\nPer-run RMS position error.\n\n"
             + table_markdown(t)
             + "\n"
         )
@@ -379,25 +400,40 @@ def write_tables(runs: pd.DataFrame, directory, estimator: str) -> dict[str, pd.
 def reuse_by_level(
     runs: pd.DataFrame, estimator: str = "ut-sci", reference: str = "isam2"
 ) -> pd.DataFrame:
-    """Per table and level: the estimator's RMSE over the reference's on the same runs."""
+    """Per table and level: the estimator's RMSE over the reference's on the same runs.
+
+    On a team (rows per run and agent) the intervals are over runs: a run's agents at the
+    level are summed (the ratio of the sums over runs is the ratio of the unit means) and
+    their ANEES averaged before the interval, since one run's agents are not independent;
+    ``runs`` counts the agent-runs and ``independent_runs`` the runs they come from."""
     from coopfg.evaluation.metrics import nees_test, paired_ratio_ci
 
-    ref = runs[runs["estimator"] == reference].set_index("run")
-    mine = runs[runs["estimator"] == estimator].set_index("run").loc[ref.index]
+    team = "agent" in runs
+    unit = ["run", "agent"] if team else ["run"]
+    ref = runs[runs["estimator"] == reference].set_index(unit)
+    mine = runs[runs["estimator"] == estimator].set_index(unit).loc[ref.index]
+    run_of = ref.index.get_level_values("run").to_numpy()
     rows = []
     for spec in TABLES:
         lv = level_of(spec, mine.reset_index()).to_numpy()
         for level in spec.levels:
             sel = lv == level
-            if sel.sum() < 2:
-                rows.append({"table": spec.name, "level": level, "runs": int(sel.sum())})
+            _, cluster = np.unique(run_of[sel], return_inverse=True)
+            n_runs = int(cluster.max()) + 1 if sel.any() else 0
+
+            def per_run(values: np.ndarray, how: str, cluster=cluster, n_runs=n_runs):
+                total = np.bincount(cluster, weights=values, minlength=n_runs)
+                return total if how == "sum" else total / np.bincount(cluster, minlength=n_runs)
+
+            head = {"table": spec.name, "level": level, "runs": int(sel.sum()),
+                    **({"independent_runs": n_runs} if team else {})}  # fmt: skip
+            if n_runs < 2:
+                rows.append(head)
                 continue
             a, b = mine["rmse"].to_numpy()[sel], ref["rmse"].to_numpy()[sel]
-            r, lo, hi = paired_ratio_ci(a, b)
+            r, lo, hi = paired_ratio_ci(per_run(a, "sum"), per_run(b, "sum"))
             row = {
-                "table": spec.name,
-                "level": level,
-                "runs": int(sel.sum()),
+                **head,
                 f"{estimator}_rmse": a.mean(),
                 f"{reference}_rmse": b.mean(),
                 "ratio": r,
@@ -405,7 +441,7 @@ def reuse_by_level(
                 "ratio_hi": hi,
             }
             for who, d in ((estimator, mine), (reference, ref)):
-                t = nees_test(d["anees_pos_run"].to_numpy()[sel], 2)
+                t = nees_test(per_run(d["anees_pos_run"].to_numpy()[sel], "mean"), 2)
                 row.update(
                     {
                         f"{who}_anees": t.mean,
@@ -484,18 +520,22 @@ def run_paper(
     workers: int = 1,
     scheduler: str | None = None,
     progress: bool = True,
+    team=None,
 ) -> dict:
-    """The whole paper experiment into ``out`` (resumable); returns a short summary."""
+    """The whole paper experiment into ``out`` (resumable); returns a short summary. With
+    ``team`` (a TeamSpec) the pool is the team's (module docstring)."""
     from pathlib import Path
 
     from coopfg.runners.montecarlo import run_chunk
     from coopfg.runners.sweep import Sweep
+    from coopfg.runners.team import run_team_chunk
     from coopfg.tools.plotting import plot_levels
 
     out = Path(out)
     if "ut-sci" not in estimators:
         raise ValueError("the paper's tables are those of ut-sci: include it in the estimators")
-    jobs = paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size)
+    jobs = paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size,
+                      team=team)  # fmt: skip
     spec = {
         "kind": "paper",
         "scenario": scenario.to_dict(),
@@ -506,13 +546,16 @@ def run_paper(
         "isam2_runs": isam2_runs,
         "chunk_size": chunk_size,
     }
-    sweep = Sweep(out, spec, jobs, run_chunk)
+    if team is not None:
+        spec["team"] = team.to_dict()
+    sweep = Sweep(out, spec, jobs, run_chunk if team is None else run_team_chunk)
     chunks = sweep.run(workers, scheduler, progress, weight=_cost)
-    per_run = pd.concat([c.runs for c in chunks], ignore_index=True)
+    per_run = table_units(pd.concat([c.runs for c in chunks], ignore_index=True), team)
     names = [*estimators, *(["isam2"] if isam2_runs > 0 else [])]
     order = {n: i for i, n in enumerate(names)}
     per_run = per_run.sort_values(
-        ["estimator", "run"], key=lambda c: c.map(order) if c.name == "estimator" else c
+        ["estimator", "run", *(["agent"] if team is not None else [])],
+        key=lambda c: c.map(order) if c.name == "estimator" else c, kind="stable",
     ).reset_index(drop=True)
     per_run.to_csv(out / "runs.csv.gz", index=False, compression={"method": "gzip", "mtime": 0})
     seconds = {n: float(sum(c.seconds.get(n, 0.0) for c in chunks)) for n in names}

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from coopfg.config import FilterConfig, ScenarioConfig
+from coopfg.config import PATHS, FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import make_team_estimator
 from coopfg.estimators.team import TeamEstimates
 from coopfg.evaluation.metrics import RunMetrics, nees, pooled_metrics
@@ -92,6 +92,21 @@ def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: Filter
     return team_chunk(team, *estimate_all(estimators, made, team, bound))
 
 
+def pool_factors(team: TeamScenario, agents: list[int]) -> dict[str, np.ndarray]:
+    """The paper's pool factors of a group's rows (:attr:`TeamScenario.POOL_FIELDS`): the
+    run's range-noise factor, and an agent's own factors where the group is one agent (the
+    paper's tables bin those rows); none without the pool."""
+    if team.z_range is None:
+        return {}
+    out = {"z_range": team.z_range}
+    if len(agents) == 1:
+        (a,) = agents
+        names = np.asarray([*PATHS, ""])  # -1: none of the paths
+        out |= {"z_pos": team.z_pos[:, a], "z_vel": team.z_vel[:, a],
+                "pos_offset": team.pos_offset[:, a], "path": names[team.path[:, a]]}  # fmt: skip
+    return out
+
+
 def team_chunk(
     team: TeamScenario,
     estimates: dict[str, TeamEstimates],
@@ -112,6 +127,7 @@ def team_chunk(
         for g, agents in grp.items():
             m = group_metrics(est, errors, agents)
             frames.append(pd.DataFrame({"estimator": name, "agent": g, "run": team.run_index,
+                                        **pool_factors(team, agents),
                                         **{c: getattr(m, c) for c in RUN_COLUMNS}}))  # fmt: skip
             sums[f"{name}@{g}"] = {s: getattr(m, s) for s in EPOCH_SUMS}
     if bounds is not None:

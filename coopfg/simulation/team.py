@@ -263,6 +263,18 @@ class TeamScenario:
     odom_density: tuple[tuple[float, float, float], ...] | None = None
     #: the epoch index where each segment starts (:meth:`concatenate`; one segment: (0,))
     segments: tuple[int, ...] = (0,)
+    #: the paper's randomized pool on a team (``noise_levels="pool"``; None otherwise):
+    #: each run's range-noise factor (R,), and each agent's positioning-noise factor,
+    #: velocity-offset factor, whole-metre position offset and path (index into
+    #: ``config.PATHS``, -1 for none of them), (R, N); anchors' offsets 0
+    z_range: np.ndarray | None = None
+    z_pos: np.ndarray | None = None
+    z_vel: np.ndarray | None = None
+    pos_offset: np.ndarray | None = None
+    path: np.ndarray | None = None
+
+    #: the per-run and per-agent fields of the pool
+    POOL_FIELDS: ClassVar[tuple[str, ...]] = ("z_range", "z_pos", "z_vel", "pos_offset", "path")
 
     #: the fields with an epoch axis, and which axis (what :meth:`concatenate` joins)
     EPOCH_AXES: ClassVar[dict[str, int]] = {
@@ -351,7 +363,8 @@ class TeamScenario:
         """The runs ``idx`` as a team scenario of their own."""
         values = {}
         per_run = {"run_index", "truth", "fix", "fix_mask", "fix_std", "ranges", "range_mask",
-                   "range_std", "delivered", "x0", "P0", "odom", "heading", "heading0"}  # fmt: skip
+                   "range_std", "delivered", "x0", "P0", "odom", "heading", "heading0",
+                   *self.POOL_FIELDS}  # fmt: skip
         for f in fields(self):
             v = getattr(self, f.name)
             values[f.name] = v[idx] if f.name in per_run and v is not None else v
@@ -377,7 +390,7 @@ class TeamScenario:
         inverse = np.argsort(order)
         v = {f.name: getattr(self, f.name) for f in fields(self)}
         for name in ("truth", "fix", "fix_mask", "fix_std", "x0", "P0", "odom", "heading",
-                     "heading0"):  # fmt: skip
+                     "heading0", "z_pos", "z_vel", "pos_offset", "path"):  # fmt: skip
             if v[name] is not None:
                 v[name] = v[name][:, order]
         v["delivered"] = self.delivered[:, order][:, :, order]
@@ -390,15 +403,34 @@ class TeamScenario:
 
 
 def run_streams(seed: int, run: int, n_agents: int, n_links: int):
-    """The generators of one run: per agent, per link, and per directed broadcast."""
+    """The generators of one run: per agent, per link, and per directed broadcast (and
+    :func:`pool_stream`, the run's own)."""
     def rng(*key):
-        return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run), *key)))
+        return _stream(seed, run, *key)
 
     return (
         [rng(1, a) for a in range(n_agents)],
         [rng(2, e) for e in range(n_links)],
         {(j, i): rng(3, j, i) for j in range(n_agents) for i in range(n_agents) if i != j},
     )
+
+
+def _stream(seed: int, run: int, *key: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run), *key)))
+
+
+def pool_stream(seed: int, run: int) -> np.random.Generator:
+    """The run's own generator (for the pool's range-noise factor, shared by its links)."""
+    return _stream(seed, run, 4)
+
+
+def _path_index(cfg: ScenarioConfig, spec: AgentSpec, u: np.ndarray) -> np.ndarray:
+    """The index into PATHS of the path an agent's run takes (:func:`_agent_path`), -1 for
+    a path that is none of them."""
+    name = "circle" if spec.path == "cv" else spec.path
+    if name == "random":
+        return np.minimum((u[:, _U_PATH] * len(PATHS)).astype(int), len(PATHS) - 1)
+    return np.full(u.shape[0], PATHS.index(name) if name in PATHS else -1)
 
 
 def _agent_path(cfg: ScenarioConfig, spec: AgentSpec, u: np.ndarray, t: np.ndarray):
@@ -440,12 +472,14 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
     """Simulate the runs ``run_indices`` of ``seed`` for the team ``spec`` (module docstring).
 
     Settings come from ``config`` (epochs, dt, q, area, path sizes, range noise, offsets,
-    odometry noise, truth motion); the paper's randomized noise pool is the pair's alone.
+    odometry noise, truth motion). The paper's randomized pool (``noise_levels="pool"``) on a
+    team: each run draws one range-noise factor z_r for all its links (every link's std is
+    ``range_std`` |z_r|), and each agent that is no anchor its own positioning-noise factor
+    z_p (its fix std times |z_p|), as the pair's A2 does; velocity and position offsets and
+    paths are drawn per agent whatever ``noise_levels`` says (the pair's pool). The factors
+    are recorded (:attr:`TeamScenario.POOL_FIELDS`) so that the paper's tables can bin by them.
     """
     cfg = config
-    if cfg.noise_levels == "pool":
-        raise ConfigError("noise_levels", "'pool' is the paper's pair experiment; a team uses "
-                          "'fixed'", "pool")  # fmt: skip
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"generate_team: seed must be a whole number >= 0 (got {seed!r})")
     idx = np.asarray(run_indices).reshape(-1)
@@ -463,6 +497,9 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
     n_range = np.empty((R, E, K + 1))
     u_link = np.empty((R, E, K + 2))  # phase, then one drop uniform per epoch
     u_comm = np.empty((R, N, N, K + 1))
+    z_pos = np.empty((R, N))
+    pool = cfg.noise_levels == "pool"
+    z_range = np.array([pool_stream(seed, i).standard_normal() for i in idx]) if pool else None
     for j, i in enumerate(idx):
         agent_rngs, link_rngs, comm_rngs = run_streams(seed, i, N, E)
         for a, g in enumerate(agent_rngs):
@@ -473,6 +510,7 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
             u_sched[j, a] = g.random(K + 1)
             n_odom[j, a] = g.standard_normal((K + 1, 3))
             n_heading[j, a] = g.standard_normal()
+            z_pos[j, a] = g.standard_normal()  # appended: no earlier draw moves
         for e, g in enumerate(link_rngs):
             n_range[j, e] = g.standard_normal(K + 1)
             u_link[j, e] = g.random(K + 2)
@@ -489,6 +527,8 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
             truth[:, a] = cv_truth(truth[:, a, 0], n_proc[:, a], model)
 
     fix_std = np.broadcast_to(np.array([ag.fix_std for ag in spec.agents]), (R, N)).copy()
+    if pool:
+        fix_std = np.where(spec.anchors[None], fix_std, fix_std * np.abs(z_pos))
     fix_mask = np.stack(
         [_fix_schedule(ag, u[:, a, _U_FIX_PHASE], u_sched[:, a])
          for a, ag in enumerate(spec.agents)],  # fmt: skip
@@ -498,6 +538,8 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
 
     links = np.array([(lk.source, lk.target) for lk in spec.links], dtype=np.int64).reshape(E, 2)
     range_std = np.full((R, E), cfg.range_std)
+    if pool:
+        range_std = range_std * np.abs(z_range)[:, None]
     ranges = np.full((R, E, K + 1), np.nan)
     range_mask = np.zeros((R, E, K + 1), dtype=bool)
     k = np.arange(K + 1)
@@ -515,6 +557,7 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
     # initial estimates: anchors as A1 (truth + its fix noise), the others as A2 (offsets)
     x0 = np.empty((R, N, 4))
     P0 = np.empty((R, N, 4, 4))
+    pos_offset, z_vel = np.zeros((R, N)), np.zeros((R, N))
     for a, ag in enumerate(spec.agents):
         if ag.anchor:
             sd = np.array([ag.fix_std] * 2 + [max(ag.speed / 2, cfg.model_std_floor)] * 2)
@@ -527,6 +570,7 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
             x0[:, a] = truth[:, a, 0]
             x0[:, a, :2] += off[:, None] * np.stack([np.cos(od), np.sin(od)], -1)
             vz = np.abs(n_init[:, a, 0])
+            pos_offset[:, a], z_vel[:, a] = off, n_init[:, a, 0]
             vel_dir = np.stack([np.cos(vd), np.sin(vd)], -1)
             x0[:, a, 2:] += (cfg.vel_offset_std * vz)[:, None] * vel_dir
             P0[:, a] = np.diag([cfg.init_pos_var] * 2 + [cfg.init_vel_var] * 2)
@@ -538,6 +582,11 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
         axis=1,
     )
     static = np.array([ag.path == "static" for ag in spec.agents])
+    factors = {}
+    if pool:
+        factors = {"z_range": z_range, "z_pos": z_pos, "z_vel": z_vel, "pos_offset": pos_offset,
+                   "path": np.stack([_path_index(cfg, ag, u[:, a])
+                                     for a, ag in enumerate(spec.agents)], axis=1)}  # fmt: skip
     return TeamScenario(
         config=cfg, seed=int(seed), names=spec.names, anchors=spec.anchors, static=static,
         links=links, mutual=np.array([lk.mutual for lk in spec.links], dtype=bool).reshape(E),
@@ -545,6 +594,7 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
         ranges=ranges, range_mask=range_mask, range_std=range_std, delivered=delivered,
         x0=x0, P0=P0, odom=odom, heading=heading,
         heading0=heading[:, :, 0] + cfg.init_heading_std * n_heading, spec=spec.to_dict(),
+        **factors,
     )  # fmt: skip
 
 
