@@ -227,3 +227,24 @@ def test_paper_on_a_team_bins_each_non_anchor_of_every_run_by_its_own_factors(tm
     assert "a team of 3" in text and "resample whole runs" in text
     info = json.loads((out / "run_info.json").read_text())
     assert [a["name"] for a in info["team"]["agents"]] == ["A1", "A2", "A3"]
+
+
+def test_a_teams_cost_of_decentralization_is_three_factors_that_multiply(tmp_path):
+    """summary.md splits each decentralized filter's gap to isam2 at isam2-matched (the
+    measurement set) and central-ekf-matched (filtering); the factors it prints multiply to
+    the gap it prints (to their rounding)."""
+    import re
+
+    out = tmp_path / "cost"
+    assert main(["compare", "--agents", "3", "--estimators",
+                 "ut-sci,isam2,isam2-matched,central-ekf-matched", *SMALL,
+                 "--out", str(out)]) == 0  # fmt: skip
+    text = (out / "summary.md").read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("- `others`"))
+    pct = r"([+-]\d+\.\d)%"
+    measured = float(re.search(r"measurement set, `isam2-matched`: " + pct, line).group(1))
+    filtering = float(re.search(r"filtering, `central-ekf-matched`: " + pct, line).group(1))
+    total, decentral = (float(v) for v in re.search(
+        r"`ut-sci` " + pct + r" .*?of which decentralization " + pct, line).groups())
+    product = (1 + measured / 100) * (1 + filtering / 100) * (1 + decentral / 100)
+    assert abs(100 * (product - 1) - total) < 0.2, line

@@ -23,13 +23,31 @@ REUSERS = ("ut-sci", "ut-sci-radial", "naive-ekf")
 CENTRAL = "central-ekf"
 
 
+#: the steps from ``isam2`` to a decentralized filter, each changing one thing, as the pair's
+#: (:data:`coopfg.reports.comparison.REUSE_STEPS`): the measurement set (the ranges no
+#: decentralized end fuses), then filtering (a central EKF on that set)
+STEPS = ("isam2-matched", "central-ekf-matched")
+
+
+def reuse_chain(estimators) -> list[str]:
+    """The estimators the gap to ``isam2`` is split at: the matched pair of steps where both
+    ran (three factors), else ``central-ekf`` (two: filtering with the skipped ranges
+    counted as decentralization), else none."""
+    steps = [s for s in STEPS if s in estimators]
+    if steps == list(STEPS):
+        return steps
+    return [CENTRAL] if CENTRAL in estimators else []
+
+
 def reuse_sentences(result: TeamResult, summary: pd.DataFrame) -> list[str]:
-    """Per group: each decentralized estimator's RMSE against the centralized ``isam2``, and
-    where ``central-ekf`` ran the gap in two factors, filtering (``central-ekf`` against
-    ``isam2``: one linearization against a relinearizing causal MAP on the same
-    measurements) and decentralization (the filter against ``central-ekf``; it includes the
-    ranges a decentralized agent skips in an epoch with its own fix); with each one's ANEES
-    verdict (from ``summary``, the team's). The paired ratios multiply exactly."""
+    """Per group: each decentralized estimator's RMSE against the centralized ``isam2``,
+    split into factors (:func:`reuse_chain`): the measurement set (``isam2-matched``
+    against ``isam2``: the ranges no decentralized end fuses), filtering
+    (``central-ekf-matched`` against ``isam2-matched``: one linearization against a
+    relinearizing causal MAP on the same measurements) and decentralization (the filter
+    against ``central-ekf-matched``); with only ``central-ekf``, filtering against
+    ``isam2`` and decentralization, which then includes the skipped ranges. With each
+    one's ANEES verdict (from ``summary``, the team's). The paired ratios multiply exactly."""
 
     def ratio(res, a: str, b: str) -> str:
         r, lo, hi, _ = res.paired_ratio(a, b)
@@ -42,13 +60,13 @@ def reuse_sentences(result: TeamResult, summary: pd.DataFrame) -> list[str]:
         if REFERENCE not in res.estimators:
             continue
         s = summary[summary["agent"] == g].set_index("estimator")
+        chain = reuse_chain(res.estimators)
         parts = []
-        filtering = CENTRAL in res.estimators
         for name in REUSERS:
             if name not in res.estimators:
                 continue
-            split = (f", of which decentralization {ratio(res, name, CENTRAL)}"
-                     if filtering else "")  # fmt: skip
+            split = (f", of which decentralization {ratio(res, name, chain[-1])}"
+                     if chain else "")  # fmt: skip
             parts.append(f"`{name}` {ratio(res, name, REFERENCE)}{split}, ANEES "
                          f"{s.loc[name, 'anees_pos']:.2f} ({s.loc[name, 'verdict']})")  # fmt: skip
         if parts:
@@ -56,9 +74,11 @@ def reuse_sentences(result: TeamResult, summary: pd.DataFrame) -> list[str]:
             n = res.paired_ratio(REFERENCE, REFERENCE)[3]
             head = (f"- `{g}`, RMSE against `isam2` (ANEES {i['anees_pos']:.2f}, "
                     f"{i['verdict']}) with 95% intervals over {res.units(n)}")  # fmt: skip
-            if filtering:
-                c = s.loc[CENTRAL]
-                head += (f"; filtering, `{CENTRAL}`: {ratio(res, CENTRAL, REFERENCE)}, ANEES "
+            if len(chain) == 2:
+                head += f"; measurement set, `{chain[0]}`: {ratio(res, chain[0], REFERENCE)}"
+            if chain:
+                c, before = s.loc[chain[-1]], (chain[0] if len(chain) == 2 else REFERENCE)
+                head += (f"; filtering, `{chain[-1]}`: {ratio(res, chain[-1], before)}, ANEES "
                          f"{c['anees_pos']:.2f} ({c['verdict']})")  # fmt: skip
             lines.append(head + "; " + "; ".join(parts) + ".")
     return lines
@@ -146,11 +166,14 @@ def team_markdown(summary: pd.DataFrame, result: TeamResult, info: dict) -> str:
     reuse = reuse_sentences(result, summary)
     if reuse:
         lines += ["## Cost of decentralization per agent", "",
-                  "Paired on the same runs (on a recording: over the same time blocks). Where "
-                  "`central-ekf` ran, each gap to `isam2` is filtering (`central-ekf` against "
-                  "`isam2`, the same measurements) times decentralization (the filter against "
-                  "`central-ekf`, which includes the ranges a decentralized agent skips in an "
-                  "epoch with its own fix). A decentralized filter that treats its partners' "
+                  "Paired on the same runs (on a recording: over the same time blocks). Each "
+                  "gap to `isam2` is the product of the measurement set (`isam2-matched` "
+                  "against `isam2`: the ranges no decentralized end fuses, those of epochs "
+                  "with its own fix or a lost broadcast), filtering (`central-ekf-matched` "
+                  "against `isam2-matched`, the same measurements) and decentralization (the "
+                  "filter against `central-ekf-matched`); where only `central-ekf` ran, "
+                  "filtering is `central-ekf` against `isam2` and decentralization includes "
+                  "the skipped ranges. A decentralized filter that treats its partners' "
                   "broadcasts as independent (`naive-ekf`) reuses information once ranges flow "
                   "both ways, and its ANEES says so.", "", *reuse, ""]  # fmt: skip
     if PCRLB in result.estimators:
