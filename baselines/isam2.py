@@ -36,8 +36,9 @@ from coopfg.baselines.isam2_smoother import smoothed
 
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.estimators.team import TeamEstimates, TeamEstimator
+from coopfg.simulation.pair import pair_as_team
 from coopfg.simulation.scenario import Scenario
-from coopfg.simulation.team import TeamScenario, pair_as_team
+from coopfg.simulation.team import TeamScenario
 
 
 @dataclass(frozen=True)

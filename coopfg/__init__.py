@@ -8,7 +8,8 @@ consistency.
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.registry import available_estimators, make_estimator
-from coopfg.simulation.scenario import Scenario, generate
+from coopfg.simulation.pair import generate
+from coopfg.simulation.scenario import Scenario
 
 __version__ = "0.1.0"
 

@@ -37,7 +37,8 @@ from coopfg.estimators.registry import make_estimator, make_team_estimator, regi
 from coopfg.estimators.team import PairFromTeam, TeamEstimates, TeamEstimator
 from coopfg.evaluation.metrics import CONSERVATIVE, CONSISTENT, evaluate, nees_test
 from coopfg.runners.team import agent_errors, group_metrics
-from coopfg.simulation.scenario import Scenario, generate
+from coopfg.simulation.pair import generate
+from coopfg.simulation.scenario import Scenario
 from coopfg.simulation.team import TeamScenario, generate_team, team_from_options
 
 #: the verdicts that pass the consistency check of an estimator claiming consistency

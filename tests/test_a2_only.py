@@ -7,7 +7,7 @@ from coopfg.config import ScenarioConfig
 from coopfg.estimators.agent1 import a1_track
 from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import anees_bounds, evaluate, nees
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 RUNS = 500
 LINEAR = ScenarioConfig(truth_motion="cv", epochs=200, q=0.1)

@@ -385,7 +385,7 @@ def test_api_filter_flag_must_be_a_boolean():
 
 @pytest.mark.parametrize("indices", [[0.5], [True], ["1"], [-1], []])
 def test_api_run_indices_must_be_whole_numbers(indices):
-    from coopfg.simulation.scenario import generate
+    from coopfg.simulation.pair import generate
 
     with pytest.raises(ValueError, match="run.ind"):
         generate(ScenarioConfig(epochs=5), 0, indices)
@@ -394,7 +394,7 @@ def test_api_run_indices_must_be_whole_numbers(indices):
 def test_api_a_zero_covariance_is_judged_not_raised():
     from coopfg.estimators.registry import make_estimator
     from coopfg.evaluation.metrics import evaluate, nees_test
-    from coopfg.simulation.scenario import generate
+    from coopfg.simulation.pair import generate
 
     sc = generate(ScenarioConfig(epochs=20), 0, range(3))
     est = make_estimator("a2-only").estimate(sc)

@@ -11,7 +11,7 @@ from coopfg.config import ScenarioConfig
 from coopfg.estimators.registry import available_estimators, make_estimator
 from coopfg.evaluation.metrics import anees_bounds, evaluate, nees_test
 from coopfg.evaluation.pcrlb import pcrlb_position
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 RUNS = 200
 CV = ScenarioConfig(truth_motion="cv", epochs=100)

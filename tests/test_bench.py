@@ -8,7 +8,7 @@ from coopfg.estimators.reference import ut_sci_reference
 from coopfg.estimators.registry import REGISTRY, make_estimator
 from coopfg.runners import bench
 from coopfg.runners.paper import pool_config
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 
 def test_bench_times_every_batched_estimator():

@@ -17,7 +17,7 @@ import coopfg.runners.montecarlo as mc
 import coopfg.runners.parallel as parallel
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import make_estimator
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 _WAITER = textwrap.dedent(
     """
@@ -227,7 +227,7 @@ def test_with_numba_jit_disabled_the_kernels_run_as_python():
         """
         from coopfg.config import ScenarioConfig
         from coopfg.estimators.registry import make_estimator
-        from coopfg.simulation.scenario import generate
+        from coopfg.simulation.pair import generate
         sc = generate(ScenarioConfig(epochs=4), 0, range(1))
         for name in ("ut-sci", "central-ekf"):
             assert make_estimator(name).estimate(sc).x.shape == (1, 5, 4)

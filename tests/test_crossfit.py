@@ -23,7 +23,8 @@ from coopfg.estimators.registry import make_estimator, make_team_estimator
 from coopfg.runners import recording as rc
 from coopfg.runners.montecarlo import EPOCH_SUMS, evaluate_estimators
 from coopfg.simulation import se2
-from coopfg.simulation.scenario import Scenario, generate
+from coopfg.simulation.pair import generate
+from coopfg.simulation.scenario import Scenario
 from coopfg.simulation.team import TeamScenario
 
 FAMILY = SensorModels.uniform(0.3, 1.0, (4e-3, 2e-4, 3e-3), "a test family")

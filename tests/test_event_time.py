@@ -9,7 +9,7 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import available_estimators, make_estimator
 from coopfg.evaluation.pcrlb import pcrlb_position
 from coopfg.simulation.models import cv_transitions
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 
 def blank_epochs(sc, fraction: float, seed: int = 0):

@@ -12,7 +12,7 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.gate import nis_threshold
 from coopfg.estimators.registry import available_estimators, make_estimator
 from coopfg.runners.montecarlo import MonteCarloResult, evaluate_estimators
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 FUSING = [n for n in available_estimators() if n != "a2-only"]
 CFG = ScenarioConfig(epochs=120)

@@ -20,8 +20,7 @@ from coopfg.baselines.isam2_graph import (
 from coopfg.config import ScenarioConfig
 from coopfg.estimators.registry import make_estimator
 from coopfg.simulation.models import ConstantVelocity
-from coopfg.simulation.scenario import generate
-from coopfg.simulation.team import pair_as_team
+from coopfg.simulation.pair import generate, pair_as_team
 
 SETTINGS = ISAM2Settings()
 

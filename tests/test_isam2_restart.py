@@ -20,7 +20,8 @@ from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
 from coopfg.datasets.scenario import FixPlan, recorded_scenario
 from coopfg.estimators.registry import make_estimator
 from coopfg.simulation import se2
-from coopfg.simulation.scenario import ScenarioConfig, generate
+from coopfg.simulation.pair import generate
+from coopfg.simulation.scenario import ScenarioConfig
 
 
 def converged_lm(graph, start):
@@ -112,7 +113,7 @@ def test_simulation_is_unchanged_by_the_default():
 
 
 def _truth_values(sc, r, K):
-    from coopfg.simulation.team import pair_as_team
+    from coopfg.simulation.pair import pair_as_team
 
     v, m = gtsam.Values(), PoseGraph(pair_as_team(sc), r)
     for a, T, H in ((0, sc.truth1[r], sc.heading1[r]), (1, sc.truth2[r], sc.heading2[r])):

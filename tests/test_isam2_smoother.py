@@ -10,8 +10,7 @@ from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
 from coopfg.baselines.isam2_graph import CVGraph
 
 from coopfg.config import ScenarioConfig
-from coopfg.simulation.scenario import generate
-from coopfg.simulation.team import pair_as_team
+from coopfg.simulation.pair import generate, pair_as_team
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.agent1 import a1_track
 from coopfg.estimators.registry import make_estimator
 from coopfg.runners.paper import pool_config
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 CASES = {
     "default": ScenarioConfig(epochs=150),
@@ -86,7 +86,7 @@ def test_the_engine_alone_is_a1_track():
     coopfg.estimators.agent1.a1_track, the numpy path of A1's Kalman filter."""
     from coopfg.estimators.engine import compiled_agents
     from coopfg.simulation.motion import motion_model
-    from coopfg.simulation.team import pair_as_team
+    from coopfg.simulation.pair import pair_as_team
 
     sc = generate(ScenarioConfig(epochs=100), 1, range(10))
     x_ref, P_ref = a1_track(sc)

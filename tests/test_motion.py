@@ -17,7 +17,7 @@ from coopfg.evaluation.metrics import anees_bounds, evaluate, nees_test
 from coopfg.evaluation.pcrlb import pcrlb_traces
 from coopfg.simulation import se2
 from coopfg.simulation.motion import UnicycleModel, motion_model
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 UNICYCLE = FilterConfig(motion="unicycle")
 

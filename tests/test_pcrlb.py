@@ -27,8 +27,8 @@ from coopfg.reports.comparison import (
     bound_sentence,
     bounds_are_floors,
 )
-from coopfg.simulation.scenario import generate
-from coopfg.simulation.team import generate_team, pair_as_team, team_from_options
+from coopfg.simulation.pair import generate, pair_as_team
+from coopfg.simulation.team import generate_team, team_from_options
 
 CV = ScenarioConfig(truth_motion="cv", epochs=60)
 

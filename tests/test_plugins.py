@@ -17,7 +17,7 @@ import pytest
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators import registry
 from coopfg.estimators.registry import make_estimator, make_team_estimator
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 from coopfg.testing import check_estimator
 
 DOUBLE = '''
@@ -151,7 +151,7 @@ def test_an_installed_entry_point_is_an_estimator_on_the_pair_and_on_teams(plugi
     assert est.x.shape == (6, 151, 4)
     team = make_team_estimator("double-ekf")
     assert team.rule == "double-ekf" and team.kernel() is None
-    from coopfg.simulation.team import pair_as_team
+    from coopfg.simulation.pair import pair_as_team
 
     # the range rule on the pair as its team of two is the pair's own estimate
     np.testing.assert_allclose(team.estimate(pair_as_team(pair)).x[:, 1], est.x, atol=1e-12)

@@ -6,7 +6,7 @@ import pytest
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.reference import ut_sci_reference
 from coopfg.estimators.registry import make_estimator
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 
 @pytest.mark.parametrize("name,split", [("ut-sci", True), ("ut-ci", False)])

@@ -7,7 +7,7 @@ import pytest
 
 from coopfg.config import PATHS, ConfigError, ScenarioConfig
 from coopfg.simulation import paths
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 ARRAYS = [
     f.name

@@ -13,7 +13,7 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import make_estimator
 from coopfg.runners.paper import SIGMA_EDGES, pool_config, run_paper
 from coopfg.runners.sweep import Sweep, SweepMismatch
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 # (estimator, engine): the numba kernel loops run by run, so batch invariance is tested on the
 # numpy path too, where one batch shares every array operation

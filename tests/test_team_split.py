@@ -21,15 +21,8 @@ from coopfg.evaluation.metrics import (
     nees,
     nees_test,
 )
-from coopfg.simulation.scenario import generate
-from coopfg.simulation.team import (
-    AgentSpec,
-    LinkSpec,
-    TeamSpec,
-    generate_team,
-    pair_as_team,
-    team_from_options,
-)
+from coopfg.simulation.pair import generate, pair_as_team
+from coopfg.simulation.team import AgentSpec, LinkSpec, TeamSpec, generate_team, team_from_options
 
 SOUND = (CONSISTENT, CONSERVATIVE)
 

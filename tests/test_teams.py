@@ -21,13 +21,12 @@ from coopfg.estimators.registry import (
 )
 from coopfg.evaluation.metrics import nees, nees_test
 from coopfg.evaluation.pcrlb import pcrlb_traces, team_pcrlb_traces
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate, pair_as_team
 from coopfg.simulation.team import (
     AgentSpec,
     LinkSpec,
     TeamSpec,
     generate_team,
-    pair_as_team,
     team_from_options,
     topology_pairs,
 )

@@ -11,7 +11,7 @@ from coopfg.estimators.fusion import joseph, kalman_gain
 from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import evaluate
 from coopfg.simulation.models import H_POS, ConstantVelocity
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 RUNS = 500
 

@@ -55,7 +55,7 @@ def _run_pair(args: argparse.Namespace) -> int:
 
     from coopfg.estimators.registry import make_estimator
     from coopfg.evaluation.metrics import evaluate
-    from coopfg.simulation.scenario import generate
+    from coopfg.simulation.pair import generate
     from coopfg.tools.plotting import plot_run
     from coopfg.tools.provenance import run_info, write_json_atomic
 

@@ -12,8 +12,8 @@ import numpy as np
 
 from coopfg.estimators.decentralized import filter_agents
 from coopfg.simulation.motion import motion_model
+from coopfg.simulation.pair import pair_as_team
 from coopfg.simulation.scenario import Scenario
-from coopfg.simulation.team import pair_as_team
 
 
 def a1_track(scenario: Scenario, motion: str = "cv") -> tuple[np.ndarray, np.ndarray]:

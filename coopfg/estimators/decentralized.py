@@ -36,8 +36,9 @@ from coopfg.estimators.gate import nis_threshold, rejected_entry, without_reject
 from coopfg.estimators.ranging import range_and_direction
 from coopfg.estimators.split_schedule import split_schedule
 from coopfg.simulation.motion import MotionModel, motion_model, position_map
+from coopfg.simulation.pair import pair_as_team
 from coopfg.simulation.scenario import Scenario
-from coopfg.simulation.team import TeamScenario, pair_as_team
+from coopfg.simulation.team import TeamScenario
 
 
 @dataclass

@@ -129,8 +129,9 @@ from coopfg.config import FilterConfig
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.gate import nis_threshold, rejected_entry
 from coopfg.simulation.motion import motion_model
+from coopfg.simulation.pair import pair_as_team
 from coopfg.simulation.scenario import Scenario, add_counts, join_epochs
-from coopfg.simulation.team import TeamScenario, pair_as_team
+from coopfg.simulation.team import TeamScenario
 
 
 @dataclass

@@ -78,8 +78,9 @@ import numpy as np
 
 from coopfg.estimators.ranging import range_and_direction
 from coopfg.simulation.motion import motion_model
+from coopfg.simulation.pair import pair_as_team
 from coopfg.simulation.scenario import Scenario
-from coopfg.simulation.team import TeamScenario, pair_as_team
+from coopfg.simulation.team import TeamScenario
 
 
 def truth_is_model_draw(scenario, motion: str = "cv") -> bool:

@@ -24,7 +24,7 @@ from coopfg.estimators.reference import ut_sci_reference
 from coopfg.estimators.registry import make_estimator
 from coopfg.runners.montecarlo import run_monte_carlo
 from coopfg.runners.paper import pool_config
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 BATCHED = (
     "ut-sci",
@@ -130,7 +130,7 @@ def isam2_epoch_graphs(sc, r: int, settings) -> list:
     (its own initial guesses), prebuilt for the bare loop."""
     from coopfg.baselines.isam2 import solve_pair_run
     from coopfg.baselines.isam2_graph import RunGraph
-    from coopfg.simulation.team import pair_as_team
+    from coopfg.simulation.pair import pair_as_team
 
     _, used, _ = solve_pair_run(sc, r, settings, want_smoothed=False)
     g = RunGraph(pair_as_team(sc), r, settings)

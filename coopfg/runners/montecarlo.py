@@ -33,7 +33,7 @@ from coopfg.evaluation.pcrlb import pcrlb_traces
 from coopfg.evaluation.time_blocks import time_blocks
 from coopfg.runners.chunks import ChunkResult, chunk_indices
 from coopfg.runners.parallel import map_jobs
-from coopfg.simulation.scenario import generate
+from coopfg.simulation.pair import generate
 
 #: Rows that carry the posterior Cramer-Rao bounds (RMSE only): filtering, smoothing.
 PCRLB = "pcrlb"

@@ -17,7 +17,8 @@ import dataclasses
 import numpy as np
 
 from coopfg.config import ScenarioConfig
-from coopfg.simulation.scenario import Scenario, generate
+from coopfg.simulation.pair import generate
+from coopfg.simulation.scenario import Scenario
 
 #: run indices of the redrawn runs start here, so they never coincide with a recording's
 _RUN_OFFSET = 2**40

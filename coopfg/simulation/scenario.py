@@ -1,23 +1,15 @@
-"""The one scenario generator shared by every estimator and experiment (DESIGN section 4).
+"""The pair's scenario: truth and measurements of A1 and A2 (DESIGN section 4), as the
+pair's estimators read them, and the parts every simulation shares (paths, CV truth,
+headings, odometry).
 
 Runs are batched: every array has the run index first. Epochs are indexed k = 0..K, with
 k = 0 the initial time (no measurement) and k = 1..K the filter epochs, so
 ``truth2[:, k]`` and ``ranges[:, k]`` belong together.
 
-Common random numbers: run ``i`` of seed ``s`` draws all its random numbers, in a fixed
-order, from ``numpy.random.SeedSequence(s, spawn_key=(i,))``. A run's data therefore depends
-only on ``(config, seed, i)``: not on how many other runs are generated with it, their
-order, chunking, worker count or which estimators are run. Every draw is made whatever the
-configuration (a continuous uniform is turned into a discrete choice, never
-``Generator.integers``, whose consumption depends on its bounds), so switching, say, the
-fix schedule changes only what it must.
-
-The paper's randomized pool (``noise_levels="pool"``, ``path="random"``): per run a
-range-noise factor z_r, a positioning-noise factor z_p and a velocity-offset factor z_v,
-all N(0, 1); the run's range and A2 positioning stds are the nominal ones times |z_r| and
-|z_p|, its velocity offset has magnitude vel_offset_std * |z_v|; the position offset is a
-whole number of metres uniform in 0..pos_offset_max; the path is uniform over the three.
-The factors are recorded for every run so that tables can bin by them.
+One generator makes every simulated run: :func:`coopfg.simulation.team.generate_team`; the
+pair is its team of two, and :func:`coopfg.simulation.pair.generate` shows it as a
+:class:`Scenario` (its random numbers, its pool: :mod:`coopfg.simulation.pair`). Recordings
+are read into the same :class:`Scenario` (:mod:`coopfg.datasets.scenario`).
 """
 
 from __future__ import annotations
@@ -32,13 +24,6 @@ import numpy as np
 from coopfg.config import PATHS, ScenarioConfig
 from coopfg.simulation import paths, se2
 from coopfg.simulation.models import ConstantVelocity, cv_transitions
-
-# Order of the per-run uniforms; append only, never reorder (it would change every run).
-_U_A1_CX, _U_A1_CY, _U_A1_PHASE, _U_A2_CX, _U_A2_CY, _U_A2_PHASE = range(6)
-_U_OFFSET, _U_OFFSET_DIR, _U_VEL_DIR, _U_PATH, _U_FIX_PHASE = range(6, 11)
-_N_UNIFORMS = 11
-# Draws after the above, in this order (appended later, so they change no earlier run):
-# odometry noise of A1 and A2 (K+1, 3) each, then the two initial heading errors.
 
 
 @dataclass
@@ -330,154 +315,3 @@ def simulated_odometry(truth: np.ndarray, heading: np.ndarray, noise: np.ndarray
     u = se2.compose(se2.increments_between(poses), noise)
     u[:, 0] = 0.0
     return u
-
-
-def generate(config: ScenarioConfig, seed: int, run_indices) -> Scenario:
-    """Generate the runs ``run_indices`` of ``seed`` (any order, any subset)."""
-    cfg = config
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"generate: seed must be a whole number >= 0 (got {seed!r})")
-    raw = np.asarray(run_indices).reshape(-1)
-    if raw.size and (raw.dtype.kind not in "iu"):  # 0.5 or True is no run index
-        raise ValueError(
-            f"generate: run indices must be whole numbers (got dtype {raw.dtype}, e.g. {raw[0]!r})"
-        )
-    idx = raw.astype(np.int64)
-    if idx.size == 0:
-        raise ValueError("generate: run_indices is empty")
-    if np.any(idx < 0):
-        raise ValueError("generate: run indices must be >= 0")
-    R, K = idx.size, cfg.epochs
-    z = np.empty((R, 3))
-    u = np.empty((R, _N_UNIFORMS))
-    n_range = np.empty((R, K + 1))
-    n_fix1 = np.empty((R, K + 1, 2))
-    n_fix2 = np.empty((R, K + 1, 2))
-    n_init1 = np.empty((R, 4))
-    n_proc1 = np.empty((R, K, 4))
-    n_proc2 = np.empty((R, K, 4))
-    u_sched = np.empty((R, K + 1))
-    n_odom1 = np.empty((R, K + 1, 3))
-    n_odom2 = np.empty((R, K + 1, 3))
-    n_heading = np.empty((R, 2))
-    for j, i in enumerate(idx):
-        rng = run_rng(seed, i)
-        z[j] = rng.standard_normal(3)
-        u[j] = rng.random(_N_UNIFORMS)
-        n_range[j] = rng.standard_normal(K + 1)
-        n_fix1[j] = rng.standard_normal((K + 1, 2))
-        n_fix2[j] = rng.standard_normal((K + 1, 2))
-        n_init1[j] = rng.standard_normal(4)
-        n_proc1[j] = rng.standard_normal((K, 4))
-        n_proc2[j] = rng.standard_normal((K, 4))
-        u_sched[j] = rng.random(K + 1)
-        n_odom1[j] = rng.standard_normal((K + 1, 3))
-        n_odom2[j] = rng.standard_normal((K + 1, 3))
-        n_heading[j] = rng.standard_normal(2)
-
-    t = np.arange(K + 1) * cfg.dt
-    model = ConstantVelocity(cfg.dt, cfg.q)
-    # --- truth ---
-    p1, v1 = geometric_path(
-        cfg, "a1-rectangle", u[:, [_U_A1_CX, _U_A1_CY]], u[:, _U_A1_PHASE], t, cfg.a1_speed
-    )
-    path_idx = np.minimum((u[:, _U_PATH] * len(PATHS)).astype(np.int64), len(PATHS) - 1)
-    if cfg.path != "random":
-        path_idx[:] = PATHS.index(cfg.path)
-    p2 = np.empty((R, K + 1, 2))
-    v2 = np.empty((R, K + 1, 2))
-    for pi, name in enumerate(PATHS):
-        sel = path_idx == pi
-        if sel.any():
-            p2[sel], v2[sel] = geometric_path(
-                cfg, name, u[sel][:, [_U_A2_CX, _U_A2_CY]], u[sel, _U_A2_PHASE], t, cfg.a2_speed
-            )
-    truth1 = np.concatenate([p1, v1], axis=-1)
-    truth2 = np.concatenate([p2, v2], axis=-1)
-    if cfg.truth_motion == "cv":
-        truth1 = cv_truth(truth1[:, 0], n_proc1, model)
-        truth2 = cv_truth(truth2[:, 0], n_proc2, model)
-
-    # --- noise levels ---
-    pool = cfg.noise_levels == "pool"
-    range_std = cfg.range_std * (np.abs(z[:, 0]) if pool else np.ones(R))
-    fix2_std = cfg.a2_fix_std * (np.abs(z[:, 1]) if pool else np.ones(R))
-    fix1_std = np.full(R, cfg.a1_fix_std)
-
-    # --- measurements (k = 0 carries none) ---
-    d = np.linalg.norm(truth1[..., :2] - truth2[..., :2], axis=-1)
-    ranges = d + range_std[:, None] * n_range
-    ranges[:, 0] = np.nan
-    range_mask = np.ones((R, K + 1), dtype=bool)
-    range_mask[:, 0] = False
-    fix1 = truth1[..., :2] + fix1_std[:, None, None] * n_fix1
-    fix1[:, 0] = np.nan
-    N = cfg.a2_fix_interval
-    k = np.arange(K + 1)
-    if cfg.a2_fix_schedule == "periodic":
-        phase = np.minimum((u[:, _U_FIX_PHASE] * N).astype(np.int64), N - 1)
-        fix2_mask = (k[None, :] + phase[:, None]) % N == 0
-    else:
-        fix2_mask = u_sched < 1.0 / N
-    fix2_mask[:, 0] = False
-    fix2 = np.where(
-        fix2_mask[..., None], truth2[..., :2] + fix2_std[:, None, None] * n_fix2, np.nan
-    )
-
-    # --- initial estimates ---
-    pos_offset = np.minimum(
-        np.floor(u[:, _U_OFFSET] * (cfg.pos_offset_max + 1)), cfg.pos_offset_max
-    )
-    off_dir = 2 * np.pi * u[:, _U_OFFSET_DIR]
-    vel_dir = 2 * np.pi * u[:, _U_VEL_DIR]
-    x2_0 = truth2[:, 0].copy()
-    x2_0[:, :2] += pos_offset[:, None] * np.stack([np.cos(off_dir), np.sin(off_dir)], -1)
-    x2_0[:, 2:] += (cfg.vel_offset_std * np.abs(z[:, 2]))[:, None] * np.stack(
-        [np.cos(vel_dir), np.sin(vel_dir)], -1
-    )
-    P2_0 = np.broadcast_to(
-        np.diag([cfg.init_pos_var] * 2 + [cfg.init_vel_var] * 2), (R, 4, 4)
-    ).copy()
-    # A1 starts as if from a first fix: position std a1_fix_std, velocity std a1_speed / 2.
-    a1_sd = np.array([cfg.a1_fix_std] * 2 + [max(cfg.a1_speed / 2, cfg.model_std_floor)] * 2)
-    x1_0 = truth1[:, 0] + a1_sd * n_init1
-    P1_0 = np.broadcast_to(np.diag(a1_sd**2), (R, 4, 4)).copy()
-
-    # --- odometry: each agent's true pose increments, perturbed in the body frame ---
-    odo_sd = np.sqrt(np.array([cfg.odom_q_forward, cfg.odom_q_lateral, cfg.odom_q_turn]) * cfg.dt)
-    heading1, heading2 = true_heading(truth1), true_heading(truth2)
-    odom1 = simulated_odometry(truth1, heading1, odo_sd * n_odom1)
-    odom2 = simulated_odometry(truth2, heading2, odo_sd * n_odom2)
-
-    return Scenario(
-        config=cfg,
-        seed=int(seed),
-        run_index=idx,
-        t=t,
-        truth1=truth1,
-        truth2=truth2,
-        ranges=ranges,
-        range_mask=range_mask,
-        range_std=range_std,
-        fix1=fix1,
-        fix1_mask=range_mask.copy(),
-        fix1_std=fix1_std,
-        fix2=fix2,
-        fix2_mask=fix2_mask,
-        fix2_std=fix2_std,
-        x1_0=x1_0,
-        P1_0=P1_0,
-        x2_0=x2_0,
-        P2_0=P2_0,
-        z_range=z[:, 0].copy(),
-        z_pos=z[:, 1].copy(),
-        z_vel=z[:, 2].copy(),
-        pos_offset=pos_offset,
-        path=path_idx,
-        odom1=odom1,
-        odom2=odom2,
-        heading1=heading1,
-        heading2=heading2,
-        heading1_0=heading1[:, 0] + cfg.init_heading_std * n_heading[:, 0],
-        heading2_0=heading2[:, 0] + cfg.init_heading_std * n_heading[:, 1],
-    )

@@ -4,8 +4,8 @@ A team is described by a :class:`TeamSpec` (its agents, its ranging graph, its
 communication loss) and simulated by :func:`generate_team` into a :class:`TeamScenario`,
 whose arrays are indexed [run, agent, epoch, ...] (ranges: [run, link, epoch]). The pair
 of the paper is the team of two with A1 anchored every epoch and one one-way link from A2
-to A1 (:func:`pair_as_team` turns a pair :class:`~coopfg.simulation.scenario.Scenario`
-into that team, so every team estimator can be checked against the pair's).
+to A1 (:func:`pair_spec`), drawn as the pair always was; :mod:`coopfg.simulation.pair`
+makes it and shows it as the pair :class:`~coopfg.simulation.scenario.Scenario`.
 
 **Ranging graph.** A link (from, to) is one range measured by ``from``; ``mutual``: both
 ends fuse it (each with the other's broadcast), ``one-way``: only ``from`` does. Per link:
@@ -30,7 +30,6 @@ they were.
 from __future__ import annotations
 
 import dataclasses
-import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
@@ -40,11 +39,11 @@ import numpy as np
 from coopfg.config import PATHS, ConfigError, ScenarioConfig
 from coopfg.simulation.models import ConstantVelocity, cv_transitions
 from coopfg.simulation.scenario import (
-    Scenario,
     concatenate_segments,
     cv_truth,
     epochs_from,
     geometric_path,
+    run_rng,
     simulated_odometry,
     true_heading,
 )
@@ -136,10 +135,22 @@ class TeamSpec:
     agents: tuple[AgentSpec, ...]
     links: tuple[LinkSpec, ...]
     comm_drop: float = 0.0
+    #: how the random numbers are drawn (:func:`generate_team`): 'team', a stream per agent,
+    #: link and directed broadcast; 'paper', the pair's one stream per run in the order the
+    #: paper's pair has always drawn them (:func:`pair_spec`; a team of two, the first an
+    #: anchor, one lossless link that the second measures), so that the pair's numbers are
+    #: those of every earlier version
+    draws: str = "team"
 
     def __post_init__(self) -> None:
         names = [a.name for a in self.agents]
         check_number("comm_drop", self.comm_drop, 0, 1)
+        if self.draws not in ("team", "paper"):
+            raise ConfigError("draws", "must be 'team' or 'paper'", self.draws)
+        if self.draws == "paper" and not _is_pair_shape(self):
+            raise ConfigError("draws", "'paper' is the pair's: two agents, the first an "
+                              "anchor, one lossless link every epoch that the second measures",
+                              "paper")  # fmt: skip
         if not 2 <= len(names) <= MAX_AGENTS:
             raise ConfigError("agents", f"a team has 2 to {MAX_AGENTS} agents", len(names))
         if len(set(names)) != len(names):
@@ -171,7 +182,28 @@ class TeamSpec:
         for link in out["links"]:
             if link["max_range"] == float("inf"):
                 link["max_range"] = None
+        if out["draws"] == "team":  # the default, as every team was written before it
+            del out["draws"]
         return out
+
+
+def _is_pair_shape(spec: TeamSpec) -> bool:
+    """Two agents, the first an anchor, one lossless link every epoch, measured by the second
+    (one-way) with no range limit: the shape the paper's pair draws can fill."""
+    if len(spec.agents) != 2 or len(spec.links) != 1 or spec.comm_drop != 0:
+        return False
+    (lk,) = spec.links
+    return (spec.agents[0].anchor and not spec.agents[1].anchor and not lk.mutual
+            and (lk.source, lk.target) == (1, 0) and lk.every == 1 and lk.drop == 0
+            and lk.max_range == float("inf"))  # fmt: skip
+
+
+def pair_spec(config: ScenarioConfig) -> TeamSpec:
+    """The paper's pair as a team: A1 the anchor on its rectangle, A2 on ``config.path``
+    with its sporadic fixes, one one-way link that A2 measures, drawn as the pair always was
+    (``draws='paper'``)."""
+    return dataclasses.replace(team_from_options(config, 2, 1, "all", mutual=False),
+                               draws="paper")  # fmt: skip
 
 
 def topology_pairs(n: int, topology: str) -> list[tuple[int, int]]:
@@ -468,6 +500,96 @@ def _fix_schedule(spec: AgentSpec, u_phase: np.ndarray, u_sched: np.ndarray) -> 
     return mask
 
 
+def _team_draws(seed: int, idx: np.ndarray, N: int, E: int, K: int, pool: bool):
+    """A team's random numbers (:func:`run_streams`): per agent its uniforms, fix noise,
+    initial-estimate noise, process noise, fix schedule, odometry and heading noise and
+    positioning-noise factor; per link its range noise, phase and drop uniforms; per
+    directed broadcast its loss uniforms; with the pool, the run's range-noise factor."""
+    R = idx.size
+    u = np.empty((R, N, _N_AGENT_UNIFORMS))
+    n_fix = np.empty((R, N, K + 1, 2))
+    n_init = np.empty((R, N, 4))
+    n_proc = np.empty((R, N, K, 4))
+    u_sched = np.empty((R, N, K + 1))
+    n_odom = np.empty((R, N, K + 1, 3))
+    n_heading = np.empty((R, N))
+    n_range = np.empty((R, E, K + 1))
+    u_link = np.empty((R, E, K + 2))  # phase, then one drop uniform per epoch
+    u_comm = np.empty((R, N, N, K + 1))
+    z_pos = np.empty((R, N))
+    z_range = np.array([pool_stream(seed, i).standard_normal() for i in idx]) if pool else None
+    for j, i in enumerate(idx):
+        agent_rngs, link_rngs, comm_rngs = run_streams(seed, i, N, E)
+        for a, g in enumerate(agent_rngs):
+            u[j, a] = g.random(_N_AGENT_UNIFORMS)
+            n_fix[j, a] = g.standard_normal((K + 1, 2))
+            n_init[j, a] = g.standard_normal(4)
+            n_proc[j, a] = g.standard_normal((K, 4))
+            u_sched[j, a] = g.random(K + 1)
+            n_odom[j, a] = g.standard_normal((K + 1, 3))
+            n_heading[j, a] = g.standard_normal()
+            z_pos[j, a] = g.standard_normal()  # appended: no earlier draw moves
+        for e, g in enumerate(link_rngs):
+            n_range[j, e] = g.standard_normal(K + 1)
+            u_link[j, e] = g.random(K + 2)
+        for (snd, rcv), g in comm_rngs.items():
+            u_comm[j, rcv, snd] = g.random(K + 1)
+    return (u, n_fix, n_init, n_proc, u_sched, n_odom, n_heading, z_pos, n_range, u_link,
+            u_comm, z_range)  # fmt: skip
+
+
+def _paper_pair_draws(seed: int, idx: np.ndarray, N: int, E: int, K: int, pool: bool):
+    """The pair's random numbers (``draws='paper'``), in the order the paper's pair has
+    always drawn them from one stream per run, ``SeedSequence(seed, spawn_key=(run,))``
+    (append only; a continuous uniform becomes a discrete choice, so every draw is made
+    whatever the configuration): the pool's factors z_r, z_p, z_v; eleven uniforms (A1's
+    centre and phase, A2's centre and phase, the offset, its direction, the velocity
+    offset's direction, the path, the fix phase); the range noise; A1's and A2's fix noise;
+    A1's initial-estimate noise; A1's and A2's process noise; A2's fix schedule; A1's and
+    A2's odometry noise; the two heading noises. Laid out as :func:`_team_draws` lays out a
+    team of two: A2's velocity-offset factor is its z_v, its other initial-estimate noise
+    unused; A1's schedule and positioning-noise factor unused (an anchor); the one link every
+    epoch and every broadcast delivered."""
+    assert N == 2 and E == 1
+    R = idx.size
+    z = np.empty((R, 3))
+    w = np.empty((R, 11))
+    n_range = np.empty((R, 1, K + 1))
+    n_fix = np.empty((R, 2, K + 1, 2))
+    n_init = np.zeros((R, 2, 4))
+    n_proc = np.empty((R, 2, K, 4))
+    u_sched = np.zeros((R, 2, K + 1))
+    n_odom = np.empty((R, 2, K + 1, 3))
+    n_heading = np.empty((R, 2))
+    for j, i in enumerate(idx):
+        rng = run_rng(seed, i)
+        z[j] = rng.standard_normal(3)
+        w[j] = rng.random(11)
+        n_range[j, 0] = rng.standard_normal(K + 1)
+        n_fix[j, 0] = rng.standard_normal((K + 1, 2))
+        n_fix[j, 1] = rng.standard_normal((K + 1, 2))
+        n_init[j, 0] = rng.standard_normal(4)
+        n_proc[j, 0] = rng.standard_normal((K, 4))
+        n_proc[j, 1] = rng.standard_normal((K, 4))
+        u_sched[j, 1] = rng.random(K + 1)
+        n_odom[j, 0] = rng.standard_normal((K + 1, 3))
+        n_odom[j, 1] = rng.standard_normal((K + 1, 3))
+        n_heading[j] = rng.standard_normal(2)
+    # the paper's uniforms: A1 (cx, cy, phase), A2 (cx, cy, phase), offset, offset direction,
+    # velocity direction, path, fix phase
+    u = np.zeros((R, 2, _N_AGENT_UNIFORMS))
+    u[:, 0, [_U_CX, _U_CY, _U_PHASE]] = w[:, 0:3]
+    u[:, 1, [_U_CX, _U_CY, _U_PHASE]] = w[:, 3:6]
+    u[:, 1, [_U_OFFSET, _U_OFFSET_DIR, _U_VEL_DIR, _U_PATH, _U_FIX_PHASE]] = w[:, 6:11]
+    n_init[:, 1, 0] = z[:, 2]  # A2's velocity offset |z_v|
+    z_pos = np.stack([np.full(R, np.nan), z[:, 1]], axis=1)
+    u_link = np.ones((R, 1, K + 2))  # phase 0 of every 1 epoch; no uniform below drop 0
+    u_link[:, 0, 0] = 0.0
+    u_comm = np.ones((R, 2, 2, K + 1))
+    return (u, n_fix, n_init, n_proc, u_sched, n_odom, n_heading, z_pos, n_range, u_link,
+            u_comm, z[:, 0].copy())  # fmt: skip
+
+
 def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices) -> TeamScenario:
     """Simulate the runs ``run_indices`` of ``seed`` for the team ``spec`` (module docstring).
 
@@ -487,35 +609,10 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
         raise ValueError("generate_team: run indices must be whole numbers >= 0, at least one")
     idx = idx.astype(np.int64)
     N, E, R, K = len(spec.agents), len(spec.links), idx.size, cfg.epochs
-    u = np.empty((R, N, _N_AGENT_UNIFORMS))
-    n_fix = np.empty((R, N, K + 1, 2))
-    n_init = np.empty((R, N, 4))
-    n_proc = np.empty((R, N, K, 4))
-    u_sched = np.empty((R, N, K + 1))
-    n_odom = np.empty((R, N, K + 1, 3))
-    n_heading = np.empty((R, N))
-    n_range = np.empty((R, E, K + 1))
-    u_link = np.empty((R, E, K + 2))  # phase, then one drop uniform per epoch
-    u_comm = np.empty((R, N, N, K + 1))
-    z_pos = np.empty((R, N))
     pool = cfg.noise_levels == "pool"
-    z_range = np.array([pool_stream(seed, i).standard_normal() for i in idx]) if pool else None
-    for j, i in enumerate(idx):
-        agent_rngs, link_rngs, comm_rngs = run_streams(seed, i, N, E)
-        for a, g in enumerate(agent_rngs):
-            u[j, a] = g.random(_N_AGENT_UNIFORMS)
-            n_fix[j, a] = g.standard_normal((K + 1, 2))
-            n_init[j, a] = g.standard_normal(4)
-            n_proc[j, a] = g.standard_normal((K, 4))
-            u_sched[j, a] = g.random(K + 1)
-            n_odom[j, a] = g.standard_normal((K + 1, 3))
-            n_heading[j, a] = g.standard_normal()
-            z_pos[j, a] = g.standard_normal()  # appended: no earlier draw moves
-        for e, g in enumerate(link_rngs):
-            n_range[j, e] = g.standard_normal(K + 1)
-            u_link[j, e] = g.random(K + 2)
-        for (snd, rcv), g in comm_rngs.items():
-            u_comm[j, rcv, snd] = g.random(K + 1)
+    draw = _paper_pair_draws if spec.draws == "paper" else _team_draws
+    u, n_fix, n_init, n_proc, u_sched, n_odom, n_heading, z_pos, n_range, u_link, u_comm, \
+        z_range = draw(seed, idx, N, E, K, pool)
 
     t = np.arange(K + 1) * cfg.dt
     model = ConstantVelocity(cfg.dt, cfg.q)
@@ -583,7 +680,7 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
     )
     static = np.array([ag.path == "static" for ag in spec.agents])
     factors = {}
-    if pool:
+    if pool or spec.draws == "paper":
         factors = {"z_range": z_range, "z_pos": z_pos, "z_vel": z_vel, "pos_offset": pos_offset,
                    "path": np.stack([_path_index(cfg, ag, u[:, a])
                                      for a, ag in enumerate(spec.agents)], axis=1)}  # fmt: skip
@@ -595,43 +692,4 @@ def generate_team(spec: TeamSpec, config: ScenarioConfig, seed: int, run_indices
         x0=x0, P0=P0, odom=odom, heading=heading,
         heading0=heading[:, :, 0] + cfg.init_heading_std * n_heading, spec=spec.to_dict(),
         **factors,
-    )  # fmt: skip
-
-
-#: the last pair made a team (:func:`pair_as_team`) and its team
-_last_pair: list = [None, None, None]
-
-
-def pair_as_team(sc: Scenario) -> TeamScenario:
-    """The pair as the team of two it is: A1 (anchor) and A2, one one-way link from A2
-    (which measures and fuses the range) to A1, every broadcast delivered. The same pair
-    object gives the same team object, so that estimators sharing one solution on a pair
-    (``isam2`` and ``isam2-smoother``) find it."""
-    # the fields' objects too: a field given a new array makes a new team
-    held = tuple(id(getattr(sc, f.name)) for f in fields(sc))
-    ref, team, was = _last_pair
-    if ref is not None and ref() is sc and was == held:
-        return team
-    team = _pair_as_team(sc)
-    _last_pair[:] = [weakref.ref(sc), team, held]
-    return team
-
-
-def _pair_as_team(sc: Scenario) -> TeamScenario:
-    R, K1 = sc.runs, sc.t.size
-
-    def both(a, b):
-        return None if a is None else np.stack([a, b], axis=1)
-
-    return TeamScenario(
-        config=sc.config, seed=sc.seed, names=("A1", "A2"), anchors=np.array([True, False]),
-        static=np.array([1 in sc.static_agents, 2 in sc.static_agents]),
-        links=np.array([[1, 0]]), mutual=np.array([False]), run_index=sc.run_index, t=sc.t,
-        truth=both(sc.truth1, sc.truth2), fix=both(sc.fix1, sc.fix2),
-        fix_mask=both(sc.fix1_mask, sc.fix2_mask), fix_std=both(sc.fix1_std, sc.fix2_std),
-        ranges=sc.ranges[:, None], range_mask=sc.range_mask[:, None],
-        range_std=sc.range_std[:, None], delivered=np.ones((R, 2, 2, K1), dtype=bool),
-        x0=both(sc.x1_0, sc.x2_0), P0=both(sc.P1_0, sc.P2_0), odom=both(sc.odom1, sc.odom2),
-        heading=both(sc.heading1, sc.heading2), heading0=both(sc.heading1_0, sc.heading2_0),
-        odom_density=sc.odom_density,
     )  # fmt: skip
