@@ -138,7 +138,8 @@ def _lm_check(case: dict) -> dict:
     from coopfg.datasets.calibration import SensorModels, align_headings
     from coopfg.datasets.mrclam import load_mrclam
     from coopfg.datasets.plaza import load_plaza
-    from coopfg.datasets.scenario import FixPlan, Segment, recorded_scenario
+    from coopfg.datasets.recorded_team import recorded_scenario
+    from coopfg.datasets.scenario import FixPlan, Segment
 
     info = json.loads((OUT / case["name"] / "run_info.json").read_text())
     warnings.simplefilter("ignore")

@@ -19,7 +19,8 @@ from coopfg.datasets.calibration import (
     range_fit,
 )
 from coopfg.datasets.io import DatasetError, Odometry, RangeEvents, Recording, Track
-from coopfg.datasets.scenario import FixPlan, recorded_scenario
+from coopfg.datasets.recorded_team import recorded_scenario
+from coopfg.datasets.scenario import FixPlan
 from coopfg.simulation import se2
 
 DT = 0.05

@@ -16,8 +16,8 @@ from coopfg.config import FilterConfig
 from coopfg.datasets.calibration import SensorModels, calibrate, outside
 from coopfg.datasets.io import DatasetError, Odometry, RangeEvents, RecordingWarning
 from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
-from coopfg.datasets.recorded_team import recorded_team
-from coopfg.datasets.scenario import FixPlan, Segment, recorded_scenario
+from coopfg.datasets.recorded_team import recorded_scenario, recorded_team
+from coopfg.datasets.scenario import FixPlan, Segment
 from coopfg.estimators.base import Estimates
 from coopfg.estimators.registry import make_estimator, make_team_estimator
 from coopfg.runners import recording as rc

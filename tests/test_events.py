@@ -15,8 +15,8 @@ from coopfg.datasets.events import read_events, write_events
 from coopfg.datasets.io import DatasetError, Recording
 from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
 from coopfg.datasets.plaza import load_plaza
-from coopfg.datasets.recorded_team import recorded_team
-from coopfg.datasets.scenario import FixPlan, recorded_scenario
+from coopfg.datasets.recorded_team import recorded_scenario, recorded_team
+from coopfg.datasets.scenario import FixPlan
 
 EXAMPLE = Path(__file__).parent / "data" / "events_example"
 

@@ -45,7 +45,8 @@ def _mrclam_slice(mrclam_root):
     3-10 m long."""
     from coopfg.datasets.calibration import calibrate
     from coopfg.datasets.mrclam import load_mrclam
-    from coopfg.datasets.scenario import FixPlan, recorded_scenario
+    from coopfg.datasets.recorded_team import recorded_scenario
+    from coopfg.datasets.scenario import FixPlan
 
     rec = load_mrclam(mrclam_root, 1, 2)
     plan = FixPlan(sensors=calibrate(rec, ["robot1", "robot2"]))

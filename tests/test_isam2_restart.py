@@ -17,7 +17,8 @@ from scipy import stats
 from coopfg.config import FilterConfig
 from coopfg.datasets.calibration import calibrate
 from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
-from coopfg.datasets.scenario import FixPlan, recorded_scenario
+from coopfg.datasets.recorded_team import recorded_scenario
+from coopfg.datasets.scenario import FixPlan
 from coopfg.estimators.registry import make_estimator
 from coopfg.simulation import se2
 from coopfg.simulation.pair import generate

@@ -15,7 +15,8 @@ from coopfg.datasets.defaults import DATASET_DEFAULTS
 from coopfg.datasets.io import Odometry, RangeEvents, Recording, Track
 from coopfg.datasets.mrclam import load_mrclam
 from coopfg.datasets.plaza import load_plaza
-from coopfg.datasets.scenario import FixPlan, recorded_scenario
+from coopfg.datasets.recorded_team import recorded_scenario
+from coopfg.datasets.scenario import FixPlan
 from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import evaluate
 from coopfg.simulation import se2

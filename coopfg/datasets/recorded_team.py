@@ -51,6 +51,8 @@ from coopfg.datasets.scenario import (
     recorded_window,
     start_rng,
 )
+from coopfg.simulation.pair import team_as_pair
+from coopfg.simulation.scenario import Scenario, run_rng
 from coopfg.simulation.team import TeamScenario, check_number
 
 
@@ -93,13 +95,27 @@ def recorded_team(
     mutual: bool = True,
     comm_drop: float = 0.0,
     segment: Segment | None = None,
+    draws: str = "team",
 ) -> TeamScenario:
     """The window [t0 + start, t0 + start + duration] of ``rec`` with ``agents`` (default:
     all, in the recording's order) as ``runs`` runs of a team (module docstring), or with
-    ``segment`` that part of a window (``start`` and ``duration`` unused)."""
+    ``segment`` that part of a window (``start`` and ``duration`` unused).
+
+    ``draws='paper'``: the pair (:func:`~coopfg.datasets.scenario.recorded_scenario`), two
+    agents, the first the anchor: one one-way link that the second fuses, with every range
+    of the two whoever measured it; the fixes synthesised (a recording's own are the
+    team's), their schedules and noise, and the starts, drawn as the pair has always drawn
+    them: per run one stream for the fix noise (the anchor's, then the other's), per run
+    and segment one for the start (the two positions, then the two headings)."""
     plan = plan or FixPlan()
     plan.validate()
+    paper = draws == "paper"
+    if draws not in ("team", "paper"):
+        raise ValueError(f"recorded_team: draws must be 'team' or 'paper' (got {draws!r})")
     names = list(rec.tracks if agents is None else agents)
+    if paper and (len(names) != 2 or list(anchors) != names[:1] or comm_drop):
+        raise ValueError("recorded_team: draws='paper' is the pair's: two agents, the first "
+                         "the only anchor, every broadcast delivered")  # fmt: skip
     if len(set(names)) != len(names):
         raise ConfigError("agents", "every agent at most once", ",".join(names))
     if len(names) < 2:
@@ -112,7 +128,7 @@ def recorded_team(
         raise ConfigError("anchors", "must be agents of the team", bad[0])
     check_number("comm_drop", comm_drop, 0, 1)
     rec = rec.restricted(names)
-    links = _links(rec, names, mutual)
+    links = [(1, 0, False, "")] if paper else _links(rec, names, mutual)
     if not links:
         raise DatasetError(f"{rec.name}: no ranges between two of the agents {', '.join(names)}")
     if segment is None:
@@ -125,17 +141,17 @@ def recorded_team(
     link_models = [models.range_model(names[s], names[g]) for s, g, _, _ in links]
     link_events = []
     for (source, target, _, who), model in zip(links, link_models, strict=True):
-        ev = rec.pair_ranges(names[source], names[target])
+        ends = (names[target], names[source]) if paper else (names[source], names[target])
+        ev = rec.pair_ranges(*ends)
         keep = in_segment(ev.t, segment)
         if who:
             keep &= ev.source == who
-        t, r = _plausible_ranges(rec, names[source], names[target], ev.t[keep],
-                                 model.correct(ev.r[keep]))  # fmt: skip
+        t, r = _plausible_ranges(rec, *ends, ev.t[keep], model.correct(ev.r[keep]))
         link_events.append((t, r))
     # per agent: the fix times in the segment, and which of the window's schedule they are
     fix_times, fix_std, schedule = [], np.empty(N), []
     for a, name in enumerate(names):
-        if rec.fixes:
+        if rec.fixes and not paper:
             # the recorded fixes; the filters are told one std per agent: the RMS of its rows'
             f = rec.fixes.get(name)
             sel = np.zeros(0, bool) if f is None else in_segment(f.t, segment)
@@ -144,7 +160,8 @@ def recorded_team(
                 plan.a1_std if anchor[a] else plan.a2_std)  # fmt: skip
             schedule.append((0, sel))
             continue
-        periodic, sporadic = fix_schedules(plan, segment.window, seed, (agent_key(name),))
+        periodic, sporadic = fix_schedules(plan, segment.window, seed,
+                                           () if paper else (agent_key(name),))  # fmt: skip
         every = periodic if anchor[a] else sporadic
         sel = in_segment(every, segment)
         fix_times.append(every[sel])
@@ -165,7 +182,7 @@ def recorded_team(
         idx, first = np.unique(epoch_of(t, ft), return_index=True)  # the first per epoch
         fix_epochs.append((idx, first))
         fix_mask[a, idx] = True
-        if rec.fixes and names[a] in rec.fixes:
+        if rec.fixes and names[a] in rec.fixes and not paper:
             f = rec.fixes[names[a]]
             recorded_fix[a, idx] = f.xy[in_segment(f.t, segment)][first]
     truth = np.stack([rec.tracks[n].at(t) for n in names])
@@ -179,11 +196,14 @@ def recorded_team(
     P0 = np.empty((R, N, 4, 4))
     heading0 = np.empty((R, N))
     delivered = np.ones((R, N, N, K1), dtype=bool)
+    if paper:
+        _paper_starts_and_fixes(seed, R, segment, truth, heading, fix_std, plan, schedule,
+                                fix_epochs, fix, x0, heading0)  # fmt: skip
     for a, name in enumerate(names):
         # the start: a fix with the agent's own fix std, velocity zero, the heading prior
         sd = np.array([fix_std[a]] * 2 + [plan.init_vel_std] * 2)
         P0[:, a] = np.diag(sd**2)
-        for i in range(R):
+        for i in range(0 if paper else R):
             init = start_rng(seed, i, segment.index, agent_key(name))
             x0[i, a, :2] = truth[a, 0, :2] + fix_std[a] * init.standard_normal(2)
             heading0[i, a] = heading[a, 0] + plan.init_heading_std * init.standard_normal()
@@ -218,6 +238,10 @@ def recorded_team(
     def per_run(a: np.ndarray | None) -> np.ndarray | None:
         return None if a is None else np.broadcast_to(a, (R, *a.shape)).copy()
 
+    # the pair records the pool's factors (none on a recording: zero)
+    factors = {} if not paper else {
+        "z_range": np.zeros(R), "z_pos": np.zeros((R, N)), "z_vel": np.zeros((R, N)),
+        "pos_offset": np.zeros((R, N)), "path": np.zeros((R, N), dtype=np.int64)}  # fmt: skip
     return TeamScenario(
         config=recorded_config(plan, t, [m.told_std for m in link_models]), seed=int(seed),
         names=tuple(names), anchors=anchor,
@@ -229,5 +253,46 @@ def recorded_team(
                                                       (R, E)).copy(),
         delivered=delivered, x0=x0, P0=P0, odom=per_run(odom), heading=per_run(heading),
         heading0=heading0, source=rec.name, spec=spec,
-        odom_density=tuple(models.density(n) for n in names),
+        odom_density=tuple(models.density(n) for n in names), **factors,
     )  # fmt: skip
+
+
+def _paper_starts_and_fixes(seed, runs, segment, truth, heading, fix_std, plan, schedule,
+                            fix_epochs, fix, x0, heading0) -> None:  # fmt: skip
+    """The pair's draws (``draws='paper'``), written into ``fix``, ``x0`` and ``heading0``:
+    per run, the fix noise of the whole window's schedules from ``run_rng(seed, run)``, the
+    anchor's then the other's, one draw per fix time; per run and segment, the start from
+    ``start_rng(seed, run, segment)``: the anchor's position error, the other's, then the
+    two heading errors."""
+    for i in range(runs):
+        rng = run_rng(seed, i)
+        for a in (0, 1):
+            size, sel = schedule[a]
+            idx, first = fix_epochs[a]
+            noise = fix_std[a] * rng.standard_normal((size, 2))[sel]
+            fix[i, a, idx] = truth[a, idx, :2] + noise[first]
+        init = start_rng(seed, i, segment.index)
+        for a in (0, 1):
+            x0[i, a, :2] = truth[a, 0, :2] + fix_std[a] * init.standard_normal(2)
+        heading0[i] = heading[:, 0] + plan.init_heading_std * init.standard_normal(2)
+
+
+def recorded_scenario(
+    rec: Recording,
+    a1: str,
+    a2: str,
+    runs: int = 10,
+    seed: int = 0,
+    plan: FixPlan | None = None,
+    start: float = 0.0,
+    duration: float | None = None,
+    segment: Segment | None = None,
+) -> Scenario:
+    """The recording's window [t0 + start, t0 + start + duration] as ``runs`` runs, or, with
+    ``segment``, that part of a window (``start`` and ``duration`` then unused; the window
+    is checked by :func:`recorded_window` once for every segment): the team of two
+    ``a1`` (the anchor) and ``a2`` that :func:`~coopfg.datasets.recorded_team.recorded_team`
+    makes with the pair's draws (``draws='paper'``), shown as the pair."""
+    team = recorded_team(rec, [a1, a2], [a1], runs, seed, plan, start, duration, mutual=False,
+                         segment=segment, draws="paper")  # fmt: skip
+    return team_as_pair(team)

@@ -1,5 +1,8 @@
-"""A recording turned into the structure the simulator produces: a :class:`Scenario` whose
-epochs are the time-stamped events (ranges, synthesised fixes), not a fixed grid.
+"""How a recording becomes runs: the epochs are the time-stamped events (ranges, synthesised
+fixes), not a fixed grid, and the parts shared by the pair and every team (the fix plan,
+the window and its segments, the fix schedules, the start). One builder makes every
+recorded scenario, :func:`coopfg.datasets.recorded_team.recorded_team`; the pair is its
+team of two (:func:`~coopfg.datasets.recorded_team.recorded_scenario`).
 
 Indoors there is no GNSS, so fixes are synthesised from the ground truth plus Gaussian
 noise, and said so: A1 gets one every ``a1_period`` seconds, A2 sporadically, with gaps
@@ -51,10 +54,8 @@ import numpy as np
 
 from coopfg.config import ConfigError, ScenarioConfig
 from coopfg.datasets.calibration import POOLED, SensorModels
-from coopfg.datasets.io import RANGE_MARGIN, RANGE_SLACK, DatasetError, Recording, RecordingWarning
-from coopfg.datasets.odometry import odometry_increments
+from coopfg.datasets.io import RANGE_MARGIN, RANGE_SLACK, Recording, RecordingWarning
 from coopfg.limits import batch_size
-from coopfg.simulation.scenario import Scenario, run_rng
 
 #: [s] events closer than this share an epoch (at the first one's time): a gap of a few
 #: microseconds would make the CV information (~1/dt^3) singular for the smoothers, and
@@ -354,122 +355,3 @@ def start_rng(seed: int, run: int, segment: int, *stream: int) -> np.random.Gene
     agent's key)."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(run), 4,
                                                                          int(segment), *stream)))
-
-
-def recorded_scenario(
-    rec: Recording,
-    a1: str,
-    a2: str,
-    runs: int = 10,
-    seed: int = 0,
-    plan: FixPlan | None = None,
-    start: float = 0.0,
-    duration: float | None = None,
-    segment: Segment | None = None,
-) -> Scenario:
-    """The recording's window [t0 + start, t0 + start + duration] as ``runs`` runs, or, with
-    ``segment``, that part of a window (``start`` and ``duration`` then unused; the window
-    is checked by :func:`recorded_window` once for every segment)."""
-    plan = plan or FixPlan()
-    plan.validate()
-    for name in (a1, a2):
-        if name not in rec.tracks:
-            raise DatasetError(f"{rec.name}: no agent {name!r} (has {', '.join(rec.tracks)})")
-    if segment is None:
-        segment = Segment.whole(*recorded_window(rec, runs, plan, start, duration))
-    ev = rec.pair_ranges(a1, a2)
-    in_window = in_segment(ev.t, segment)
-    models = plan.sensor_models()
-    pair_model = models.range_model(a1, a2)
-    range_t, range_r = ev.t[in_window], pair_model.correct(ev.r[in_window])
-    range_t, range_r = _plausible_ranges(rec, a1, a2, range_t, range_r)
-    # A1 is the pair's anchor: the periodic schedule; A2 the sporadic one
-    fix1_all, _ = fix_schedules(plan, segment.window, seed)
-    _, fix2_all = fix_schedules(plan, segment.window, seed)
-    sel1, sel2 = in_segment(fix1_all, segment), in_segment(fix2_all, segment)
-    fix1_t, fix2_t = fix1_all[sel1], fix2_all[sel2]
-    t = event_epochs(np.r_[segment.start, range_t, fix1_t, fix2_t], duration, segment.start_name)
-    K1 = t.size
-
-    def at_epochs(times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The epoch each event falls in (the last epoch starting at or before it)."""
-        idx = epoch_of(t, times)
-        mask = np.zeros(K1, dtype=bool)
-        mask[idx] = True
-        return mask, idx
-
-    range_mask, r_idx = at_epochs(range_t)
-    # one range per epoch: the first of any that share it
-    r_idx, first_range = np.unique(r_idx, return_index=True)
-    range_r = range_r[first_range]
-    fix1_mask, idx1 = at_epochs(fix1_t)
-    fix2_mask, idx2 = at_epochs(fix2_t)
-    truth1 = rec.tracks[a1].at(t)
-    truth2 = rec.tracks[a2].at(t)
-    odom = {name: odometry_increments(rec, name, t) for name in (a1, a2)}
-    ranges = np.full(K1, np.nan)
-    ranges[r_idx] = range_r
-
-    R = runs
-    fix1 = np.full((R, K1, 2), np.nan)
-    fix2 = np.full((R, K1, 2), np.nan)
-    x1_0 = np.zeros((R, 4))
-    x2_0 = np.zeros((R, 4))
-    heading_err = np.empty((R, 2))
-    sd1 = np.array([plan.a1_std] * 2 + [plan.init_vel_std] * 2)
-    sd2 = np.array([plan.a2_std] * 2 + [plan.init_vel_std] * 2)
-    for i in range(R):
-        # the fix noise of the whole window's schedules, one draw per fix time
-        rng = run_rng(seed, i)
-        noise1 = rng.standard_normal((fix1_all.size, 2))[sel1]
-        noise2 = rng.standard_normal((fix2_all.size, 2))[sel2]
-        fix1[i, idx1] = truth1[idx1, :2] + plan.a1_std * noise1
-        fix2[i, idx2] = truth2[idx2, :2] + plan.a2_std * noise2
-        # the start: a fix at the segment's start, velocity zero, the heading prior
-        init = start_rng(seed, i, segment.index)
-        x1_0[i, :2] = truth1[0, :2] + plan.a1_std * init.standard_normal(2)
-        x2_0[i, :2] = truth2[0, :2] + plan.a2_std * init.standard_normal(2)
-        heading_err[i] = plan.init_heading_std * init.standard_normal(2)
-    config = recorded_config(plan, t, (pair_model.told_std,))
-    heading1 = rec.tracks[a1].heading_at(t)
-    heading2 = rec.tracks[a2].heading_at(t)
-
-    def per_run(a: np.ndarray | None) -> np.ndarray | None:
-        return None if a is None else np.broadcast_to(a, (R, *a.shape)).copy()
-
-    ones = np.ones(R)
-    zeros = np.zeros(R)
-    return Scenario(
-        config=config,
-        seed=int(seed),
-        run_index=np.arange(R),
-        t=t,
-        truth1=np.broadcast_to(truth1, (R, K1, 4)).copy(),
-        truth2=np.broadcast_to(truth2, (R, K1, 4)).copy(),
-        ranges=np.broadcast_to(ranges, (R, K1)).copy(),
-        range_mask=np.broadcast_to(range_mask, (R, K1)).copy(),
-        range_std=pair_model.told_std * ones,
-        fix1=fix1,
-        fix1_mask=np.broadcast_to(fix1_mask, (R, K1)).copy(),
-        fix1_std=plan.a1_std * ones,
-        fix2=fix2,
-        fix2_mask=np.broadcast_to(fix2_mask, (R, K1)).copy(),
-        fix2_std=plan.a2_std * ones,
-        x1_0=x1_0,
-        P1_0=np.broadcast_to(np.diag(sd1**2), (R, 4, 4)).copy(),
-        x2_0=x2_0,
-        P2_0=np.broadcast_to(np.diag(sd2**2), (R, 4, 4)).copy(),
-        z_range=zeros,
-        z_pos=zeros,
-        z_vel=zeros,
-        pos_offset=zeros,
-        path=np.zeros(R, dtype=np.int64),
-        odom1=per_run(odom[a1]),
-        odom2=per_run(odom[a2]),
-        heading1=per_run(heading1),
-        heading2=per_run(heading2),
-        heading1_0=heading1[0] + heading_err[:, 0],
-        heading2_0=heading2[0] + heading_err[:, 1],
-        static_agents=tuple(i for i, n in ((1, a1), (2, a2)) if n in rec.static),
-        odom_density=(models.density(a1), models.density(a2)),
-    )

@@ -207,12 +207,8 @@ def bench_isam2_recording(duration: float | None) -> dict:
     from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
     from coopfg.datasets.calibration import calibrate
     from coopfg.datasets.plaza import load_plaza
-    from coopfg.datasets.scenario import (
-        RECORDING_RANGE_GATE,
-        RECORDING_RESTART_CHECK,
-        FixPlan,
-        recorded_scenario,
-    )
+    from coopfg.datasets.recorded_team import recorded_scenario
+    from coopfg.datasets.scenario import RECORDING_RANGE_GATE, RECORDING_RESTART_CHECK, FixPlan
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -59,8 +59,8 @@ from coopfg.datasets.calibration import (
     outside,
 )
 from coopfg.datasets.io import Recording, RecordingWarning
-from coopfg.datasets.recorded_team import recorded_team
-from coopfg.datasets.scenario import FixPlan, Segment, recorded_scenario
+from coopfg.datasets.recorded_team import recorded_scenario, recorded_team
+from coopfg.datasets.scenario import FixPlan, Segment
 from coopfg.estimators.base import Estimates
 from coopfg.estimators.registry import make_estimator, make_team_estimator
 from coopfg.estimators.team import TeamEstimates
