@@ -20,6 +20,7 @@ from coopfg.cli.options import (
     _flag,
     _resolve_workers,
     _sweep_info,
+    _team_estimators,
     _team_spec,
 )
 from coopfg.config import FilterConfig, ScenarioConfig
@@ -72,7 +73,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
     args.estimators = _expand_all(args.estimators, list(DEFAULT_ESTIMATORS))
     team = _team_spec(args, scenario_cfg)
     if team is not None:
-        args.estimators = _paper_team_estimators(args)
+        args.estimators = _team_estimators(args)  # the pair's a2-only is the team's solo
     if "ut-sci" not in args.estimators:
         raise UsageError(
             f"{args.prog}: error: --estimators: must include ut-sci (the paper's tables)"
@@ -138,20 +139,6 @@ def cmd_paper(args: argparse.Namespace) -> int:
     print((args.out / "paper_comparison.md").read_text().split("## ")[0])
     print(f"{args.runs} runs in {wall:.1f} s; wrote {args.out}")
     return 0
-
-
-def _paper_team_estimators(args: argparse.Namespace) -> list[str]:
-    """--estimators on a team: the pair's name of the agent alone is the team's 'solo'; a
-    name that runs on no team is refused in one line."""
-    from coopfg.estimators.registry import TEAM_ALIASES, make_team_estimator
-
-    names = [TEAM_ALIASES.get(n, n) for n in args.estimators]
-    for name in names:
-        try:
-            make_team_estimator(name)
-        except ValueError as err:
-            raise UsageError(f"{args.prog}: error: --estimators: {err}") from None
-    return list(dict.fromkeys(names))
 
 
 def _where(args: argparse.Namespace) -> str:
