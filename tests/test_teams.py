@@ -328,3 +328,20 @@ def test_the_pool_on_a_team_scales_each_agents_fixes_and_every_range_by_its_fact
     sub = b.subset([3, 7])
     np.testing.assert_array_equal(sub.z_range, b.z_range[[3, 7]])
     np.testing.assert_array_equal(b.relabelled([2, 0, 1, 3]).z_pos[:, 0], b.z_pos[:, 2])
+
+
+def test_every_pair_estimator_has_its_team_form():
+    """One implementation per method: every built-in estimator of the pair runs on teams
+    (under the team's name, the pair's a2-only being the team's solo), and on the pair it
+    is that team form on the pair's team of two."""
+    from coopfg.estimators.registry import REGISTRY, TEAM_ALIASES
+
+    team = _team(n=3, epochs=12, runs=2)
+    sc = generate(ScenarioConfig(epochs=12), 1, range(2))
+    for name in REGISTRY:
+        est = make_team_estimator(name, NUMPY)
+        assert est.name == TEAM_ALIASES.get(name, name)
+        assert np.isfinite(est.estimate(team).x).all(), name
+        pair = make_estimator(name, NUMPY).estimate(sc)
+        teamed = est.estimate_pair(pair_as_team(sc))
+        np.testing.assert_allclose(pair.x, teamed.x[:, 1], rtol=0, atol=1e-12, err_msg=name)
