@@ -407,13 +407,16 @@ _cache: dict[str, object] = {}
 
 def cached_solve(solver, runs, settings: ISAM2Settings, report=None) -> ISAM2Solution:
     """``solver(runs, settings, report)`` (:func:`solve`), reused while the same runs
-    object, settings and reported agents come back."""
+    object (for a pair's team of two, the same pair: ``made_from``,
+    :func:`~coopfg.simulation.pair.pair_as_team`), settings and reported agents come back."""
+    made_from = getattr(runs, "made_from", None)
+    identity = made_from() if made_from is not None else runs
     ref = _cache.get("runs")
-    if (ref is not None and ref() is runs and _cache.get("settings") == settings
+    if (ref is not None and ref() is identity and _cache.get("settings") == settings
             and _cache.get("solver") is solver and _cache.get("report") == report):  # fmt: skip
         return _cache["solution"]  # type: ignore[return-value]
     sol = solver(runs, settings, report)
-    _cache.update(runs=weakref.ref(runs), settings=settings, solver=solver, report=report,
+    _cache.update(runs=weakref.ref(identity), settings=settings, solver=solver, report=report,
                   solution=sol)  # fmt: skip
     return sol
 

@@ -48,13 +48,15 @@ def _as_team(pool: pd.DataFrame, agents: int) -> pd.DataFrame:
         ["run", "agent"], kind="stable").reset_index(drop=True)
 
 
-def test_a_teams_verdicts_resample_whole_runs():
+@pytest.mark.parametrize("n", [60, 30])
+def test_a_teams_verdicts_resample_whole_runs(n):
     """The agents of one run are not independent: copies of a run's row add no evidence, so
     the verdicts and their intervals on a team of identical agents are the pool's own (the
-    bootstrap draws one weight per run); resampling rows would narrow them by sqrt(3)."""
+    bootstrap draws one weight per run, and a level's runs, not its rows, decide whether it
+    holds enough to tell); resampling rows would narrow them by sqrt(3)."""
     from coopfg.runners.paper import trend_support
 
-    pool = _pool(60, seed=5)
+    pool = _pool(n, seed=5)
     one = trend_support(pool.assign(run=np.arange(len(pool))), resamples=300)
     three = trend_support(_as_team(pool, 3), resamples=300)
     assert one["share"] == three["share"]
@@ -83,3 +85,13 @@ def test_a_teams_reuse_intervals_are_over_runs():
     cols = ["ratio", "ratio_lo", "ratio_hi", "ut-sci_anees", "ut-sci_anees_lo", "isam2_anees_hi"]
     np.testing.assert_allclose(team[cols].to_numpy(float), alone[cols].to_numpy(float),
                                rtol=1e-9, equal_nan=True)  # fmt: skip
+
+
+def test_a_level_with_few_runs_is_not_enough_however_many_agents_each_has():
+    pool = _pool(300, seed=4)
+    rect = np.flatnonzero(pool["path"] == "rectangle")
+    pool = pool.drop(index=rect[3:]).reset_index(drop=True)  # three rectangle runs
+    alone = verdicts(pool.assign(run=np.arange(len(pool))), resamples=200)["table_path"]
+    team = verdicts(_as_team(pool, 3), resamples=200)["table_path"]
+    assert alone.startswith("not enough runs to tell (a level it compares has 3 runs")
+    assert team == alone

@@ -248,3 +248,40 @@ def test_a_teams_cost_of_decentralization_is_three_factors_that_multiply(tmp_pat
         r"`ut-sci` " + pct + r" .*?of which decentralization " + pct, line).groups())
     product = (1 + measured / 100) * (1 + filtering / 100) * (1 + decentral / 100)
     assert abs(100 * (product - 1) - total) < 0.2, line
+
+
+def _still_team(tmp_path) -> Path:
+    path = tmp_path / "still.toml"
+    path.write_text('[[agent]]\nname = "b1"\npath = "static"\nfix = "every"\n\n'
+                    '[[agent]]\nname = "b2"\npath = "static"\nfix = "never"\n\n'
+                    '[ranging]\ntopology = "all"\n')  # fmt: skip
+    return path
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["paper", "--agents", "3", "--noise-levels", "fixed"], "--noise-levels"),
+    (["paper", "--agents", "3", "--anchors", "3"], "no anchor"),
+    (["paper", "--team", "STILL"], "no anchor"),
+    (["run", "--team", "STILL"], "no agent of the team moves"),
+])  # fmt: skip
+def test_a_team_with_nothing_to_tabulate_or_estimate_gets_one_line(argv, needle, tmp_path,
+                                                                    capsys):  # fmt: skip
+    argv = [str(_still_team(tmp_path)) if a == "STILL" else a for a in argv]
+    out = tmp_path / "o"
+    small = ["--runs", "4", "--epochs", "20", "--workers", "1"] if argv[0] == "paper" else []
+    assert main([*argv, *small, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and err.count("\n") == 0 and "Traceback" not in err, err
+    assert not out.exists()
+
+
+def test_paper_runs_isam2_once_where_it_is_also_an_estimator(tmp_path):
+    out = tmp_path / "twice"
+    assert main(["paper", "--agents", "3", "--runs", "8", "--isam2-runs", "4", "--estimators",
+                 "ut-sci,isam2", "--epochs", "20", "--workers", "1", "--no-progress",
+                 "--out", str(out)]) == 0  # fmt: skip
+    runs = pd.read_csv(out / "runs.csv.gz")
+    isam2 = runs[runs["estimator"] == "isam2"]
+    assert len(isam2) == 16 and not isam2.duplicated(["run", "agent"]).any()
+    reuse = pd.read_csv(out / "reuse_by_level.csv")
+    assert (reuse["independent_runs"] <= 8).all() and (reuse["runs"] <= 16).all()

@@ -345,3 +345,16 @@ def test_every_pair_estimator_has_its_team_form():
         pair = make_estimator(name, NUMPY).estimate(sc)
         teamed = est.estimate_pair(pair_as_team(sc))
         np.testing.assert_allclose(pair.x, teamed.x[:, 1], rtol=0, atol=1e-12, err_msg=name)
+
+
+def test_a_pair_changed_in_place_is_estimated_anew():
+    """The pair's team of two is made afresh for every estimate: a filter sees a fix moved
+    in place (a pair team remembered by the scenario object would not)."""
+    sc = generate(ScenarioConfig(epochs=40), 2, range(3))
+    est = make_estimator("ut-sci", NUMPY)
+    before = est.estimate(sc).x.copy()
+    sc.fix2[:, 10:20] += 30.0
+    after = est.estimate(sc).x
+    fresh = make_estimator("ut-sci", NUMPY).estimate(dataclasses.replace(sc)).x
+    assert not np.allclose(before, after)
+    np.testing.assert_array_equal(after, fresh)

@@ -74,6 +74,12 @@ def cmd_paper(args: argparse.Namespace) -> int:
     team = _team_spec(args, scenario_cfg)
     if team is not None:
         args.estimators = _team_estimators(args)  # the pair's a2-only is the team's solo
+        if scenario_cfg.noise_levels != "pool":
+            raise UsageError(f"{args.prog}: error: --noise-levels: the tables bin the runs by "
+                             "the pool's factors: on a team 'pool' (the default here)")  # fmt: skip
+        if not any(not ag.anchor and ag.path != "static" for ag in team.agents):
+            raise UsageError(f"{args.prog}: error: the tables are over the agents that move "
+                             "and are no anchor; this team has none")  # fmt: skip
     if "ut-sci" not in args.estimators:
         raise UsageError(
             f"{args.prog}: error: --estimators: must include ut-sci (the paper's tables)"

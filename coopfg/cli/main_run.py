@@ -111,6 +111,8 @@ def _run_team(args: argparse.Namespace, spec) -> int:
     from coopfg.tools.provenance import run_info, write_json_atomic
 
     scenario_cfg, filter_cfg = _configs(args)
+    if all(ag.path == "static" for ag in spec.agents):
+        raise UsageError(f"{args.prog}: error: no agent of the team moves: nothing to estimate")
     try:
         estimator = make_team_estimator(args.estimator, filter_cfg)
     except ValueError as err:

@@ -274,10 +274,13 @@ def verdicts(runs: pd.DataFrame, resamples: int = BOOTSTRAP) -> dict[str, str]:
     _, f = trend_criteria(level_means(runs))
     support = trend_support(runs, resamples)
     ci = support["interval"]
+    # runs, not rows: a team's agents of one run share it (and its range noise factor)
+    run_ids = runs["run"] if "run" in runs else pd.Series(np.arange(len(runs)), index=runs.index)
     fewest = {
-        spec.name: int(level_of(spec, runs).value_counts().reindex(spec.levels).fillna(0).min())
+        spec.name: int(run_ids.groupby(level_of(spec, runs)).nunique()
+                       .reindex(spec.levels).fillna(0).min())
         for spec in TABLES
-    }
+    }  # fmt: skip
 
     def word(name: str) -> str:
         thin = min(fewest[t] for t in INVOLVES[name])
@@ -362,7 +365,7 @@ def paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size
         return TeamJob(team, scenario, filters, seed, tuple(idx), tuple(names), pcrlb=False)
 
     jobs = [job(idx, estimators) for idx in chunk_indices(runs, chunk_size)]
-    subset = isam2_subset(runs, isam2_runs)
+    subset = isam2_subset(runs, 0 if "isam2" in estimators else isam2_runs)
     for a in range(0, subset.size, isam2_chunk):
         jobs.append(job([int(i) for i in subset[a : a + isam2_chunk]], ("isam2",)))
     return jobs
@@ -405,7 +408,9 @@ def reuse_by_level(
     On a team (rows per run and agent) the intervals are over runs: a run's agents at the
     level are summed (the ratio of the sums over runs is the ratio of the unit means) and
     their ANEES averaged before the interval, since one run's agents are not independent;
-    ``runs`` counts the agent-runs and ``independent_runs`` the runs they come from."""
+    ``runs`` counts the agent-runs and ``independent_runs`` the runs they come from. The
+    RMSE columns are means over the agent-runs (their ratio is ``ratio``), the ANEES
+    columns means over the runs of each run's agents' mean (each run weighted once)."""
     from coopfg.evaluation.metrics import nees_test, paired_ratio_ci
 
     team = "agent" in runs
@@ -534,6 +539,8 @@ def run_paper(
     out = Path(out)
     if "ut-sci" not in estimators:
         raise ValueError("the paper's tables are those of ut-sci: include it in the estimators")
+    if "isam2" in estimators:  # it runs on every run already: no subset besides (no run twice)
+        isam2_runs = runs if isam2_runs > 0 else 0
     jobs = paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size,
                       team=team)  # fmt: skip
     spec = {
@@ -551,7 +558,7 @@ def run_paper(
     sweep = Sweep(out, spec, jobs, run_chunk if team is None else run_team_chunk)
     chunks = sweep.run(workers, scheduler, progress, weight=_cost)
     per_run = table_units(pd.concat([c.runs for c in chunks], ignore_index=True), team)
-    names = [*estimators, *(["isam2"] if isam2_runs > 0 else [])]
+    names = list(dict.fromkeys([*estimators, *(["isam2"] if isam2_runs > 0 else [])]))
     order = {n: i for i, n in enumerate(names)}
     per_run = per_run.sort_values(
         ["estimator", "run", *(["agent"] if team is not None else [])],

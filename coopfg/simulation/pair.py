@@ -24,7 +24,6 @@ The factors are recorded for every run so that tables can bin by them.
 from __future__ import annotations
 
 import weakref
-from dataclasses import fields
 
 import numpy as np
 
@@ -74,22 +73,14 @@ def team_as_pair(team: TeamScenario) -> Scenario:
     )  # fmt: skip
 
 
-#: the last pair made a team (:func:`pair_as_team`) and its team
-_last_pair: list = [None, None, None]
-
-
 def pair_as_team(sc: Scenario) -> TeamScenario:
     """The pair as the team of two it is: A1 (anchor) and A2, one one-way link from A2
-    (which measures and fuses the range) to A1, every broadcast delivered. The same pair
-    object gives the same team object, so that estimators sharing one solution on a pair
-    (``isam2`` and ``isam2-smoother``) find it."""
-    # the fields' objects too: a field given a new array makes a new team
-    held = tuple(id(getattr(sc, f.name)) for f in fields(sc))
-    ref, team, was = _last_pair
-    if ref is not None and ref() is sc and was == held:
-        return team
+    (which measures and fuses the range) to A1, every broadcast delivered; a new team on
+    every call. The team made remembers the pair it was made from (``made_from``, a weak
+    reference; a team made any other way, a subset or a copy, has none), so that estimators
+    sharing one solution on a pair (``isam2`` and ``isam2-smoother``) find it."""
     team = _pair_as_team(sc)
-    _last_pair[:] = [weakref.ref(sc), team, held]
+    team.made_from = weakref.ref(sc)
     return team
 
 
