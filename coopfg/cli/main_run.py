@@ -105,7 +105,7 @@ def _run_team(args: argparse.Namespace, spec) -> int:
     import numpy as np
 
     from coopfg.estimators.registry import make_team_estimator
-    from coopfg.runners.team import agent_errors
+    from coopfg.runners.team import agent_errors, group_metrics
     from coopfg.simulation.team import generate_team
     from coopfg.tools.plotting import plot_team_run
     from coopfg.tools.provenance import run_info, write_json_atomic
@@ -123,18 +123,16 @@ def _run_team(args: argparse.Namespace, spec) -> int:
     est = estimator.estimate(team)
     seconds = time.perf_counter() - t0
     errors = agent_errors(est, team)
-    dist = np.linalg.norm(errors["e_pos"][0, :, 1:], axis=-1)  # (N, K)
-    nees_pos, nees_full = errors["nees_pos"][0, :, 1:], errors["nees_full"][0, :, 1:]
 
     def row(agents: list[int]) -> dict:
-        d = dist[agents]
-        out = {"rmse": float(np.sqrt((d**2).mean())), "mean_error": float(d.mean()),
-               "median_error": float(np.median(d)), "max_error": float(d.max()),
-               "anees_pos": float(nees_pos[agents].mean()),
-               "anees_full": float(nees_full[agents].mean())}  # fmt: skip
+        """The run's metrics of ``agents`` pooled, as a comparison's group rows have them."""
+        m = group_metrics(est, errors, agents)
+        out = {"rmse": float(m.rmse[0]), "mean_error": float(m.mean_error[0]),
+               "median_error": float(m.median_error[0]), "max_error": float(m.max_error[0]),
+               "anees_pos": float(m.anees_pos_run[0]),
+               "anees_full": float(m.anees_full_run[0])}  # fmt: skip
         if est.nis_count is not None:
-            count = est.nis_count[0, agents, 1:].sum()
-            out["anis_range"] = float(est.nis_sum[0, agents, 1:].sum() / count) if count else None
+            out["anis_range"] = float(m.nis_run[0]) if np.isfinite(m.nis_run[0]) else None
         return out
 
     moving = [a for a in range(team.agents) if not team.static[a]]
