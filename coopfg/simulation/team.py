@@ -470,7 +470,7 @@ def _agent_path(cfg: ScenarioConfig, spec: AgentSpec, u: np.ndarray, t: np.ndarr
     name = "circle" if spec.path == "cv" else spec.path
     cxy = u[:, [_U_CX, _U_CY]]
     if name == "random":  # one of the three per run
-        choice = np.minimum((u[:, _U_PATH] * len(PATHS)).astype(int), len(PATHS) - 1)
+        choice = _path_index(cfg, spec, u)
         p = np.empty((u.shape[0], t.size, 2))
         v = np.empty_like(p)
         for i, pname in enumerate(PATHS):
