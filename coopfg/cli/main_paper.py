@@ -77,7 +77,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         if scenario_cfg.noise_levels != "pool":
             raise UsageError(f"{args.prog}: error: --noise-levels: the tables bin the runs by "
                              "the pool's factors: on a team 'pool' (the default here)")  # fmt: skip
-        if not any(not ag.anchor and ag.path != "static" for ag in team.agents):
+        if not team.moving_others:
             raise UsageError(f"{args.prog}: error: the tables are over the agents that move "
                              "and are no anchor; this team has none")  # fmt: skip
     if "ut-sci" not in args.estimators:

@@ -376,8 +376,7 @@ def table_units(per_run: pd.DataFrame, team) -> pd.DataFrame:
     (a team's single-agent rows; ``agent`` names the agent)."""
     if team is None:
         return per_run
-    units = [ag.name for ag in team.agents if not ag.anchor and ag.path != "static"]
-    return per_run[per_run["agent"].isin(units)].reset_index(drop=True)
+    return per_run[per_run["agent"].isin(team.moving_others)].reset_index(drop=True)
 
 
 def write_tables(runs: pd.DataFrame, directory, estimator: str) -> dict[str, pd.DataFrame]:

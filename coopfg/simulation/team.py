@@ -174,6 +174,11 @@ class TeamSpec:
     def anchors(self) -> np.ndarray:
         return np.array([a.anchor for a in self.agents])
 
+    @property
+    def moving_others(self) -> tuple[str, ...]:
+        """The agents that move and are no anchor (whose estimates the paper's tables bin)."""
+        return tuple(a.name for a in self.agents if not a.anchor and a.path != "static")
+
     def to_dict(self) -> dict:
         """The team as plain data (``run_info.json``, a sweep's fingerprint). A link without
         a range limit (``max_range`` infinite, the default) has ``max_range`` None, JSON's
