@@ -1,1 +1,1 @@
-"""Baseline estimators for A2, each behind :class:`coopfg.estimators.base.Estimator`."""
+"""Baseline estimators, each behind :class:`coopfg.estimators.base.Estimator`."""

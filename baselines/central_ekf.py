@@ -9,7 +9,7 @@ H = [.., -u' at t, .., u' at s, ..]. Being centralized it sees every measurement
 the communication graph delivered, and it holds every cross-covariance, so it reuses
 nothing; it linearises each range once, so it can diverge where a range is short against
 the position uncertainty (the issue's close encounters). The pair is its team of two (A1,
-A2; :class:`~coopfg.estimators.team.PairFromTeam`). With the CV model and no ranges it is an
+A2; :class:`~coopfg.estimators.pair.PairView`). With the CV model and no ranges it is an
 exact Kalman filter (tested equal to iSAM2).
 """
 
@@ -17,16 +17,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.engine import CENTRAL_KERNEL, compiled_central_ekf, use_kernel
 from coopfg.estimators.fusion import ekf_update, kf_update
 from coopfg.estimators.gate import nis_threshold, rejected_entry, without_rejected
 from coopfg.estimators.ranging import link_range_jacobian
-from coopfg.estimators.team import TeamEstimates, TeamEstimator
 from coopfg.simulation.motion import motion_model
 from coopfg.simulation.team import TeamScenario
 
 
-class CentralEKF(TeamEstimator):
+class CentralEKF(Estimator):
     name = "central-ekf"
     consistency_caveat = (
         "an EKF: linearizes each range once, at the prediction, and is optimistic where that is"
@@ -34,21 +34,21 @@ class CentralEKF(TeamEstimator):
     )
     summary = "EKF over every agent's joint state with all raw measurements (causal reference)"
 
-    def estimate(self, team: TeamScenario) -> TeamEstimates:
+    def estimate(self, team: TeamScenario) -> Estimates:
         model = motion_model(team, self.filter_config.motion)
         gate = nis_threshold(self.filter_config.range_gate)
         if use_kernel(self.filter_config.engine):  # the compiled form, tested equal
             xs, Ps, nis_sum, nis_count, rejected = compiled_central_ekf(
                 team, model, self.filter_config)
             skipped = {**team.skipped_counts(), **rejected_entry(gate, rejected.sum())}
-            return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
+            return Estimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
                                  motion=model.name)  # fmt: skip
         return self.estimate_numpy(team, model)
 
     def kernel(self) -> str | None:
         return CENTRAL_KERNEL if use_kernel(self.filter_config.engine) else None
 
-    def estimate_numpy(self, team: TeamScenario, model) -> TeamEstimates:
+    def estimate_numpy(self, team: TeamScenario, model) -> Estimates:
         """The readable numpy path (module docstring)."""
         n, N, R, K = model.dim, team.agents, team.runs, team.epochs
         fix_ok, rng_ok = team.usable_fix(), team.usable_ranges()
@@ -98,7 +98,7 @@ class CentralEKF(TeamEstimator):
                                            var_r[g, e][:, None, None])  # fmt: skip
             store(k)
         skipped = {**team.skipped_counts(), **rejected_entry(gate, rejected)}
-        return TeamEstimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
+        return Estimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
                              motion=model.name)  # fmt: skip
 
 
@@ -114,6 +114,6 @@ class CentralEKFMatched(CentralEKF):
     name = "central-ekf-matched"
     summary = "central-ekf on the decentralized filters' measurements"
 
-    def estimate(self, team: TeamScenario) -> TeamEstimates:
+    def estimate(self, team: TeamScenario) -> Estimates:
         return super().estimate(
             team.decentralized_measurements(self.filter_config.fuse_range_with_fix))

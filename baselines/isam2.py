@@ -34,8 +34,8 @@ from coopfg.baselines.isam2_graph import RunGraph
 from coopfg.baselines.isam2_restart import DescentCheck, FixCheck, epoch_checks, restarts_entry
 from coopfg.baselines.isam2_smoother import smoothed
 
+from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.gate import nis_threshold, rejected_entry
-from coopfg.estimators.team import TeamEstimates, TeamEstimator
 from coopfg.simulation.pair import pair_as_team
 from coopfg.simulation.scenario import Scenario
 from coopfg.simulation.team import TeamScenario
@@ -445,7 +445,7 @@ def settings_from(fc) -> ISAM2Settings:
     )
 
 
-class ISAM2Causal(TeamEstimator):
+class ISAM2Causal(Estimator):
     """Causal iSAM2 over every agent: each agent's newest state and marginal after each
     epoch's updates. :meth:`estimate_pair` is the pair's form (its update rule, A2 read)."""
 
@@ -458,21 +458,24 @@ class ISAM2Causal(TeamEstimator):
         """The runs as this estimator sees them: every measurement (centralized)."""
         return team
 
-    def estimate(self, team: TeamScenario) -> TeamEstimates:
+    def estimate(self, team: TeamScenario) -> Estimates:
         return self._estimate(team, settings_from(self.filter_config), None)
 
-    def estimate_pair(self, team: TeamScenario) -> TeamEstimates:
+    def estimate_pair(self, team: TeamScenario) -> Estimates:
         """The pair (its team of two): the pair's update rule (:func:`pair_settings`), and
-        only A2's estimates read (A1's rows NaN)."""
-        return self._estimate(team, pair_settings(settings_from(self.filter_config)), (1,))
+        only A2's estimates read and returned."""
+        if not self.estimate_is_own(ISAM2Causal):
+            return super().estimate_pair(team)
+        settings = pair_settings(settings_from(self.filter_config))
+        return self._estimate(team, settings, (1,)).of_agents([1])
 
-    def _estimate(self, team: TeamScenario, settings: ISAM2Settings, report) -> TeamEstimates:
+    def _estimate(self, team: TeamScenario, settings: ISAM2Settings, report) -> Estimates:
         seen = self.measurements(team)
         sol = cached_solve(solve, seen, settings, report)
         if self.part == "smoothed":
             sol.finish_smoothing()
         fc = self.filter_config
-        return TeamEstimates(
+        return Estimates(
             self.name, getattr(sol, f"{self.part}_x"), getattr(sol, f"{self.part}_P"),
             {**team.skipped_counts(), **rejected_entry(nis_threshold(fc.range_gate), sol.rejected),
              **restarts_entry(graph_checks(fc), sol.restarts)},

@@ -7,7 +7,8 @@ consistency.
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
 from coopfg.estimators.base import Estimates, Estimator
-from coopfg.estimators.registry import available_estimators, make_estimator
+from coopfg.estimators.pair import PairEstimates
+from coopfg.estimators.registry import available_estimators, make_estimator, make_pair_estimator
 from coopfg.simulation.pair import generate
 from coopfg.simulation.scenario import Scenario
 
@@ -18,10 +19,12 @@ __all__ = [
     "Estimates",
     "Estimator",
     "FilterConfig",
+    "PairEstimates",
     "Scenario",
     "ScenarioConfig",
     "__version__",
     "available_estimators",
     "generate",
     "make_estimator",
+    "make_pair_estimator",
 ]

@@ -455,7 +455,7 @@ class FilterConfig(_Validated):
     split_rule: str = field(
         default="private",
         metadata=_spec(
-            # between agents (a team, and the pair's A1 and A2; coopfg.estimators.team):
+            # between agents (a team, and the pair's A1 and A2; coopfg.estimators.split_schedule):
             # private, only what no partner can hold yet (issue #28); legacy, the rule before
             # it (an agent's own information, and what it fused of its partners' independent
             # parts, stay independent after they were broadcast; optimistic on mutual teams)

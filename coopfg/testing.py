@@ -32,9 +32,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.base import Estimator
-from coopfg.estimators.registry import make_estimator, make_team_estimator, register, resolve
-from coopfg.estimators.team import PairFromTeam, TeamEstimates, TeamEstimator
+from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.pair import PairView
+from coopfg.estimators.registry import (
+    PAIR_NAMES,
+    make_estimator,
+    make_pair_estimator,
+    register,
+    resolve,
+)
 from coopfg.evaluation.metrics import CONSERVATIVE, CONSISTENT, evaluate, nees_test
 from coopfg.runners.team import agent_errors, group_metrics
 from coopfg.simulation.pair import generate
@@ -136,17 +142,14 @@ def changed_after(scenario, k: int, seed: int = 1):
 def _instance(candidate, team: bool, filter_config: FilterConfig):
     """An estimator instance for the pair (``team`` False) or a team from a name, a
     'module:Class', a class or an instance."""
-    if isinstance(candidate, (Estimator, TeamEstimator)):
-        if team and isinstance(candidate, Estimator) and not isinstance(candidate,
-                                                                        PairFromTeam):  # fmt: skip
-            return make_team_estimator(_name_of(type(candidate)), filter_config)
-        if not team and isinstance(candidate, TeamEstimator):
-            return PairFromTeam(candidate)
-        return candidate
+    if isinstance(candidate, PairView):
+        return candidate.estimator if team else candidate
+    if isinstance(candidate, Estimator):
+        return candidate if team else PairView(candidate, PAIR_NAMES.get(candidate.name))
     if inspect.isclass(candidate):
         candidate = _name_of(candidate)
     name = resolve(str(candidate))
-    return (make_team_estimator if team else make_estimator)(name, filter_config)
+    return (make_estimator if team else make_pair_estimator)(name, filter_config)
 
 
 def _name_of(cls: type) -> str:
@@ -160,7 +163,8 @@ def _name_of(cls: type) -> str:
 
 
 def runs_on_teams(candidate) -> bool:
-    """Whether ``candidate`` runs on a team (a team estimator or a range rule)."""
+    """Whether ``candidate`` can be made to run on a team (every estimator runs on every
+    team; False where it cannot be made at all)."""
     try:
         _instance(candidate, True, FilterConfig())
     except ValueError:
@@ -182,7 +186,7 @@ def _same(a, b) -> tuple[bool, float]:
 
 
 def _per_run_anees(est, scenario) -> np.ndarray:
-    if isinstance(est, TeamEstimates):
+    if isinstance(est, Estimates):
         others = [int(a) for a in np.flatnonzero(~scenario.anchors)]
         return group_metrics(est, agent_errors(est, scenario), others).anees_pos_run
     return evaluate(est, scenario).anees_pos_run

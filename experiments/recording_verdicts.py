@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.evaluation.metrics import (
     CONSERVATIVE,
     CONSISTENT,
@@ -61,7 +61,7 @@ def series(config: ScenarioConfig, names: Sequence[str], recordings: int, runs: 
     from coopfg.simulation.frozen import frozen_recording
 
     out = {n: {"nees": [], "per_run": []} for n in names}
-    estimators = {n: make_estimator(n) for n in names}
+    estimators = {n: make_pair_estimator(n) for n in names}
     for r in range(recordings):
         sc = frozen_recording(config, SEED, runs, r)
         for n, est in estimators.items():

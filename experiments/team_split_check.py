@@ -1,5 +1,5 @@
 """The team split (issue #28, point 3) on every exact-model team case: ``ut-sci`` and
-``ut-sci-radial`` with the split rule of :mod:`coopfg.estimators.team` ('private') and
+``ut-sci-radial`` with the split rule of :mod:`coopfg.estimators.split_schedule` ('private') and
 with the rule before it ('legacy'), beside ``ut-ci``, ``naive-ekf``, ``central-ekf`` and,
 where asked, ``isam2``, on the same runs (common random numbers).
 

@@ -5,7 +5,7 @@ import pytest
 
 from coopfg.config import ScenarioConfig
 from coopfg.estimators.agent1 import a1_track
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.evaluation.metrics import anees_bounds, evaluate, nees
 from coopfg.simulation.pair import generate
 
@@ -19,7 +19,7 @@ def linear_runs():
 
 
 def test_correctly_modelled_kf_anees_is_inside_its_bounds(linear_runs):
-    m = evaluate(make_estimator("a2-only").estimate(linear_runs), linear_runs)
+    m = evaluate(make_pair_estimator("a2-only").estimate(linear_runs), linear_runs)
     for dof, sums in ((2, m.nees_pos_sum), (4, m.nees_full_sum)):
         per_epoch = sums[1:] / RUNS
         lo, hi = anees_bounds(dof, RUNS)
@@ -36,7 +36,7 @@ def test_a_mis_modelled_kf_fails_the_same_check(linear_runs):
 
     sc = dataclasses.replace(linear_runs, fix2_std=linear_runs.fix2_std / 4)
     sc.fix2 = linear_runs.fix2
-    est = make_estimator("a2-only").estimate(sc)
+    est = make_pair_estimator("a2-only").estimate(sc)
     m = evaluate(est, linear_runs)
     lo, hi = anees_bounds(2, RUNS)
     assert (m.nees_pos_sum[1:] / RUNS).mean() > hi
@@ -55,6 +55,6 @@ def test_fixes_with_nan_are_skipped_and_counted(linear_runs):
     k = np.flatnonzero(sc.fix2_mask[0])[3]
     sc.fix2 = sc.fix2.copy()
     sc.fix2[0, k] = [np.nan, 1.0]
-    est = make_estimator("a2-only").estimate(sc)
+    est = make_pair_estimator("a2-only").estimate(sc)
     assert est.skipped == {"fix2": 1}
     assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))

@@ -392,12 +392,12 @@ def test_api_run_indices_must_be_whole_numbers(indices):
 
 
 def test_api_a_zero_covariance_is_judged_not_raised():
-    from coopfg.estimators.registry import make_estimator
+    from coopfg.estimators.registry import make_pair_estimator
     from coopfg.evaluation.metrics import evaluate, nees_test
     from coopfg.simulation.pair import generate
 
     sc = generate(ScenarioConfig(epochs=20), 0, range(3))
-    est = make_estimator("a2-only").estimate(sc)
+    est = make_pair_estimator("a2-only").estimate(sc)
     est.P[:, 5] = 0.0  # a filter claiming to know everything at epoch 5
     m = evaluate(est, sc)
     assert np.isinf(m.anees_pos_run).all()

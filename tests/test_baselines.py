@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimators.registry import available_estimators, make_estimator
+from coopfg.estimators.registry import available_estimators, make_pair_estimator
 from coopfg.evaluation.metrics import anees_bounds, evaluate, nees_test
 from coopfg.evaluation.pcrlb import pcrlb_position
 from coopfg.simulation.pair import generate
@@ -25,7 +25,7 @@ def cv_runs():
 @pytest.fixture(scope="module")
 def metrics(cv_runs):
     return {
-        name: evaluate(make_estimator(name).estimate(cv_runs), cv_runs)
+        name: evaluate(make_pair_estimator(name).estimate(cv_runs), cv_runs)
         for name in available_estimators()
     }
 
@@ -54,8 +54,8 @@ def test_central_ekf_matched_filters_the_decentralized_measurement_set(cv_runs, 
     # by hand; on them the EKF is within a linearization of the causal MAP
     no_fix_range = dataclasses.replace(cv_runs, range_mask=cv_runs.range_mask
                                        & ~cv_runs.fix2_mask)  # fmt: skip
-    by_hand = make_estimator("central-ekf").estimate(no_fix_range)
-    matched = make_estimator("central-ekf-matched").estimate(cv_runs)
+    by_hand = make_pair_estimator("central-ekf").estimate(no_fix_range)
+    matched = make_pair_estimator("central-ekf-matched").estimate(cv_runs)
     np.testing.assert_allclose(matched.x, by_hand.x, rtol=0, atol=1e-12)
     assert (cv_runs.range_mask & cv_runs.fix2_mask).any()  # there were ranges to drop
     ratio = metrics["central-ekf-matched"].rmse.mean() / metrics["isam2-matched"].rmse.mean()
@@ -98,7 +98,7 @@ def linear_runs():
 
 
 def test_central_ekf_is_consistent_on_the_linear_problem(linear_runs):
-    m = evaluate(make_estimator("central-ekf").estimate(linear_runs), linear_runs)
+    m = evaluate(make_pair_estimator("central-ekf").estimate(linear_runs), linear_runs)
     per_epoch = m.nees_pos_sum[1:] / 300
     lo, hi = anees_bounds(2, 300)
     assert np.mean((per_epoch >= lo) & (per_epoch <= hi)) >= 0.85
@@ -107,7 +107,7 @@ def test_central_ekf_is_consistent_on_the_linear_problem(linear_runs):
 
 def test_pcrlb_is_the_kalman_covariance_on_the_linear_problem(linear_runs):
     # Linear Gaussian: the Kalman filter attains the bound, P_k = J_k^-1 exactly.
-    est = make_estimator("central-ekf").estimate(linear_runs)
+    est = make_pair_estimator("central-ekf").estimate(linear_runs)
     bound = pcrlb_position(linear_runs)
     np.testing.assert_allclose(np.trace(est.P[..., :2, :2], axis1=-2, axis2=-1), bound, rtol=1e-8)
 
@@ -116,6 +116,6 @@ def test_smoothing_bound_is_the_smoother_covariance_on_the_linear_problem(linear
     # Linear Gaussian: the batch optimum (GTSAM marginals) attains the smoothing bound that
     # the RTS recursion computes.
     sc = linear_runs.subset(slice(0, 4))
-    est = make_estimator("isam2-smoother").estimate(sc)
+    est = make_pair_estimator("isam2-smoother").estimate(sc)
     bound = pcrlb_position(sc, smoothed=True)
     np.testing.assert_allclose(np.trace(est.P[..., :2, :2], axis1=-2, axis2=-1), bound, rtol=1e-6)

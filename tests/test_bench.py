@@ -5,7 +5,7 @@ import numpy as np
 from coopfg.baselines.isam2 import ISAM2Settings
 
 from coopfg.estimators.reference import ut_sci_reference
-from coopfg.estimators.registry import REGISTRY, make_estimator
+from coopfg.estimators.registry import make_pair_estimator, pair_estimators
 from coopfg.runners import bench
 from coopfg.runners.paper import pool_config
 from coopfg.simulation.pair import generate
@@ -13,7 +13,7 @@ from coopfg.simulation.pair import generate
 
 def test_bench_times_every_batched_estimator():
     centralized = {"isam2", "isam2-smoother", "isam2-matched"}
-    assert set(bench.BATCHED) == set(REGISTRY) - centralized  # the built-ins
+    assert set(bench.BATCHED) == set(pair_estimators()) - centralized  # the built-ins
     both = bench.bench_batched(4, 20, repeats=2)
     assert set(both) == {"cv", "unicycle"}
     for batched in both.values():
@@ -25,7 +25,7 @@ def test_bench_times_every_batched_estimator():
 def test_bare_gtsam_loop_does_the_estimators_work():
     # the estimator-over-bare ratio means something only if both compute the same estimates
     sc = generate(pool_config(epochs=30), 0, range(2))
-    est = make_estimator("isam2").estimate(sc)
+    est = make_pair_estimator("isam2").estimate(sc)
     for r in range(sc.runs):
         graphs = bench.isam2_epoch_graphs(sc, r, ISAM2Settings())
         for marginals in (False, True):
@@ -36,7 +36,7 @@ def test_bare_gtsam_loop_does_the_estimators_work():
 def test_reference_loop_in_bench_is_the_tested_reference():
     # bench times ut_sci_reference on the pool; it must agree with the batched filter there
     sc = generate(pool_config(epochs=60), 0, range(2))
-    est = make_estimator("ut-sci").estimate(sc)
+    est = make_pair_estimator("ut-sci").estimate(sc)
     for r in range(sc.runs):
         xs, _ = ut_sci_reference(sc, r)
         np.testing.assert_allclose(est.x[r], xs, rtol=0, atol=1e-5)

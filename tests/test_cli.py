@@ -107,10 +107,10 @@ def test_compare_writes_the_contract(tmp_path):
     assert res.returncode == 0, res.stderr
     summary = pd.read_csv(tmp_path / "summary.csv")
     assert list(summary.columns[: len(SUMMARY_COLUMNS)]) == SUMMARY_COLUMNS
-    from coopfg.estimators.registry import REGISTRY
+    from coopfg.estimators.registry import pair_estimators
 
     # the default set: every built-in (an estimator from outside coopfg runs when named)
-    assert list(summary["estimator"]) == [*REGISTRY, "pcrlb", "pcrlb-smoother"]
+    assert list(summary["estimator"]) == [*pair_estimators(), "pcrlb", "pcrlb-smoother"]
     assert (summary["runs"] == 6).all()
     isam2 = summary.set_index("estimator").loc["isam2"]
     assert isam2["rmse_vs_isam2"] == 1.0
@@ -464,9 +464,11 @@ def test_a_request_that_fails_while_working_leaves_no_chunks(tmp_path, monkeypat
     assert len(list((kept / "chunks").glob("*.npz"))) == 2
 
 
-def test_a_team_estimator_given_to_the_pair_is_said_to_be_one(tmp_path, capsys):
+def test_every_estimator_runs_on_the_pair_the_teams_solo_as_a2_only(tmp_path):
     from coopfg.cli import main
 
-    assert main(["run", "--estimator", "solo", "--out", str(tmp_path / "o")]) == 2
-    line = capsys.readouterr().err.strip()
-    assert "\n" not in line and "'solo' runs on teams only" in line and "there is no" not in line
+    for word in ("solo", "a2-only"):
+        assert main(["run", "--estimator", word, "--out", str(tmp_path / word)]) == 0
+    solo, alone = (json.loads((tmp_path / w / "metrics.json").read_text())["metrics"]
+                   for w in ("solo", "a2-only"))  # fmt: skip
+    assert solo["rmse"] == alone["rmse"] and solo["anees_pos"] == alone["anees_pos"]

@@ -16,7 +16,7 @@ import coopfg.estimators.engine as engine
 import coopfg.runners.montecarlo as mc
 import coopfg.runners.parallel as parallel
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.simulation.pair import generate
 
 _WAITER = textwrap.dedent(
@@ -67,7 +67,7 @@ def test_compiled_estimators_run_last_and_are_reported_in_the_order_asked(monkey
     sc = generate(ScenarioConfig(epochs=20), 0, range(2))
     names = ("ut-sci", "isam2", "a2-only", "isam2-smoother", "central-ekf")
     order = []
-    real = mc.make_estimator
+    real = mc.make_pair_estimator
 
     def recording(name, fc):
         est = real(name, fc)
@@ -75,7 +75,7 @@ def test_compiled_estimators_run_last_and_are_reported_in_the_order_asked(monkey
         est.estimate = lambda s: order.append(name) or estimate(s)
         return est
 
-    monkeypatch.setattr(mc, "make_estimator", recording)
+    monkeypatch.setattr(mc, "make_pair_estimator", recording)
     chunk = mc.evaluate_estimators(sc, names, FilterConfig())
     assert order == ["isam2", "isam2-smoother", "ut-sci", "a2-only", "central-ekf"]
     assert list(chunk.runs["estimator"].unique()) == list(names)
@@ -89,7 +89,7 @@ def test_compiled_estimators_run_last_and_are_reported_in_the_order_asked(monkey
 
 
 def test_which_estimators_compile_which_kernel():
-    kernel = {n: make_estimator(n).kernel() for n in
+    kernel = {n: make_pair_estimator(n).kernel() for n in
               ("ut-sci", "ut-ci", "naive-ut-kf", "naive-ekf", "a2-only", "central-ekf",
                "ut-sci-radial", "isam2", "isam2-smoother", "isam2-matched")}  # fmt: skip
     assert {n for n, k in kernel.items() if k == engine.AGENTS_KERNEL} == {
@@ -97,9 +97,9 @@ def test_which_estimators_compile_which_kernel():
     assert {n for n, k in kernel.items() if k == engine.CENTRAL_KERNEL} == {"central-ekf"}
     assert {n for n, k in kernel.items() if k is None} == {
         "isam2", "isam2-smoother", "isam2-matched"}
-    assert all(make_estimator(n).compiles() == (k is not None) for n, k in kernel.items())
-    assert not make_estimator("ut-sci", FilterConfig(engine="numpy")).compiles()
-    assert not make_estimator("central-ekf", FilterConfig(engine="numpy")).compiles()
+    assert all(make_pair_estimator(n).compiles() == (k is not None) for n, k in kernel.items())
+    assert not make_pair_estimator("ut-sci", FilterConfig(engine="numpy")).compiles()
+    assert not make_pair_estimator("central-ekf", FilterConfig(engine="numpy")).compiles()
 
 
 _COMPILED_FOR = engine.compiled_for
@@ -226,11 +226,11 @@ def test_with_numba_jit_disabled_the_kernels_run_as_python():
     code = textwrap.dedent(
         """
         from coopfg.config import ScenarioConfig
-        from coopfg.estimators.registry import make_estimator
+        from coopfg.estimators.registry import make_pair_estimator
         from coopfg.simulation.pair import generate
         sc = generate(ScenarioConfig(epochs=4), 0, range(1))
         for name in ("ut-sci", "central-ekf"):
-            assert make_estimator(name).estimate(sc).x.shape == (1, 5, 4)
+            assert make_pair_estimator(name).estimate(sc).x.shape == (1, 5, 4)
         """
     )
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}

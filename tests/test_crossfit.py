@@ -18,8 +18,8 @@ from coopfg.datasets.io import DatasetError, Odometry, RangeEvents, RecordingWar
 from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
 from coopfg.datasets.recorded_team import recorded_scenario, recorded_team
 from coopfg.datasets.scenario import FixPlan, Segment
-from coopfg.estimators.base import Estimates
-from coopfg.estimators.registry import make_estimator, make_team_estimator
+from coopfg.estimators.pair import PairEstimates
+from coopfg.estimators.registry import make_estimator, make_pair_estimator
 from coopfg.runners import recording as rc
 from coopfg.runners.montecarlo import EPOCH_SUMS, evaluate_estimators
 from coopfg.simulation import se2
@@ -229,8 +229,8 @@ def test_the_second_half_continues_from_the_windows_start(mrclam_root):
     np.testing.assert_array_equal(second.lead.x2_0, second.run.x2_0)
     fc = FilterConfig(motion="unicycle", range_gate=0.999)
     for name in ("ut-sci-radial", "isam2"):
-        run = make_estimator(name, fc).estimate(second.run.subset([0, 1]))
-        lead = make_estimator(name, fc).estimate(second.lead.subset([0, 1]))
+        run = make_pair_estimator(name, fc).estimate(second.run.subset([0, 1]))
+        lead = make_pair_estimator(name, fc).estimate(second.lead.subset([0, 1]))
         np.testing.assert_array_equal(lead.x, run.x[:, : second.start + 1])
         np.testing.assert_array_equal(lead.P, run.P[:, : second.start + 1])
 
@@ -249,7 +249,7 @@ def test_the_joined_evaluation_is_each_halfs_metrics_pooled_by_epochs(mrclam_roo
     assert done.segments == (0, judged[0] + 1)
     assert done.scenario.epochs == sum(judged)
     for name in names:
-        est = [make_estimator(name, fc).estimate(p.run) for p in parts]
+        est = [make_pair_estimator(name, fc).estimate(p.run) for p in parts]
         sq, nees = [], []
         for e, p in zip(est, parts, strict=True):
             k = p.start + 1
@@ -266,7 +266,7 @@ def test_the_joined_evaluation_is_each_halfs_metrics_pooled_by_epochs(mrclam_roo
         np.testing.assert_allclose(sums["sq_error_sum"][1:], sq.sum(axis=0), rtol=1e-12)
         # the counts of the judged epochs: the first half's, and the second run's less
         # its lead-in's
-        lead = make_estimator(name, fc).estimate(parts[1].lead)
+        lead = make_pair_estimator(name, fc).estimate(parts[1].lead)
         counts = [e.skipped.get("ranges_rejected", 0) for e in est]
         want = counts[0] + counts[1] - lead.skipped.get("ranges_rejected", 0)
         assert done.result.skipped[name].get("ranges_rejected", 0) == want
@@ -310,7 +310,7 @@ def test_a_team_is_joined_as_the_pair_is(mrclam_root):
     for name in ("solo", "ut-sci-radial"):
         sq = np.concatenate([((e.x[:, :, p.start + 1:, :2] - p.run.truth[:, :, p.start + 1:, :2])
                               ** 2).sum(-1) for p in parts
-                             for e in [make_team_estimator(name, fc).estimate(p.run)]], axis=2)
+                             for e in [make_estimator(name, fc).estimate(p.run)]], axis=2)
         rows = done.result.by_group["team"].per_run(name)
         np.testing.assert_allclose(rows["rmse"], np.sqrt(sq.mean(axis=(1, 2))), rtol=1e-12)
     judged = int(sum(p.judged.range_mask[0, 0, 1:].sum() for p in parts))
@@ -351,9 +351,9 @@ def test_concatenation_joins_every_epoch_field():
     assert all(ax in axes[n] for n, ax in TeamScenario.EPOCH_AXES.items())
     tj = TeamScenario.concatenate([team, TeamScenario(**{**vars(team), "t": team.t + 10.0})])
     assert tj.epochs == 12 and tj.segments == (0, 7) and tj.delivered.shape[-1] == 13
-    est = Estimates("x", np.zeros((2, 4, 3)), np.zeros((2, 4, 3, 3)), {"ranges": 1})
-    est2 = Estimates("x", np.ones((2, 6, 3)), np.ones((2, 6, 3, 3)), {"ranges": 2, "k": 1})
-    both = Estimates.concatenate([est, est2], seconds=3.0)
+    est = PairEstimates("x", np.zeros((2, 4, 3)), np.zeros((2, 4, 3, 3)), {"ranges": 1})
+    est2 = PairEstimates("x", np.ones((2, 6, 3)), np.ones((2, 6, 3, 3)), {"ranges": 2, "k": 1})
+    both = PairEstimates.concatenate([est, est2], seconds=3.0)
     assert both.x.shape == (2, 9, 3) and both.skipped == {"ranges": 3, "k": 1}
     np.testing.assert_array_equal(both.x[:, 4:], 1.0)
 

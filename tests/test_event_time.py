@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.registry import available_estimators, make_estimator
+from coopfg.estimators.registry import available_estimators, make_pair_estimator
 from coopfg.evaluation.pcrlb import pcrlb_position
 from coopfg.simulation.models import cv_transitions
 from coopfg.simulation.pair import generate
@@ -49,8 +49,8 @@ def test_cv_steps_compose_exactly():
 )
 def test_estimates_at_kept_epochs_do_not_change(sparse_and_thinned, name):
     sc, thin, keep = sparse_and_thinned
-    a = make_estimator(name).estimate(sc)
-    b = make_estimator(name).estimate(thin)
+    a = make_pair_estimator(name).estimate(sc)
+    b = make_pair_estimator(name).estimate(thin)
     atol = 1e-5 if name == "isam2-smoother" else 1e-8
     np.testing.assert_allclose(a.x[:, keep], b.x, rtol=0, atol=atol)
     np.testing.assert_allclose(a.P[:, keep], b.P, rtol=1e-6, atol=atol)
@@ -61,8 +61,8 @@ def test_causal_isam2_iterated_to_convergence_does_not_change():
     # iterations leave ~1 m, the range-only posterior being far from Gaussian there
     sc, thin, keep = blank_epochs(generate(ScenarioConfig(epochs=60), 3, range(5)), 0.2)
     fc = FilterConfig(isam2_iterations=10)
-    a = make_estimator("isam2", fc).estimate(sc)
-    b = make_estimator("isam2", fc).estimate(thin)
+    a = make_pair_estimator("isam2", fc).estimate(sc)
+    b = make_pair_estimator("isam2", fc).estimate(thin)
     np.testing.assert_allclose(a.x[:, keep], b.x, rtol=0, atol=1e-6)
 
 
@@ -72,12 +72,12 @@ def test_both_engines_handle_irregular_gaps(sparse_and_thinned, engine, name):
     # each engine on its own: the thinned (irregular) epochs give the same estimates as the
     # regular epochs with blanks; and the kernel equals the numpy path on irregular gaps
     sc, thin, keep = sparse_and_thinned
-    a = make_estimator(name, FilterConfig(engine=engine)).estimate(sc)
-    b = make_estimator(name, FilterConfig(engine=engine)).estimate(thin)
+    a = make_pair_estimator(name, FilterConfig(engine=engine)).estimate(sc)
+    b = make_pair_estimator(name, FilterConfig(engine=engine)).estimate(thin)
     np.testing.assert_allclose(a.x[:, keep], b.x, rtol=0, atol=1e-8)
     np.testing.assert_allclose(a.P[:, keep], b.P, rtol=1e-6, atol=1e-8)
     if engine == "numba":
-        ref = make_estimator(name, FilterConfig(engine="numpy")).estimate(thin)
+        ref = make_pair_estimator(name, FilterConfig(engine="numpy")).estimate(thin)
         np.testing.assert_allclose(b.x, ref.x, rtol=0, atol=1e-9)
 
 

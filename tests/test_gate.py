@@ -10,7 +10,7 @@ from scipy.stats import binomtest
 
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.gate import nis_threshold
-from coopfg.estimators.registry import available_estimators, make_estimator
+from coopfg.estimators.registry import available_estimators, make_pair_estimator
 from coopfg.runners.montecarlo import MonteCarloResult, evaluate_estimators
 from coopfg.simulation.pair import generate
 
@@ -74,7 +74,7 @@ def test_every_estimator_rejects_planted_outliers_on_a_recording(name, mrclam_sl
     prior's across the ray, and the fusion weights it out; measured equal to 1e-11)."""
     sc, planted = mrclam_slice
     fc = {"motion": "unicycle"}
-    on = make_estimator(name, FilterConfig(range_gate=0.999, **fc)).estimate(sc)
+    on = make_pair_estimator(name, FilterConfig(range_gate=0.999, **fc)).estimate(sc)
     rejected = on.skipped["ranges_rejected"]
     # the decentralized filters never fuse a range in an epoch with an A2 fix
     fused = sc.range_mask if name in CENTRAL else sc.decentralized_measurements().range_mask
@@ -85,7 +85,7 @@ def test_every_estimator_rejects_planted_outliers_on_a_recording(name, mrclam_sl
         rejected, offered)  # fmt: skip
     if name.startswith("isam2"):  # iSAM2 fusing the outliers takes 10x longer: checked below
         return
-    off = make_estimator(name, FilterConfig(**fc)).estimate(sc)
+    off = make_pair_estimator(name, FilterConfig(**fc)).estimate(sc)
     assert "ranges_rejected" not in off.skipped
     err_on = np.linalg.norm(on.x[..., :2] - sc.truth2[..., :2], axis=-1).mean()
     err_off = np.linalg.norm(off.x[..., :2] - sc.truth2[..., :2], axis=-1).mean()
@@ -101,7 +101,7 @@ def test_clean_ranges_are_rejected_at_about_one_minus_p(name):
     estimators, whose predictions are consistent there, reject 5% of the ranges (binomial
     test, alpha 1e-3); the SCI/CI filters, conservative by construction, at most that."""
     sc = generate(ScenarioConfig(epochs=120, truth_motion="cv"), 4, range(24))
-    est = make_estimator(name, FilterConfig(range_gate=0.95)).estimate(sc)
+    est = make_pair_estimator(name, FilterConfig(range_gate=0.95)).estimate(sc)
     if name == "a2-only":  # fuses no range, so rejects none
         assert "ranges_rejected" not in est.skipped
         return
@@ -117,15 +117,15 @@ def test_clean_ranges_are_rejected_at_about_one_minus_p(name):
 def test_the_kernel_gates_as_the_numpy_path(name):
     sc, _ = _with_outliers(runs=12)
     fc = {"range_gate": 0.99}
-    a = make_estimator(name, FilterConfig(engine="numba", **fc)).estimate(sc)
-    b = make_estimator(name, FilterConfig(engine="numpy", **fc)).estimate(sc)
+    a = make_pair_estimator(name, FilterConfig(engine="numba", **fc)).estimate(sc)
+    b = make_pair_estimator(name, FilterConfig(engine="numpy", **fc)).estimate(sc)
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.nis, b.nis, rtol=1e-9, atol=1e-9)
     assert a.skipped == b.skipped and a.skipped["ranges_rejected"] > 10
 
 
 def test_the_team_kernel_gates_as_the_numpy_agents_loop():
-    from coopfg.estimators.registry import make_team_estimator
+    from coopfg.estimators.registry import make_estimator
     from coopfg.simulation.team import AgentSpec, LinkSpec, TeamSpec, generate_team
 
     agents = (AgentSpec("a", "a1-rectangle", "every", fix_std=0.5),
@@ -136,7 +136,7 @@ def test_the_team_kernel_gates_as_the_numpy_agents_loop():
                          range(10))  # fmt: skip
     team.ranges = team.ranges.copy()
     team.ranges[:, :, 10::9] += 8.0
-    out = [make_team_estimator("ut-sci", FilterConfig(engine=e, range_gate=0.99)).estimate(team)
+    out = [make_estimator("ut-sci", FilterConfig(engine=e, range_gate=0.99)).estimate(team)
            for e in ("numpy", "numba")]  # fmt: skip
     np.testing.assert_allclose(out[1].x, out[0].x, rtol=0, atol=1e-8)
     # 11 of the 240 planted outliers under the split of issue #28, whose larger (sound)

@@ -18,7 +18,7 @@ from coopfg.baselines.isam2_graph import (
 )
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.simulation.models import ConstantVelocity
 from coopfg.simulation.pair import generate, pair_as_team
 
@@ -88,8 +88,8 @@ def test_cv_factor_copies_stay_the_built_factor_on_their_own_keys(rng, agents):
 def test_without_ranges_isam2_is_the_kalman_filter(short_runs):
     sc = dataclasses.replace(short_runs)
     sc.range_mask = np.zeros_like(short_runs.range_mask)
-    iso = make_estimator("isam2").estimate(sc)
-    ekf = make_estimator("central-ekf").estimate(sc)
+    iso = make_pair_estimator("isam2").estimate(sc)
+    ekf = make_pair_estimator("central-ekf").estimate(sc)
     np.testing.assert_allclose(iso.x, ekf.x, rtol=0, atol=1e-6)
     np.testing.assert_allclose(iso.P, ekf.P, rtol=1e-6, atol=1e-6)
 
@@ -120,7 +120,7 @@ def test_bad_ranges_are_skipped_and_counted(short_runs):
     assert not {("range", 0, 3), ("range", 0, 4), ("range", 0, 5)} & g.seen
     assert ("range", 0, 6) in g.seen
     for name in ("isam2", "central-ekf", "naive-ekf"):
-        est = make_estimator(name).estimate(sc)
+        est = make_pair_estimator(name).estimate(sc)
         assert est.skipped["ranges"] == 3 + short_runs.subset([0]).skipped_counts()["ranges"]
         assert np.all(np.isfinite(est.x)), name
 
@@ -129,7 +129,7 @@ def test_indeterminate_start_is_refused_with_a_clear_message(short_runs):
     sc = short_runs.subset([0])
     sc.P2_0 = np.zeros_like(sc.P2_0)
     with pytest.raises(ValueError, match="positive-definite initial covariance for A2"):
-        make_estimator("isam2").estimate(sc)
+        make_pair_estimator("isam2").estimate(sc)
 
 
 def _range_noise_models(graph):
@@ -168,7 +168,7 @@ def test_isam2_settings_come_from_the_filter_config(short_runs):
     s = settings_from(fc)
     assert (s.relinearize_threshold, s.relinearize_skip, s.huber_k) == (0.05, 3, 1.345)
     assert settings_from(FilterConfig()).huber_k is None
-    est = make_estimator("isam2", fc).estimate(short_runs.subset([0]))
+    est = make_pair_estimator("isam2", fc).estimate(short_runs.subset([0]))
     assert np.all(np.isfinite(est.x))
 
 
@@ -182,10 +182,10 @@ def test_isam2_alone_never_smooths_and_the_smoother_finishes_its_pass(short_runs
     real_solve = isam2_module.solve
     monkeypatch.setattr(isam2_module, "solve", lambda *a: solves.append(1) or real_solve(*a))
     sc = short_runs
-    causal = make_estimator("isam2").estimate(sc)
+    causal = make_pair_estimator("isam2").estimate(sc)
     sol = isam2_module._cache["solution"]
     assert sol.smoothed_x is None and len(sol.pending) == sc.runs and sol.smoothed_seconds == 0
-    smooth = make_estimator("isam2-smoother").estimate(sc)
+    smooth = make_pair_estimator("isam2-smoother").estimate(sc)
     assert len(solves) == 1 and sol.pending is None and sol.smoothed_seconds > 0
     assert smooth.seconds > causal.seconds
     for r in range(sc.runs):
@@ -195,7 +195,7 @@ def test_isam2_alone_never_smooths_and_the_smoother_finishes_its_pass(short_runs
         np.testing.assert_array_equal(smooth.x[r], sx)
         np.testing.assert_array_equal(smooth.P[r], sP)
     isam2_module._cache.clear()
-    first = make_estimator("isam2-smoother").estimate(sc)
+    first = make_pair_estimator("isam2-smoother").estimate(sc)
     np.testing.assert_array_equal(first.x, smooth.x)
     assert len(solves) == 2
 

@@ -19,7 +19,7 @@ from coopfg.datasets.calibration import calibrate
 from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
 from coopfg.datasets.recorded_team import recorded_scenario
 from coopfg.datasets.scenario import FixPlan
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.simulation import se2
 from coopfg.simulation.pair import generate
 from coopfg.simulation.scenario import ScenarioConfig
@@ -105,9 +105,9 @@ def test_simulation_is_unchanged_by_the_default():
     # stays as it was or restarts to a batch optimum
     sc = generate(ScenarioConfig(epochs=120), 2, range(4))
     assert FilterConfig().isam2_restart_check == 0.0
-    off = make_estimator("isam2", FilterConfig()).estimate(sc)
+    off = make_pair_estimator("isam2", FilterConfig()).estimate(sc)
     assert "isam2_restarts" not in off.skipped
-    on = make_estimator("isam2", FilterConfig(isam2_restart_check=0.999)).estimate(sc)
+    on = make_pair_estimator("isam2", FilterConfig(isam2_restart_check=0.999)).estimate(sc)
     assert on.skipped["isam2_restarts"] >= 0
     if on.skipped["isam2_restarts"] == 0:
         np.testing.assert_array_equal(on.x, off.x)
@@ -341,8 +341,8 @@ def test_the_descent_check_is_asked_for_on_its_own_and_counted():
     assert descent.on and not fix.on
     # the restarts column appears with either check, and only then
     sc = generate(ScenarioConfig(epochs=60), 3, range(2))
-    assert "isam2_restarts" in make_estimator("isam2", fc).estimate(sc).skipped
-    assert "isam2_restarts" not in make_estimator("isam2", FilterConfig()).estimate(sc).skipped
+    assert "isam2_restarts" in make_pair_estimator("isam2", fc).estimate(sc).skipped
+    assert "isam2_restarts" not in make_pair_estimator("isam2", FilterConfig()).estimate(sc).skipped
 
 
 def test_the_descent_check_brings_causal_isam2_back_towards_the_optimum_on_a_recording(

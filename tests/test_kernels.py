@@ -7,7 +7,7 @@ import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.agent1 import a1_track
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_estimator, make_pair_estimator
 from coopfg.runners.paper import pool_config
 from coopfg.simulation.pair import generate
 
@@ -21,8 +21,8 @@ COMPILED = ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "a2-
 
 
 def _both_engines(name, sc, **options):
-    a = make_estimator(name, FilterConfig(engine="numba", **options)).estimate(sc)
-    b = make_estimator(name, FilterConfig(engine="numpy", **options)).estimate(sc)
+    a = make_pair_estimator(name, FilterConfig(engine="numba", **options)).estimate(sc)
+    b = make_pair_estimator(name, FilterConfig(engine="numpy", **options)).estimate(sc)
     return a, b
 
 
@@ -125,7 +125,7 @@ def test_coincident_agents_in_the_kernel():
     sc.x2_0[:, :2] = sc.x1_0[:, :2]
     sc.ranges = sc.ranges.copy()
     sc.ranges[:, 1] = 0.0
-    est = make_estimator("ut-sci", FilterConfig(engine="numba")).estimate(sc)
+    est = make_pair_estimator("ut-sci", FilterConfig(engine="numba")).estimate(sc)
     assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))
 
 
@@ -137,7 +137,7 @@ def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
     """The compiled team filter against filter_agents (the numpy path): every agent's x, P
     and the NIS of every range it fused, on a team with one-way and mutual links, lost
     broadcasts, anchors fixed every epoch and sporadic fixes."""
-    from coopfg.estimators.registry import make_team_estimator
+    from coopfg.estimators.registry import make_estimator
     from coopfg.simulation.team import AgentSpec, LinkSpec, TeamSpec, generate_team
 
     cfg = ScenarioConfig(epochs=80, truth_motion="cv" if motion == "cv" else "path",
@@ -150,8 +150,8 @@ def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
              LinkSpec(3, 0, every=2), LinkSpec(2, 0))  # fmt: skip
     team = generate_team(TeamSpec(agents, links, comm_drop=0.25), cfg, 5, range(12))
     options = dict(fuse_range_with_fix=fuse, motion=motion)
-    numpy = make_team_estimator(name, FilterConfig(engine="numpy", **options))
-    compiled = make_team_estimator(name, FilterConfig(engine="numba", **options))
+    numpy = make_estimator(name, FilterConfig(engine="numpy", **options))
+    compiled = make_estimator(name, FilterConfig(engine="numba", **options))
     a, b = numpy.estimate(team), compiled.estimate(team)
     assert b.x.shape == a.x.shape == (12, 4, 81, 4 if motion == "cv" else 3)
     np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-8)
@@ -173,17 +173,18 @@ def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
                          ids=["mutual-ring", "one-way-chain"])  # fmt: skip
 def test_team_kernel_equals_the_numpy_agents_loop_under_either_split(mutual, topology, name,
                                                                      rule):  # fmt: skip
-    """The split's bookkeeping (coopfg.estimators.team) in both engines: a mutual ring (every
-    agent on a cycle: both parts given up after a fused broadcast) and a one-way chain (no
-    cycle: only the broadcast part), a third of the broadcasts lost, each split rule."""
-    from coopfg.estimators.registry import make_team_estimator
+    """The split's bookkeeping (coopfg.estimators.split_schedule) in both engines: a mutual
+    ring (every agent on a cycle: both parts given up after a fused broadcast) and a one-way
+    chain (no cycle: only the broadcast part), a third of the broadcasts lost, each split
+    rule."""
+    from coopfg.estimators.registry import make_estimator
     from coopfg.simulation.team import generate_team, team_from_options
 
     cfg = ScenarioConfig(epochs=80, truth_motion="cv", range_std=2.0)
     team = generate_team(team_from_options(cfg, 5, 1, topology, mutual, comm_drop=0.3), cfg,
                          3, range(10))  # fmt: skip
-    a = make_team_estimator(name, FilterConfig(engine="numpy", split_rule=rule)).estimate(team)
-    b = make_team_estimator(name, FilterConfig(engine="numba", split_rule=rule)).estimate(team)
+    a = make_estimator(name, FilterConfig(engine="numpy", split_rule=rule)).estimate(team)
+    b = make_estimator(name, FilterConfig(engine="numba", split_rule=rule)).estimate(team)
     np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-8)
     np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-8)
     np.testing.assert_array_equal(b.nis_count, a.nis_count)
@@ -233,7 +234,7 @@ def test_threads_share_the_runs_without_changing_them(name):
     from coopfg.estimators import engine
 
     sc = generate(pool_config(epochs=120), 5, range(20))
-    est = make_estimator(name, FilterConfig(engine="numba"))
+    est = make_pair_estimator(name, FilterConfig(engine="numba"))
     before = engine._threads
     try:
         engine.set_kernel_threads(1)

@@ -12,7 +12,7 @@ from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
 from coopfg.baselines.isam2_pose2 import body_to_world
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.evaluation.metrics import anees_bounds, evaluate, nees_test
 from coopfg.evaluation.pcrlb import pcrlb_traces
 from coopfg.simulation import se2
@@ -97,7 +97,7 @@ def test_thinned_epochs_compose_the_odometry(sim):
 def test_unicycle_needs_odometry(sim):
     bare = dataclasses.replace(sim, odom1=None, odom2=None)
     with pytest.raises(ConfigError, match="motion"):
-        make_estimator("a2-only", UNICYCLE).estimate(bare)
+        make_pair_estimator("a2-only", UNICYCLE).estimate(bare)
     with pytest.raises(ConfigError, match="motion: must be one of cv, unicycle"):
         FilterConfig(motion="ackermann")
 
@@ -108,7 +108,7 @@ def test_unicycle_needs_odometry(sim):
 def test_correctly_modelled_filters_are_consistent(sim, name):
     # the simulated odometry is the truth's increments with exactly the model's noise
     sc = sim if name != "isam2" else sim.subset(slice(0, 50))
-    est = make_estimator(name, UNICYCLE).estimate(sc)
+    est = make_pair_estimator(name, UNICYCLE).estimate(sc)
     assert est.x.shape == (sc.runs, sc.epochs + 1, 3) and est.motion == "unicycle"
     m = evaluate(est, sc)
     per_epoch = m.nees_pos_sum[1:] / sc.runs
@@ -123,13 +123,13 @@ def test_correctly_modelled_filters_are_consistent(sim, name):
 def test_paper_ut_sci_is_optimistic_with_the_exact_unicycle_model(sim):
     # the pseudo-measurement's reuse of A2's prior (tests/test_ut_sci_radial.py) shows
     # where the odometry prior is tight: measured ANEES 2.67 [2.05, 3.29] on these runs
-    m = evaluate(make_estimator("ut-sci", UNICYCLE).estimate(sim), sim)
+    m = evaluate(make_pair_estimator("ut-sci", UNICYCLE).estimate(sim), sim)
     assert nees_test(m.anees_pos_run, 2).verdict == "optimistic"
 
 
 def test_cooperation_helps_with_odometry(sim):
     rmse = {
-        n: evaluate(make_estimator(n, UNICYCLE).estimate(sim), sim).rmse.mean()
+        n: evaluate(make_pair_estimator(n, UNICYCLE).estimate(sim), sim).rmse.mean()
         for n in ("a2-only", "ut-sci", "ut-ci", "central-ekf")
     }
     assert rmse["central-ekf"] < rmse["ut-sci"] < rmse["a2-only"]
@@ -168,7 +168,7 @@ def test_bound_matches_the_ekf_covariance_when_errors_are_small():
     )
     sc = generate(cfg, 2, range(10))
     filtering, _ = pcrlb_traces(sc, smoothed=False, motion="unicycle")
-    est = make_estimator("central-ekf", UNICYCLE).estimate(sc)
+    est = make_pair_estimator("central-ekf", UNICYCLE).estimate(sc)
     ekf_trace = np.trace(est.P[..., :2, :2], axis1=-2, axis2=-1)
     np.testing.assert_allclose(ekf_trace[:, 1:], filtering[:, 1:], rtol=0.03)
 
@@ -187,9 +187,9 @@ def test_unicycle_pcrlb_is_a_floor_of_the_pooled_error(sim):
 
     bound = pcrlb_position(sim, motion="unicycle")[:, 1:].mean()
     for name in ("a2-only", "central-ekf", "naive-ekf", "ut-sci", "ut-sci-radial"):
-        mse = evaluate(make_estimator(name, UNICYCLE).estimate(sim), sim).rmse ** 2
+        mse = evaluate(make_pair_estimator(name, UNICYCLE).estimate(sim), sim).rmse ** 2
         se = mse.std(ddof=1) / np.sqrt(mse.size)
         assert mse.mean() >= bound - 3 * se, (name, mse.mean(), bound)
     # and it is tight: the central EKF is within 5% of it
-    central = evaluate(make_estimator("central-ekf", UNICYCLE).estimate(sim), sim).rmse ** 2
+    central = evaluate(make_pair_estimator("central-ekf", UNICYCLE).estimate(sim), sim).rmse ** 2
     assert central.mean() < 1.05 * bound

@@ -41,7 +41,7 @@ carry more columns than it did, and rows of estimators added since; every column
 stays, every other figure as pinned.
 
 ``ut-sci-radial``'s rows alone were rewritten by the split of issue #28
-(:mod:`coopfg.estimators.team`): its independent part of A1's broadcast is now what A1
+(:mod:`coopfg.estimators.split_schedule`): its independent part of A1's broadcast is now what A1
 gained since A2 last fused one, no longer all of P1, whose earlier parts A2's prior holds
 (the old rule is optimistic where A1's fixes are sparse, ``tests/test_team_split.py``).
 Its figures moved by up to 5.4% relative (an ANEES interval's end; a run's ANEES by 5.2%,

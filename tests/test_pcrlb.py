@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.evaluation.metrics import evaluate
 from coopfg.evaluation.pcrlb import (
     expected_range_geometry,
@@ -146,7 +146,7 @@ def test_central_ekf_is_at_or_above_the_bound_on_cv_truth():
     # standard error of that, which is therefore no demonstrable violation but no proven
     # floor either, and the expectation lies below it (Jensen)
     sc = generate(dataclasses.replace(CV, epochs=80), 21, range(150))
-    mse = evaluate(make_estimator("central-ekf", FilterConfig(engine="numpy")).estimate(sc),
+    mse = evaluate(make_pair_estimator("central-ekf", FilterConfig(engine="numpy")).estimate(sc),
                    sc).rmse ** 2  # fmt: skip
     se = mse.std(ddof=1) / np.sqrt(mse.size)
     bound = pcrlb_position(sc)[:, 1:].mean()

@@ -16,7 +16,7 @@ import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators import registry
-from coopfg.estimators.registry import make_estimator, make_team_estimator
+from coopfg.estimators.registry import make_estimator, make_pair_estimator
 from coopfg.simulation.pair import generate
 from coopfg.testing import check_estimator
 
@@ -51,48 +51,48 @@ FAULTY = '''
 import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
-from coopfg.baselines.a2_only import A2OnlyFilter
+from coopfg.baselines.solo import SoloFilter
 
 
 class Peeking(Estimator):
     name = "peeking"
     summary = "reads the truth"
 
-    def estimate(self, scenario):
-        R, K1 = scenario.truth2.shape[:2]
-        P = np.broadcast_to(np.eye(4), (R, K1, 4, 4)).copy()
-        return Estimates(self.name, scenario.truth2 + 0.1, P)
+    def estimate(self, team):
+        R, N, K1 = team.truth.shape[:3]
+        P = np.broadcast_to(np.eye(4), (R, N, K1, 4, 4)).copy()
+        return Estimates(self.name, team.truth + 0.1, P)
 
 
 class Prophet(Estimator):
     name = "prophet"
-    summary = "uses the last fix at every epoch"
+    summary = "uses the mean of every fix, later ones too, at every epoch"
 
-    def estimate(self, scenario):
-        R, K1 = scenario.fix2.shape[:2]
-        x = np.zeros((R, K1, 4))
-        last = np.nanmean(np.where(scenario.fix2_mask[..., None], scenario.fix2, np.nan), 1)
-        x[:, :, :2] = last[:, None]
-        P = np.broadcast_to(1e8 * np.eye(4), (R, K1, 4, 4)).copy()  # conservative
+    def estimate(self, team):
+        R, N, K1 = team.fix.shape[:3]
+        x = np.zeros((R, N, K1, 4))
+        fixes = np.where(team.fix_mask[..., None], team.fix, np.nan)
+        x[..., :2] = np.nanmean(fixes, axis=2)[:, :, None]
+        P = np.broadcast_to(1e8 * np.eye(4), (R, N, K1, 4, 4)).copy()  # conservative
         return Estimates(self.name, x, P)
 
 
-class Overconfident(A2OnlyFilter):
+class Overconfident(SoloFilter):
     name = "overconfident"
-    summary = "a2-only with its covariance quartered"
+    summary = "solo with its covariance quartered"
 
-    def estimate(self, scenario):
-        est = super().estimate(scenario)
+    def estimate(self, team):
+        est = super().estimate(team)
         est.P = est.P / 4.0
         return est
 
 
-class Flat(A2OnlyFilter):
+class Flat(SoloFilter):
     name = "flat"
-    summary = "a2-only whose x lost its state axis"
+    summary = "solo whose x lost its state axis"
 
-    def estimate(self, scenario):
-        est = super().estimate(scenario)
+    def estimate(self, team):
+        est = super().estimate(team)
         est.x = est.x[..., 0]
         return est
 '''
@@ -132,42 +132,47 @@ def test_a_subclass_runs_its_own_range_update(plugin_dir, pair):
     # independent: doubling the range variance the filter is told equals naive-ekf on a
     # scenario whose range stds are sqrt(2) larger; had the inherited kernel run instead
     # of the override (the bug this guards), it would equal plain naive-ekf
-    own = make_estimator(registry.resolve("my_filters.double:DoubleRangeEKF")).estimate(pair)
+    own = make_pair_estimator(registry.resolve("my_filters.double:DoubleRangeEKF")).estimate(pair)
     assert own.name == "double-ekf"
     wider = dataclasses.replace(pair, range_std=pair.range_std * np.sqrt(2.0))
     np.testing.assert_allclose(wider.model_range_std, pair.model_range_std * np.sqrt(2.0))
-    ref = make_estimator("naive-ekf", FilterConfig(engine="numpy")).estimate(wider)
-    plain = make_estimator("naive-ekf").estimate(pair)
+    ref = make_pair_estimator("naive-ekf", FilterConfig(engine="numpy")).estimate(wider)
+    plain = make_pair_estimator("naive-ekf").estimate(pair)
     np.testing.assert_allclose(own.x, ref.x, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(own.P, ref.P, rtol=1e-9, atol=1e-12)
     assert np.abs(own.x - plain.x).max() > 1e-3
-    assert make_estimator("naive-ekf").kernel() is not None  # the built-in keeps its kernel
-    assert make_estimator("double-ekf").kernel() is None
+    assert make_pair_estimator("naive-ekf").kernel() is not None  # the built-in keeps its kernel
+    assert make_pair_estimator("double-ekf").kernel() is None
 
 
 def test_an_installed_entry_point_is_an_estimator_on_the_pair_and_on_teams(plugin_dir, pair):
     assert "double-ekf" in registry.known_names()
-    est = make_estimator("double-ekf").estimate(pair)
+    est = make_pair_estimator("double-ekf").estimate(pair)
     assert est.x.shape == (6, 151, 4)
-    team = make_team_estimator("double-ekf")
-    assert team.rule == "double-ekf" and team.kernel() is None
+    team = make_estimator("double-ekf")
+    assert team.name == "double-ekf" and team.kernel() is None
     from coopfg.simulation.pair import pair_as_team
 
     # the range rule on the pair as its team of two is the pair's own estimate
     np.testing.assert_allclose(team.estimate(pair_as_team(pair)).x[:, 1], est.x, atol=1e-12)
 
 
-def test_a_team_estimator_runs_on_the_pair_as_its_team_of_two(plugin_dir, pair):
-    from coopfg.estimators.team import PairFromTeam
+def test_the_pair_view_counts_the_pairs_refused_measurements(pair):
+    """On the pair an estimator reports the pair's counts of refused measurements (A1's
+    fixes, A2's, the ranges), counted here from the planted values, and what it adds (its
+    gate's); one that fuses no range (the agent alone) counts only A2's fixes."""
+    from coopfg.config import FilterConfig
 
-    central = make_team_estimator("central-ekf")
-    as_pair = PairFromTeam(central).estimate(pair)
-    # the pair's own central EKF: a second implementation of the same joint filter
-    ref = make_estimator("central-ekf").estimate(pair)
-    np.testing.assert_allclose(as_pair.x, ref.x, atol=1e-8)
-    np.testing.assert_allclose(as_pair.P, ref.P, atol=1e-8)
-    # the pair's own counts (fix1, fix2, ranges) and the estimator's own (its gate's)
-    assert as_pair.skipped == ref.skipped and "fix1" in as_pair.skipped
+    bad = dataclasses.replace(pair, ranges=pair.ranges.copy(), fix1=pair.fix1.copy(),
+                              fix2=pair.fix2.copy())
+    bad.ranges[0, [3, 9]] = [np.nan, -1.0]
+    bad.fix1[1, 4] = np.inf
+    k2 = np.flatnonzero(bad.fix2_mask[2])[:3]
+    bad.fix2[2, k2] = np.nan
+    central = make_pair_estimator("central-ekf", FilterConfig(range_gate=0.999)).estimate(bad)
+    assert central.skipped["ranges"] == 2 and central.skipped["fix1"] == 1
+    assert central.skipped["fix2"] == 3 and "ranges_rejected" in central.skipped
+    assert make_pair_estimator("a2-only").estimate(bad).skipped == {"fix2": 3}
 
 
 def test_names_that_are_no_estimator_get_one_line(plugin_dir):

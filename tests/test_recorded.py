@@ -17,15 +17,15 @@ from coopfg.datasets.mrclam import load_mrclam
 from coopfg.datasets.plaza import load_plaza
 from coopfg.datasets.recorded_team import recorded_scenario
 from coopfg.datasets.scenario import FixPlan
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.evaluation.metrics import evaluate
 from coopfg.simulation import se2
 
 
 def _slice_check(sc, motion):
     fc = FilterConfig(motion=motion)
-    ut = evaluate(make_estimator("ut-sci", fc).estimate(sc), sc)
-    alone = evaluate(make_estimator("a2-only", fc).estimate(sc), sc)
+    ut = evaluate(make_pair_estimator("ut-sci", fc).estimate(sc), sc)
+    alone = evaluate(make_pair_estimator("a2-only", fc).estimate(sc), sc)
     assert ut.rmse.mean() < alone.rmse.mean()
     assert np.all(np.isfinite(ut.nees_pos_sum)) and np.all(np.isfinite(ut.nees_full_sum))
 

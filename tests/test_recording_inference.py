@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from coopfg.config import ScenarioConfig
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.evaluation.metrics import (
     evaluate,
     nees_test,
@@ -68,7 +68,7 @@ def frozen_series():
     every 10, CV truth)."""
     config = ScenarioConfig(truth_motion="cv")
     out = {name: {"nees": [], "sq": [], "per_run": []} for name in EXACT}
-    estimators = {name: make_estimator(name) for name in EXACT}
+    estimators = {name: make_pair_estimator(name) for name in EXACT}
     for recording in range(150):
         sc = frozen_recording(config, seed=11, runs=20, recording=recording)
         for name, est in estimators.items():

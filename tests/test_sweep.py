@@ -10,7 +10,7 @@ from scipy import stats
 
 import coopfg.runners.montecarlo as mc
 from coopfg.config import FilterConfig, ScenarioConfig
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.runners.paper import SIGMA_EDGES, pool_config, run_paper
 from coopfg.runners.sweep import Sweep, SweepMismatch
 from coopfg.simulation.pair import generate
@@ -28,9 +28,9 @@ BATCHED = [
 def test_batched_equals_per_run(name, engine):
     sc = generate(pool_config(epochs=80), 3, range(12))
     fc = FilterConfig(engine=engine)
-    batch = make_estimator(name, fc).estimate(sc)
+    batch = make_pair_estimator(name, fc).estimate(sc)
     for r in range(sc.runs):
-        alone = make_estimator(name, fc).estimate(sc.subset([r]))
+        alone = make_pair_estimator(name, fc).estimate(sc.subset([r]))
         np.testing.assert_allclose(alone.x[0], batch.x[r], rtol=0, atol=1e-9)
         np.testing.assert_allclose(alone.P[0], batch.P[r], rtol=1e-9, atol=1e-9)
 

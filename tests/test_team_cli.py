@@ -93,7 +93,6 @@ BAD_OPTIONS = [
     (["--agents", "3", "--team", "x.toml"], "--team and --agents"),
     (["--team", "missing.toml"], "no such file"),
     (["--agents", "3", "--estimators", "isam2-matched,kalman"], "--estimators"),
-    (["--estimators", "solo"], "--estimators: 'solo' runs on teams only"),
     (["--agents", "3", "--noise-levels", "sometimes"], "--noise-levels"),
 ]
 
@@ -106,13 +105,17 @@ def test_bad_team_options_get_one_line(argv, needle, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_the_pair_only_commands_refuse_team_estimators_with_one_line(tmp_path, capsys):
-    argv = ["paper", "--estimators", "ut-sci,solo", "--runs", "4", "--isam2-runs", "1",
-            "--epochs", "20", "--workers", "1", "--out", str(tmp_path / "p")]  # fmt: skip
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert "--estimators" in err and "'solo' runs on teams only" in err and err.count("\n") == 0
-    assert not (tmp_path / "p").exists()
+def test_the_teams_solo_is_the_pairs_a2_only_in_the_paper(tmp_path):
+    """No estimator is a team's only: on the pair the team's ``solo`` is the paper's
+    ``a2-only``, under that name, with a2-only's numbers."""
+    common = ["paper", "--runs", "4", "--isam2-runs", "1", "--epochs", "20", "--workers", "1",
+              "--no-progress"]  # fmt: skip
+    for word in ("solo", "a2-only"):
+        assert main([*common, "--estimators", f"ut-sci,{word}", "--out",
+                     str(tmp_path / word)]) == 0  # fmt: skip
+    rows = {w: pd.read_csv(tmp_path / w / "runs.csv.gz") for w in ("solo", "a2-only")}
+    assert set(rows["solo"]["estimator"]) == {"ut-sci", "a2-only", "isam2"}  # isam2: the tables
+    pd.testing.assert_frame_equal(rows["solo"], rows["a2-only"])
 
 
 def test_a_default_team_run_says_nothing_it_need_not(tmp_path, capsys):
@@ -146,7 +149,7 @@ def test_run_on_a_team_reports_every_agent_of_that_run(tmp_path, argv):
 
     from coopfg.cli.options import _team_spec
     from coopfg.config import FilterConfig
-    from coopfg.estimators.registry import make_team_estimator
+    from coopfg.estimators.registry import make_estimator
     from coopfg.simulation.team import generate_team
 
     out = tmp_path / "one"
@@ -164,7 +167,7 @@ def test_run_on_a_team_reports_every_agent_of_that_run(tmp_path, argv):
     else:
         ns.agents, ns.direction, ns.topology = 3, "one-way", "chain"
     team = generate_team(_team_spec(ns, cfg), cfg, 4, [2])
-    est = make_team_estimator("central-ekf", FilterConfig()).estimate(team)
+    est = make_estimator("central-ekf", FilterConfig()).estimate(team)
     moving = [a for a in range(team.agents) if not team.static[a]]
     assert sorted(m["agents"]) == sorted(team.names[a] for a in moving)
     d = np.linalg.norm(est.x[0, :, 1:, :2] - team.truth[0, :, 1:, :2], axis=-1)
@@ -174,22 +177,20 @@ def test_run_on_a_team_reports_every_agent_of_that_run(tmp_path, argv):
     assert got["run_info"]["team"]["agents"][0]["name"] == team.names[0]
 
 
-def test_run_on_a_team_refuses_a_pair_only_estimator_with_one_line(tmp_path, capsys,
-                                                                   monkeypatch):  # fmt: skip
-    (tmp_path / "pair_only.py").write_text(
-        "from coopfg.baselines.a2_only import A2OnlyFilter\n"
-        "from coopfg.estimators.base import Estimator\n\n\n"
-        "class Mine(Estimator):\n"
+def test_run_on_a_team_refuses_a_class_that_is_no_estimator_with_one_line(tmp_path, capsys,
+                                                                         monkeypatch):  # fmt: skip
+    (tmp_path / "not_one.py").write_text(
+        "class Mine:\n"
         "    name = 'mine'\n"
-        "    summary = 'A2 alone, by another name'\n\n"
-        "    def estimate(self, scenario):\n"
-        "        return A2OnlyFilter(self.filter_config).estimate(scenario)\n")  # fmt: skip
+        "    summary = 'no subclass of Estimator'\n\n"
+        "    def estimate(self, team):\n"
+        "        return None\n")  # fmt: skip
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.delenv("COOPFG_ESTIMATORS", raising=False)
     out = tmp_path / "no"
-    assert main(["run", "--agents", "3", "--estimator", "pair_only:Mine", "--out", str(out)]) == 2
+    assert main(["run", "--agents", "3", "--estimator", "not_one:Mine", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "--estimator" in err and "pair only" in err and err.count("\n") == 0, err
+    assert "--estimator" in err and "no subclass" in err and err.count("\n") == 0, err
     assert not out.exists()
 
 

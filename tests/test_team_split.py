@@ -1,4 +1,4 @@
-"""The split between agents (issue #28, point 3; :mod:`coopfg.estimators.team`): what an
+"""The split between agents (issue #28, point 3; :mod:`coopfg.estimators.split_schedule`): what an
 agent may take as independent after its broadcasts, consistency where the rule before it
 ('legacy') was optimistic, the pair's ``ut-sci`` untouched, and what an agent can know."""
 
@@ -11,7 +11,7 @@ import pytest
 
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.decentralized import unrevealed
-from coopfg.estimators.registry import make_estimator, make_team_estimator
+from coopfg.estimators.registry import make_estimator, make_pair_estimator
 from coopfg.estimators.split_schedule import broadcast_fused, fusion_cycles, split_schedule
 from coopfg.evaluation.metrics import (
     CONSERVATIVE,
@@ -44,8 +44,8 @@ def test_the_split_keeps_a_mutual_team_consistent_where_the_old_rule_is_optimist
     team = generate_team(team_from_options(cfg, 4, 1, "chain", True, comm_drop=0.5), cfg, 0,
                          range(100))  # fmt: skip
     for name in ("ut-sci", "ut-sci-radial"):
-        new = _verdict(team, make_team_estimator(name).estimate(team))
-        old = _verdict(team, make_team_estimator(name, FilterConfig(split_rule="legacy"))
+        new = _verdict(team, make_estimator(name).estimate(team))
+        old = _verdict(team, make_estimator(name, FilterConfig(split_rule="legacy"))
                        .estimate(team))  # fmt: skip
         assert new.verdict in SOUND, (name, new)
         assert old.verdict == OPTIMISTIC, (name, old)
@@ -68,13 +68,13 @@ def test_sparse_a1_fixes_make_the_old_radial_rule_optimistic_in_the_pair():
     RMSE 8.64 m; measured), the split 1.98 [1.92, 2.04] at 7.71 m; ``ut-sci``, whose
     pseudo-measurement takes nothing of A1 as independent, is the same under both rules."""
     sc = _sparse_a1(20)
-    new = make_estimator("ut-sci-radial").estimate(sc)
-    old = make_estimator("ut-sci-radial", FilterConfig(split_rule="legacy")).estimate(sc)
+    new = make_pair_estimator("ut-sci-radial").estimate(sc)
+    old = make_pair_estimator("ut-sci-radial", FilterConfig(split_rule="legacy")).estimate(sc)
     assert nees_test(evaluate(new, sc).anees_pos_run, 2).verdict in SOUND
     assert nees_test(evaluate(old, sc).anees_pos_run, 2).verdict == OPTIMISTIC
     assert evaluate(new, sc).rmse.mean() < 0.95 * evaluate(old, sc).rmse.mean()
-    a = make_estimator("ut-sci").estimate(sc)
-    b = make_estimator("ut-sci", FilterConfig(split_rule="legacy")).estimate(sc)
+    a = make_pair_estimator("ut-sci").estimate(sc)
+    b = make_pair_estimator("ut-sci", FilterConfig(split_rule="legacy")).estimate(sc)
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.P, b.P)
 
@@ -93,8 +93,8 @@ def test_the_pair_keeps_a2s_split_and_a1s_broadcast_counts_fused_where_a2_fuses(
     # and the pair's ut-sci does not depend on the rule: bit for bit
     fc = dict(fuse_range_with_fix=fuse)
     for engine in ("numpy", "numba"):
-        a = make_estimator("ut-sci", FilterConfig(engine=engine, **fc)).estimate(sc)
-        b = make_estimator("ut-sci", FilterConfig(engine=engine, split_rule="legacy",
+        a = make_pair_estimator("ut-sci", FilterConfig(engine=engine, **fc)).estimate(sc)
+        b = make_pair_estimator("ut-sci", FilterConfig(engine=engine, split_rule="legacy",
                                                   **fc)).estimate(sc)  # fmt: skip
         np.testing.assert_array_equal(a.x, b.x)
         np.testing.assert_array_equal(a.P, b.P)
@@ -190,8 +190,8 @@ def test_a_broadcast_no_partner_fuses_keeps_its_independence():
     # the anchor's counts wherever one of the others has no fix
     assert not reset_kept[:, 1:].any() and not reset_sent[:, 1:].any()
     assert reset_sent[:, 0, 1:].mean() > 0.95
-    a = make_team_estimator("ut-sci").estimate(team)
-    b = make_team_estimator("ut-sci", FilterConfig(split_rule="legacy")).estimate(team)
+    a = make_estimator("ut-sci").estimate(team)
+    b = make_estimator("ut-sci", FilterConfig(split_rule="legacy")).estimate(team)
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.P, b.P)
 

@@ -1,4 +1,4 @@
-"""The team split (issue #28, :mod:`coopfg.estimators.team`) checked exactly, not by NEES.
+"""The team split (issue #28, :mod:`coopfg.estimators.split_schedule`) checked exactly, not by NEES.
 
 Linear-Gaussian teams (after the reviewer's harness of issue #28): agents at fixed base
 points 1000 m apart whose truth moves by CV process noise; each link's 'range' is the

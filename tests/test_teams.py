@@ -16,7 +16,7 @@ from coopfg.config import ConfigError, FilterConfig, ScenarioConfig
 from coopfg.estimators.registry import (
     DECENTRALIZED,
     make_estimator,
-    make_team_estimator,
+    make_pair_estimator,
     team_estimators,
 )
 from coopfg.evaluation.metrics import nees, nees_test
@@ -47,8 +47,8 @@ def test_the_pair_as_a_team_gives_the_pair_estimators_results(motion):
     # the old pair code wrote (test_pair_unchanged) and the filterpy reference loop
     # (test_reference)
     for name in ["isam2", "isam2-smoother"]:
-        pair = make_estimator(name, fc).estimate(sc)
-        teamed = make_team_estimator(name, fc).estimate(team)
+        pair = make_pair_estimator(name, fc).estimate(sc)
+        teamed = make_estimator(name, fc).estimate(team)
         exact = not name.startswith("isam2") or motion == "unicycle"
         tol = dict(rtol=0, atol=0) if exact else dict(rtol=1e-8, atol=1e-8)
         np.testing.assert_allclose(teamed.x[:, 1], pair.x, **tol, err_msg=name)
@@ -86,8 +86,8 @@ def test_topologies_are_the_documented_links():
 def test_relabelling_the_agents_permutes_every_result(name):
     team = _team(n=4, anchors=1, topology="ring", epochs=30, runs=2, comm_drop=0.3)
     order = [2, 0, 3, 1]
-    a = make_team_estimator(name, NUMPY).estimate(team)
-    b = make_team_estimator(name, NUMPY).estimate(team.relabelled(order))
+    a = make_estimator(name, NUMPY).estimate(team)
+    b = make_estimator(name, NUMPY).estimate(team.relabelled(order))
     # the filters do the very same arithmetic; the centralized ones reorder a joint matrix
     # (round-off), and iSAM2's elimination order follows the keys
     exact = name in DECENTRALIZED
@@ -98,20 +98,20 @@ def test_relabelling_the_agents_permutes_every_result(name):
 
 def test_an_agent_without_partners_and_a_team_without_communication_are_alone():
     team = _team(n=4, anchors=1, topology="chain", epochs=40, runs=3)
-    solo = make_team_estimator("solo", NUMPY).estimate(team)
+    solo = make_estimator("solo", NUMPY).estimate(team)
     # agent 0 keeps its link in the chain; drop every range of agent 3 (the chain's end)
     cut = dataclasses.replace(team, range_mask=team.range_mask.copy())
     last = [e for e, (s, t) in enumerate(team.links) if 3 in (s, t)]
     cut.range_mask[:, last] = False
     silent = dataclasses.replace(team, delivered=np.zeros_like(team.delivered))
     for name in DECENTRALIZED:
-        est = make_team_estimator(name, NUMPY).estimate(cut)
+        est = make_estimator(name, NUMPY).estimate(cut)
         np.testing.assert_array_equal(est.x[:, 3], solo.x[:, 3], err_msg=name)
-        est = make_team_estimator(name, NUMPY).estimate(silent)
+        est = make_estimator(name, NUMPY).estimate(silent)
         np.testing.assert_array_equal(est.x, solo.x, err_msg=name)
         np.testing.assert_array_equal(est.P, solo.P, err_msg=name)
     # and some cooperation does change something (the tests above can fail)
-    coop = make_team_estimator("ut-sci", NUMPY).estimate(team)
+    coop = make_estimator("ut-sci", NUMPY).estimate(team)
     assert np.abs(coop.x[:, 1:] - solo.x[:, 1:]).max() > 1e-3
 
 
@@ -120,7 +120,7 @@ def mutual_team():
     """4 agents, one anchored every epoch, the others fixed with probability 0.1; mutual
     all-to-all ranges with 2 m noise; CV truth; 40 runs x 150 epochs."""
     team = _team(n=4, anchors=1, topology="all", epochs=150, runs=40)
-    est = {name: make_team_estimator(name).estimate(team) for name in team_estimators()}
+    est = {name: make_estimator(name).estimate(team) for name in team_estimators()}
     return team, est
 
 
@@ -213,14 +213,14 @@ def test_a_unicycle_team_runs_every_estimator_and_stays_finite():
     # communication every decentralized filter is the agent alone
     team = _team(n=4, anchors=1, topology="ring", epochs=30, runs=2)
     fc = FilterConfig(engine="numpy", motion="unicycle")
-    solo = make_team_estimator("solo", fc).estimate(team)
+    solo = make_estimator("solo", fc).estimate(team)
     silent = dataclasses.replace(team, delivered=np.zeros_like(team.delivered))
     for name in team_estimators():
-        est = make_team_estimator(name, fc).estimate(team)
+        est = make_estimator(name, fc).estimate(team)
         assert est.x.shape == (2, 4, 31, 3)
         assert np.isfinite(est.x).all() and np.isfinite(est.P).all(), name
         if name in DECENTRALIZED:
-            alone = make_team_estimator(name, fc).estimate(silent)
+            alone = make_estimator(name, fc).estimate(silent)
             np.testing.assert_array_equal(alone.x, solo.x, err_msg=name)
     f, s = team_pcrlb_traces(team, motion="unicycle")
     assert f.shape == (2, 4, 31) and np.all(s <= f + 1e-9)
@@ -262,8 +262,8 @@ def test_the_decentralized_measurement_set_is_what_the_filters_fuse(mutual, topo
     kept, usable = matched.usable_ranges(), team.usable_ranges()
     assert kept.sum() < usable.sum() and not (kept & ~usable).any()
     for name in DECENTRALIZED:
-        full = make_team_estimator(name, NUMPY).estimate(team)
-        same = make_team_estimator(name, NUMPY).estimate(matched)
+        full = make_estimator(name, NUMPY).estimate(team)
+        same = make_estimator(name, NUMPY).estimate(matched)
         if full.nis_count is not None:
             np.testing.assert_array_equal(same.nis_count, full.nis_count, err_msg=name)
         if name in ("naive-ekf", "solo") or comm_drop == 0:
@@ -271,17 +271,17 @@ def test_the_decentralized_measurement_set_is_what_the_filters_fuse(mutual, topo
             np.testing.assert_array_equal(same.P, full.P, err_msg=name)
     # each range kept is fused at least once (by one end of a one-way link, by one or both
     # of a mutual one): per run and epoch, the ranges kept against the fusions counted
-    fusions = make_team_estimator("naive-ekf", NUMPY).estimate(team).nis_count.sum(axis=1)
+    fusions = make_estimator("naive-ekf", NUMPY).estimate(team).nis_count.sum(axis=1)
     per_epoch = kept.sum(axis=1)
     assert (per_epoch <= fusions).all() and (fusions <= (2 if mutual else 1) * per_epoch).all()
     r, e, k = (int(i[0]) for i in np.nonzero(kept))
     fewer = dataclasses.replace(matched, range_mask=matched.range_mask.copy())
     fewer.range_mask[r, e, k] = False
-    ekf = [make_team_estimator("naive-ekf", NUMPY).estimate(s) for s in (matched, fewer)]
+    ekf = [make_estimator("naive-ekf", NUMPY).estimate(s) for s in (matched, fewer)]
     assert not np.array_equal(ekf[0].x, ekf[1].x)
     for name in ("isam2-matched", "central-ekf-matched"):
-        est = make_team_estimator(name, NUMPY).estimate(team)
-        whole = make_team_estimator(name.removesuffix("-matched"), NUMPY).estimate(matched)
+        est = make_estimator(name, NUMPY).estimate(team)
+        whole = make_estimator(name.removesuffix("-matched"), NUMPY).estimate(matched)
         np.testing.assert_allclose(est.x, whole.x, rtol=0, atol=1e-9, err_msg=name)
         assert np.isfinite(est.x).all()
 
@@ -330,31 +330,41 @@ def test_the_pool_on_a_team_scales_each_agents_fixes_and_every_range_by_its_fact
     np.testing.assert_array_equal(b.relabelled([2, 0, 1, 3]).z_pos[:, 0], b.z_pos[:, 2])
 
 
-def test_every_pair_estimator_has_its_team_form():
-    """One implementation per method: every built-in estimator of the pair runs on teams
-    (under the team's name, the pair's a2-only being the team's solo), and on the pair it
-    is that team form on the pair's team of two."""
-    from coopfg.estimators.registry import REGISTRY, TEAM_ALIASES
+def test_every_estimator_runs_on_teams_and_on_the_pair_as_its_team_of_two():
+    """One interface: every built-in estimator runs on a team, and on the pair its A2 is
+    agent 1 of the pair's team of two. Where the pair has no rule of its own (all but the
+    iSAM2 family, whose pair rule tests/test_pair_unchanged.py pins), the pair's shortcut
+    (``estimate_pair``: A2 alone where no range is fused) equals agent 1 of the whole
+    team's estimate, and the pair view reports it."""
+    from coopfg.estimators.registry import REGISTRY
 
     team = _team(n=3, epochs=12, runs=2)
-    sc = generate(ScenarioConfig(epochs=12), 1, range(2))
+    sc = generate(ScenarioConfig(epochs=12, a2_fix_interval=3), 1, range(2))
+    pair_team = pair_as_team(sc)
     for name in REGISTRY:
-        est = make_team_estimator(name, NUMPY)
-        assert est.name == TEAM_ALIASES.get(name, name)
+        est = make_estimator(name, NUMPY)
+        assert est.name == name
         assert np.isfinite(est.estimate(team).x).all(), name
-        pair = make_estimator(name, NUMPY).estimate(sc)
-        teamed = est.estimate_pair(pair_as_team(sc))
-        np.testing.assert_allclose(pair.x, teamed.x[:, 1], rtol=0, atol=1e-12, err_msg=name)
+        pair = make_pair_estimator(name, NUMPY).estimate(sc)
+        assert pair.x.shape == (2, 13, 4), name
+        if name.startswith("isam2"):
+            continue
+        whole = est.estimate(pair_team)
+        np.testing.assert_allclose(pair.x, whole.x[:, 1], rtol=0, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(pair.P, whole.P[:, 1], rtol=0, atol=1e-12, err_msg=name)
+        assert not np.allclose(pair.x, whole.x[:, 0]), name  # A2's row, not A1's
+    assert make_pair_estimator("solo").name == "a2-only" == make_pair_estimator("a2-only").name
+    assert make_estimator("a2-only").name == "solo"
 
 
 def test_a_pair_changed_in_place_is_estimated_anew():
     """The pair's team of two is made afresh for every estimate: a filter sees a fix moved
     in place (a pair team remembered by the scenario object would not)."""
     sc = generate(ScenarioConfig(epochs=40), 2, range(3))
-    est = make_estimator("ut-sci", NUMPY)
+    est = make_pair_estimator("ut-sci", NUMPY)
     before = est.estimate(sc).x.copy()
     sc.fix2[:, 10:20] += 30.0
     after = est.estimate(sc).x
-    fresh = make_estimator("ut-sci", NUMPY).estimate(dataclasses.replace(sc)).x
+    fresh = make_pair_estimator("ut-sci", NUMPY).estimate(dataclasses.replace(sc)).x
     assert not np.allclose(before, after)
     np.testing.assert_array_equal(after, fresh)

@@ -8,7 +8,7 @@ from scipy import stats
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.decentralized import A2State, fix_update, predict
 from coopfg.estimators.fusion import joseph, kalman_gain
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.evaluation.metrics import evaluate
 from coopfg.simulation.models import H_POS, ConstantVelocity
 from coopfg.simulation.pair import generate
@@ -24,7 +24,7 @@ def default_runs():
 @pytest.fixture(scope="module")
 def rmse(default_runs):
     return {
-        name: evaluate(make_estimator(name).estimate(default_runs), default_runs).rmse
+        name: evaluate(make_pair_estimator(name).estimate(default_runs), default_runs).rmse
         for name in ("ut-sci", "ut-ci", "a2-only")
     }
 
@@ -66,7 +66,8 @@ def test_fix_update_shrinks_both_parts_with_the_total_gain(rng):
 def test_split_bookkeeping_over_whole_runs(default_runs):
     """Pd and Pi stay PSD through every fusion of whole runs (fixes in between)."""
     sc = default_runs.subset(slice(0, 20))
-    f = make_estimator("ut-sci", FilterConfig(engine="numpy"))  # the kernel is tested equal
+    view = make_pair_estimator("ut-sci", FilterConfig(engine="numpy"))  # the kernel: tested equal
+    f = view.estimator
     trace = []
     original = f.range_update
 
@@ -76,7 +77,7 @@ def test_split_bookkeeping_over_whole_runs(default_runs):
         return new
 
     f.range_update = spy
-    f.estimate(sc)
+    view.estimate(sc)
     assert trace
     for before, after in trace:
         for part in (before.Pi, before.Pd, after.Pi, after.Pd):
@@ -87,7 +88,9 @@ def test_range_with_fix_is_off_by_default_and_an_option(default_runs):
     sc = default_runs.subset(slice(0, 5))
     calls = {}
     for fuse in (False, True):
-        f = make_estimator("ut-sci", FilterConfig(fuse_range_with_fix=fuse, engine="numpy"))
+        view = make_pair_estimator("ut-sci", FilterConfig(fuse_range_with_fix=fuse,
+                                                          engine="numpy"))  # fmt: skip
+        f = view.estimator
         n = 0
         original = f.range_update
 
@@ -97,7 +100,7 @@ def test_range_with_fix_is_off_by_default_and_an_option(default_runs):
             return original(state, msg)
 
         f.range_update = counting
-        f.estimate(sc)
+        view.estimate(sc)
         calls[fuse] = n
     usable = sc.usable_ranges()
     assert calls[False] == (usable & ~sc.usable_fix2()).sum()
@@ -109,7 +112,7 @@ def test_negative_or_nan_ranges_are_skipped_and_counted(default_runs):
     sc.ranges = sc.ranges.copy()
     sc.ranges[0, 5], sc.ranges[1, 6], sc.ranges[2, 7] = np.nan, -3.0, np.inf
     before = default_runs.subset(slice(0, 3)).skipped_counts()["ranges"]
-    est = make_estimator("ut-sci").estimate(sc)
+    est = make_pair_estimator("ut-sci").estimate(sc)
     assert est.skipped["ranges"] == before + 3
     assert np.all(np.isfinite(est.x))
 
@@ -122,5 +125,5 @@ def test_coincident_agents_do_not_break_the_filter(default_runs):
     sc.x2_0[:, :2] = sc.x1_0[:, :2]
     sc.ranges = sc.ranges.copy()
     sc.ranges[:, 1] = 0.0
-    est = make_estimator("ut-sci").estimate(sc)
+    est = make_pair_estimator("ut-sci").estimate(sc)
     assert np.all(np.isfinite(est.x)) and np.all(np.isfinite(est.P))

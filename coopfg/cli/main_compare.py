@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
         "compare", help="every estimator on the same runs: summary.csv/.md, nees.png, rmse.png"
     )
     _add_execution_options(cmp, runs_default=500, out_default="out/compare", chunk_default=50)
-    _add_estimators_option(cmp, teams=True)
+    _add_estimators_option(cmp)
     _add_team_options(cmp)
     _add_config_options(cmp, ScenarioConfig, "scenario")
     _add_config_options(cmp, FilterConfig, "filters")

@@ -215,7 +215,7 @@ def add_parser(sub) -> None:
             "after an epoch whose updates raised the graph's error "
             f"(--isam2-descent-check {RECORDING_RESTART_CHECK:g})."
         )
-        _add_estimators_option(d, teams=True)
+        _add_estimators_option(d)
         motion = {} if d is not ev else {"motion": "unicycle where every moving agent has "
                                                    "odometry, else cv"}  # fmt: skip
         _add_config_options(d, FilterConfig, "filters", motion)

@@ -18,6 +18,7 @@ from coopfg.cli.options import (
     _estimator_list,
     _expand_all,
     _flag,
+    _pair_estimators,
     _resolve_workers,
     _sweep_info,
     _team_estimators,
@@ -72,7 +73,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
     args.estimators = _expand_all(args.estimators, list(DEFAULT_ESTIMATORS))
     team = _team_spec(args, scenario_cfg)
-    if team is not None:
+    if team is None:
+        args.estimators = _pair_estimators(args)  # the team's solo is the pair's a2-only
+    else:
         args.estimators = _team_estimators(args)  # the pair's a2-only is the team's solo
         if scenario_cfg.noise_levels != "pool":
             raise UsageError(f"{args.prog}: error: --noise-levels: the tables bin the runs by "

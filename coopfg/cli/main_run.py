@@ -53,7 +53,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _run_pair(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from coopfg.estimators.registry import make_estimator
+    from coopfg.estimators.registry import make_pair_estimator
     from coopfg.evaluation.metrics import evaluate
     from coopfg.simulation.pair import generate
     from coopfg.tools.plotting import plot_run
@@ -63,7 +63,7 @@ def _run_pair(args: argparse.Namespace) -> int:
     _claim_output(args)
     sc = generate(scenario_cfg, args.seed, [args.run_index])
     t0 = time.perf_counter()
-    est = make_estimator(args.estimator, filter_cfg).estimate(sc)
+    est = make_pair_estimator(args.estimator, filter_cfg).estimate(sc)
     seconds = time.perf_counter() - t0
     m = evaluate(est, sc)
     K = sc.epochs
@@ -104,7 +104,7 @@ def _run_team(args: argparse.Namespace, spec) -> int:
     """``coopfg run`` on a team: every agent's metrics (and the team's, pooled)."""
     import numpy as np
 
-    from coopfg.estimators.registry import make_team_estimator
+    from coopfg.estimators.registry import make_estimator
     from coopfg.runners.team import agent_errors, group_metrics
     from coopfg.simulation.team import generate_team
     from coopfg.tools.plotting import plot_team_run
@@ -114,7 +114,7 @@ def _run_team(args: argparse.Namespace, spec) -> int:
     if all(ag.path == "static" for ag in spec.agents):
         raise UsageError(f"{args.prog}: error: no agent of the team moves: nothing to estimate")
     try:
-        estimator = make_team_estimator(args.estimator, filter_cfg)
+        estimator = make_estimator(args.estimator, filter_cfg)
     except ValueError as err:
         raise UsageError(f"{args.prog}: error: --estimator: {err}") from None
     _claim_output(args)

@@ -143,11 +143,11 @@ def _out_path(text: str) -> Path:
 ALL_ESTIMATORS = "all"
 
 
-def _estimator_list(text: str, teams: bool = False) -> list[str]:
+def _estimator_list(text: str) -> list[str]:
     """A comma-separated list of estimators: built-in names, installed ones
     (``coopfg.estimators`` entry points), ``module:Class`` for a class on the import path
-    (:mod:`coopfg.estimators.registry`), and ``all`` for the command's default set (with
-    ``teams``, the command checks each against the mode it runs in)."""
+    (:mod:`coopfg.estimators.registry`), and ``all`` for the command's default set (the
+    pair's or a team's, which the command picks)."""
     from coopfg.estimators.registry import EstimatorError, resolve
 
     names = [n.strip() for n in text.split(",") if n.strip()]
@@ -160,17 +160,7 @@ def _estimator_list(text: str, teams: bool = False) -> list[str]:
             out.append(name if name == ALL_ESTIMATORS else resolve(name))
         except EstimatorError as err:
             raise argparse.ArgumentTypeError(_unknown_estimator(name, err)) from None
-        if not teams:
-            _refuse_team_only(out[-1])
     return list(dict.fromkeys(out))
-
-
-def _refuse_team_only(name: str) -> None:
-    from coopfg.estimators.registry import available_estimators, team_estimators
-
-    if name in team_estimators() and name not in available_estimators():
-        raise argparse.ArgumentTypeError(f"must name the pair's estimators: {name!r} runs on "
-                                         "teams only (--help lists the pair's)")  # fmt: skip
 
 
 def _unknown_estimator(name: str, err: Exception) -> str:
@@ -178,10 +168,6 @@ def _unknown_estimator(name: str, err: Exception) -> str:
     typo's fix, rather than every one; ``--help`` lists those), or for a class of the
     user's that is none."""
     return f"must name estimators: {err}"
-
-
-def _pair_or_team_estimator_list(text: str) -> list[str]:
-    return _estimator_list(text, teams=True)
 
 
 def _estimator_name(text: str) -> str:
@@ -270,28 +256,18 @@ def _configs(
     return out[0], out[1]
 
 
-def _add_estimators_option(parser: argparse.ArgumentParser, teams: bool = False) -> None:
-    """``--estimators``; with ``teams`` (compare) the default is resolved by the command:
-    every pair estimator, or every team estimator for a team."""
-    from coopfg.estimators.registry import available_estimators, team_estimators
+def _add_estimators_option(parser: argparse.ArgumentParser) -> None:
+    """``--estimators``: every one runs on the pair and on teams; the default, every
+    built-in one, is resolved by the command."""
+    from coopfg.estimators.registry import available_estimators
 
     names = ", ".join(available_estimators())
-    if teams:
-        parser.add_argument(
-            "--estimators",
-            type=_pair_or_team_estimator_list,
-            default=None,
-            help=f"comma-separated estimators: of {names} (default: all), on a team of "
-            + ", ".join(team_estimators())
-            + "; 'all', an installed one, or your own as module:Class",
-        )
-        return
     parser.add_argument(
         "--estimators",
         type=_estimator_list,
         default=None,
-        help=f"comma-separated estimators: of {names}, 'all' (the default), an installed "
-        "one, or your own as module:Class",
+        help=f"comma-separated estimators: of {names} ('all', the default; on a team "
+        "a2-only is called solo), an installed one, or your own as module:Class",
     )
 
 
@@ -440,28 +416,23 @@ def _expand_all(names, default: list[str]) -> list[str]:
 
 
 def _pair_estimators(args: argparse.Namespace) -> list[str]:
-    """--estimators of the pair (default: every built-in pair estimator), team-only names
-    refused; a team estimator from outside coopfg runs on the pair as its team of two."""
-    from coopfg.estimators.registry import REGISTRY, team_estimators
+    """--estimators of the pair (default: every built-in estimator), by the pair's names
+    (the team's ``solo`` is the pair's ``a2-only``)."""
+    from coopfg.estimators.registry import PAIR_NAMES, pair_estimators
 
-    names = _expand_all(args.estimators, list(REGISTRY))
-    bad = [n for n in names if n in team_estimators() and n not in REGISTRY]
-    if bad:
-        raise UsageError(f"{args.prog}: error: --estimators: {bad[0]!r} runs on teams only "
-                         "(--agents N or --team FILE); the pair's are "
-                         + ", ".join(REGISTRY))  # fmt: skip
-    return names
+    names = _expand_all(args.estimators, pair_estimators())
+    return list(dict.fromkeys(PAIR_NAMES.get(n, n) for n in names))
 
 
 def _team_estimators(args: argparse.Namespace) -> list[str]:
-    """--estimators of a team (default: every built-in team estimator), pair-only names
-    refused in one line."""
-    from coopfg.estimators.registry import TEAM_ALIASES, make_team_estimator, team_estimators
+    """--estimators of a team (default: every built-in estimator), by the team's names (the
+    pair's ``a2-only`` is the team's ``solo``); one that cannot be made, in one line."""
+    from coopfg.estimators.registry import TEAM_ALIASES, make_estimator, team_estimators
 
     names = [TEAM_ALIASES.get(n, n) for n in _expand_all(args.estimators, team_estimators())]
     for name in names:
         try:
-            make_team_estimator(name)
+            make_estimator(name)
         except ValueError as err:
             raise UsageError(f"{args.prog}: error: --estimators: {err}") from None
     return list(dict.fromkeys(names))

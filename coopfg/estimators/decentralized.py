@@ -1,6 +1,6 @@
 """The decentralized filter loop shared by every estimator that runs on each agent alone:
-:func:`filter_agents` runs every agent of a team (:mod:`coopfg.estimators.team` writes the
-bookkeeping out), and the pair's A2 is agent 1 of the pair run as a team of two.
+:func:`filter_agents` runs every agent of a team (:mod:`coopfg.estimators.split_schedule`
+writes the bookkeeping out), and the pair's A2 is agent 1 of the pair run as a team of two.
 
 For A2, each epoch (DESIGN section 2, the paper's Fig. "Architecture of the proposed method"):
 
@@ -13,8 +13,8 @@ For A2, each epoch (DESIGN section 2, the paper's Fig. "Architecture of the prop
 4. publish x, P (and the split).
 
 Estimators differ only in the range update (``DecentralizedFilter.range_update``). Between
-agents the split is kept as :mod:`coopfg.estimators.team` writes out, with why it is
-sound: what an agent broadcasts as independent (``A2State.Pi_sent``) and what of its
+agents the split is kept as :mod:`coopfg.estimators.split_schedule` writes out, with why
+it is sound: what an agent broadcasts as independent (``A2State.Pi_sent``) and what of its
 independent part survives a broadcast a partner may have fused (``A2State.Pi_kept``,
 :func:`unrevealed`), when (:func:`~coopfg.estimators.split_schedule.split_schedule`, from
 what each agent can know) and what of a fusion stays its own (:meth:`Broadcast.kept`).
@@ -36,8 +36,6 @@ from coopfg.estimators.gate import nis_threshold, rejected_entry, without_reject
 from coopfg.estimators.ranging import range_and_direction
 from coopfg.estimators.split_schedule import split_schedule
 from coopfg.simulation.motion import MotionModel, motion_model, position_map
-from coopfg.simulation.pair import pair_as_team
-from coopfg.simulation.scenario import Scenario
 from coopfg.simulation.team import TeamScenario
 
 
@@ -46,7 +44,7 @@ class A2State:
     """An agent's estimate and the split of its covariance, P = Pd + Pi, batched.
 
     In the agents' loop (:func:`filter_agents`) also the split's bookkeeping
-    (:mod:`coopfg.estimators.team`): ``Pi_sent``, the independent part the agent
+    (:mod:`coopfg.estimators.split_schedule`): ``Pi_sent``, the independent part the agent
     broadcasts, and, during an epoch's fusions, ``Pi_kept``, the part of Pi that stays
     independent after them. None where not tracked.
     """
@@ -98,9 +96,9 @@ class Broadcast:
     #: ``Pi_sent``); None: all of P1
     P1_independent: np.ndarray | None = None
     #: what of the observation's independent part stays the receiver's own after this
-    #: epoch (:mod:`coopfg.estimators.team`): 'range', the range noise (a range the partner
-    #: does not fuse); 'none' (a mutual range, which the partner fuses too); 'all', all of
-    #: it (``FilterConfig.split_rule`` 'legacy', and outside the agents' loop)
+    #: epoch (:mod:`coopfg.estimators.split_schedule`): 'range', the range noise (a range
+    #: the partner does not fuse); 'none' (a mutual range, which the partner fuses too);
+    #: 'all', all of it (``FilterConfig.split_rule`` 'legacy', and outside the agents' loop)
     keep: str = "all"
 
     @property
@@ -146,7 +144,9 @@ def fix_update(st: A2State, z: np.ndarray, R: np.ndarray) -> A2State:
 
 
 class DecentralizedFilter(Estimator):
-    """A2's filter with a pluggable range update; ``range_update`` None is A2 alone."""
+    """Every agent's own filter with a pluggable range update, ``range_update`` (a *range
+    rule*: it fuses one range with the partner's broadcast); ``uses_ranges`` False is each
+    agent alone. The steps and the split's bookkeeping: :mod:`coopfg.estimators.split_schedule`."""
 
     uses_ranges: bool = True
     #: the compiled engine's form of ``range_update`` (:mod:`coopfg.estimators.engine`:
@@ -155,25 +155,31 @@ class DecentralizedFilter(Estimator):
     kernel_rule: ClassVar[str | None] = None
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
-        """Fuse one range into A2's state (the runs of ``msg``)."""
+        """Fuse one range into an agent's state (the runs of ``msg``)."""
         raise NotImplementedError
 
-    def estimate(self, scenario: Scenario) -> Estimates:
-        """A2's estimates: the pair run as the team of two it is (A1 anchored, one one-way
-        link from A2), through the one agents' loop :meth:`run_agents`."""
-        team = pair_as_team(scenario)
+    def estimate(self, team: TeamScenario) -> Estimates:
+        """Every agent's estimates, through the one agents' loop :meth:`run_agents`."""
+        return self._estimates(team, None)
+
+    def estimate_pair(self, team: TeamScenario) -> Estimates:
+        """A2's: every agent is filtered where ranges need the partners' broadcasts; A2
+        alone where the rule fuses none."""
+        if not self.estimate_is_own(DecentralizedFilter):
+            return super().estimate_pair(team)
+        return self._estimates(team, [1])
+
+    def _estimates(self, team: TeamScenario, agents: list[int] | None) -> Estimates:
+        fc = self.filter_config
         model = self.motion(team)
-        skipped = scenario.skipped_counts()
-        # A2's rows; A1 is filtered too where ranges need its broadcasts
-        xs, Ps, nis_sum, nis_count, rejected = self.run_agents(team, model, agents=[1])
-        if not self.uses_ranges:  # A2 alone
+        xs, Ps, nis_sum, nis_count, rejected = self.run_agents(team, model, agents)
+        skipped = team.skipped_counts()
+        if not self.uses_ranges:
             skipped.pop("ranges")
-            skipped.pop("fix1")
-            return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, None, motion=model.name)
-        gate = nis_threshold(self.filter_config.range_gate)
-        skipped.update(rejected_entry(gate, rejected[:, 0].sum()))
-        nis = np.where(nis_count[:, 0] > 0, nis_sum[:, 0], np.nan)
-        return Estimates(self.name, xs[:, 0], Ps[:, 0], skipped, nis, motion=model.name)
+            nis_sum = nis_count = None
+        else:
+            skipped.update(rejected_entry(nis_threshold(fc.range_gate), rejected.sum()))
+        return Estimates(self.name, xs, Ps, skipped, nis_sum, nis_count, motion=model.name)
 
     def kernel(self) -> str | None:
         """The agents' kernel where a compiled form of the range rule exists (or there are
@@ -191,7 +197,8 @@ class DecentralizedFilter(Estimator):
         owner = next(c for c in cls.__mro__ if "kernel_rule" in c.__dict__ or
                      c is DecentralizedFilter)  # fmt: skip
         return all(getattr(cls, m) is getattr(owner, m)
-                   for m in ("range_update", "run_agents", "estimate"))  # fmt: skip
+                   for m in ("range_update", "run_agents", "estimate", "estimate_pair",
+                             "_estimates"))  # fmt: skip
 
     def run_agents(self, team: TeamScenario, model: MotionModel,
                    agents: list[int] | None = None):  # fmt: skip
@@ -216,7 +223,7 @@ def filter_agents(team: TeamScenario, model: MotionModel, rule, fuse_range_with_
                   agents: list[int] | None = None, gate: float = math.inf,
                   split_rule: str = "private"):  # fmt: skip
     """Every agent's decentralized filter over the runs of ``team`` (the steps and the
-    split's bookkeeping are in :mod:`coopfg.estimators.team`); ``rule.range_update(state,
+    split's bookkeeping are in :mod:`coopfg.estimators.split_schedule`); ``rule.range_update(state,
     msg)`` fuses one range with the partner's broadcast (None: no ranges, every agent
     alone). ``agents`` names the only agents returned (e.g. the pair's A2); without ranges,
     also the only ones filtered (A2 alone). A range whose NIS against the agent's

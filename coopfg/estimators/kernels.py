@@ -21,7 +21,7 @@ function (each docstring names the numpy function it equals):
   Kalman update as if independent (``naive-ut-kf``:
   :func:`coopfg.estimators.fusion.kf_update`), or the EKF range update with the partner's
   covariance added to the range's (``naive-ekf``: :func:`coopfg.estimators.fusion.ekf_update`);
-* the split between agents (:mod:`coopfg.estimators.team`): the schedule of
+* the split between agents (:mod:`coopfg.estimators.split_schedule`): the schedule of
   :func:`coopfg.estimators.split_schedule.split_schedule`, computed once on the Python side
   and passed in, :func:`coopfg.estimators.decentralized.unrevealed` (:func:`_unrevealed`)
   and the parts :meth:`coopfg.estimators.decentralized.A2State.fused` carries.

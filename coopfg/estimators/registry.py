@@ -20,13 +20,11 @@ Three sources, looked up in this order (as pytest finds its plugins):
    current folder is found there too. A dask cluster on other machines needs the package
    installed on them (entry points).
 
-A class is an estimator of the pair (:class:`~coopfg.estimators.base.Estimator`, A2's
-estimate from a pair :class:`~coopfg.simulation.scenario.Scenario`) or of teams
-(:class:`~coopfg.estimators.team.TeamEstimator`). A team estimator runs on the pair too
-(the pair is the team of two it makes, :func:`~coopfg.simulation.team.pair_as_team`; its
-A2 row is the pair's estimate), and a pair range rule
-(:class:`~coopfg.estimators.decentralized.DecentralizedFilter`) runs on teams, every agent
-applying it to each partner's broadcast (:class:`~coopfg.estimators.team.DecentralizedTeamFilter`).
+A class is an :class:`~coopfg.estimators.base.Estimator`, the one interface: a whole-team
+estimator, or a range rule (:class:`~coopfg.estimators.decentralized.DecentralizedFilter`)
+that every agent applies to each partner's broadcast. Every one runs on every team, the pair
+included: :func:`make_estimator` makes it, :func:`make_pair_estimator` its pair view (A2's
+rows, :class:`~coopfg.estimators.pair.PairView`), which the pair's reports read.
 
 The code of every estimator from outside coopfg is part of what a result is a result of:
 :func:`plugin_code` (its files' digests and text) enters the sweep fingerprint and
@@ -49,7 +47,7 @@ from pathlib import Path
 
 from coopfg.config import FilterConfig
 from coopfg.estimators.base import Estimator
-from coopfg.estimators.team import PairFromTeam, TeamEstimator, decentralized_team_filter
+from coopfg.estimators.pair import PairView
 
 #: the entry-point group an installed package declares its estimators in
 ENTRY_POINT_GROUP = "coopfg.estimators"
@@ -64,43 +62,30 @@ class EstimatorError(ValueError):
     """A name or class that is no usable estimator here, in one line."""
 
 
-#: the pair's estimators, name -> "module:Class"; imported on first use so that the
-#: registry costs nothing
+#: every built-in estimator, name -> "module:Class", imported on first use so that the
+#: registry costs nothing: the decentralized ones (range rules every agent runs), then the
+#: centralized references
 REGISTRY: dict[str, str] = {
     "ut-sci": "coopfg.estimators.ut_sci:UTSCIFilter",
     "ut-sci-radial": "coopfg.estimators.ut_sci_radial:UTSCIRadialFilter",
     "ut-ci": "coopfg.baselines.ci:UTCIFilter",
     "naive-ut-kf": "coopfg.baselines.naive_ut_kf:NaiveUTKFFilter",
     "naive-ekf": "coopfg.baselines.naive_ekf:NaiveEKFFilter",
-    "central-ekf": "coopfg.baselines.central_ekf:CentralEKF",
-    "isam2": "coopfg.baselines.isam2:ISAM2Causal",
-    "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
-    "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
-    "central-ekf-matched": "coopfg.baselines.central_ekf:CentralEKFMatched",
-    "a2-only": "coopfg.baselines.a2_only:A2OnlyFilter",
-}
-
-#: the decentralized team filters: name -> (the pair estimator whose range rule every
-#: agent runs, summary)
-DECENTRALIZED: dict[str, tuple[str, str]] = {
-    "ut-sci": ("ut-sci", "every agent: UT pseudo-measurement, split CI"),
-    "ut-sci-radial": ("ut-sci-radial", "every agent: line-of-sight UT pseudo-measurement, SCI"),
-    "ut-ci": ("ut-ci", "every agent: UT pseudo-measurement, plain CI"),
-    "naive-ut-kf": ("naive-ut-kf", "every agent: UT pseudo-measurement as if independent"),
-    "naive-ekf": ("naive-ekf", "every agent: EKF range update, partner taken as independent"),
-    "solo": ("a2-only", "every agent alone: its own fixes (and odometry)"),
-}
-
-#: the centralized team estimators, name -> "module:Class", imported on first use
-CENTRALIZED: dict[str, str] = {
+    "solo": "coopfg.baselines.solo:SoloFilter",
     "central-ekf": "coopfg.baselines.central_ekf:CentralEKF",
     "isam2": "coopfg.baselines.isam2:ISAM2Causal",
     "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
     "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
     "central-ekf-matched": "coopfg.baselines.central_ekf:CentralEKFMatched",
 }
-#: the pair's name of the agent alone is 'a2-only'; on a team it is 'solo'
-TEAM_ALIASES = {"a2-only": "solo"}
+#: the decentralized built-ins and the centralized ones (each runs on every team)
+DECENTRALIZED = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "solo")
+CENTRALIZED = ("central-ekf", "isam2", "isam2-smoother", "isam2-matched", "central-ekf-matched")
+#: what the pair's reports call an estimator, where the paper names it otherwise: the agent
+#: alone is the paper's ``a2-only``
+PAIR_NAMES = {"solo": "a2-only"}
+#: the pair's names as a team knows them
+TEAM_ALIASES = {pair: team for team, pair in PAIR_NAMES.items()}
 
 
 def _load_builtin(spec: str) -> type:
@@ -108,66 +93,46 @@ def _load_builtin(spec: str) -> type:
     return getattr(importlib.import_module(module), cls)
 
 
+def pair_estimators() -> list[str]:
+    """The built-in estimators by the pair's names (:data:`PAIR_NAMES`), in the pair's
+    report order: the agent alone, ``a2-only``, last, as the paper's tables have it."""
+    alone = [PAIR_NAMES[n] for n in REGISTRY if n in PAIR_NAMES]
+    return [n for n in REGISTRY if n not in PAIR_NAMES] + alone
+
+
 def available_estimators() -> list[str]:
-    """The pair's built-in estimators, then those from outside coopfg that this process
-    knows (installed entry points, registered ``module:Class``)."""
-    return [*REGISTRY, *plugin_names()]
+    """The pair's built-in estimators (:func:`pair_estimators`), then those from outside
+    coopfg that this process knows (installed entry points, registered ``module:Class``)."""
+    return [*pair_estimators(), *plugin_names()]
 
 
 def team_estimators() -> list[str]:
-    """Every built-in team estimator's name: the decentralized ones, then the centralized."""
-    return [*DECENTRALIZED, *CENTRALIZED]
+    """Every built-in estimator's name as a team knows it: the decentralized ones, then the
+    centralized."""
+    return list(REGISTRY)
 
 
 def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Estimator:
-    """The pair estimator called ``name``: a built-in, an installed entry point, a
-    registered or a ``module:Class`` one. A team estimator runs on the pair as its team of
-    two (:class:`~coopfg.estimators.team.PairFromTeam`). :class:`EstimatorError` (a
-    ValueError) in one line otherwise."""
-    if name in REGISTRY:
-        cls = _load_builtin(REGISTRY[name])
-        if issubclass(cls, TeamEstimator):  # one implementation: the team's, on the pair
-            return PairFromTeam(cls(filter_config))
-        return cls(filter_config)
-    if name in team_estimators():
-        raise EstimatorError(f"{name!r} runs on teams only (--agents N or --team FILE)")
-    cls = plugin_class(resolve(name))
-    if issubclass(cls, TeamEstimator):
-        return PairFromTeam(cls(filter_config))
-    return cls(filter_config)
-
-
-def make_team_estimator(name: str, filter_config: FilterConfig | None = None) -> TeamEstimator:
-    """The team estimator called ``name``: a built-in, or one from outside coopfg that is a
-    :class:`~coopfg.estimators.team.TeamEstimator` or a pair range rule
-    (:class:`~coopfg.estimators.decentralized.DecentralizedFilter`, which every agent then
-    applies to its partners' broadcasts). :class:`EstimatorError` in one line otherwise."""
-    from coopfg.estimators.decentralized import DecentralizedFilter
-
+    """The estimator called ``name`` (a team's name or the pair's, :data:`TEAM_ALIASES`): a
+    built-in, an installed entry point, a registered or a ``module:Class`` one.
+    :class:`EstimatorError` (a ValueError) in one line otherwise."""
     name = TEAM_ALIASES.get(name, name)
-    if name in DECENTRALIZED:
-        rule, summary = DECENTRALIZED[name]
-        rule_class = _load_builtin(REGISTRY[rule])
-        return decentralized_team_filter(name, rule_class, summary)(filter_config)
-    if name in CENTRALIZED:
-        return _load_builtin(CENTRALIZED[name])(filter_config)
     if name in REGISTRY:
-        raise EstimatorError(f"{name!r} runs on the pair only; on a team: "
-                             + ", ".join(team_estimators()))  # fmt: skip
-    name = resolve(name)
-    cls = plugin_class(name)
-    if issubclass(cls, TeamEstimator):
-        return cls(filter_config)
-    if issubclass(cls, DecentralizedFilter):
-        return decentralized_team_filter(name, cls, cls.summary)(filter_config)
-    raise EstimatorError(f"{name!r} ({cls.__module__}:{cls.__qualname__}) runs on the pair "
-                         "only: a team needs a TeamEstimator or a range rule (a "
-                         "DecentralizedFilter)")
+        return _load_builtin(REGISTRY[name])(filter_config)
+    return plugin_class(resolve(name))(filter_config)
+
+
+def make_pair_estimator(name: str, filter_config: FilterConfig | None = None) -> PairView:
+    """The estimator called ``name`` on the pair (:class:`~coopfg.estimators.pair.PairView`:
+    A2's estimates from a pair :class:`~coopfg.simulation.scenario.Scenario`), reported by
+    the pair's name (:data:`PAIR_NAMES`)."""
+    estimator = make_estimator(name, filter_config)
+    return PairView(estimator, PAIR_NAMES.get(estimator.name, estimator.name))
 
 
 def builtin_names() -> list[str]:
-    """Every built-in estimator's name, the pair's and the teams'."""
-    return list(dict.fromkeys([*REGISTRY, *DECENTRALIZED, *CENTRALIZED, *TEAM_ALIASES]))
+    """Every built-in estimator's name, the teams' and the pair's."""
+    return list(dict.fromkeys([*REGISTRY, *TEAM_ALIASES]))
 
 
 @lru_cache(maxsize=1)
@@ -231,9 +196,9 @@ def _import_class(spec: str) -> type:
 
 def _checked(cls: object, where: str) -> type:
     """``cls`` if it is an estimator class with a usable ``name``."""
-    if not (inspect.isclass(cls) and issubclass(cls, (Estimator, TeamEstimator))):
-        raise EstimatorError(f"{where}: {cls!r} is no subclass of coopfg's Estimator or "
-                             "TeamEstimator")
+    if not (inspect.isclass(cls) and issubclass(cls, Estimator)):
+        raise EstimatorError(f"{where}: {cls!r} is no subclass of coopfg's Estimator "
+                             "(coopfg.estimators.base) nor a range rule (DecentralizedFilter)")
     if inspect.isabstract(cls):
         missing = ", ".join(sorted(cls.__abstractmethods__))
         raise EstimatorError(f"{where}: {cls.__name__} does not implement {missing}")

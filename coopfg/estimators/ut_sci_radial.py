@@ -26,7 +26,7 @@ plus the line-of-sight part of the broadcaster's independent covariance P1_i,
 
 and the update is :func:`coopfg.estimators.fusion.sci_update` with (R_d, R_i). P1_i is what
 the broadcaster's broadcasts a partner may have fused have not revealed
-(:mod:`coopfg.estimators.team`): even in the pair, where A1 fuses only its own fixes,
+(:mod:`coopfg.estimators.split_schedule`): even in the pair, where A1 fuses only its own fixes,
 A2's prior holds A1's earlier broadcasts and A1's error still carries them, so only what
 A1's fused broadcasts have not revealed is independent (before issue #28 all of P1
 was: optimistic where A1's fixes are sparse, ``tests/test_team_split.py``). Of R_i only

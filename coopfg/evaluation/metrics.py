@@ -52,7 +52,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import stats
 
-from coopfg.estimators.base import Estimates
+from coopfg.estimators.pair import PairEstimates
 from coopfg.evaluation.time_blocks import time_blocks
 from coopfg.simulation.motion import motion_model
 from coopfg.simulation.scenario import Scenario
@@ -398,7 +398,7 @@ class RunMetrics:
     nis_count: np.ndarray  # (K+1,)
 
 
-def evaluate(est: Estimates, scenario: Scenario) -> RunMetrics:
+def evaluate(est: PairEstimates, scenario: Scenario) -> RunMetrics:
     """All metrics of one estimator on one batch of runs (A2's estimates)."""
     model = motion_model(scenario, est.motion)
     err = model.error(est.x, model.truth(2))  # (R, K+1, n)

@@ -21,7 +21,7 @@ import numpy as np
 
 from coopfg.config import FilterConfig
 from coopfg.estimators.reference import ut_sci_reference
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.runners.montecarlo import run_monte_carlo
 from coopfg.runners.paper import pool_config
 from coopfg.simulation.pair import generate
@@ -56,7 +56,7 @@ def bench_batched(runs: int, epochs: int, motions=("cv", "unicycle"), repeats: i
     sc = generate(pool_config(epochs=epochs), 0, range(runs))
     out: dict[str, dict] = {m: {} for m in motions}
     for name in BATCHED:
-        ests = {m: make_estimator(name, FilterConfig(motion=m)) for m in motions}
+        ests = {m: make_pair_estimator(name, FilterConfig(motion=m)) for m in motions}
         for est in ests.values():
             est.estimate(sc.subset([0]))  # warm up: load the compiled kernel before timing
         best = dict.fromkeys(motions, float("inf"))
@@ -247,20 +247,20 @@ def bench_team_filters(runs: int, epochs: int, agents: int = 4) -> dict:
     engine (compiled for ut-sci and ut-ci; a team of ``agents``, one anchor, mutual
     all-to-all ranging) against the pair's per update, on the pair's numpy path and on its
     default engine (the compiled kernel where there is one)."""
-    from coopfg.estimators.registry import make_team_estimator
+    from coopfg.estimators.registry import make_estimator
 
     team = _team(agents, epochs, runs)
     pair = generate(pool_config(epochs=epochs), 0, range(runs))
     pair_updates = int((pair.usable_ranges() & ~pair.usable_fix2()).sum())
     out = {"agents": agents, "runs": runs, "epochs": epochs}
     for name in ("ut-sci", "ut-ci", "naive-ekf"):
-        te = make_team_estimator(name, FilterConfig())
+        te = make_estimator(name, FilterConfig())
         te.estimate(team.subset([0]))  # compiled (or loaded from numba's cache) before timing
         est, dt = _timed(te.estimate, team)
         per_team = dt / int(est.nis_count.sum())
         row = {"team_us_per_update": 1e6 * per_team}
         for engine in ("numpy", "auto"):
-            pe = make_estimator(name, FilterConfig(engine=engine))
+            pe = make_pair_estimator(name, FilterConfig(engine=engine))
             pe.estimate(pair.subset([0]))
             _, dp = _timed(pe.estimate, pair)
             row[f"pair_{engine}_us_per_update"] = 1e6 * dp / pair_updates
@@ -277,20 +277,20 @@ def bench_team_curve(epochs: int, updates: int = 400_000,
     every size does about ``updates`` updates. For each size the pair and the team are
     timed in turn, ``repeats`` times, and the fastest of each kept, so that each ratio is
     measured within one stretch of this shared machine."""
-    from coopfg.estimators.registry import make_team_estimator
+    from coopfg.estimators.registry import make_estimator
 
     pair_runs = max(2, updates // epochs)
     pair = generate(pool_config(epochs=epochs), 0, range(pair_runs))
     out = {"epochs": epochs, "sizes": list(sizes), "repeats": repeats}
     for name in ("ut-sci", "naive-ekf"):
-        pe = make_estimator(name, FilterConfig())
+        pe = make_pair_estimator(name, FilterConfig())
         pe.estimate(pair.subset([0]))
         row = {"pair_us_per_step": [], "team_us_per_update": [], "team_over_pair": [],
                "runs": [], "updates": []}  # fmt: skip
         for n in sizes:
             runs = max(2, updates // (epochs * n * (n - 1)))
             team = _team(n, epochs, runs)
-            te = make_team_estimator(name, FilterConfig())
+            te = make_estimator(name, FilterConfig())
             te.estimate(team.subset([0]))
             dp = dt = float("inf")
             for _ in range(repeats):

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from coopfg.config import PATHS, FilterConfig, ScenarioConfig
-from coopfg.estimators.registry import make_estimator
+from coopfg.estimators.registry import make_pair_estimator
 from coopfg.evaluation.metrics import (
     RunMetrics,
     consistency,
@@ -105,7 +105,7 @@ def evaluate_estimators(
     # where the truth is random (CV truth, CV model) the bound's expectation over it is the
     # mean over this chunk's runs, a Monte Carlo estimate (coopfg.evaluation.pcrlb)
     bound = (lambda: pcrlb_traces(sc, motion=filters.motion)) if pcrlb else None
-    made = [make_estimator(name, filters) for name in estimators]
+    made = [make_pair_estimator(name, filters) for name in estimators]
     return pair_chunk(sc, *estimate_all(estimators, made, sc, bound))
 
 
@@ -132,7 +132,7 @@ def pair_chunk(
     bounds: tuple[Sequence[np.ndarray], float] | None = None,
 ) -> ChunkResult:
     """The per-run rows and per-epoch sums of :func:`evaluate_estimators` from each
-    estimator's estimates of ``sc`` (``Estimates``) and its seconds; ``bounds``: the PCRLB
+    estimator's estimates of ``sc`` (``PairEstimates``) and its seconds; ``bounds``: the PCRLB
     traces (filtering, smoothing; (R, K+1) each) and the seconds they took, or None."""
     frames, sums, skipped = [], {}, {}
     seconds = dict(seconds)
@@ -200,7 +200,7 @@ def compile_chunk_kernels(job: Job, names: Sequence[str] | None = None) -> None:
     kernels; a worker meeting a kernel being compiled waits for numba's cache
     (:func:`coopfg.estimators.engine.kernel_compile_lock`) instead of compiling it again."""
     wanted = job.estimators if names is None else names
-    names = [n for n in wanted if make_estimator(n, job.filters).compiles()]
+    names = [n for n in wanted if make_pair_estimator(n, job.filters).compiles()]
     if names:
         scenario = replace(job.scenario, epochs=min(job.scenario.epochs, 5))
         evaluate_estimators(generate(scenario, job.seed, job.run_indices[:1]), names,
@@ -209,7 +209,7 @@ def compile_chunk_kernels(job: Job, names: Sequence[str] | None = None) -> None:
 
 def chunk_kernel_groups(job: Job) -> list[tuple[str, ...]]:
     """:func:`kernel_groups` of ``job``'s estimators."""
-    return kernel_groups(job.estimators, lambda name: make_estimator(name, job.filters))
+    return kernel_groups(job.estimators, lambda name: make_pair_estimator(name, job.filters))
 
 
 #: what :func:`map_jobs` compiles ahead for :func:`run_chunk`'s jobs, and in which groups

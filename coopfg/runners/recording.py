@@ -62,8 +62,8 @@ from coopfg.datasets.io import Recording, RecordingWarning
 from coopfg.datasets.recorded_team import recorded_scenario, recorded_team
 from coopfg.datasets.scenario import FixPlan, Segment
 from coopfg.estimators.base import Estimates
-from coopfg.estimators.registry import make_estimator, make_team_estimator
-from coopfg.estimators.team import TeamEstimates
+from coopfg.estimators.pair import PairEstimates
+from coopfg.estimators.registry import make_estimator, make_pair_estimator
 from coopfg.evaluation.pcrlb import pcrlb_traces, team_pcrlb_traces
 from coopfg.runners.chunks import ChunkResult, chunk_indices
 from coopfg.runners.montecarlo import (
@@ -298,7 +298,7 @@ def from_epoch(est, k: int, lead=None):
     are taken off (what the judged epochs counted)."""
     if not k:
         return est
-    team = isinstance(est, TeamEstimates)
+    team = isinstance(est, Estimates)
     axis = 2 if team else 1
 
     def cut(a):
@@ -357,11 +357,11 @@ class RecordedResult:
     segments: tuple[int, ...]
     filters: FilterConfig
 
-    def estimate(self, name: str, run: int = 0) -> Estimates | TeamEstimates:
+    def estimate(self, name: str, run: int = 0) -> PairEstimates | Estimates:
         """``name``'s estimates of run ``run`` made as the comparison made them (each part
         as it ran, its judged epochs joined): for a trajectory figure."""
         team = isinstance(self.scenario, TeamScenario)
-        make = make_team_estimator if team else make_estimator
+        make = make_estimator if team else make_pair_estimator
         parts = [p.subset([run]) for p in self.parts]
         return estimate_parts([make(name, self.filters)], parts)[0][0]
 
@@ -371,7 +371,7 @@ def evaluate_pair_segments(
 ) -> tuple[ChunkResult, Scenario]:
     """Every estimator on each part as it runs, its judged epochs joined and evaluated on
     the joined scenario (module docstring); the chunk and that scenario."""
-    done = estimate_parts([make_estimator(n, filters) for n in estimators], parts)
+    done = estimate_parts([make_pair_estimator(n, filters) for n in estimators], parts)
     estimates = {n: e for n, (e, _) in zip(estimators, done, strict=True)}
     seconds = {n: spent for n, (_, spent) in zip(estimators, done, strict=True)}
     sc = Scenario.concatenate([p.judged for p in parts])
@@ -424,7 +424,7 @@ def evaluate_team_segments(job: TeamSegmentsJob) -> ChunkResult:
     as one window (the team's :func:`coopfg.runners.team.evaluate_team` on the joined
     arrays)."""
     names = job.estimators
-    done = estimate_parts([make_team_estimator(n, job.filters) for n in names], job.parts)
+    done = estimate_parts([make_estimator(n, job.filters) for n in names], job.parts)
     estimates = {n: e for n, (e, _) in zip(names, done, strict=True)}
     seconds = {n: spent for n, (_, spent) in zip(names, done, strict=True)}
     bounds = _bounds_of(job.parts, lambda s: team_pcrlb_traces(s, motion=job.filters.motion), 2)

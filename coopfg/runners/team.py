@@ -19,8 +19,8 @@ import numpy as np
 import pandas as pd
 
 from coopfg.config import PATHS, FilterConfig, ScenarioConfig
-from coopfg.estimators.registry import make_team_estimator
-from coopfg.estimators.team import TeamEstimates
+from coopfg.estimators.base import Estimates
+from coopfg.estimators.registry import make_estimator
 from coopfg.evaluation.metrics import RunMetrics, nees, pooled_metrics
 from coopfg.evaluation.pcrlb import team_pcrlb_traces
 from coopfg.runners.chunks import ChunkResult, chunk_indices
@@ -65,7 +65,7 @@ def groups(team: TeamScenario) -> dict[str, list[int]]:
     return out
 
 
-def agent_errors(est: TeamEstimates, team: TeamScenario) -> dict[str, np.ndarray]:
+def agent_errors(est: Estimates, team: TeamScenario) -> dict[str, np.ndarray]:
     """Every agent's position error (R, N, K+1, 2), position and full-state NEES
     (R, N, K+1), computed once per estimator; groups take their agents' slices."""
     model = motion_model(team, est.motion)
@@ -74,7 +74,7 @@ def agent_errors(est: TeamEstimates, team: TeamScenario) -> dict[str, np.ndarray
             "nees_full": nees(err, est.P)}  # fmt: skip
 
 
-def group_metrics(est: TeamEstimates, errors: dict, agents: list[int]) -> RunMetrics:
+def group_metrics(est: Estimates, errors: dict, agents: list[int]) -> RunMetrics:
     """Per-run values (R,) and per-epoch sums (K+1,) of one group (module docstring)."""
     nis = {} if est.nis_sum is None else {"nis_sum": est.nis_sum[:, agents],
                                           "nis_count": est.nis_count[:, agents]}  # fmt: skip
@@ -88,7 +88,7 @@ def evaluate_team(team: TeamScenario, estimators: Sequence[str], filters: Filter
     keyed 'estimator@group'."""
     # where the truth is random the expectation over it is the mean over this chunk's runs
     bound = (lambda: team_pcrlb_traces(team, motion=filters.motion)) if pcrlb else None
-    made = [make_team_estimator(n, filters) for n in estimators]
+    made = [make_estimator(n, filters) for n in estimators]
     return team_chunk(team, *estimate_all(estimators, made, team, bound))
 
 
@@ -109,7 +109,7 @@ def pool_factors(team: TeamScenario, agents: list[int]) -> dict[str, np.ndarray]
 
 def team_chunk(
     team: TeamScenario,
-    estimates: dict[str, TeamEstimates],
+    estimates: dict[str, Estimates],
     seconds: dict[str, float],
     bounds: tuple[Sequence[np.ndarray], float] | None = None,
 ) -> ChunkResult:
@@ -156,7 +156,7 @@ def compile_team_kernels(job: TeamJob, names: Sequence[str] | None = None) -> No
     compiled estimators (those in ``names`` if given) on one run of a few epochs of the
     job's own team and scenario."""
     wanted = job.estimators if names is None else names
-    names = [n for n in wanted if make_team_estimator(n, job.filters).compiles()]
+    names = [n for n in wanted if make_estimator(n, job.filters).compiles()]
     if names:
         scenario = replace(job.scenario, epochs=min(job.scenario.epochs, 5))
         team = generate_team(job.team, scenario, job.seed, job.run_indices[:1])
@@ -165,7 +165,7 @@ def compile_team_kernels(job: TeamJob, names: Sequence[str] | None = None) -> No
 
 def team_kernel_groups(job: TeamJob) -> list[tuple[str, ...]]:
     """:func:`coopfg.runners.montecarlo.kernel_groups` of a team job's estimators."""
-    return kernel_groups(job.estimators, lambda name: make_team_estimator(name, job.filters))
+    return kernel_groups(job.estimators, lambda name: make_estimator(name, job.filters))
 
 
 #: what :func:`coopfg.runners.parallel.map_jobs` compiles ahead for team jobs, in which groups

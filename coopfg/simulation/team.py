@@ -373,9 +373,10 @@ class TeamScenario:
 
     def fused_ranges(self, fuse_range_with_fix: bool = False) -> np.ndarray:
         """(R, E, K+1) bool: the usable ranges that some end of their link fuses in the
-        decentralized filters (:mod:`coopfg.estimators.team`): an end that fuses the link's
-        range (:meth:`partners`), received its partner's broadcast of the epoch and has no
-        usable fix of its own there (unless ``fuse_range_with_fix``). Before any gate."""
+        decentralized filters (:mod:`coopfg.estimators.split_schedule`): an end that fuses
+        the link's range (:meth:`partners`), received its partner's broadcast of the epoch
+        and has no usable fix of its own there (unless ``fuse_range_with_fix``). Before any
+        gate."""
         fix_ok = self.usable_fix()
         out = np.zeros(self.range_mask.shape, dtype=bool)
         for a in range(self.agents):
