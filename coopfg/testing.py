@@ -2,8 +2,8 @@
 
 :func:`check_estimator` runs a candidate (a name, a ``module:Class``, a class or an
 instance) on small simulated cases whose truth is a draw of the filters' own model (CV
-truth: an exact model) and reports, for the pair and, where it runs there, a team of four
-with mutual ranging on a ring:
+truth: an exact model) and reports, for the pair (the team of two, A2's rows) or a team of
+four with mutual ranging on a ring (every estimator runs on both):
 
 - **shapes**: x (R, K+1, n) and P (R, K+1, n, n) for every run and epoch, finite, P
   symmetric and positive semi-definite;
@@ -160,16 +160,6 @@ def _name_of(cls: type) -> str:
     if name in builtin_names() and cls.__module__.startswith("coopfg."):
         return name
     return register(f"{cls.__module__}:{cls.__qualname__}")
-
-
-def runs_on_teams(candidate) -> bool:
-    """Whether ``candidate`` can be made to run on a team (every estimator runs on every
-    team; False where it cannot be made at all)."""
-    try:
-        _instance(candidate, True, FilterConfig())
-    except ValueError:
-        return False
-    return True
 
 
 def _same(a, b) -> tuple[bool, float]:
