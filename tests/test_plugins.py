@@ -173,6 +173,20 @@ def test_the_pair_view_counts_the_pairs_refused_measurements(pair):
     assert central.skipped["ranges"] == 2 and central.skipped["fix1"] == 1
     assert central.skipped["fix2"] == 3 and "ranges_rejected" in central.skipped
     assert make_pair_estimator("a2-only").estimate(bad).skipped == {"fix2": 3}
+    # an estimator of one's own that counts nothing itself still has the pair's counts
+    from coopfg.baselines.central_ekf import CentralEKF
+
+    from coopfg.estimators.pair import PairView
+
+    class Silent(CentralEKF):
+        name = "silent"
+
+        def estimate(self, team):
+            est = super().estimate(team)
+            est.skipped = {}
+            return est
+
+    assert PairView(Silent()).estimate(bad).skipped == {"ranges": 2, "fix1": 1, "fix2": 3}
 
 
 def test_names_that_are_no_estimator_get_one_line(plugin_dir):

@@ -108,6 +108,9 @@ class Estimator(ABC):
     #: None: it claims consistency on an exact-model case (``coopfg.testing`` judges its
     #: verdict); else why it does not, in a line (its verdict is reported, not judged)
     consistency_caveat: ClassVar[str | None] = None
+    #: whether it fuses ranges; False (each agent alone) leaves the ranges and the
+    #: partners' fixes out of what it counts as refused
+    uses_ranges: ClassVar[bool] = True
 
     def __init__(self, filter_config: FilterConfig | None = None):
         self.filter_config = filter_config or FilterConfig()

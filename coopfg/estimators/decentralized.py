@@ -148,7 +148,6 @@ class DecentralizedFilter(Estimator):
     rule*: it fuses one range with the partner's broadcast); ``uses_ranges`` False is each
     agent alone. The steps and the split's bookkeeping: :mod:`coopfg.estimators.split_schedule`."""
 
-    uses_ranges: bool = True
     #: the compiled engine's form of ``range_update`` (:mod:`coopfg.estimators.engine`:
     #: 'sci', 'ci', 'ut-kf', 'ekf', 'sci-radial'); None: the numpy loop only. An estimator
     #: without ranges always has one.

@@ -102,7 +102,7 @@ class PairView:
         if est.nis_sum is not None and est.nis_count is not None:
             nis = np.where(est.nis_count[:, 0] > 0, est.nis_sum[:, 0], np.nan)
         pair = scenario.skipped_counts()
-        if "ranges" not in est.skipped:  # fuses no range: neither the ranges nor A1's fixes
+        if not self.estimator.uses_ranges:  # A2 alone: neither the ranges nor A1's fixes
             pair = {"fix2": pair["fix2"]}
         base = team.skipped_counts()
         skipped = {**pair, **{k: v for k, v in est.skipped.items() if k not in base}}
