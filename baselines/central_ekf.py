@@ -37,7 +37,7 @@ class CentralEKF(Estimator):
     def estimate(self, team: TeamScenario) -> Estimates:
         model = motion_model(team, self.filter_config.motion)
         gate = nis_threshold(self.filter_config.range_gate)
-        if use_kernel(self.filter_config.engine):  # the compiled form, tested equal
+        if self.kernel() is not None:  # the compiled form, tested equal
             xs, Ps, nis_sum, nis_count, rejected = compiled_central_ekf(
                 team, model, self.filter_config)
             skipped = {**team.skipped_counts(), **rejected_entry(gate, rejected.sum())}
@@ -46,7 +46,10 @@ class CentralEKF(Estimator):
         return self.estimate_numpy(team, model)
 
     def kernel(self) -> str | None:
-        return CENTRAL_KERNEL if use_kernel(self.filter_config.engine) else None
+        """The compiled joint EKF, for this module's classes only: a subclass (a user's,
+        with its own ``estimate_numpy`` or ``estimate``) runs the numpy path it changes."""
+        own = type(self) in (CentralEKF, CentralEKFMatched)
+        return CENTRAL_KERNEL if own and use_kernel(self.filter_config.engine) else None
 
     def estimate_numpy(self, team: TeamScenario, model) -> Estimates:
         """The readable numpy path (module docstring)."""

@@ -150,7 +150,10 @@ class DecentralizedFilter(Estimator):
 
     #: the compiled engine's form of ``range_update`` (:mod:`coopfg.estimators.engine`:
     #: 'sci', 'ci', 'ut-kf', 'ekf', 'sci-radial'); None: the numpy loop only. An estimator
-    #: without ranges always has one.
+    #: without ranges always has one. It stands for the class whose own body names it (or
+    #: says ``uses_ranges = False``): a subclass inherits the methods, never the kernel, so
+    #: whatever it changes (a method, ``split``, ``motion``) runs; one that computes
+    #: exactly what a kernel does may name it again in its own body.
     kernel_rule: ClassVar[str | None] = None
 
     def range_update(self, state: A2State, msg: Broadcast) -> A2State:
@@ -188,16 +191,12 @@ class DecentralizedFilter(Estimator):
         return AGENTS_KERNEL if has_kernel and use_kernel(self.filter_config.engine) else None
 
     def _kernel_is_own(self) -> bool:
-        """Whether the compiled rule is this class's: a subclass that overrides
-        ``range_update`` (or ``run_agents``) below the class that named ``kernel_rule``
-        runs its own method, never the inherited kernel (a user's subclass of
-        ``NaiveEKFFilter`` with its own range noise would otherwise run naive-ekf's)."""
-        cls = type(self)
-        owner = next(c for c in cls.__mro__ if "kernel_rule" in c.__dict__ or
-                     c is DecentralizedFilter)  # fmt: skip
-        return all(getattr(cls, m) is getattr(owner, m)
-                   for m in ("range_update", "run_agents", "estimate", "estimate_pair",
-                             "_estimates"))  # fmt: skip
+        """Whether the compiled rule is this class's (``kernel_rule``): its own body names
+        it, or says it fuses no range. A user's subclass of ``NaiveEKFFilter`` with its own
+        range noise, of ``UTSCIFilter`` with ``split = False`` or its own ``motion`` runs
+        what it wrote, never the inherited kernel."""
+        own = type(self).__dict__
+        return "kernel_rule" in own or own.get("uses_ranges", True) is False
 
     def run_agents(self, team: TeamScenario, model: MotionModel,
                    agents: list[int] | None = None):  # fmt: skip
