@@ -14,7 +14,9 @@ are the only nonlinear ones of the CV graph.
 The update rule: on a team, the epoch's updates go on while the last one relinearized a
 variable (``team_iterations``), since mutual range-only teams need them; on the pair, a fixed
 number per epoch (``iterations``), so that the pair's numbers stay those pinned
-(``tests/test_pair_unchanged.py``): :meth:`ISAM2Causal.estimate_pair`.
+(``tests/test_pair_unchanged.py``), chosen by the team (:meth:`ISAM2Causal.settings`: the
+pair's team of two, whoever calls), not by the method called, so that a subclass's own
+``estimate`` keeps it.
 
 ``isam2`` and ``isam2-smoother`` share one causal pass; the smoother then finishes the pass's
 final graph with Newton steps from iSAM2's estimate (:mod:`coopfg.baselines.isam2_smoother`),
@@ -36,7 +38,7 @@ from coopfg.baselines.isam2_smoother import smoothed
 
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.gate import nis_threshold, rejected_entry
-from coopfg.simulation.pair import pair_as_team
+from coopfg.simulation.pair import is_pair, pair_as_team
 from coopfg.simulation.scenario import Scenario
 from coopfg.simulation.team import TeamScenario
 
@@ -458,25 +460,35 @@ class ISAM2Causal(Estimator):
         """The runs as this estimator sees them: every measurement (centralized)."""
         return team
 
+    def settings(self, team: TeamScenario) -> ISAM2Settings:
+        """The settings of ``team``: the pair's update rule (:func:`pair_settings`) on the
+        pair's team of two (:func:`~coopfg.simulation.pair.is_pair`), whoever calls, so that
+        the pair's numbers stay those pinned; the team's otherwise."""
+        settings = settings_from(self.filter_config)
+        return pair_settings(settings) if is_pair(team) else settings
+
     def estimate(self, team: TeamScenario) -> Estimates:
-        return self._estimate(team, settings_from(self.filter_config), None)
+        return self._estimate(team, None)
 
     def estimate_pair(self, team: TeamScenario) -> Estimates:
-        """The pair (its team of two): the pair's update rule (:func:`pair_settings`), and
-        only A2's estimates read and returned."""
+        """The pair (its team of two): only A2's marginals read and returned."""
         if not self.estimate_is_own(ISAM2Causal):
             return super().estimate_pair(team)
-        settings = pair_settings(settings_from(self.filter_config))
-        return self._estimate(team, settings, (1,)).of_agents([1])
+        return self._estimate(team, [1])
 
-    def _estimate(self, team: TeamScenario, settings: ISAM2Settings, report) -> Estimates:
+    def _estimate(self, team: TeamScenario, agents: list[int] | None) -> Estimates:
+        """The estimates of ``agents`` (None: every agent), copied out of the solution,
+        which the estimators of the same pass share (:func:`cached_solve`)."""
         seen = self.measurements(team)
-        sol = cached_solve(solve, seen, settings, report)
+        report = None if agents is None else tuple(agents)
+        sol = cached_solve(solve, seen, self.settings(team), report)
         if self.part == "smoothed":
             sol.finish_smoothing()
         fc = self.filter_config
+        rows = slice(None) if agents is None else list(agents)
         return Estimates(
-            self.name, getattr(sol, f"{self.part}_x"), getattr(sol, f"{self.part}_P"),
+            self.name, getattr(sol, f"{self.part}_x")[:, rows].copy(),
+            getattr(sol, f"{self.part}_P")[:, rows].copy(),
             {**team.skipped_counts(), **rejected_entry(nis_threshold(fc.range_gate), sol.rejected),
              **restarts_entry(graph_checks(fc), sol.restarts)},
             seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"), motion=fc.motion,

@@ -121,16 +121,18 @@ class Estimator(ABC):
 
     def estimate_pair(self, team: TeamScenario) -> Estimates:
         """A2's estimates on the pair, given as its team of two (A2 is agent 1): an
-        :class:`Estimates` of that one agent. :meth:`estimate`'s row of agent 1, unless the
-        pair has a rule of its own (iSAM2's update rule, which keeps the pair's numbers
-        those pinned) or less to compute (A2 alone needs no A1). Such a rule applies only
-        while :meth:`estimate` is the class's that wrote it (:meth:`estimate_is_own`): a
-        subclass that changes :meth:`estimate` has its own method run on the pair too."""
+        :class:`Estimates` of that one agent. :meth:`estimate`'s row of agent 1, unless
+        there is less to compute for it (A2 alone needs no A1; iSAM2 reads A2's marginals
+        only). Such a shortcut stands only while :meth:`estimate` is the class's that wrote
+        it (:meth:`estimate_is_own`): a subclass that changes :meth:`estimate` has its own
+        method run on the pair too. A rule of the pair's own (iSAM2's update rule) belongs
+        in :meth:`estimate`, chosen by the team
+        (:func:`~coopfg.simulation.pair.is_pair`)."""
         return self.estimate(team).of_agents([1])
 
     def estimate_is_own(self, owner: type) -> bool:
         """Whether :meth:`estimate` is ``owner``'s, not a subclass's own (where ``owner``'s
-        pair rule in :meth:`estimate_pair` may stand for it)."""
+        shortcut in :meth:`estimate_pair` may stand for it)."""
         return type(self).estimate is owner.estimate
 
     def kernel(self) -> str | None:

@@ -84,6 +84,13 @@ def pair_as_team(sc: Scenario) -> TeamScenario:
     return team
 
 
+def is_pair(team: TeamScenario) -> bool:
+    """Whether ``team`` is the pair's team of two as :func:`pair_as_team` made it (what an
+    estimator with a rule of its own for the pair, iSAM2's update rule, looks for; a team
+    of two made any other way, ``--agents 2``, is a team like any other)."""
+    return getattr(team, "made_from", None) is not None
+
+
 def _pair_as_team(sc: Scenario) -> TeamScenario:
     R, K1 = sc.runs, sc.t.size
 
