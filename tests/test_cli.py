@@ -472,3 +472,4 @@ def test_every_estimator_runs_on_the_pair_the_teams_solo_as_a2_only(tmp_path):
     solo, alone = (json.loads((tmp_path / w / "metrics.json").read_text())["metrics"]
                    for w in ("solo", "a2-only"))  # fmt: skip
     assert solo["rmse"] == alone["rmse"] and solo["anees_pos"] == alone["anees_pos"]
+    assert solo["estimator"] == alone["estimator"] == "a2-only"  # the pair's name

@@ -278,3 +278,89 @@ def test_a_results_folder_names_the_class_not_runs_it(plugin_dir):
     assert textwrap.dedent(DOUBLE).strip() in entry["files"][
         str((plugin_dir / "my_filters" / "double.py").resolve())]["text"]
     assert registry.plugin_digest(["double-ekf"]) != registry.plugin_digest([])
+
+
+def _small_team(runs=2, epochs=30):
+    from coopfg.simulation.team import generate_team, team_from_options
+
+    cfg = ScenarioConfig(truth_motion="cv", epochs=epochs)
+    return generate_team(team_from_options(cfg, 3, anchors=1, topology="all", mutual=True),
+                         cfg, 4, range(runs))  # fmt: skip
+
+
+def test_a_subclass_of_a_builtin_runs_what_it_changes_not_the_inherited_kernel(pair):
+    """A subclass inherits a built-in's methods, never its compiled kernel: a UT-SCI with
+    ``split = False`` is ut-ci (the numpy path's ut-ci, an independent class), and a central
+    EKF whose numpy path doubles P doubles it on the default engine too."""
+    from coopfg.baselines.central_ekf import CentralEKF
+
+    from coopfg.estimators.pair import PairView
+    from coopfg.estimators.ut_sci import UTSCIFilter
+
+    class Unsplit(UTSCIFilter):
+        name = "unsplit"
+        split = False
+
+    class Doubled(CentralEKF):
+        name = "doubled"
+
+        def estimate_numpy(self, team, model):
+            est = super().estimate_numpy(team, model)
+            est.P = 2.0 * est.P
+            return est
+
+    assert Unsplit().kernel() is None and Doubled().kernel() is None
+    ci = make_pair_estimator("ut-ci", FilterConfig(engine="numpy")).estimate(pair)
+    np.testing.assert_allclose(PairView(Unsplit()).estimate(pair).x, ci.x, atol=1e-9)
+    plain = make_pair_estimator("central-ekf").estimate(pair)
+    np.testing.assert_allclose(PairView(Doubled()).estimate(pair).P, 2.0 * plain.P, rtol=1e-9)
+
+
+def test_isam2_keeps_the_pairs_rule_for_a_subclass_and_its_results_to_itself(pair):
+    """The pair's iSAM2 rule goes with the pair's team, not with the method called: a
+    subclass whose ``estimate`` only passes through gives the built-in's pair numbers. And
+    a subclass that edits its results in place leaves the built-in's (one shared solve)
+    as they were."""
+    from coopfg.baselines.isam2 import ISAM2Causal
+
+    from coopfg.estimators.pair import PairView
+
+    class PassThrough(ISAM2Causal):
+        name = "pass-through"
+
+        def estimate(self, team):
+            return super().estimate(team)
+
+    class InPlace(ISAM2Causal):
+        name = "in-place"
+
+        def estimate(self, team):
+            est = super().estimate(team)
+            est.P *= 2.0
+            return est
+
+    few = pair.subset([0, 1])
+    builtin = make_pair_estimator("isam2").estimate(few)
+    np.testing.assert_allclose(PairView(PassThrough()).estimate(few).x, builtin.x, atol=1e-9)
+    team = _small_team()
+    alone = make_estimator("isam2").estimate(dataclasses.replace(team))
+    InPlace().estimate(team)
+    np.testing.assert_array_equal(make_estimator("isam2").estimate(team).P, alone.P)
+
+
+def test_a_module_that_imports_a_missing_one_is_told_as_such(plugin_dir):
+    (plugin_dir / "my_filters" / "stale.py").write_text(
+        "from coopfg.estimators.no_such_module import Thing\n")
+    with pytest.raises(registry.EstimatorError, match="it imports 'coopfg.estimators.no_such"
+                       "_module', which is not installed here") as err:  # fmt: skip
+        registry.resolve("my_filters.stale:Thing")
+    assert "import path" not in str(err.value)
+
+
+@pytest.mark.parametrize("reserved", ["all", "pcrlb", "pcrlb-smoother"])
+def test_a_class_may_not_take_a_name_the_commands_reserve(plugin_dir, reserved):
+    (plugin_dir / "my_filters" / "named.py").write_text(
+        "from coopfg.baselines.naive_ekf import NaiveEKFFilter\n"
+        f"class Named(NaiveEKFFilter):\n    name = {reserved!r}\n")
+    with pytest.raises(registry.EstimatorError, match="means something else"):
+        registry.resolve("my_filters.named:Named")

@@ -68,7 +68,7 @@ def _run_pair(args: argparse.Namespace) -> int:
     m = evaluate(est, sc)
     K = sc.epochs
     metrics = {
-        "estimator": args.estimator,
+        "estimator": est.name,
         "path": str(sc.path_names()[0]),
         "rmse": float(m.rmse[0]),
         "mean_error": float(m.mean_error[0]),
@@ -83,7 +83,7 @@ def _run_pair(args: argparse.Namespace) -> int:
     info = run_info(
         seed=args.seed,
         run_index=args.run_index,
-        estimator=args.estimator,
+        estimator=est.name,
         scenario=scenario_cfg.to_dict(),
         filters=filter_cfg.to_dict(),
     )
@@ -93,7 +93,7 @@ def _run_pair(args: argparse.Namespace) -> int:
         est,
         0,
         args.out / "trajectory.png",
-        f"{args.estimator} on {metrics['path']}: RMSE {metrics['rmse']:.2f} m",
+        f"{est.name} on {metrics['path']}: RMSE {metrics['rmse']:.2f} m",
     )
     print(json.dumps(metrics, indent=2))
     print(f"wrote {args.out / 'metrics.json'} and {args.out / 'trajectory.png'}")

@@ -3,8 +3,8 @@ own class named as ``module:Class``.
 
 Three sources, looked up in this order (as pytest finds its plugins):
 
-1. the built-in estimators (:data:`REGISTRY` for the pair; :data:`DECENTRALIZED` and
-   :data:`CENTRALIZED` for teams);
+1. the built-in estimators (:data:`REGISTRY`; :data:`DECENTRALIZED` and
+   :data:`CENTRALIZED` name its two kinds; :data:`PAIR_NAMES` the pair's own names);
 2. the entry-point group ``coopfg.estimators`` of every installed distribution: a package
    whose ``pyproject.toml`` says ::
 
@@ -56,6 +56,8 @@ ENTRY_POINT_GROUP = "coopfg.estimators"
 ENV_VAR = "COOPFG_ESTIMATORS"
 #: an estimator's name, as the built-ins spell theirs (it names files and table rows)
 NAME_PATTERN = re.compile(r"[a-z0-9][a-z0-9_.+-]{0,47}")
+#: names the commands give other rows or meanings: ``all`` (every built-in) and the bounds
+RESERVED = ("all", "pcrlb", "pcrlb-smoother")
 
 
 class EstimatorError(ValueError):
@@ -181,6 +183,11 @@ def _import_class(spec: str) -> type:
         ):
             sys.path.append(here)  # a module in the current folder, as `python -m` finds it
             return _import_class(spec)
+        named = module_name.split(".")
+        if err.name not in {".".join(named[: i + 1]) for i in range(len(named))}:
+            # the module exists and itself imports one that does not
+            raise EstimatorError(f"{spec!r}: importing {module_name} failed: it imports "
+                                 f"{err.name!r}, which is not installed here") from None
         raise EstimatorError(f"{spec!r}: no module {err.name!r} on the import path "
                              "(install its package, or set PYTHONPATH)") from None
     except Exception as err:  # the user's module failed to import: say where, in one line
@@ -206,6 +213,10 @@ def _checked(cls: object, where: str) -> type:
     if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
         raise EstimatorError(f"{where}: {cls.__name__}.name must be a short lower-case "
                              f"name such as 'my-filter' (got {name!r})")
+    if name in RESERVED:
+        raise EstimatorError(f"{where}: {cls.__name__}.name {name!r} means something else "
+                             f"to every command ({', '.join(RESERVED)}); give it a name of "
+                             "its own")
     if not isinstance(getattr(cls, "summary", None), str):
         raise EstimatorError(f"{where}: {cls.__name__}.summary must be a one-line text")
     return cls
@@ -246,7 +257,6 @@ def resolve(name_or_spec: str) -> str:
     if is_plugin(word):
         plugin_class(word)  # loaded now: a broken one is told before any work starts
     return word
-    raise EstimatorError(unknown(word, known_names()))
 
 
 def unknown(word: str, known: list[str]) -> str:

@@ -136,7 +136,7 @@ def fusion_cycles(team: TeamScenario) -> np.ndarray:
 
 def broadcast_fused(team: TeamScenario, fuse_range_with_fix: bool) -> np.ndarray:
     """(R, N, K+1) bool: whether agent a must take it that a partner may fuse its
-    epoch-k broadcast, from what a knows at the end of epoch k (:mod:`coopfg.estimators.team`).
+    epoch-k broadcast, from what a knows at the end of epoch k (module docstring).
 
     A partner j fuses a's broadcast only over a link whose range j fuses, only if the range
     is usable and only if j has no fix of its own this epoch (unless
@@ -159,7 +159,7 @@ def broadcast_fused(team: TeamScenario, fuse_range_with_fix: bool) -> np.ndarray
 
 
 def split_schedule(team: TeamScenario, fuse_range_with_fix: bool, split_rule: str = "private"):
-    """The split's bookkeeping on ``team`` (:mod:`coopfg.estimators.team`):
+    """The split's bookkeeping on ``team`` (module docstring):
     ``(reset_kept, reset_sent, keep)``. After agent a's epoch-k broadcast,
     ``reset_sent[r, a, k]``: its broadcast part Pi_sent keeps only what that broadcast did
     not reveal (:func:`~coopfg.estimators.decentralized.unrevealed`; a partner may have
