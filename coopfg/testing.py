@@ -35,7 +35,6 @@ from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.estimators.base import Estimates, Estimator
 from coopfg.estimators.pair import PairView
 from coopfg.estimators.registry import (
-    PAIR_NAMES,
     make_estimator,
     make_pair_estimator,
     register,
@@ -145,7 +144,7 @@ def _instance(candidate, team: bool, filter_config: FilterConfig):
     if isinstance(candidate, PairView):
         return candidate.estimator if team else candidate
     if isinstance(candidate, Estimator):
-        return candidate if team else PairView(candidate, PAIR_NAMES.get(candidate.name))
+        return candidate if team else PairView(candidate)
     if inspect.isclass(candidate):
         candidate = _name_of(candidate)
     name = resolve(str(candidate))

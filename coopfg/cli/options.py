@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from coopfg.config import ConfigError, FilterConfig, ScenarioConfig, field_help
+from coopfg.estimators.registry import ALL
 from coopfg.runners.validation import MAX_WORKERS
 
 EXIT_USAGE = 2
@@ -140,7 +141,7 @@ def _out_path(text: str) -> Path:
 
 
 #: in ``--estimators``, the command's default set (every built-in one), to add one's own to
-ALL_ESTIMATORS = "all"
+ALL_ESTIMATORS = ALL
 
 
 def _estimator_list(text: str) -> list[str]:

@@ -79,10 +79,7 @@ class Estimates:
         later part without its epoch 0, its prior); the counts in ``skipped`` added up,
         ``seconds`` given or the parts' added (None if some part has none)."""
         parts = list(parts)
-        if len({p.name for p in parts}) != 1 or len({p.motion for p in parts}) != 1:
-            raise ValueError("concatenate: the parts must be one estimator's, one motion model")
-        if seconds is None and all(p.seconds is not None for p in parts):
-            seconds = float(sum(p.seconds for p in parts))
+        seconds = parts_seconds(parts, seconds)
 
         def joined(name: str) -> np.ndarray | None:
             arrays = [getattr(p, name) for p in parts]
@@ -95,6 +92,18 @@ class Estimates:
         return cls(name=parts[0].name, x=joined("x"), P=joined("P"),
                    skipped=add_counts([p.skipped for p in parts]), nis_sum=joined("nis_sum"),
                    nis_count=joined("nis_count"), seconds=seconds, motion=parts[0].motion)
+
+
+def parts_seconds(parts: Sequence, seconds: float | None = None) -> float | None:
+    """For joining one estimator's estimates of consecutive segments (:class:`Estimates`,
+    :class:`~coopfg.estimators.pair.PairEstimates`): ``seconds`` if given, else the parts'
+    added (None if some part has none); a ValueError unless the parts are one estimator's
+    of one motion model."""
+    if len({p.name for p in parts}) != 1 or len({p.motion for p in parts}) != 1:
+        raise ValueError("concatenate: the parts must be one estimator's, one motion model")
+    if seconds is None and all(p.seconds is not None for p in parts):
+        seconds = float(sum(p.seconds for p in parts))
+    return seconds
 
 
 class Estimator(ABC):

@@ -15,9 +15,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from coopfg.estimators.base import Estimator
+from coopfg.estimators.base import Estimator, parts_seconds
 from coopfg.simulation.pair import pair_as_team
 from coopfg.simulation.scenario import Scenario, add_counts, join_epochs
+
+#: what the pair's reports call an estimator, where the paper names it otherwise: the agent
+#: alone (a team's ``solo``) is the paper's ``a2-only``
+PAIR_NAMES = {"solo": "a2-only"}
 
 
 @dataclass
@@ -49,12 +53,9 @@ class PairEstimates:
         as :meth:`coopfg.simulation.scenario.Scenario.concatenate` joins the segments
         (each later part without its epoch 0)."""
         parts = list(parts)
-        if len({p.name for p in parts}) != 1 or len({p.motion for p in parts}) != 1:
-            raise ValueError("concatenate: the parts must be one estimator's, one motion model")
+        seconds = parts_seconds(parts, seconds)
         if any(p.nis is None for p in parts) and not all(p.nis is None for p in parts):
             raise ValueError("concatenate: nis is missing in some parts only")
-        if seconds is None and all(p.seconds is not None for p in parts):
-            seconds = float(sum(p.seconds for p in parts))
         return cls(
             name=parts[0].name,
             x=join_epochs([p.x for p in parts]),
@@ -70,12 +71,12 @@ class PairView:
     """An estimator on the pair: the pair made the team of two it is
     (:func:`~coopfg.simulation.pair.pair_as_team`), the estimator's
     :meth:`~coopfg.estimators.base.Estimator.estimate_pair` on it, A2's row as
-    :class:`PairEstimates`. ``name`` is what the pair's reports call it (the paper's
-    ``a2-only`` for the team's ``solo``); the estimator's own otherwise."""
+    :class:`PairEstimates`, under the name the pair's reports call it by
+    (:data:`PAIR_NAMES`; the estimator's own otherwise)."""
 
-    def __init__(self, estimator: Estimator, name: str | None = None):
+    def __init__(self, estimator: Estimator):
         self.estimator = estimator
-        self.name = name or estimator.name
+        self.name = PAIR_NAMES.get(estimator.name, estimator.name)
         self.filter_config = estimator.filter_config
 
     @property

@@ -4,7 +4,8 @@ own class named as ``module:Class``.
 Three sources, looked up in this order (as pytest finds its plugins):
 
 1. the built-in estimators (:data:`REGISTRY`; :data:`DECENTRALIZED` and
-   :data:`CENTRALIZED` name its two kinds; :data:`PAIR_NAMES` the pair's own names);
+   :data:`CENTRALIZED` name its two kinds; the pair's own names:
+   :data:`~coopfg.estimators.pair.PAIR_NAMES`);
 2. the entry-point group ``coopfg.estimators`` of every installed distribution: a package
    whose ``pyproject.toml`` says ::
 
@@ -47,7 +48,7 @@ from pathlib import Path
 
 from coopfg.config import FilterConfig
 from coopfg.estimators.base import Estimator
-from coopfg.estimators.pair import PairView
+from coopfg.estimators.pair import PAIR_NAMES, PairView
 
 #: the entry-point group an installed package declares its estimators in
 ENTRY_POINT_GROUP = "coopfg.estimators"
@@ -56,37 +57,42 @@ ENTRY_POINT_GROUP = "coopfg.estimators"
 ENV_VAR = "COOPFG_ESTIMATORS"
 #: an estimator's name, as the built-ins spell theirs (it names files and table rows)
 NAME_PATTERN = re.compile(r"[a-z0-9][a-z0-9_.+-]{0,47}")
-#: names the commands give other rows or meanings: ``all`` (every built-in) and the bounds
-RESERVED = ("all", "pcrlb", "pcrlb-smoother")
+#: in ``--estimators``, every built-in estimator
+ALL = "all"
+#: the rows of the posterior Cramer-Rao bounds (filtering, smoothing) beside the estimators'
+BOUNDS = ("pcrlb", "pcrlb-smoother")
+#: names the commands give other rows or meanings: no estimator may take one
+RESERVED = (ALL, *BOUNDS)
 
 
 class EstimatorError(ValueError):
     """A name or class that is no usable estimator here, in one line."""
 
 
-#: every built-in estimator, name -> "module:Class", imported on first use so that the
-#: registry costs nothing: the decentralized ones (range rules every agent runs), then the
-#: centralized references
-REGISTRY: dict[str, str] = {
+#: the decentralized built-ins (range rules every agent runs), name -> "module:Class"
+_DECENTRALIZED = {
     "ut-sci": "coopfg.estimators.ut_sci:UTSCIFilter",
     "ut-sci-radial": "coopfg.estimators.ut_sci_radial:UTSCIRadialFilter",
     "ut-ci": "coopfg.baselines.ci:UTCIFilter",
     "naive-ut-kf": "coopfg.baselines.naive_ut_kf:NaiveUTKFFilter",
     "naive-ekf": "coopfg.baselines.naive_ekf:NaiveEKFFilter",
     "solo": "coopfg.baselines.solo:SoloFilter",
+}
+#: the centralized references, name -> "module:Class"
+_CENTRALIZED = {
     "central-ekf": "coopfg.baselines.central_ekf:CentralEKF",
     "isam2": "coopfg.baselines.isam2:ISAM2Causal",
     "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
     "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
     "central-ekf-matched": "coopfg.baselines.central_ekf:CentralEKFMatched",
 }
-#: the decentralized built-ins and the centralized ones (each runs on every team)
-DECENTRALIZED = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf", "solo")
-CENTRALIZED = ("central-ekf", "isam2", "isam2-smoother", "isam2-matched", "central-ekf-matched")
-#: what the pair's reports call an estimator, where the paper names it otherwise: the agent
-#: alone is the paper's ``a2-only``
-PAIR_NAMES = {"solo": "a2-only"}
-#: the pair's names as a team knows them
+#: every built-in estimator, name -> "module:Class", imported on first use so that the
+#: registry costs nothing: the decentralized ones, then the centralized
+REGISTRY: dict[str, str] = {**_DECENTRALIZED, **_CENTRALIZED}
+#: the names of the two kinds (each runs on every team)
+DECENTRALIZED = tuple(_DECENTRALIZED)
+CENTRALIZED = tuple(_CENTRALIZED)
+#: the pair's names (:data:`~coopfg.estimators.pair.PAIR_NAMES`) as a team knows them
 TEAM_ALIASES = {pair: team for team, pair in PAIR_NAMES.items()}
 
 
@@ -96,8 +102,9 @@ def _load_builtin(spec: str) -> type:
 
 
 def pair_estimators() -> list[str]:
-    """The built-in estimators by the pair's names (:data:`PAIR_NAMES`), in the pair's
-    report order: the agent alone, ``a2-only``, last, as the paper's tables have it."""
+    """The built-in estimators by the pair's names
+    (:data:`~coopfg.estimators.pair.PAIR_NAMES`), in the pair's report order: the agent
+    alone, ``a2-only``, last, as the paper's tables have it."""
     alone = [PAIR_NAMES[n] for n in REGISTRY if n in PAIR_NAMES]
     return [n for n in REGISTRY if n not in PAIR_NAMES] + alone
 
@@ -127,9 +134,8 @@ def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Esti
 def make_pair_estimator(name: str, filter_config: FilterConfig | None = None) -> PairView:
     """The estimator called ``name`` on the pair (:class:`~coopfg.estimators.pair.PairView`:
     A2's estimates from a pair :class:`~coopfg.simulation.scenario.Scenario`), reported by
-    the pair's name (:data:`PAIR_NAMES`)."""
-    estimator = make_estimator(name, filter_config)
-    return PairView(estimator, PAIR_NAMES.get(estimator.name, estimator.name))
+    the pair's name (:data:`~coopfg.estimators.pair.PAIR_NAMES`)."""
+    return PairView(make_estimator(name, filter_config))
 
 
 def builtin_names() -> list[str]:

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from coopfg.config import PATHS, FilterConfig, ScenarioConfig
-from coopfg.estimators.registry import make_pair_estimator
+from coopfg.estimators.registry import BOUNDS, make_pair_estimator
 from coopfg.evaluation.metrics import (
     RunMetrics,
     consistency,
@@ -35,9 +35,9 @@ from coopfg.runners.chunks import ChunkResult, chunk_indices
 from coopfg.runners.parallel import map_jobs
 from coopfg.simulation.pair import generate
 
-#: Rows that carry the posterior Cramer-Rao bounds (RMSE only): filtering, smoothing.
-PCRLB = "pcrlb"
-BOUNDS = (PCRLB, "pcrlb-smoother")
+#: Rows that carry the posterior Cramer-Rao bounds (RMSE only): filtering, smoothing
+#: (:data:`coopfg.estimators.registry.BOUNDS`, names no estimator may take).
+PCRLB = BOUNDS[0]
 #: counts an estimator's result may carry in ``skipped`` (the gate's, iSAM2's fix check's):
 #: a ``summary.csv`` column each, only when some estimator of the batch has it
 OPTIONAL_COUNTS = ("ranges_rejected", "isam2_restarts")
