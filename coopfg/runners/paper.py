@@ -354,7 +354,8 @@ def isam2_subset(runs: int, isam2_runs: int) -> np.ndarray:
 def paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size, isam2_chunk=20,
                team=None):  # fmt: skip
     """The sweep's chunks: every estimator over the pool, then ``isam2`` over its subset
-    (:func:`isam2_subset`); the pair's jobs, or a team's (``team``, a TeamSpec)."""
+    (:func:`isam2_subset`, of ``isam2_runs`` runs: 0 for none besides); the pair's jobs, or
+    a team's (``team``, a TeamSpec)."""
     from coopfg.runners.chunks import chunk_indices
     from coopfg.runners.montecarlo import Job
     from coopfg.runners.team import TeamJob
@@ -365,7 +366,7 @@ def paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size
         return TeamJob(team, scenario, filters, seed, tuple(idx), tuple(names), pcrlb=False)
 
     jobs = [job(idx, estimators) for idx in chunk_indices(runs, chunk_size)]
-    subset = isam2_subset(runs, 0 if "isam2" in estimators else isam2_runs)
+    subset = isam2_subset(runs, isam2_runs)
     for a in range(0, subset.size, isam2_chunk):
         jobs.append(job([int(i) for i in subset[a : a + isam2_chunk]], ("isam2",)))
     return jobs
@@ -538,10 +539,11 @@ def run_paper(
     out = Path(out)
     if "ut-sci" not in estimators:
         raise ValueError("the paper's tables are those of ut-sci: include it in the estimators")
-    if "isam2" in estimators:  # it runs on every run already: no subset besides (no run twice)
+    own_pass = "isam2" in estimators  # it runs on every run already: no subset besides
+    if own_pass:
         isam2_runs = runs if isam2_runs > 0 else 0
-    jobs = paper_jobs(scenario, filters, seed, runs, estimators, isam2_runs, chunk_size,
-                      team=team)  # fmt: skip
+    jobs = paper_jobs(scenario, filters, seed, runs, estimators, 0 if own_pass else isam2_runs,
+                      chunk_size, team=team)  # fmt: skip
     spec = {
         "kind": "paper",
         "scenario": scenario.to_dict(),
