@@ -196,26 +196,17 @@ def recorded_team(
     P0 = np.empty((R, N, 4, 4))
     heading0 = np.empty((R, N))
     delivered = np.ones((R, N, N, K1), dtype=bool)
-    if paper:
-        _paper_starts_and_fixes(seed, R, segment, truth, heading, fix_std, plan, schedule,
-                                fix_epochs, fix, x0, heading0)  # fmt: skip
-    for a, name in enumerate(names):
+    for a in range(N):
         # the start: a fix with the agent's own fix std, velocity zero, the heading prior
         sd = np.array([fix_std[a]] * 2 + [plan.init_vel_std] * 2)
         P0[:, a] = np.diag(sd**2)
-        for i in range(0 if paper else R):
-            init = start_rng(seed, i, segment.index, agent_key(name))
-            x0[i, a, :2] = truth[a, 0, :2] + fix_std[a] * init.standard_normal(2)
-            heading0[i, a] = heading[a, 0] + plan.init_heading_std * init.standard_normal()
-            if rec.fixes:
-                fix[i, a] = recorded_fix[a]
-            else:  # one draw per fix time of the window: the same whatever the team's events
-                rng = np.random.default_rng(
-                    np.random.SeedSequence(seed, spawn_key=(i, 1, agent_key(name))))
-                size, sel = schedule[a]
-                idx, first = fix_epochs[a]
-                noise = fix_std[a] * rng.standard_normal((size, 2))[sel]
-                fix[i, a, idx] = truth[a, idx, :2] + noise[first]
+    if paper:
+        _paper_starts_and_fixes(seed, R, segment, truth, heading, fix_std, plan, schedule,
+                                fix_epochs, fix, x0, heading0)  # fmt: skip
+    else:
+        _team_starts_and_fixes(seed, R, segment, names, truth, heading, fix_std, plan,
+                               schedule, fix_epochs, recorded_fix if rec.fixes else None, fix,
+                               x0, heading0)  # fmt: skip
     if comm_drop > 0:
         for i in range(R):
             for j, nj in enumerate(names):
@@ -255,6 +246,30 @@ def recorded_team(
         heading0=heading0, source=rec.name, spec=spec,
         odom_density=tuple(models.density(n) for n in names), **factors,
     )  # fmt: skip
+
+
+def _team_starts_and_fixes(seed, runs, segment, names, truth, heading, fix_std, plan,
+                           schedule, fix_epochs, recorded_fix, fix, x0,
+                           heading0) -> None:  # fmt: skip
+    """A team's draws (``draws='team'``), written into ``fix``, ``x0`` and ``heading0``: per
+    run and agent the start from ``start_rng(seed, run, segment, agent)`` (the position
+    error, then the heading error), and the agent's fixes: the recording's own
+    (``recorded_fix``), or one draw per fix time of the window from the agent's own stream,
+    the same whatever the team's events."""
+    for a, name in enumerate(names):
+        for i in range(runs):
+            init = start_rng(seed, i, segment.index, agent_key(name))
+            x0[i, a, :2] = truth[a, 0, :2] + fix_std[a] * init.standard_normal(2)
+            heading0[i, a] = heading[a, 0] + plan.init_heading_std * init.standard_normal()
+            if recorded_fix is not None:
+                fix[i, a] = recorded_fix[a]
+            else:
+                rng = np.random.default_rng(
+                    np.random.SeedSequence(seed, spawn_key=(i, 1, agent_key(name))))
+                size, sel = schedule[a]
+                idx, first = fix_epochs[a]
+                noise = fix_std[a] * rng.standard_normal((size, 2))[sel]
+                fix[i, a, idx] = truth[a, idx, :2] + noise[first]
 
 
 def _paper_starts_and_fixes(seed, runs, segment, truth, heading, fix_std, plan, schedule,
