@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import os
 import time
 from pathlib import Path
 
@@ -16,6 +15,7 @@ from coopfg.cli.options import (
     _add_config_options,
     _add_estimators_option,
     _add_link_options,
+    _add_worker_options,
     _bounded_float,
     _bounded_int,
     _check_folder,
@@ -26,6 +26,7 @@ from coopfg.cli.options import (
     _pair_estimators,
     _plan_errors,
     _record_request,
+    _resolve_workers,
     _robot_list,
     _say,
     _team_estimators,
@@ -97,7 +98,10 @@ def add_parser(sub) -> None:
     ex.add_argument("--out", type=_out_path, required=True, help="the directory to write")
     for d in (mr, pl, ev):
         _add_link_options(d, "a team: ")
-        d.add_argument("--no-progress", action="store_true", help="no progress bar (a team)")
+        d.add_argument("--no-progress", action="store_true", help="no progress bar")
+        _add_worker_options(d, None, "runs per task (>= 1; default: the runs in eight "
+                            "tasks); with the same tasks the results are the same wherever "
+                            "they run")  # fmt: skip
     for d, out in ((mr, "out/mrclam"), (pl, "out/plaza"), (ev, "out/events")):
         d.add_argument("--out", type=_out_path, default=Path(out), help="output directory")
         d.add_argument(
@@ -352,6 +356,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     lo, hi = _fix_gap(args)
     outages = _outages(args)
     choice = _check_sensor_models(args)
+    _check_execution(args)
     _check_folder(args)
     try:
         rec, a1, a2 = _recording(args)
@@ -388,10 +393,13 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     args.estimators = _pair_estimators(args)
     with _plan_errors(args):
         parts = pair_scenarios(runs, a1, a2, args.runs, args.seed, args.duration)
+    _resolve_workers(args, _epochs(parts))
     _say(said)
     _write_calibration(args, choice, runs)
     t0 = time.perf_counter()
-    done = run_pair(parts, args.estimators, filter_cfg)
+    done = run_pair(parts, args.estimators, filter_cfg, workers=args.workers,
+                    scheduler=args.scheduler, chunk_size=args.chunk_size,
+                    progress=not args.no_progress)  # fmt: skip
     result, sc = done.result, done.scenario
     wall = time.perf_counter() - t0
     name = runs[0].rec.name
@@ -411,6 +419,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         filters=filter_cfg.to_dict(),
         notes=[*rec.notes, *said],
         wall_seconds=wall,
+        **_execution_info(args),
         scenario={
             "epochs": sc.epochs,
             "path": name,
@@ -440,6 +449,28 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         f"wrote {args.out}"
     )
     return 0
+
+
+def _check_execution(args: argparse.Namespace) -> None:
+    """--workers/--scheduler before the recording is read: one of them, a well-formed
+    address (:func:`~coopfg.cli.options._resolve_workers` reaches the scheduler later)."""
+    from coopfg.runners.validation import scheduler_address
+
+    if args.scheduler is not None and args.workers is not None:
+        raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
+    if args.scheduler is not None:
+        scheduler_address(args.scheduler)
+
+
+def _epochs(parts) -> int:
+    """The run-epochs one run of a recording's parts holds (agents x epochs, every part
+    as it runs), for the memory check of the execution options."""
+    return sum(p.run.agents * (p.run.epochs + 1) for p in parts)
+
+
+def _execution_info(args: argparse.Namespace) -> dict:
+    """Where and in what tasks the runs ran (provenance; the results do not depend on it)."""
+    return {"workers": args.workers, "scheduler": args.scheduler, "chunk_size": args.chunk_size}
 
 
 def _window(args: argparse.Namespace, rec, plan) -> tuple[float, float]:
@@ -593,11 +624,13 @@ def _dataset_team(args, runs, agents, anchors, filter_cfg, said, choice) -> int:
         parts = team_scenarios(runs, agents, anchors, args.runs, args.seed,
                                (args.direction or "mutual") == "mutual", args.comm_drop or 0.0,
                                args.duration)  # fmt: skip
+    _resolve_workers(args, _epochs(parts))
     _say(said)
     _write_calibration(args, choice, runs)
-    workers = min(os.cpu_count() or 1, args.runs)
     t0 = time.perf_counter()
-    done = run_team(parts, args.estimators, filter_cfg, workers, progress=not args.no_progress)
+    done = run_team(parts, args.estimators, filter_cfg, args.workers,
+                    progress=not args.no_progress, scheduler=args.scheduler,
+                    chunk_size=args.chunk_size)  # fmt: skip
     result, sc = done.result, done.scenario
     wall = time.perf_counter() - t0
     plan = runs[0].plan
@@ -608,7 +641,8 @@ def _dataset_team(args, runs, agents, anchors, filter_cfg, said, choice) -> int:
         window_s=float(sc.t[-1] - sc.t[0]), fixes={n: int(sc.fix_mask[0, a].sum())
                                                    for a, n in enumerate(sc.names)},
         fix_plan=_plan_record(runs, plan), filters=filter_cfg.to_dict(),
-        notes=[*runs[0].rec.notes, *said], wall_seconds=wall, team=sc.spec,
+        notes=[*runs[0].rec.notes, *said], wall_seconds=wall, **_execution_info(args),
+        team=sc.spec,
         scenario={"epochs": sc.epochs, "path": name,
                   "range_std": _told([r.plan.sensor_models().ranges["*"].told_std
                                       for r in runs]),

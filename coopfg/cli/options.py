@@ -348,6 +348,18 @@ def _add_execution_options(parser, runs_default: int, out_default: str, chunk_de
         help=f"number of runs (1 to {MAX_RUNS})",
     )
     parser.add_argument("--seed", type=_bounded_int(0, MAX_SEED), default=0, help="seed (>= 0)")
+    _add_worker_options(parser, chunk_default)
+    parser.add_argument(
+        "--out", type=_out_path, default=Path(out_default), help="output directory (resumable)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_worker_options(parser, chunk_default: int | None,
+                        chunk_help: str = "runs per task (>= 1)") -> None:  # fmt: skip
+    """Where the runs run (``--workers``, ``--scheduler``) and in what tasks
+    (``--chunk-size``): the execution options every sweeping command shares
+    (:func:`_resolve_workers`)."""
     parser.add_argument(
         "--workers",
         type=_bounded_int(1, MAX_WORKERS),
@@ -365,12 +377,8 @@ def _add_execution_options(parser, runs_default: int, out_default: str, chunk_de
         "--chunk-size",
         type=_bounded_int(1, MAX_RUNS),
         default=chunk_default,
-        help="runs per task (>= 1)",
+        help=chunk_help,
     )
-    parser.add_argument(
-        "--out", type=_out_path, default=Path(out_default), help="output directory (resumable)"
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _sweep_info(args, scenario_cfg, filter_cfg, wall: float, **extra) -> dict:
@@ -391,6 +399,18 @@ def _sweep_info(args, scenario_cfg, filter_cfg, wall: float, **extra) -> dict:
     )
 
 
+#: a recording's runs are few and each is long (iSAM2's): where ``--chunk-size`` is not
+#: given they are cut into this many tasks, whatever the workers, so that the same request
+#: makes the same tasks (and the same numbers) on one machine or a cluster
+RECORDING_TASKS = 8
+
+
+def recording_chunk_size(runs: int) -> int:
+    """The runs per task of ``dataset`` where ``--chunk-size`` is not given
+    (:data:`RECORDING_TASKS` tasks)."""
+    return max(1, -(-runs // RECORDING_TASKS))
+
+
 def _resolve_workers(args: argparse.Namespace, epochs: int) -> None:
     """--workers / --scheduler, checked before any work: a well-formed scheduler address
     that answers, local workers capped at the chunk count, chunks that fit in memory."""
@@ -398,12 +418,14 @@ def _resolve_workers(args: argparse.Namespace, epochs: int) -> None:
 
     if args.scheduler is not None and args.workers is not None:
         raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
-    chunks = -(-args.runs // args.chunk_size)
     if args.scheduler is not None:
         args.scheduler = scheduler_address(args.scheduler)
         args.workers = 1
     elif args.workers is None:
         args.workers = os.cpu_count() or 1
+    if args.chunk_size is None:  # dataset's default (RECORDING_TASKS)
+        args.chunk_size = recording_chunk_size(args.runs)
+    chunks = -(-args.runs // args.chunk_size)
     args.workers = min(args.workers, chunks)
     sweep_size(args.runs, epochs, args.chunk_size, args.workers)
     if args.scheduler is not None:
@@ -464,8 +486,10 @@ def _check_folder(args: argparse.Namespace) -> None:
                  "or runs)")  # fmt: skip
 
 
-#: what a request's manifest leaves out: where it writes and how it shows progress
-_NOT_THE_REQUEST = ("out", "no_progress", "prog", "argv", "claimed", "request")
+#: what a request's manifest leaves out: where it writes, how it shows progress and where and
+#: in what tasks its runs run (the results do not depend on those)
+_NOT_THE_REQUEST = ("out", "no_progress", "prog", "argv", "claimed", "request", "workers",
+                    "scheduler", "chunk_size")
 
 
 def _request(args: argparse.Namespace) -> dict:

@@ -388,35 +388,57 @@ def pair_scenarios(runs: Sequence[SegmentRun], a1: str, a2: str, n_runs: int, se
 
 
 def run_pair(parts: Sequence[Part], estimators: Sequence[str], filters: FilterConfig,
-             pcrlb: bool = True) -> RecordedResult:  # fmt: skip
+             pcrlb: bool = True, workers: int = 1, scheduler: str | None = None,
+             chunk_size: int | None = None, progress: bool = False) -> RecordedResult:  # fmt: skip
     """The pair's segments (:func:`pair_scenarios`) through every estimator, evaluated as
-    one window."""
-    chunk = evaluate_segments(parts, estimators, filters, pcrlb)
+    one window; its runs in tasks (:func:`run_segments`)."""
+    chunks = run_segments(parts, estimators, filters, pcrlb, workers, scheduler, chunk_size,
+                          progress)  # fmt: skip
     sc = TeamScenario.concatenate([p.judged for p in parts])
-    result = MonteCarloResult.merge(estimators, [chunk], recording=True,
+    result = MonteCarloResult.merge(estimators, chunks, recording=True,
                                     segments=sc.segments[1:])  # fmt: skip
     return RecordedResult(result, sc, list(parts), sc.segments, filters)
 
 
-# --- teams -------------------------------------------------------------------------------
-
-
 @dataclass(frozen=True)
-class TeamSegmentsJob:
-    """Some runs of a recorded team's segments as they run (:class:`Part`)."""
+class SegmentsJob:
+    """Some runs of a recording's segments as they run (:class:`Part`), the pair's or a
+    team's."""
 
     parts: tuple[Part, ...]
     filters: FilterConfig
     estimators: tuple[str, ...]
+    pcrlb: bool = True
 
     @property
     def run_indices(self) -> tuple[int, ...]:
         return tuple(int(i) for i in self.parts[0].run.run_index)
 
 
-def evaluate_team_segments(job: TeamSegmentsJob) -> ChunkResult:
-    """:func:`evaluate_segments` of a job's runs of a recorded team's parts."""
-    return evaluate_segments(job.parts, job.estimators, job.filters)
+def evaluate_segments_job(job: SegmentsJob) -> ChunkResult:
+    """:func:`evaluate_segments` of a job's runs of a recording's parts."""
+    return evaluate_segments(job.parts, job.estimators, job.filters, job.pcrlb)
+
+
+def run_segments(parts: Sequence[Part], estimators: Sequence[str], filters: FilterConfig,
+                 pcrlb: bool = True, workers: int = 1, scheduler: str | None = None,
+                 chunk_size: int | None = None,
+                 progress: bool = False) -> list[ChunkResult]:  # fmt: skip
+    """The chunk results of every estimator on a recording's parts, ``chunk_size`` runs per
+    task (default: all in one) over ``workers`` local processes or the dask ``scheduler``,
+    in run order. Every run is computed from its own inputs alone, so the same tasks give
+    the same numbers wherever they run; other tasks change at most the round-off of the
+    estimators that batch their runs in numpy (tested)."""
+    n_runs = parts[0].run.runs
+    size = chunk_size or n_runs
+    jobs = [SegmentsJob(tuple(p.subset(np.asarray(idx)) for p in parts), filters,
+                        tuple(estimators), pcrlb)
+            for idx in chunk_indices(n_runs, size)]  # fmt: skip
+    return run_jobs(evaluate_segments_job, jobs, {}, None, min(workers, len(jobs)), scheduler,
+                    progress)  # fmt: skip
+
+
+# --- teams -------------------------------------------------------------------------------
 
 
 def team_scenarios(runs: Sequence[SegmentRun], agents: Sequence[str], anchors: Sequence[str],
@@ -439,17 +461,12 @@ def _judged_ranges(p: Part, e: int) -> int:
 
 
 def run_team(parts: Sequence[Part], estimators: Sequence[str], filters: FilterConfig,
-             workers: int = 1, progress: bool = True) -> RecordedResult:  # fmt: skip
+             workers: int = 1, progress: bool = True, scheduler: str | None = None,
+             chunk_size: int | None = None) -> RecordedResult:  # fmt: skip
     """A recorded team's segments (:func:`team_scenarios`) through every team estimator,
-    evaluated as one window; a few runs per task over ``workers`` processes (results do not
-    depend on the split)."""
-    n_runs = parts[0].run.runs
-    size = max(1, -(-n_runs // (4 * workers)))
-    jobs = [TeamSegmentsJob(tuple(p.subset(np.asarray(idx)) for p in parts), filters,
-                            tuple(estimators))
-            for idx in chunk_indices(n_runs, size)]  # fmt: skip
-    chunks = run_jobs(evaluate_team_segments, jobs, {}, None, min(workers, len(jobs)), None,
-                      progress)  # fmt: skip
+    evaluated as one window; its runs in tasks (:func:`run_segments`)."""
+    chunks = run_segments(parts, estimators, filters, True, workers, scheduler, chunk_size,
+                          progress)  # fmt: skip
     team = TeamScenario.concatenate([p.judged for p in parts])
     links = [{**lk, "ranges": sum(_judged_ranges(p, e) for p in parts)}
              for e, lk in enumerate(team.spec["links"])]  # fmt: skip
