@@ -64,12 +64,16 @@ class DCIFilter(DecentralizedFilter):
     consistency_caveat = None  # a CI bound: consistent whatever the correlation
     #: the receiver's CI weight w_i (the partner's is 1 - w_i)
     own_weight = 0.99
+    kernel_rule = "dci"  # the compiled form: kernels._dci_range_update (tested equal)
 
     def __init__(self, filter_config=None):
         super().__init__(filter_config)
         if not 0.0 < self.own_weight < 1.0:  # once, not on every range
             raise ValueError(f"{self.name}: own_weight must lie strictly between 0 and 1 "
                              f"(got {self.own_weight!r})")
+
+    def kernel_weight(self) -> float:
+        return self.own_weight
 
     def range_update(self, state: AgentState, msg: Broadcast) -> AgentState:
         x, P = dci_update(state.x, state.P, msg.p1, msg.P1, msg.r, msg.var_r, self.own_weight)

@@ -47,6 +47,7 @@ class UTICIFilter(DecentralizedFilter):
         "ICI bounds common information; the pseudo-measurement carries the receiver's own "
         "prior through a projection, which it does not bound"
     )
+    kernel_rule = "ici"  # the compiled form: kernels._ici_update (tested equal)
 
     def range_update(self, state: AgentState, msg: Broadcast) -> AgentState:
         y, Py = ut_pseudo_measurement(state, msg, ut_weights(self.filter_config))

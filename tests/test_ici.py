@@ -66,6 +66,39 @@ def test_the_weight_is_the_brute_force_minimum_of_det_c(rng):
         assert np.linalg.slogdet(fused.P)[1][0] <= f.min() + 1e-9
 
 
+def test_the_slope_is_the_objectives_derivative(rng):
+    """ici_slope against central differences of the objective, and the refined weight
+    against the root of those differences (scipy's brentq; a minimiser of the objective
+    itself resolves w only to ~1e-8, the objective being flat to round-off there) where
+    the minimum is interior: the slope's root, not the finest grid point (which a
+    round-off can move a step)."""
+    from scipy.optimize import brentq
+
+    from coopfg.estimators.fusion import _ici_shrink, ici_slope
+
+    checked = 0
+    for _ in range(80):
+        P, R, H = _case(rng)
+        R = R * rng.uniform(0.05, 20.0)
+        A = H @ P @ H.T
+        w = rng.uniform(0.05, 0.95, 1)
+        h = 1e-6
+        fd = (_ici_shrink(w + h, A, R) - _ici_shrink(w - h, A, R)) / (2 * h)
+        np.testing.assert_allclose(ici_slope(w, A, R), fd, rtol=1e-5, atol=1e-7)
+        fused = ici_update(np.zeros((1, 4)), P, np.zeros((1, 2)), R, H)
+
+        def central(v, h=1e-5):
+            return float(_ici_shrink(np.array([v + h]), A, R)[0]
+                         - _ici_shrink(np.array([v - h]), A, R)[0]) / (2 * h)  # fmt: skip
+
+        lo, hi = 1e-3, 1 - 1e-3
+        if central(lo) < 0 < central(hi):
+            root = brentq(central, lo, hi, xtol=1e-14)
+            assert abs(fused.omega[0] - root) < 1e-8
+            checked += 1
+    assert checked >= 10
+
+
 def _common_information(rng, n=4, m=2):
     """A prior and an observation of H x that share the information of one observation
     z_c = H x + e_c (cov G), each also holding its own: C_A^-1 = Y_A + H' G^-1 H,

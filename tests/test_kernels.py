@@ -17,7 +17,8 @@ CASES = {
     "donut-random-fixes": ScenarioConfig(epochs=150, path="donut", a2_fix_schedule="random"),
 }
 #: every pair estimator with a compiled form
-COMPILED = ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "a2-only"]
+COMPILED = ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "a2-only", "dci",
+            "ut-ici"]
 
 
 def _both_engines(name, sc, **options):
@@ -128,7 +129,8 @@ def test_coincident_agents_in_the_kernel():
 
 
 @pytest.mark.parametrize(
-    "name", ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "solo"])
+    "name", ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "solo", "dci",
+             "ut-ici"])
 @pytest.mark.parametrize("motion", ["cv", "unicycle"])
 @pytest.mark.parametrize("fuse", [False, True])
 def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):

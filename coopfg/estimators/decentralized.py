@@ -150,16 +150,20 @@ class DecentralizedFilter(Estimator):
     agent alone. The steps and the split's bookkeeping: :mod:`coopfg.estimators.split_schedule`."""
 
     #: the compiled engine's form of ``range_update`` (:mod:`coopfg.estimators.engine`:
-    #: 'sci', 'ci', 'ut-kf', 'ekf', 'sci-radial'); None: the numpy loop only. An estimator
-    #: without ranges always has one. It stands for the class whose own body names it (or
-    #: says ``uses_ranges = False``): a subclass inherits the methods, never the kernel, so
-    #: whatever it changes (a method, ``split``, ``motion``) runs; one that computes
-    #: exactly what a kernel does may name it again in its own body.
+    #: 'sci', 'ci', 'ut-kf', 'ekf', 'sci-radial', 'dci', 'ici'); None: the numpy loop
+    #: only. An estimator without ranges always has one. It stands for the class whose own
+    #: body names it (or says ``uses_ranges = False``): a subclass inherits the methods,
+    #: never the kernel, so whatever it changes (a method, ``split``, ``motion``) runs; one
+    #: that computes exactly what a kernel does may name it again in its own body.
     kernel_rule: ClassVar[str | None] = None
     #: whether ``range_update`` reads the partner's independent part (``Broadcast.P1i``),
     #: which its broadcast then carries: what it costs in numbers sent
     #: (:meth:`broadcast_size`)
     reads_independent_part: ClassVar[bool] = False
+
+    def kernel_weight(self) -> float:
+        """The compiled rule's one parameter (``dci``'s own CI weight; 0 for the others)."""
+        return 0.0
 
     def broadcast_size(self) -> int:
         """The numbers of one broadcast: the position (2) and its covariance (3), and the
@@ -221,7 +225,8 @@ class DecentralizedFilter(Estimator):
         fc = self.filter_config
         rule = self if self.uses_ranges else None
         if self.compiles():
-            return compiled_agents(team, model, self.kernel_rule if rule else None, fc, agents)
+            return compiled_agents(team, model, self.kernel_rule if rule else None, fc, agents,
+                                   self.kernel_weight())  # fmt: skip
         return filter_agents(team, model, rule, fc.fuse_range_with_fix, agents,
                              nis_threshold(fc.range_gate), fc.split_rule)  # fmt: skip
 

@@ -122,17 +122,19 @@ def ut_weights(filter_config) -> SigmaWeights:
 
 
 def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, filter_config,
-                    agents: list[int] | None = None):  # fmt: skip
+                    agents: list[int] | None = None, weight: float = 0.0):  # fmt: skip
     """Every agent's filter through the compiled kernel with the range rule ``rule`` ('sci',
-    'ci', 'ut-kf', 'ekf', 'sci-radial'; None: no ranges): the results of
+    'ci', 'ut-kf', 'ekf', 'sci-radial', 'dci', 'ici'; None: no ranges): the results of
     :func:`~coopfg.estimators.decentralized.filter_agents` (``agents``: the only agents
-    returned; without ranges, also the only ones filtered)."""
+    returned; without ranges, also the only ones filtered; ``weight``: the rule's one
+    parameter, 'dci''s own CI weight)."""
     from coopfg.estimators import kernels as kn
     from coopfg.estimators.split_schedule import split_schedule
 
     fc = filter_config
     rules = {"sci": kn.RULE_SCI, "ci": kn.RULE_CI, "ut-kf": kn.RULE_UT_KF, "ekf": kn.RULE_EKF,
-             "sci-radial": kn.RULE_SCI_RADIAL, None: kn.RULE_NONE}  # fmt: skip
+             "sci-radial": kn.RULE_SCI_RADIAL, "dci": kn.RULE_DCI, "ici": kn.RULE_ICI,
+             None: kn.RULE_NONE}  # fmt: skip
     if rule not in rules:
         raise ValueError(f"compiled_agents: no compiled range rule {rule!r}")
     code = rules[rule]
@@ -165,8 +167,8 @@ def compiled_agents(team: TeamScenario, model: MotionModel, rule: str | None, fi
     rejected = np.zeros((R, N), dtype=np.int64)
     args = (
         x0, P0, *_measurement_arrays(team), team.delivered, ptr, link, agent, part_keep,
-        reset_kept, reset_sent, slot, motion, F, Q, odom, density, dt, code, w.Wm, w.Wc,
-        w.n + w.lam,
+        reset_kept, reset_sent, slot, motion, F, Q, odom, density, dt, code, float(weight),
+        w.Wm, w.Wc, w.n + w.lam,
         fc.fuse_range_with_fix, fc.omega_iterations, nis_threshold(fc.range_gate), xs, Ps,
         nis_sum, nis_count, rejected,
     )  # fmt: skip

@@ -450,13 +450,21 @@ class _ICIShrink:
 GRID_POINTS, GRID_LEVELS = 17, 6
 
 
-def grid_omega(objective, B: int, points: int = GRID_POINTS,
-               levels: int = GRID_LEVELS) -> np.ndarray:  # fmt: skip
+def grid_omega(objective, B: int, points: int = GRID_POINTS, levels: int = GRID_LEVELS,
+               slope=None) -> np.ndarray:  # fmt: skip
     """The w in [0, 1] minimising ``objective`` (of w (B, G)), batched, by nested grids:
     ``points`` equally spaced on [0, 1], then on the two steps around the best of them,
     ``levels`` times. It makes no convexity assumption at the first level and costs
     ``levels`` batched calls (a golden section, one call per step, costs ten times more
-    in numpy's per-call overhead)."""
+    in numpy's per-call overhead).
+
+    ``slope`` (the objective's derivative, of w (B,)): then w is the root of the slope in
+    the finest bracket, [best - step, best + step], by one step of regula falsi where the
+    slope changes sign there (elsewhere the best grid point). That makes w continuous in
+    the inputs: the grids alone leave two near-equal points, whose order a round-off
+    decides, a step apart (the compiled engine, whose round-off differs, left the numpy
+    path by 6e-7 m), and the objective is too flat at that step to compare them (its
+    slope is not)."""
     lo, hi = np.zeros(B), np.ones(B)
     best = np.zeros(B)
     t = np.linspace(0.0, 1.0, points)
@@ -467,7 +475,25 @@ def grid_omega(objective, B: int, points: int = GRID_POINTS,
         best = grid[np.arange(B), i]
         step = (hi - lo) / (points - 1)
         lo, hi = np.maximum(best - step, 0.0), np.minimum(best + step, 1.0)
-    return best
+    if slope is None:
+        return best
+    s_lo, s_hi = slope(lo), slope(hi)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = (s_lo < 0.0) & (s_hi > 0.0)
+        root = lo - s_lo * (hi - lo) / np.where(ok, s_hi - s_lo, 1.0)
+    return np.where(ok, root, best)
+
+
+def ici_slope(w: np.ndarray, A: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """d/dw of :func:`_ici_shrink`, -log det M with M = I + (R^-1 - Gamma^-1) A, Gamma = w A +
+    (1 - w) R, for 2 x 2 A, R and w (B,): dGamma^-1/dw = -Gamma^-1 (A - R) Gamma^-1, so
+
+        d/dw (-log det M) = -tr(M^-1 Gamma^-1 (A - R) Gamma^-1 A)."""
+    W = w[:, None, None]
+    G_inv = inv_small(W * A + (1.0 - W) * R)
+    M = np.eye(2) + (inv_small(R) - G_inv) @ A
+    dM = G_inv @ (A - R) @ G_inv @ A
+    return -np.einsum("bij,bji->b", inv_small(M), dM)
 
 
 def ici_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, H: np.ndarray,
@@ -480,11 +506,14 @@ def ici_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, R: np.ndarray, H: np
     (the two weights C (P^-1 - w H' Gamma^-1 H) and K sum to the identity on x, so the
     estimate is unbiased for every w; with H = I it is the paper's x = K_a x_a + K_b x_b).
     ``omega`` (B,) overrides the weight, otherwise the one in [0, 1] that minimises
-    det C, by nested grids (:func:`grid_omega`; tested against a brute-force search).
+    det C, by nested grids refined on its slope where the observation is 2-D
+    (:func:`grid_omega`, :func:`ici_slope`; tested against a brute-force search).
     w = 0 leaves the prior as it is (Gamma = R). Pi, Pd: 0, C (everything dependent, as
     CI)."""
     if omega is None:
-        omega = grid_omega(_ICIShrink(H @ P @ _t(H), R), x.shape[0])
+        A = H @ P @ _t(H)
+        slope = (lambda w: ici_slope(w, A, R)) if A.shape[-1] == 2 else None
+        omega = grid_omega(_ICIShrink(A, R), x.shape[0], slope=slope)
     info, R_inv, G_inv = ici_information(omega, P, R, H)
     C = symmetrize(np.linalg.inv(info))
     K = C @ _t(H) @ (R_inv - (1.0 - omega)[:, None, None] * G_inv)

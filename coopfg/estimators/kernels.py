@@ -61,12 +61,17 @@ import math
 import numpy as np
 from numba import njit
 
-from coopfg.estimators.fusion import OMEGA_FLOOR  # a compile-time constant here
+from coopfg.estimators.fusion import (  # compile-time constants here
+    GRID_LEVELS,
+    GRID_POINTS,
+    OMEGA_FLOOR,
+)
 
 COINCIDENT_EPS = 1e-9
 
 #: the range rules of :func:`agents_filter`
 RULE_SCI, RULE_CI, RULE_UT_KF, RULE_EKF, RULE_NONE, RULE_SCI_RADIAL = 0, 1, 2, 3, 4, 5
+RULE_DCI, RULE_ICI = 6, 7
 #: the motion models of :func:`agents_filter`
 MOTION_CV, MOTION_UNICYCLE = 0, 1
 #: what of a fusion's independent noise stays the receiver's own
@@ -604,6 +609,150 @@ def _ekf_range_update(x, P, hx, hy, innovation, R_eff, K, W):
     _joseph_pos(P, K, R[:2, :2], P, W)
 
 
+@njit(cache=True, inline="always")
+def _dci_range_update(x, P, hx, hy, innovation, P1, vr, w, K, W):
+    """``dci``'s fixed-weight CI range update (:func:`baselines.dci.dci_update`): the EKF
+    range update of the CI-bounded prior P / w with the partner's term u' P1 u / (1 - w)
+    added to the range's variance."""
+    n = x.shape[0]
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = P[i, j] / w
+    partner = hx * (P1[0, 0] * hx + P1[0, 1] * hy) + hy * (P1[1, 0] * hx + P1[1, 1] * hy)
+    _ekf_range_update(x, P, hx, hy, innovation, partner / (1.0 - w) + vr, K, W)
+
+
+@njit(cache=True, inline="always")
+def _ici_shrink(w, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11):
+    """-log det(I + (R^-1 - Gamma^-1) A), Gamma = w A + (1 - w) R, of 2 x 2 A and R (R^-1 =
+    [[i00, i01], [i10, i11]]): the objective of ICI's weight, written as
+    :class:`coopfg.estimators.fusion._ICIShrink` writes it (inf where not positive)."""
+    v = 1.0 - w
+    g00 = w * a00 + v * r00
+    g11 = w * a11 + v * r11
+    g01 = w * a01 + v * r01
+    g10 = w * a10 + v * r10
+    det_g = g00 * g11 - g01 * g10
+    if det_g == 0.0:
+        return math.inf
+    d00 = i00 - g11 / det_g
+    d11 = i11 - g00 / det_g
+    d01 = i01 + g01 / det_g
+    d10 = i10 + g10 / det_g
+    m00 = 1.0 + d00 * a00 + d01 * a10
+    m01 = d00 * a01 + d01 * a11
+    m10 = d10 * a00 + d11 * a10
+    m11 = 1.0 + d10 * a01 + d11 * a11
+    det_m = m00 * m11 - m01 * m10
+    if det_m > 0.0:
+        return -math.log(det_m)
+    return math.inf
+
+
+@njit(cache=True, inline="always")
+def _ici_slope(w, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11):
+    """d/dw of :func:`_ici_shrink` (:func:`coopfg.estimators.fusion.ici_slope`):
+    -tr(M^-1 Gamma^-1 (A - R) Gamma^-1 A), M = I + (R^-1 - Gamma^-1) A; 0 where Gamma is
+    singular (no root is taken there)."""
+    v = 1.0 - w
+    g00, g11 = w * a00 + v * r00, w * a11 + v * r11
+    g01, g10 = w * a01 + v * r01, w * a10 + v * r10
+    det_g = g00 * g11 - g01 * g10
+    if det_g == 0.0:
+        return 0.0
+    j00, j11, j01, j10 = g11 / det_g, g00 / det_g, -g01 / det_g, -g10 / det_g
+    d00, d01, d10, d11 = i00 - j00, i01 - j01, i10 - j10, i11 - j11
+    m00 = 1.0 + d00 * a00 + d01 * a10
+    m01 = d00 * a01 + d01 * a11
+    m10 = d10 * a00 + d11 * a10
+    m11 = 1.0 + d10 * a01 + d11 * a11
+    det_m = m00 * m11 - m01 * m10
+    if det_m == 0.0:
+        return 0.0
+    # N = Gamma^-1 (A - R) Gamma^-1 A
+    c00, c01, c10, c11 = a00 - r00, a01 - r01, a10 - r10, a11 - r11
+    u00, u01 = j00 * c00 + j01 * c10, j00 * c01 + j01 * c11
+    u10, u11 = j10 * c00 + j11 * c10, j10 * c01 + j11 * c11
+    t00, t01 = u00 * j00 + u01 * j10, u00 * j01 + u01 * j11
+    t10, t11 = u10 * j00 + u11 * j10, u10 * j01 + u11 * j11
+    n00, n01 = t00 * a00 + t01 * a10, t00 * a01 + t01 * a11
+    n10, n11 = t10 * a00 + t11 * a10, t10 * a01 + t11 * a11
+    # tr(M^-1 N), M^-1 = [[m11, -m01], [-m10, m00]] / det_m
+    return -((m11 * n00 - m01 * n10) + (-m10 * n01 + m00 * n11)) / det_m
+
+
+@njit(cache=True, inline="always")
+def _ici_update(x, P, y, Py, K, W):
+    """Inverse covariance intersection of (x, P) with the position observation y ~ (p, Py)
+    in place (:func:`coopfg.estimators.fusion.ici_update`, H the position map): w by the
+    same nested grids and the root of its slope (:func:`coopfg.estimators.fusion.grid_omega`),
+    then, with A = P_pos,
+    D = Py^-1 - Gamma^-1 and M = (I + D A)^-1 D (2 x 2), the push-through form of
+    C = (P^-1 + H' D H)^-1 that inverts no n x n matrix:
+
+        C = P - P H' M H P,    K = C H' E = P H' (I - M A) E,   E = Py^-1 - (1 - w) Gamma^-1.
+    """
+    n = x.shape[0]
+    a00, a01, a10, a11 = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
+    r00, r01, r10, r11 = Py[0, 0], Py[0, 1], Py[1, 0], Py[1, 1]
+    det_r = r00 * r11 - r01 * r10
+    i00, i11, i01, i10 = r11 / det_r, r00 / det_r, -r01 / det_r, -r10 / det_r
+    lo, hi, best, f0 = 0.0, 1.0, 0.0, math.inf
+    for _ in range(GRID_LEVELS):
+        span = hi - lo
+        for g in range(GRID_POINTS):
+            w = lo + span * (g * (1.0 / (GRID_POINTS - 1)))
+            f = _ici_shrink(w, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11)
+            if g == 0 or f < f0:  # the first minimum, as np.argmin
+                f0, best = f, w
+        step = span / (GRID_POINTS - 1)
+        lo, hi = max(best - step, 0.0), min(best + step, 1.0)
+    # the slope's root in the finest bracket, one step of regula falsi (grid_omega)
+    s_lo = _ici_slope(lo, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11)
+    s_hi = _ici_slope(hi, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11)
+    if s_lo < 0.0 and s_hi > 0.0:
+        best = lo - s_lo * (hi - lo) / (s_hi - s_lo)
+    w, v = best, 1.0 - best
+    g00, g11 = w * a00 + v * r00, w * a11 + v * r11
+    g01, g10 = w * a01 + v * r01, w * a10 + v * r10
+    det_g = g00 * g11 - g01 * g10
+    j00, j11, j01, j10 = g11 / det_g, g00 / det_g, -g01 / det_g, -g10 / det_g  # Gamma^-1
+    d00, d01, d10, d11 = i00 - j00, i01 - j01, i10 - j10, i11 - j11
+    b00 = 1.0 + d00 * a00 + d01 * a10
+    b01 = d00 * a01 + d01 * a11
+    b10 = d10 * a00 + d11 * a10
+    b11 = 1.0 + d10 * a01 + d11 * a11
+    det_b = b00 * b11 - b01 * b10
+    m00 = (b11 * d00 - b01 * d10) / det_b
+    m01 = (b11 * d01 - b01 * d11) / det_b
+    m10 = (b00 * d10 - b10 * d00) / det_b
+    m11 = (b00 * d11 - b10 * d01) / det_b
+    # T = I - M A, then T E
+    t00 = 1.0 - (m00 * a00 + m01 * a10)
+    t01 = -(m00 * a01 + m01 * a11)
+    t10 = -(m10 * a00 + m11 * a10)
+    t11 = 1.0 - (m10 * a01 + m11 * a11)
+    e00, e01, e10, e11 = i00 - v * j00, i01 - v * j01, i10 - v * j10, i11 - v * j11
+    q00, q01 = t00 * e00 + t01 * e10, t00 * e01 + t01 * e11
+    q10, q11 = t10 * e00 + t11 * e10, t10 * e01 + t11 * e11
+    PH = W[0]  # its first two columns: P H' before the update
+    for i in range(n):
+        PH[i, 0], PH[i, 1] = P[i, 0], P[i, 1]
+    e0, e1 = y[0] - x[0], y[1] - x[1]
+    for i in range(n):
+        K[i, 0] = PH[i, 0] * q00 + PH[i, 1] * q10
+        K[i, 1] = PH[i, 0] * q01 + PH[i, 1] * q11
+        x[i] += K[i, 0] * e0 + K[i, 1] * e1
+    for i in range(n):
+        u0 = PH[i, 0] * m00 + PH[i, 1] * m10
+        u1 = PH[i, 0] * m01 + PH[i, 1] * m11
+        for j in range(n):
+            P[i, j] -= u0 * PH[j, 0] + u1 * PH[j, 1]
+    for i in range(n):
+        for j in range(i + 1, n):
+            P[i, j] = P[j, i] = 0.5 * (P[i, j] + P[j, i])
+
+
 @njit(cache=True)
 def _scratch(S, n):
     """The scratch arrays of :func:`_range_update` for S sigma points and n states:
@@ -615,17 +764,18 @@ def _scratch(S, n):
 
 @njit(cache=True)
 def _range_update(x, P, Pi, Pk, Ps, keep, carry, carry_sent, p1x, p1y, P1, P1i, r, vr, rule,
-                  Wm, Wc, gamma2, iterations, gate, sig, Y, W, L, K, y, Py, Pb,
+                  weight, Wm, Wc, gamma2, iterations, gate, sig, Y, W, L, K, y, Py, Pb,
                   zero2):  # fmt: skip
     """One range r (variance vr) to a partner at (p1x, p1y) with position covariance P1
     (2, 2) (P1i its part independent of the receiver): its NIS against the predicted
     positions (returned;
     :func:`coopfg.estimators.decentralized.range_nis`), then, unless it exceeds ``gate``
     (the range is rejected), the update of x, P, Pi in place by ``rule``: the EKF update
-    (RULE_EKF), or the UT pseudo-measurement y*, P* of the augmented [p1, p2, r] fused by
-    SCI, CI or a Kalman update (RULE_SCI, RULE_CI, RULE_UT_KF), or its line-of-sight
-    component fused by SCI (RULE_SCI_RADIAL). SCI carries the split's bookkeeping by the
-    same gain (``carry``: Pk; line-of-sight SCI: Pk and, ``carry_sent``, Ps, with
+    (RULE_EKF), the fixed-weight CI update with the receiver's weight ``weight``
+    (RULE_DCI), or the UT pseudo-measurement y*, P* of the augmented [p1, p2, r] fused by
+    SCI, CI, ICI or a Kalman update (RULE_SCI, RULE_CI, RULE_ICI, RULE_UT_KF), or its
+    line-of-sight component fused by SCI (RULE_SCI_RADIAL). SCI carries the split's
+    bookkeeping by the same gain (``carry``: Pk; line-of-sight SCI: Pk and, ``carry_sent``, Ps, with
     ``keep``).
     The rest are scratch: sig (S, 5), Y (S, 2), W (8, n, n), L (5, 5, zero off the blocks),
     K (n, 2), y (2,), Py, Pb (2, 2), zero2 (2, 2, zeros)."""
@@ -650,6 +800,9 @@ def _range_update(x, P, Pi, Pk, Ps, keep, carry, carry_sent, p1x, p1y, P1, P1i, 
     if rule == RULE_EKF:
         R_eff = vr + hx * (P1[0, 0] * hx + P1[0, 1] * hy) + hy * (P1[1, 0] * hx + P1[1, 1] * hy)
         _ekf_range_update(x, P, hx, hy, r - dist, R_eff, K, W)
+        return nis
+    if rule == RULE_DCI:
+        _dci_range_update(x, P, hx, hy, r - dist, P1, vr, weight, K, W)
         return nis
     # sigma points of m = [p1, p2, r], C = blockdiag(P1, P2, var_r)
     m = (p1x, p1y, x[0], x[1], r)
@@ -703,6 +856,9 @@ def _range_update(x, P, Pi, Pk, Ps, keep, carry, carry_sent, p1x, p1y, P1, P1i, 
     if rule == RULE_UT_KF:
         _fix_update(x, P, y[0], y[1], Py, K, W)  # a linear position update with R = P*
         return nis
+    if rule == RULE_ICI:
+        _ici_update(x, P, y, Py, K, W)
+        return nis
     if rule == RULE_SCI_RADIAL:
         _sci_radial_update(x, P, Pi, Pk, Ps, keep, carry_sent, y, Py, hx, hy, vr, P1i,
                            iterations, W, K, Pb)  # fmt: skip
@@ -726,7 +882,8 @@ def _store(xs, Ps, r, m, k, x, P, o, n):
 def _agents_run(
     r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr, part_link,
     part_agent, part_keep, reset_kept, reset_sent, slot, motion, F, Q, odom, density, dt, rule,
-    Wm, Wc, gamma2, fuse_with_fix, iterations, gate, xs, Ps, nis_sum, nis_count, rejected,
+    weight, Wm, Wc, gamma2, fuse_with_fix, iterations, gate, xs, Ps, nis_sum, nis_count,
+    rejected,
 ):  # fmt: skip
     """Run ``r`` of :func:`agents_filter`."""
     N, n = x0.shape[1], x0.shape[2]
@@ -821,7 +978,8 @@ def _agents_run(
                     v = _range_update(
                         x[a], P[a], Pi[a], Pk[a], Pt[a], part_keep[m], keep_kept[a],
                         keep_sent[a], sent_p[j, 0], sent_p[j, 1], sent_P[j], sent_Pi[j],
-                        ranges[r, e, k], var_r[r, e], rule, Wm, Wc, gamma2, iterations, gate,
+                        ranges[r, e, k], var_r[r, e], rule, weight, Wm, Wc, gamma2,
+                        iterations, gate,
                         sig, Y, W, L, K, y, Py, Pb, zero2,
                     )  # fmt: skip
                     if v > gate:
@@ -843,8 +1001,8 @@ def _agents_run(
 def agents_filter(
     start, stop, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr,
     part_link, part_agent, part_keep, reset_kept, reset_sent, slot, motion, F, Q, odom,
-    density, dt, rule, Wm, Wc, gamma2, fuse_with_fix, iterations, gate, xs, Ps, nis_sum,
-    nis_count, rejected,
+    density, dt, rule, weight, Wm, Wc, gamma2, fuse_with_fix, iterations, gate, xs, Ps,
+    nis_sum, nis_count, rejected,
 ):  # fmt: skip
     """Every agent's filter over runs start..stop-1 (its numpy path:
     coopfg.estimators.decentralized.filter_agents); without the GIL, so that threads can
@@ -855,7 +1013,8 @@ def agents_filter(
     then, unless ``rule`` is RULE_NONE, each agent a fuses the ranges of its partners
     part_agent[m] over links part_link[m], m in part_ptr[a]:part_ptr[a+1]
     (TeamScenario.partners' order), where the range is usable, the partner's broadcast
-    delivered, and (unless fuse_with_fix) a has no fix this epoch. The split's bookkeeping
+    delivered, and (unless fuse_with_fix) a has no fix this epoch (``weight``: the rule's
+    one parameter, RULE_DCI's own CI weight). The split's bookkeeping
     (coopfg.estimators.split_schedule.split_schedule): reset_kept, reset_sent (R, N, K+1)
     bool, whether an agent's Pi and broadcast part keep only what its epoch-k broadcast
     does not reveal after epoch k, part_keep[m] what of a fusion stays its own (KEEP_*).
@@ -868,8 +1027,8 @@ def agents_filter(
         _agents_run(
             r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, delivered, part_ptr,
             part_link, part_agent, part_keep, reset_kept, reset_sent, slot, motion, F, Q, odom,
-            density, dt, rule, Wm, Wc, gamma2, fuse_with_fix, iterations, gate, xs, Ps,
-            nis_sum, nis_count, rejected,
+            density, dt, rule, weight, Wm, Wc, gamma2, fuse_with_fix, iterations, gate, xs,
+            Ps, nis_sum, nis_count, rejected,
         )  # fmt: skip
 
 
