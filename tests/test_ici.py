@@ -87,7 +87,7 @@ def test_the_slope_is_the_objectives_derivative(rng):
         np.testing.assert_allclose(ici_slope(w, A, R), fd, rtol=1e-5, atol=1e-7)
         fused = ici_update(np.zeros((1, 4)), P, np.zeros((1, 2)), R, H)
 
-        def central(v, h=1e-5):
+        def central(v, h=1e-5, A=A, R=R):
             return float(_ici_shrink(np.array([v + h]), A, R)[0]
                          - _ici_shrink(np.array([v - h]), A, R)[0]) / (2 * h)  # fmt: skip
 
