@@ -221,3 +221,63 @@ def test_what_the_blocks_leave_out_never_hides_the_anees_shown():
 def test_units_exactly_at_n_count_for_neither_side():
     assert nees_test(np.full(12, 2.0), 2).verdict == "consistent"
     assert sign_test(np.full(12, 2.0), 2) == "consistent"
+
+
+@pytest.fixture(scope="module")
+def frozen_team_verdicts():
+    """The recording-level verdicts (time blocks) of the non-anchors' ANEES on 40 simulated
+    team recordings of 20 runs each (:func:`coopfg.simulation.frozen.frozen_team`: the runs
+    share one truth, ranges and delivered broadcasts), CV truth: a mutual ring with lost
+    broadcasts and a one-way chain, for the estimators that claim consistency by a CI
+    bound and for naive-ekf, which reuses information."""
+    from coopfg.estimators.registry import make_estimator
+    from coopfg.evaluation.metrics import nees
+    from coopfg.simulation.frozen import frozen_team
+    from coopfg.simulation.team import team_from_options
+
+    cfg = ScenarioConfig(epochs=300, truth_motion="cv", range_std=2.0)
+    out = {}
+    for n, topology, mutual, drop in ((4, "ring", True, 0.3), (5, "chain", False, 0.0)):
+        spec = team_from_options(cfg, n, 1, topology, mutual, comm_drop=drop)
+        verdicts = {name: [] for name in ("dci", "dmv", "naive-ekf")}
+        for recording in range(40):
+            team = frozen_team(spec, cfg, 5, 20, recording)
+            for name in verdicts:
+                e = make_estimator(name).estimate(team)
+                err = e.x[:, 1:, :, :2] - team.truth[:, 1:, :, :2]
+                series = nees(err, e.P[:, 1:, :, :2, :2])[..., 1:].mean(axis=(0, 1))
+                verdicts[name].append(nees_test_in_time(series, 2).verdict)
+        out[topology] = verdicts
+    return out
+
+
+def test_frozen_teams_share_the_recording_and_redraw_only_the_synthetic_noise():
+    from coopfg.simulation.frozen import frozen_team
+    from coopfg.simulation.team import team_from_options
+
+    cfg = ScenarioConfig(epochs=40, truth_motion="cv")
+    spec = team_from_options(cfg, 4, 1, "ring", True, comm_drop=0.3)
+    team = frozen_team(spec, cfg, 3, 4)
+    for shared in (team.truth, team.ranges, team.delivered, team.fix_mask):
+        assert np.array_equal(shared[0], shared[3], equal_nan=True)
+    ok = team.fix_mask[0]
+    assert ok[1:].any()  # the non-anchors have fixes to redraw
+    assert not np.allclose(team.fix[0][ok], team.fix[1][ok])  # each run's own fix noise
+    assert not np.allclose(team.x0[0], team.x0[1])  # and its own initial errors
+    assert not team.delivered[0].all()  # the recording's losses, shared
+
+
+@pytest.mark.parametrize("topology", ["ring", "chain"])
+@pytest.mark.parametrize("name", ["dci", "dmv"])
+def test_ci_bounds_are_not_optimistic_on_simulated_team_recordings(frozen_team_verdicts,
+                                                                   topology, name):  # fmt: skip
+    """dci and dmv claim consistency (a CI bound): on recordings, whose runs share one
+    truth, their verdict is consistent or conservative but on few (measured: never in 80
+    recordings; a consistent estimator is told wrongly on ~5-7%); naive-ekf on the same
+    recordings is told optimistic on most (measured 74 of 80), so the test can fail."""
+    verdicts = frozen_team_verdicts[topology]
+    told = [v for v in verdicts[name] if v != "not enough data to tell"]
+    assert len(told) >= 28, len(told)  # blocks enough to say something on most
+    assert np.mean([v in ("optimistic", "mixed") for v in told]) <= 0.1
+    naive = verdicts["naive-ekf"]
+    assert np.mean([v == "optimistic" for v in naive]) >= 0.75

@@ -8,6 +8,8 @@ included), the odometry and the fix schedule; each of the ``runs`` runs keeps on
 fix noise and initial errors, drawn exactly as the simulator draws them. A verdict on such
 runs is a verdict on one recording, and its claim can be checked over many recordings
 (``tests/test_recording_inference.py``, ``experiments/consistency_report.py``).
+:func:`frozen_team` does the same for any team: one run's truth, ranges, odometry, fix
+schedule and delivered broadcasts, each run's own fix noise and initial errors.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 
 from coopfg.config import ScenarioConfig
 from coopfg.simulation.pair import generate
-from coopfg.simulation.team import TeamScenario
+from coopfg.simulation.team import TeamScenario, TeamSpec, generate_team
 
 #: run indices of the redrawn runs start here, so they never coincide with a recording's
 _RUN_OFFSET = 2**40
@@ -62,3 +64,40 @@ def frozen_recording(config: ScenarioConfig, seed: int, runs: int,
         heading0=rec.heading[:, :, 0] + (own.heading0 - own.heading[:, :, 0]),
         path=shared(rec.path),
     )  # fmt: skip
+
+
+def frozen_team(spec: TeamSpec, config: ScenarioConfig, seed: int, runs: int,
+                recording: int = 0) -> TeamScenario:  # fmt: skip
+    """``runs`` runs of the team ``spec`` sharing run ``recording`` of ``seed``: its truth,
+    ranges (their noise included), odometry, fix schedule and the broadcasts that got
+    through, as a recorded team's runs share them; each run's initial errors are those
+    of run ``2**40 + recording * runs + i`` of ``seed`` (drawn as the simulator draws
+    them), its fix noise at the recording's fix epochs each agent's fix std times
+    N(0, 1) from a stream of its own per recording. The pool's per-run factors are the
+    recording's."""
+    if runs < 1:
+        raise ValueError("frozen_team: runs must be >= 1")
+    rec = generate_team(spec, config, seed, [recording])
+    own = generate_team(spec, config, seed, _RUN_OFFSET + recording * runs + np.arange(runs))
+    R = runs
+
+    def shared(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else np.broadcast_to(a[:1], (R, *a.shape[1:])).copy()
+
+    truth, fix_mask, fix_std = shared(rec.truth), shared(rec.fix_mask), shared(rec.fix_std)
+    # the pair's stream is (_RUN_OFFSET, recording); a team's has a third key
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_RUN_OFFSET, recording,
+                                                                        1)))  # fmt: skip
+    noise = fix_std[:, :, None, None] * rng.standard_normal(truth[..., :2].shape)
+    fix = np.where(fix_mask[..., None], truth[..., :2] + noise, np.nan)
+    x0 = truth[:, :, 0] + (own.x0 - own.truth[:, :, 0])
+    heading0 = None if rec.heading is None else \
+        rec.heading[:, :, 0] + (own.heading0 - own.heading[:, :, 0])  # fmt: skip
+    pool = {f: shared(getattr(rec, f)) for f in TeamScenario.POOL_FIELDS}
+    return dataclasses.replace(
+        own, truth=truth, ranges=shared(rec.ranges), range_mask=shared(rec.range_mask),
+        range_std=shared(rec.range_std), delivered=shared(rec.delivered), fix=fix,
+        fix_mask=fix_mask, fix_std=fix_std, x0=x0, odom=shared(rec.odom),
+        heading=shared(rec.heading), heading0=heading0, **pool,
+    )  # fmt: skip
+
