@@ -61,7 +61,7 @@ def prepared(body: str, test: str | None, cwd: Path) -> str | None:
                 old, new = (s.strip() for s in pair.split("=>"))
                 assert old in body, f"the block has no {old!r} to replace"
                 body = body.replace(old, new)
-    body = re.sub(r"(?<![\w/.])tests/", f"{ROOT}/tests/", body)
+    body = re.sub(r"(?<![\w/.])(tests|experiments)/", rf"{ROOT}/\1/", body)
     body = body.replace("../shared/", f"{SHARED}/")
     return body
 
