@@ -72,3 +72,19 @@ def test_summary_and_timings_say_it_per_agent_and_epoch(tmp_path):
     runs = pd.read_csv(out / "runs.csv")
     r = runs[(runs["estimator"] == "ut-sci") & (runs["agent"] == "team")]["numbers_sent"]
     assert team.loc["ut-sci", "numbers_sent"] == pytest.approx(r.mean())
+
+
+def test_timings_say_the_compute_per_agent_update(tmp_path):
+    """timings.csv's microseconds per agent-update are its seconds over runs x agents x
+    epochs, counted here from the command (3 agents, 4 runs, 20 epochs; the pair: 2
+    agents), as ``coopfg bench`` reports them."""
+    for extra, agents in ((["--agents", "3"], 3), ([], 2)):
+        out = tmp_path / f"c{agents}"
+        argv = ["compare", *extra, "--runs", "4", "--epochs", "20", "--workers", "1",
+                "--estimators", "ut-sci,central-ekf", "--no-progress", "--out", str(out)]
+        assert main(argv) in (0, None)
+        t = pd.read_csv(out / "timings.csv").set_index("estimator")
+        for name in ("ut-sci", "central-ekf"):
+            want = 1e6 * t.loc[name, "seconds"] / (4 * agents * 20)
+            assert t.loc[name, "us_per_agent_update"] == pytest.approx(want, rel=1e-12)
+            assert t.loc[name, "us_per_agent_update"] > 0

@@ -274,18 +274,27 @@ class MonteCarloResult:
                 df[c] = np.nan
         return df[SUMMARY_COLUMNS + [c for c in df.columns if c not in SUMMARY_COLUMNS]]
 
-    def timings(self) -> pd.DataFrame:
+    def timings(self, agents: int = 2) -> pd.DataFrame:
         """Compute time per estimator (``timings.csv``): kept apart from the results, which
-        are byte-identical for the same inputs and code while timings never are."""
+        are byte-identical for the same inputs and code while timings never are. With the
+        seconds per run, the microseconds per agent-update, seconds / (runs x ``agents`` x
+        epochs) (the pair is a team of two; a team passes its size), as ``coopfg bench``
+        reports it."""
+        runs = [self.n_runs(n) for n in self.estimators]
+        seconds = [self.seconds[n] for n in self.estimators]
+        updates = [r * agents * (len(self.epoch_sums[n]["sq_error_sum"]) - 1)
+                   for r, n in zip(runs, self.estimators, strict=True)]  # fmt: skip
         return pd.DataFrame(
             {
                 "estimator": list(self.estimators),
-                "runs": [self.n_runs(n) for n in self.estimators],
-                "seconds": [self.seconds[n] for n in self.estimators],
-                "seconds_per_run": [self.seconds[n] / self.n_runs(n) for n in self.estimators],
+                "runs": runs,
+                "seconds": seconds,
+                "seconds_per_run": [s / r for s, r in zip(seconds, runs, strict=True)],
+                "us_per_agent_update": [1e6 * s / u if u else float("nan")
+                                        for s, u in zip(seconds, updates, strict=True)],
                 SENT_COLUMN: [self.numbers_sent(n) for n in self.estimators],
             }
-        )
+        )  # fmt: skip
 
     def numbers_sent(self, name: str) -> float:
         """The numbers ``name``'s messages carried per agent and epoch, over the team and

@@ -18,8 +18,11 @@ import pandas as pd
 from coopfg.config import FilterConfig, ScenarioConfig
 from coopfg.runners.chunks import ChunkResult, chunk_indices
 from coopfg.runners.montecarlo import BOUNDS, Job, MonteCarloResult, run_chunk, run_jobs
-from coopfg.runners.rows import group_chunk
+from coopfg.runners.rows import TEAM_GROUP, group_chunk
 from coopfg.simulation.team import TeamSpec
+
+#: the groups of several agents (:func:`coopfg.runners.rows.groups`); the rest are agents
+AGGREGATES = ("anchors", "others", TEAM_GROUP)
 
 
 @dataclass
@@ -64,7 +67,10 @@ class TeamResult:
         )
 
     def timings(self) -> pd.DataFrame:
-        return next(iter(self.by_group.values())).timings()
+        """:meth:`MonteCarloResult.timings` of the team (one group's: every group shares
+        the estimators' seconds), per agent-update over its agents."""
+        agents = sum(g not in AGGREGATES for g in self.by_group)
+        return next(iter(self.by_group.values())).timings(agents)
 
 
 def run_team_monte_carlo(
