@@ -72,6 +72,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.engine import BDA_KERNEL, compiled_bda, use_kernel
 from coopfg.estimators.fusion import kf_update
 from coopfg.estimators.gate import rejected_entry, without_rejected
 from coopfg.estimators.inputs import TeamInputs
@@ -109,10 +110,46 @@ class BDA(Estimator):
         """Numbers the source returns on a mutual link: the target's updated x and S."""
         return n + symmetric(n)
 
+    def kernel(self) -> str | None:
+        """The compiled form (:mod:`coopfg.estimators.kernels_team`, tested equal), for this
+        class only: a subclass runs the numpy path it may change."""
+        return BDA_KERNEL if type(self) is BDA and use_kernel(self.filter_config.engine) else None
+
     def estimate(self, team: TeamScenario) -> Estimates:
         """Every agent's estimates (module docstring)."""
+        inputs = TeamInputs.of(team, self.filter_config)
+        if self.kernel() is not None:
+            xs, Ps, nis_sum, nis_count, rejected = compiled_bda(team, inputs.model,
+                                                                self.filter_config)  # fmt: skip
+            rejected = int(rejected.sum())
+        else:
+            xs, Ps, nis_sum, nis_count, rejected = self.estimate_numpy(team, inputs)
+        skipped = {**team.skipped_counts(), **rejected_entry(inputs.gate, rejected)}
+        return Estimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
+                         motion=inputs.model.name, sent=self.sent(team, inputs))  # fmt: skip
+
+    def sent(self, team: TeamScenario, inputs: TeamInputs) -> np.ndarray:
+        """The numbers each agent's messages carried over a run (R, N): a request for every
+        usable range an end fusing it could use, a reply where the request arrived on a
+        mutual link (module docstring); what is sent does not depend on the estimates."""
+        n, fc = inputs.model.dim, self.filter_config
+        sent = np.zeros((team.runs, team.agents))
+        for k in range(1, team.epochs + 1):
+            for e, (s, t) in enumerate(team.links):
+                s, t = int(s), int(t)
+                free_s = inputs.free(s, k, fc.fuse_range_with_fix)
+                ok = inputs.range_ok[:, e, k]
+                if team.mutual[e]:
+                    asked = ok & (free_s | inputs.free(t, k, fc.fuse_range_with_fix))
+                    sent[:, s] += self.reply_size(n) * (asked & team.delivered[:, s, t, k])
+                else:
+                    asked = ok & free_s
+                sent[:, t] += self.request_size(n) * asked
+        return sent
+
+    def estimate_numpy(self, team: TeamScenario, inputs: TeamInputs):
+        """The readable numpy path: (x, P, NIS sums, NIS counts, ranges rejected)."""
         fc = self.filter_config
-        inputs = TeamInputs.of(team, fc)
         model, gate, H_fix = inputs.model, inputs.gate, inputs.H_fix
         fix_ok, range_ok, R_fix, var_r = inputs.fix_ok, inputs.range_ok, inputs.R_fix, inputs.var_r
         n, N, R, K = model.dim, team.agents, team.runs, team.epochs
@@ -130,7 +167,6 @@ class BDA(Estimator):
         nis_sum = np.zeros((R, N, K + 1))
         nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
         rejected = 0
-        sent = np.zeros((R, N))
         xs[:, :, 0], Ps[:, :, 0] = x, S
         for k in range(1, K + 1):
             for a in range(N):
@@ -155,20 +191,14 @@ class BDA(Estimator):
                 to_s, to_t = team.delivered[:, s, t, k], team.delivered[:, t, s, k]
                 ok = range_ok[:, e, k]
                 if team.mutual[e]:  # the exchange, into both ends
-                    asked = ok & (free_s | free_t)
-                    g, both = asked & to_s & to_t, True
-                    sent[:, s] += self.reply_size(n) * (asked & to_s)
+                    g, both = ok & (free_s | free_t) & to_s & to_t, True
                 else:  # the source alone, with the target's message
-                    asked = ok & free_s
-                    g, both = asked & to_s, False
-                sent[:, t] += self.request_size(n) * asked
+                    g, both = ok & free_s & to_s, False
                 if g.any():
                     rejected += self._update(x, S, sig, lam, s, t, g, both, team.ranges[:, e, k],
                                              var_r[:, e], gate, nis_sum, nis_count, k)
             xs[:, :, k], Ps[:, :, k] = x, S
-        skipped = {**team.skipped_counts(), **rejected_entry(gate, rejected)}
-        return Estimates(self.name, xs, Ps, skipped, nis_sum, nis_count, motion=model.name,
-                         sent=sent)  # fmt: skip
+        return xs, Ps, nis_sum, nis_count, rejected
 
     @staticmethod
     def _update(x, S, sig, lam, i, j, g, both, r, var_r, gate, nis_sum, nis_count, k) -> int:

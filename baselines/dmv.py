@@ -59,6 +59,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.engine import DMV_KERNEL, compiled_dmv, use_kernel
 from coopfg.estimators.fusion import joseph, kf_update
 from coopfg.estimators.gate import rejected_entry
 from coopfg.estimators.inputs import TeamInputs
@@ -109,8 +110,25 @@ class DMV(Estimator):
                "cross-covariance is known")  # fmt: skip
     consistency_caveat = None  # a CI bound, and exact joint updates: consistent
 
+    def kernel(self) -> str | None:
+        """The compiled form (:mod:`coopfg.estimators.kernels_team`, tested equal), for this
+        class only: a subclass runs the numpy path it may change."""
+        return DMV_KERNEL if type(self) is DMV and use_kernel(self.filter_config.engine) else None
+
     def estimate(self, team: TeamScenario) -> Estimates:
         """Every agent's estimates (module docstring)."""
+        if self.kernel() is None:
+            return self.estimate_numpy(team)
+        inputs = TeamInputs.of(team, self.filter_config)
+        n = inputs.model.dim
+        xs, Ps, nis_sum, nis_count, rejected, sent = compiled_dmv(
+            team, inputs.model, self.filter_config, 2 + symmetric(2), n + symmetric(n))
+        skipped = {**team.skipped_counts(), **rejected_entry(inputs.gate, int(rejected.sum()))}
+        return Estimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
+                         motion=inputs.model.name, sent=sent)  # fmt: skip
+
+    def estimate_numpy(self, team: TeamScenario) -> Estimates:
+        """The readable numpy path (module docstring)."""
         fc = self.filter_config
         inputs = TeamInputs.of(team, fc)
         model, gate, H_fix = inputs.model, inputs.gate, inputs.H_fix

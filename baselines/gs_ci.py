@@ -61,6 +61,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.engine import GSCI_KERNEL, compiled_gsci, use_kernel
 from coopfg.estimators.fusion import inv_small, symmetrize
 from coopfg.estimators.gate import rejected_entry
 from coopfg.estimators.inputs import TeamInputs
@@ -110,10 +111,59 @@ class GSCI(Estimator):
     #: the weight of an agent's own team estimate in the CI of its neighbours'
     own_weight = 0.8
 
+    def kernel(self) -> str | None:
+        """The compiled form (:mod:`coopfg.estimators.kernels_team`, tested equal), for this
+        class only: a subclass runs the numpy path it may change."""
+        own = type(self) is GSCI and use_kernel(self.filter_config.engine)
+        return GSCI_KERNEL if own else None
+
     def estimate(self, team: TeamScenario) -> Estimates:
         """Every agent's estimate of itself (module docstring)."""
+        inputs = TeamInputs.of(team, self.filter_config)
+        active = self.talks(team, inputs)
+        if self.kernel() is not None:
+            xs, Ps, nis_sum, nis_count, rejected = compiled_gsci(
+                team, inputs.model, self.filter_config, self.neighbours(team), active,
+                self.own_weight)  # fmt: skip
+            rejected = int(rejected.sum())
+        else:
+            xs, Ps, nis_sum, nis_count, rejected = self.estimate_numpy(team, inputs, active)
+        skipped = {**team.skipped_counts(), **rejected_entry(inputs.gate, rejected)}
+        sent = self.sent(team, inputs, active)
+        return Estimates(self.name, xs, Ps, skipped, nis_sum, nis_count,
+                         motion=inputs.model.name, sent=sent)  # fmt: skip
+
+    @staticmethod
+    def neighbours(team: TeamScenario) -> list[list[int]]:
+        """Each agent's neighbours, ascending: the other end of every link it is on."""
+        return [sorted({int(b) for e in team.links for a2, b in (e, e[::-1]) if a2 == a})
+                for a in range(team.agents)]  # fmt: skip
+
+    def talks(self, team: TeamScenario, inputs: TeamInputs) -> np.ndarray:
+        """(R, N, K+1) who broadcasts when: a usable range that an end fuses, on one of
+        its links (module docstring)."""
+        fix_ok, range_ok = inputs.fix_ok, inputs.range_ok
+        free = np.ones_like(fix_ok) if self.filter_config.fuse_range_with_fix else ~fix_ok
+        active = np.zeros(fix_ok.shape, dtype=bool)
+        for e, (s_, t_) in enumerate(team.links):
+            fusable = range_ok[:, e] & (free[:, s_] | (bool(team.mutual[e]) & free[:, t_]))
+            active[:, int(s_)] |= fusable
+            active[:, int(t_)] |= fusable
+        return active
+
+    def sent(self, team: TeamScenario, inputs: TeamInputs, active: np.ndarray) -> np.ndarray:
+        """The numbers each agent sent over a run (R, N): its team estimate in each epoch it
+        broadcasts, and its odometry every epoch with the unicycle model."""
+        n, N = inputs.model.dim, team.agents
+        odometry = np.zeros(N)  # numbers an epoch: each moving agent's odometry (unicycle)
+        if inputs.model.name == "unicycle":
+            odometry[[a for a in range(N) if a not in team.static_agents]] = 3.0
+        D = N * n
+        return (D + symmetric(D)) * active[:, :, 1:].sum(axis=-1) + odometry * team.epochs
+
+    def estimate_numpy(self, team: TeamScenario, inputs: TeamInputs, active: np.ndarray):
+        """The readable numpy path: (x, P, NIS sums, NIS counts, ranges rejected)."""
         fc = self.filter_config
-        inputs = TeamInputs.of(team, fc)
         model, gate, fix_ok, range_ok = inputs.model, inputs.gate, inputs.fix_ok, inputs.range_ok
         n, N, R, K = model.dim, team.agents, team.runs, team.epochs
         D = N * n
@@ -126,25 +176,12 @@ class GSCI(Estimator):
             P0[:, s, s] = model.initial(a)[1]
         X = np.repeat(X0[:, None], N, axis=1)  # (R, N, D): agent i's estimate of the team
         P = np.repeat(P0[:, None], N, axis=1)
-        neighbours = [sorted({int(b) for e in team.links for a2, b in (e, e[::-1]) if a2 == a})
-                      for a in range(N)]  # fmt: skip
+        neighbours = self.neighbours(team)
         partners = [team.partners(a) for a in range(N)]
-        # who broadcasts when: a usable range that an end fuses, on one of its links
-        free = np.ones_like(fix_ok) if fc.fuse_range_with_fix else ~fix_ok  # (R, N, K+1)
-        active = np.zeros((R, N, K + 1), dtype=bool)
-        for e, (s_, t_) in enumerate(team.links):
-            fusable = range_ok[:, e] & (free[:, s_] | (bool(team.mutual[e]) & free[:, t_]))
-            active[:, int(s_)] |= fusable
-            active[:, int(t_)] |= fusable
         xs, Ps = np.empty((R, N, K + 1, n)), np.empty((R, N, K + 1, n, n))
         nis_sum = np.zeros((R, N, K + 1))
         nis_count = np.zeros((R, N, K + 1), dtype=np.int64)
         rejected = 0
-        message = D + symmetric(D)
-        odometry = np.zeros(N)  # numbers an epoch: each moving agent's odometry (unicycle)
-        if model.name == "unicycle":
-            odometry[[a for a in range(N) if a not in team.static_agents]] = 3.0
-        sent = np.zeros((R, N))
 
         def store(k):
             for a in range(N):
@@ -166,12 +203,9 @@ class GSCI(Estimator):
                         rejected += self._range(X, P, a, j, g, team.ranges[:, e, k], var_r[:, e],
                                                 gate, n, nis_sum, nis_count, k)  # fmt: skip
             talks = active[:, :, k]  # (R, N): who broadcasts in this epoch
-            sent += message * talks + odometry
             self._communicate(X, P, neighbours, team.delivered[..., k] & talks[:, None, :])
             store(k)
-        skipped = {**team.skipped_counts(), **rejected_entry(gate, rejected)}
-        return Estimates(self.name, xs, Ps, skipped, nis_sum, nis_count, motion=model.name,
-                         sent=sent)  # fmt: skip
+        return xs, Ps, nis_sum, nis_count, rejected
 
     @staticmethod
     def _fix(X, P, a, f, z, var, n):

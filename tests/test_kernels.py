@@ -16,9 +16,17 @@ CASES = {
     "pool": pool_config(epochs=150),
     "donut-random-fixes": ScenarioConfig(epochs=150, path="donut", a2_fix_schedule="random"),
 }
+#: gs-ci's team estimates are EKFs whose covariance it downdates as P - K S K' and
+#: re-inverts each epoch it talks: where an agent goes long unfixed (P ~ 1000 m^2 on the
+#: donut pair, a range of 1 m std then takes off nearly all of P along the line of sight)
+#: the two engines' round-off grows to a relative 4e-8 in P and 4e-9 in x (7e-8 m) before
+#: a fix resets it (measured; 2e-11 on the pool's pair); the others agree to 1e-9
+LOOSER = {"gs-ci": {"rtol": 1e-7, "atol": 1e-8}}
+
+
 #: every pair estimator with a compiled form
 COMPILED = ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "a2-only", "dci",
-            "ut-ici"]
+            "ut-ici", "bda", "dmv", "gs-ci"]
 
 
 def _both_engines(name, sc, **options):
@@ -37,13 +45,16 @@ def test_kernel_equals_numpy_path(case, name, motion, fuse):
     sc.ranges[0, 0, 5], sc.ranges[1, 0, 7] = np.nan, -1.0  # skipped by both
     a, b = _both_engines(name, sc, motion=motion, fuse_range_with_fix=fuse)
     assert a.x.shape == b.x.shape == (40, 151, 4 if motion == "cv" else 3)
-    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(a.P, b.P, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(a.x, b.x, **LOOSER.get(name, {"rtol": 0.0, "atol": 1e-9}))
+    np.testing.assert_allclose(a.P, b.P, **LOOSER.get(name, {"rtol": 1e-9, "atol": 1e-9}))
     if name == "a2-only":
         assert a.nis is None and b.nis is None
     else:
-        np.testing.assert_allclose(a.nis, b.nis, rtol=1e-9, atol=1e-9)
-        assert np.isfinite(b.nis).sum() > 40 * 20
+        np.testing.assert_allclose(a.nis, b.nis, **LOOSER.get(name, {"rtol": 1e-9, "atol": 1e-9}))
+        # dmv fuses no range of the paper's pair: A2 is never n times less certain along
+        # the line of sight than A1 and the range noise together (g <= n, its weight 1);
+        # its CI and exact updates are compared on the teams below
+        assert np.isfinite(b.nis).sum() > 40 * 20 or name == "dmv"
     assert a.skipped == b.skipped and a.motion == b.motion
 
 
@@ -130,7 +141,7 @@ def test_coincident_agents_in_the_kernel():
 
 @pytest.mark.parametrize(
     "name", ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "solo", "dci",
-             "ut-ici"])
+             "ut-ici", "bda", "dmv", "gs-ci"])
 @pytest.mark.parametrize("motion", ["cv", "unicycle"])
 @pytest.mark.parametrize("fuse", [False, True])
 def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
@@ -154,7 +165,8 @@ def test_team_kernel_equals_the_numpy_agents_loop(name, motion, fuse):
     compiled = make_estimator(name, FilterConfig(engine="numba", **options))
     a, b = numpy.estimate(team), compiled.estimate(team)
     assert b.x.shape == a.x.shape == (12, 4, 81, 4 if motion == "cv" else 3)
-    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(b.x, a.x, **LOOSER.get(name, {"rtol": 0.0, "atol": 1e-8}))
+    np.testing.assert_array_equal(b.sent, a.sent)  # dmv's depends on which ranges were exact
     np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-8)  # P of a never-fixed agent ~1e4
     assert a.skipped == b.skipped
     if name == "solo":

@@ -44,6 +44,9 @@ def set_kernel_threads(threads: int) -> None:
 #: (:meth:`coopfg.estimators.base.Estimator.kernel`)
 AGENTS_KERNEL = "agents_filter"
 CENTRAL_KERNEL = "central_ekf_filter"
+BDA_KERNEL = "bda_filter"
+DMV_KERNEL = "dmv_filter"
+GSCI_KERNEL = "gsci_filter"
 
 
 @contextmanager
@@ -219,3 +222,79 @@ def compiled_central_ekf(team: TeamScenario, model: MotionModel, filter_config):
     )  # fmt: skip
     run_split(kn.central_ekf_filter, R, args)
     return xs, Ps, nis_sum, nis_count, rejected
+
+
+def _team_arrays(team: TeamScenario, model: MotionModel, filter_config) -> tuple:
+    """The arrays :func:`coopfg.estimators.kernels_team`'s kernels share, in their order,
+    and the outputs they fill: x0, P0, the measurements, links, mutual, delivered, the
+    motion arrays, fuse_range_with_fix and the gate; xs, Ps, NIS sums and counts and the
+    ranges rejected (R,)."""
+    R, N, K, n = team.runs, team.agents, team.epochs, model.dim
+    x0 = np.empty((R, N, n))
+    P0 = np.empty((R, N, n, n))
+    for a in range(N):
+        x0[:, a], P0[:, a] = model.initial(a)
+    inputs = (
+        x0, P0, *_measurement_arrays(team), np.ascontiguousarray(team.links, dtype=np.int64),
+        np.ascontiguousarray(team.mutual, dtype=np.bool_), team.delivered,
+        *_motion_arrays(team, model), filter_config.fuse_range_with_fix,
+        nis_threshold(filter_config.range_gate),
+    )  # fmt: skip
+    outputs = (np.empty((R, N, K + 1, n)), np.empty((R, N, K + 1, n, n)),
+               np.zeros((R, N, K + 1)), np.zeros((R, N, K + 1), dtype=np.int64),
+               np.zeros(R, dtype=np.int64))  # fmt: skip
+    return inputs, outputs
+
+
+def compiled_bda(team: TeamScenario, model: MotionModel, filter_config):
+    """``bda`` through :func:`coopfg.estimators.kernels_team.bda_filter`: x (R, N, K+1, n),
+    P, NIS sums and counts (R, N, K+1) and the ranges the gate rejected (R,), as
+    :meth:`baselines.bda.BDA.estimate_numpy` computes them."""
+    from coopfg.estimators import kernels_team as kt
+
+    inputs, outputs = _team_arrays(team, model, filter_config)
+    run_split(kt.bda_filter, team.runs, (*inputs, *outputs))
+    return outputs
+
+
+def compiled_dmv(team: TeamScenario, model: MotionModel, filter_config, small: int, full: int):
+    """``dmv`` through :func:`coopfg.estimators.kernels_team.dmv_filter`: as
+    :func:`compiled_bda`'s, and the numbers each agent sent (R, N) (``small`` a CI
+    broadcast, ``full`` an exact exchange's estimate)."""
+    from coopfg.estimators import kernels_team as kt
+
+    inputs, outputs = _team_arrays(team, model, filter_config)
+    sent = np.zeros((team.runs, team.agents))
+    run_split(kt.dmv_filter, team.runs, (*inputs, small, full, *outputs, sent))
+    return (*outputs, sent)
+
+
+def compiled_gsci(team: TeamScenario, model: MotionModel, filter_config,
+                  neighbours: list[list[int]], active: np.ndarray, own_weight: float):  # fmt: skip
+    """``gs-ci`` through :func:`coopfg.estimators.kernels_team.gsci_filter`, with each
+    agent's ``neighbours``, who broadcasts when (``active`` (R, N, K+1)) and the weight of
+    an agent's own team estimate: as :func:`compiled_bda`'s outputs."""
+    from coopfg.estimators import kernels_team as kt
+
+    R, N, K, n = team.runs, team.agents, team.epochs, model.dim
+    x0 = np.empty((R, N, n))
+    P0 = np.empty((R, N, n, n))
+    for a in range(N):
+        x0[:, a], P0[:, a] = model.initial(a)
+    partners = [team.partners(a) for a in range(N)]
+    part_ptr = np.cumsum([0] + [len(p) for p in partners]).astype(np.int64)
+    part_link = np.array([e for p in partners for e, _ in p], dtype=np.int64)
+    part_agent = np.array([j for p in partners for _, j in p], dtype=np.int64)
+    nb_ptr = np.cumsum([0] + [len(b) for b in neighbours]).astype(np.int64)
+    nb_agent = np.array([j for b in neighbours for j in b], dtype=np.int64)
+    outputs = (np.empty((R, N, K + 1, n)), np.empty((R, N, K + 1, n, n)),
+               np.zeros((R, N, K + 1)), np.zeros((R, N, K + 1), dtype=np.int64),
+               np.zeros(R, dtype=np.int64))  # fmt: skip
+    args = (
+        x0, P0, *_measurement_arrays(team), part_ptr, part_link, part_agent, nb_ptr, nb_agent,
+        team.delivered, np.ascontiguousarray(active), *_motion_arrays(team, model),
+        filter_config.fuse_range_with_fix, nis_threshold(filter_config.range_gate),
+        float(own_weight), *outputs,
+    )  # fmt: skip
+    run_split(kt.gsci_filter, R, args)
+    return outputs
