@@ -53,7 +53,8 @@ CASES = {"one_anchor": "1", "two_anchors": "1,2"}
 REFERENCES = ("isam2", "central-ekf")
 GROUP = "others"  # the non-anchors: whom the ranges localize
 KEEP = {"summary.csv", "summary.md", "timings.csv", "run_info.json", "calibration.json",
-        "calibration.md", "nees.png", "rmse.png", "trajectory_ut-sci.png", "SECONDS"}  # fmt: skip
+        "calibration.md", "nees.png", "rmse.png", "trajectory_ut-sci.png", "SECONDS",
+        "REQUEST"}  # fmt: skip
 #: the peers' range + bearing figures on MR.CLAM (average RMSE [m], no communication
 #: failure), for context only: no published table has range-only figures
 PEERS = {"LS-Cen": 0.258, "LS-BDA": 0.270, "GS-CI": 0.306, "LS-CI": 0.282, "GS-SCI": 0.447}
@@ -72,6 +73,8 @@ def case_argv(args, anchors: str) -> list[str]:
         argv += ["--start", f"{args.start:g}"]
     if args.duration is not None:
         argv += ["--duration", f"{args.duration:g}"]
+    if args.estimators:
+        argv += ["--estimators", args.estimators]
     return argv
 
 
@@ -85,14 +88,35 @@ def execution_argv(args) -> list[str]:
     return out
 
 
+def holds_the_case(out: Path, args, anchors: str) -> bool:
+    """Whether ``out`` holds this case's results already: its run_info.json records the
+    same dataset folder, anchors, runs, seed, start, duration and estimators (else the
+    case is rerun, never read back under another request's header)."""
+    try:
+        info = json.loads((out / "run_info.json").read_text())
+        told = json.loads((out / "REQUEST").read_text())
+    except (OSError, ValueError):
+        return False
+    return (out / "summary.csv").exists() and told == request(args, anchors) \
+        and info.get("runs") == args.runs and info.get("seed") == args.seed  # fmt: skip
+
+
+def request(args, anchors: str) -> dict:
+    """What a case is, recorded beside its results (``REQUEST``)."""
+    return {"root": str(Path(args.root).resolve()), "anchors": anchors, "runs": args.runs,
+            "seed": args.seed, "start": args.start, "duration": args.duration,
+            "estimators": args.estimators}  # fmt: skip
+
+
 def run_case(name: str, argv: list[str], out: Path, args) -> dict:
-    if args.force or not (out / "summary.csv").exists():
+    if args.force or not holds_the_case(out, args, CASES[name]):
         if out.exists():
             shutil.rmtree(out)
         t0 = time.perf_counter()
         if main([*argv, *execution_argv(args), "--out", str(out), "--no-progress"]) != 0:
             raise SystemExit(f"mrclam_benchmark: the case {name} failed")
         (out / "SECONDS").write_text(f"{time.perf_counter() - t0:.0f}\n")
+        (out / "REQUEST").write_text(json.dumps(request(args, CASES[name])) + "\n")
         for path in out.iterdir():
             if path.name not in KEEP:
                 shutil.rmtree(path) if path.is_dir() else path.unlink()
@@ -189,8 +213,10 @@ def write_report(data: str, done: list[dict], args, report: Path) -> None:
     info = done[0]["info"]
     lines = [f"# Range-only MR.CLAM benchmark: {data}", "",
              f"Made by `python experiments/mrclam_benchmark.py --root {args.root_shown} "
-             f"--runs {args.runs}" + (f" --start {args.start:g}" if args.start else "")
+             f"--runs {args.runs}" + (f" --seed {args.seed}" if args.seed else "")
+             + (f" --start {args.start:g}" if args.start else "")
              + (f" --duration {args.duration:g}" if args.duration is not None else "")
+             + (f" --estimators {args.estimators}" if args.estimators else "")
              + "`. The five robots as one team with mutual ranging, no lost broadcasts; "
              "ranges only (no bearings); the window "
              f"{info['window_s']:.0f} s, {info['epochs']} event epochs, motion "
@@ -231,6 +257,8 @@ def main_benchmark(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start", type=float, default=0.0)
     p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--estimators", default=None,
+                   help="as coopfg dataset takes it (default: every estimator)")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--scheduler", default=None)
     p.add_argument("--chunk-size", type=int, default=None)

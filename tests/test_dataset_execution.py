@@ -60,6 +60,13 @@ def test_a_recorded_pair_cut_into_tasks_is_the_pair_in_one_task(mrclam_root):
     assert whole.scenario.usable_ranges().sum() > 0  # a window the ranges shape
     _same(whole.result, split.result)
     assert list(split.result.per_run("isam2").index) == [0, 1, 2, 3, 4]
+    # compute per agent-update over the epochs each run was timed over: both halves as
+    # they ran (the second from the window's start), not the judged epochs alone
+    timed = sum(p.run.epochs for p in parts)
+    assert timed > whole.scenario.epochs
+    t = split.result.timings().set_index("estimator")
+    np.testing.assert_allclose(t["us_per_agent_update"], 1e6 * t["seconds"] / (5 * 2 * timed),
+                               rtol=1e-12)  # fmt: skip
 
 
 def test_a_recorded_team_in_the_same_tasks_is_the_same_wherever_they_run(mrclam_root):

@@ -157,3 +157,39 @@ def test_ut_ici_is_consistent_or_conservative_on_exact_model_teams():
                              cfg, 11, range(30))  # fmt: skip
         e = make_estimator("ut-ici").estimate(team)
         assert others_verdict(team, e) in ("consistent", "conservative"), (n, topology)
+
+
+def test_the_weight_is_continuous_in_its_inputs(monkeypatch):
+    """ICI's weight moves by round-off when its inputs do (a relative 1e-15 on H P H'),
+    on every update of ut-ici on a pair with precise sensors (2 mm ranges and A1 fixes),
+    where the objective is flat to round-off across the finest grid step: the grids
+    alone, and the slope's root taken only in the finest bracket, left w 2.6e-6 apart on 6
+    of 5400 updates (a review found the engines 7e-8 m apart there)."""
+    import coopfg.estimators.fusion as fu
+    from coopfg.config import FilterConfig
+    from coopfg.estimators.registry import make_pair_estimator
+    from coopfg.simulation.pair import generate
+
+    seen = []
+    grid_omega = fu.grid_omega
+
+    def spy(objective, B, *args, **kwargs):
+        seen.append((objective.A.copy(), objective.R.copy()))
+        return grid_omega(objective, B, *args, **kwargs)
+
+    monkeypatch.setattr(fu, "grid_omega", spy)
+    sc = generate(ScenarioConfig(epochs=150, range_std=0.002, a1_fix_std=0.002), 8, range(40))
+    make_pair_estimator("ut-ici", FilterConfig(engine="numpy")).estimate(sc)
+    monkeypatch.setattr(fu, "grid_omega", grid_omega)
+    A = np.concatenate([a for a, _ in seen])
+    R = np.concatenate([r for _, r in seen])
+
+    def weight(A):
+        return fu.grid_omega(fu._ICIShrink(A, R), len(A), slope=lambda w: fu.ici_slope(w, A, R))
+
+    w0 = weight(A)
+    assert ((w0 > 1e-6) & (w0 < 1 - 1e-6)).sum() > 100  # interior weights to move
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        moved = weight(A * (1 + 1e-15 * rng.standard_normal((len(A), 1, 1))))
+        assert np.abs(moved - w0).max() < 1e-9

@@ -16,6 +16,14 @@ CASES = {
     "pool": pool_config(epochs=150),
     "donut-random-fixes": ScenarioConfig(epochs=150, path="donut", a2_fix_schedule="random"),
 }
+#: precise sensors (2 mm ranges and A1 fixes): ICI's objective flat to round-off across its
+#: finest grid step, where the weight's root lay outside the finest bracket (a review: the
+#: engines 7e-8 m apart). Only the range rules: there the whole-team protocols' numerics
+#: (bda's Schmidt factor solved through a pseudo-inverse of a near-singular factor, the
+#: downdates of P along a 2 mm line of sight) put their two engines up to 1e-3 apart
+#: relative (measured: bda with the unicycle model 5.8e-4 m), both at their precision
+PRECISE = ScenarioConfig(epochs=150, range_std=0.002, a1_fix_std=0.002)
+RANGE_RULES = ["ut-sci", "ut-ci", "ut-sci-radial", "naive-ut-kf", "naive-ekf", "dci", "ut-ici"]
 #: gs-ci's team estimates are EKFs whose covariance it downdates as P - K S K' and
 #: re-inverts each epoch it talks: where an agent goes long unfixed (P ~ 1000 m^2 on the
 #: donut pair, a range of 1 m std then takes off nearly all of P along the line of sight)
@@ -40,7 +48,17 @@ def _both_engines(name, sc, **options):
 @pytest.mark.parametrize("motion", ["cv", "unicycle"])
 @pytest.mark.parametrize("fuse", [False, True], ids=["paper", "fuse-range-with-fix"])
 def test_kernel_equals_numpy_path(case, name, motion, fuse):
-    sc = generate(CASES[case], 8, range(40))
+    _equal_engines(CASES[case], name, motion, fuse)
+
+
+@pytest.mark.parametrize("name", RANGE_RULES)
+@pytest.mark.parametrize("motion", ["cv", "unicycle"])
+def test_the_range_rules_kernels_with_precise_sensors(name, motion):
+    _equal_engines(PRECISE, name, motion, False)
+
+
+def _equal_engines(config, name, motion, fuse):
+    sc = generate(config, 8, range(40))
     sc.ranges = sc.ranges.copy()
     sc.ranges[0, 0, 5], sc.ranges[1, 0, 7] = np.nan, -1.0  # skipped by both
     a, b = _both_engines(name, sc, motion=motion, fuse_range_with_fix=fuse)
@@ -398,3 +416,27 @@ def test_numba_num_threads_sets_the_kernels_threads():
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                              check=True, env={**os.environ, **env})  # fmt: skip
         assert out.stdout.strip() == expected
+
+
+def test_the_kernels_ici_gain_where_the_pseudo_measurement_is_ill_conditioned(rng):
+    """The kernel's ICI update against fusion.ici_update where P* has condition numbers up
+    to 1e7 (precise ranging): K = P H' (I + D A)^-1 E agrees, where the difference
+    I - M A it once took lost the state to cancellation (4.5 m at 1e7 here; with the inverse
+    1.1e-8 m, the numpy path's own error there, as a review's 50-digit check found)."""
+    from conftest import random_spd
+
+    from coopfg.estimators import kernels as kn
+    from coopfg.estimators.fusion import ici_update
+    from coopfg.simulation.motion import position_map
+
+    for cond in (1e3, 1e5, 1e7):  # at 1e9 the numpy path's information form drifts 3e-6
+        for _ in range(10):
+            P = random_spd(rng, 4, 4.0)
+            Q, _ = np.linalg.qr(rng.standard_normal((2, 2)))
+            Py = (Q * np.array([1.0, 1.0 / cond])) @ Q.T  # one precise direction
+            x, y = rng.normal(size=4), rng.normal(size=2) * 0.5
+            want = ici_update(x[None], P[None], y[None], Py[None], position_map(4))
+            xk, Pk = x.copy(), P.copy()
+            kn._ici_update(xk, Pk, y, Py, np.empty((4, 2)), np.empty((8, 4, 4)))
+            np.testing.assert_allclose(Pk, want.P[0], rtol=1e-6, atol=1e-9 * np.abs(P).max())
+            np.testing.assert_allclose(xk, want.x[0], rtol=0, atol=1e-6 * (1 + np.abs(x).max()))

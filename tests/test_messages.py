@@ -88,3 +88,29 @@ def test_timings_say_the_compute_per_agent_update(tmp_path):
             want = 1e6 * t.loc[name, "seconds"] / (4 * agents * 20)
             assert t.loc[name, "us_per_agent_update"] == pytest.approx(want, rel=1e-12)
             assert t.loc[name, "us_per_agent_update"] > 0
+
+
+def test_a_compiled_estimator_is_timed_after_its_kernel_is_loaded(monkeypatch):
+    """estimate_compiled_last runs a compiled estimator once on a small part of the data
+    before it times it, once per process and kernel, so that the seconds are its compute
+    and not numba's loading of the kernel (~0.8 s: the first compiled estimator of a
+    short comparison showed 200 times its cost per agent-update)."""
+    from coopfg.config import ScenarioConfig
+    from coopfg.runners import rows
+    from coopfg.simulation.pair import generate
+
+    sc = generate(ScenarioConfig(epochs=30), 0, range(3))
+    est = make_estimator("naive-ekf", FilterConfig(engine="numba"))
+    calls = []
+    real = type(est).estimate
+
+    def counted(self, data):
+        calls.append(data.runs)
+        return real(self, data)
+
+    monkeypatch.setattr(type(est), "estimate", counted)
+    monkeypatch.setattr(rows, "_WARM", set())
+    rows.estimate_compiled_last([est], sc)
+    assert calls == [1, 3]  # the warm-up on one run, then the timed run
+    rows.estimate_compiled_last([est], sc)
+    assert calls == [1, 3, 3]  # loaded once per process

@@ -227,7 +227,7 @@ def test_units_exactly_at_n_count_for_neither_side():
 def frozen_team_verdicts():
     """The recording-level verdicts (time blocks) of the non-anchors' ANEES on 40 simulated
     team recordings of 20 runs each (:func:`coopfg.simulation.frozen.frozen_team`: the runs
-    share one truth, ranges and delivered broadcasts), CV truth: a mutual ring with lost
+    share one truth and its ranges), CV truth: a mutual ring with lost
     broadcasts and a one-way chain, for the estimators that claim consistency by a CI
     bound and for naive-ekf, which reuses information."""
     from coopfg.estimators.registry import make_estimator
@@ -258,13 +258,20 @@ def test_frozen_teams_share_the_recording_and_redraw_only_the_synthetic_noise():
     cfg = ScenarioConfig(epochs=40, truth_motion="cv")
     spec = team_from_options(cfg, 4, 1, "ring", True, comm_drop=0.3)
     team = frozen_team(spec, cfg, 3, 4)
-    for shared in (team.truth, team.ranges, team.delivered, team.fix_mask):
+    for shared in (team.truth, team.ranges, team.fix_mask):
         assert np.array_equal(shared[0], shared[3], equal_nan=True)
     ok = team.fix_mask[0]
     assert ok[1:].any()  # the non-anchors have fixes to redraw
     assert not np.allclose(team.fix[0][ok], team.fix[1][ok])  # each run's own fix noise
     assert not np.allclose(team.x0[0], team.x0[1])  # and its own initial errors
-    assert not team.delivered[0].all()  # the recording's losses, shared
+    # and its own lost broadcasts, as --comm-drop draws them per run on a recording
+    assert not team.delivered[0].all() and not np.array_equal(team.delivered[0],
+                                                              team.delivered[1])  # fmt: skip
+    # the pool's initial-error factors are each run's (the offsets they describe)
+    pool = frozen_team(spec, ScenarioConfig(epochs=40, truth_motion="cv", noise_levels="pool"),
+                       3, 4)  # fmt: skip
+    assert not np.array_equal(pool.pos_offset[0], pool.pos_offset[1])
+    assert np.array_equal(pool.z_range[0], pool.z_range[3])
 
 
 @pytest.mark.parametrize("topology", ["ring", "chain"])

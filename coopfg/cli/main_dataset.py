@@ -99,9 +99,9 @@ def add_parser(sub) -> None:
     for d in (mr, pl, ev):
         _add_link_options(d, "a team: ")
         d.add_argument("--no-progress", action="store_true", help="no progress bar")
-        _add_worker_options(d, None, "runs per task (>= 1; default: the runs in eight "
-                            "tasks); with the same tasks the results are the same wherever "
-                            "they run")  # fmt: skip
+        _add_worker_options(d, None, "runs per task (>= 1; default: the runs in at most "
+                            "eight tasks); with the same tasks the results are the same "
+                            "wherever they run")  # fmt: skip
     for d, out in ((mr, "out/mrclam"), (pl, "out/plaza"), (ev, "out/events")):
         d.add_argument("--out", type=_out_path, default=Path(out), help="output directory")
         d.add_argument(
@@ -453,13 +453,13 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 def _check_execution(args: argparse.Namespace) -> None:
     """--workers/--scheduler before the recording is read: one of them, a well-formed
-    address (:func:`~coopfg.cli.options._resolve_workers` reaches the scheduler later)."""
-    from coopfg.runners.validation import scheduler_address
+    address of a scheduler that answers."""
+    from coopfg.runners.validation import reach_scheduler, scheduler_address
 
     if args.scheduler is not None and args.workers is not None:
         raise UsageError(f"{args.prog}: error: --scheduler and --workers: give one of them")
     if args.scheduler is not None:
-        scheduler_address(args.scheduler)
+        reach_scheduler(scheduler_address(args.scheduler))
 
 
 def _epochs(parts) -> int:

@@ -448,6 +448,9 @@ class _ICIShrink:
 #: bracket, two steps of the last, is 8 times narrower: the finest step 1 / (16 8^5) ~ 1.9e-6;
 #: det C is flat there, within ~3e-12 of its minimum, a review measured)
 GRID_POINTS, GRID_LEVELS = 17, 6
+#: the moves of the finest bracket towards the slope's root, and the regula-falsi steps
+#: to it (:func:`grid_omega`)
+ROOT_WALKS, ROOT_STEPS = 2, 2
 
 
 def grid_omega(objective, B: int, points: int = GRID_POINTS, levels: int = GRID_LEVELS,
@@ -458,13 +461,15 @@ def grid_omega(objective, B: int, points: int = GRID_POINTS, levels: int = GRID_
     ``levels`` batched calls (a golden section, one call per step, costs ten times more
     in numpy's per-call overhead).
 
-    ``slope`` (the objective's derivative, of w (B,)): then w is the root of the slope in
-    the finest bracket, [best - step, best + step], by one step of regula falsi where the
-    slope changes sign there (elsewhere the best grid point). That makes w continuous in
-    the inputs: the grids alone leave two near-equal points, whose order a round-off
-    decides, a step apart (the compiled engine, whose round-off differs, left the numpy
-    path by 6e-7 m), and the objective is too flat at that step to compare them (its
-    slope is not)."""
+    ``slope`` (the objective's derivative, of w (B,)): then w is the root of the slope near
+    the finest bracket, [best - step, best + step]: where the slope has one sign at both
+    ends the bracket moves by its width towards the root (twice at most: near-equal grid
+    points, whose order a round-off decides, can put the best one on the root's other
+    side), and two steps of regula falsi take w to the root where the slope changes sign
+    (elsewhere the best grid point: a minimum at 0 or 1). That makes w continuous in the
+    inputs: the grids alone leave such points a step apart (the compiled engine, whose
+    round-off differs, left the numpy path by 6e-7 m), and the objective is too flat at
+    that step to compare them (its slope is not)."""
     lo, hi = np.zeros(B), np.ones(B)
     best = np.zeros(B)
     t = np.linspace(0.0, 1.0, points)
@@ -478,10 +483,24 @@ def grid_omega(objective, B: int, points: int = GRID_POINTS, levels: int = GRID_
     if slope is None:
         return best
     s_lo, s_hi = slope(lo), slope(hi)
+    for _ in range(ROOT_WALKS):
+        right = (s_lo < 0.0) & (s_hi < 0.0) & (hi < 1.0)
+        left = (s_lo > 0.0) & (s_hi > 0.0) & (lo > 0.0)
+        if not (right.any() or left.any()):
+            break
+        width = hi - lo
+        lo, hi = (np.where(right, hi, np.where(left, np.maximum(lo - width, 0.0), lo)),
+                  np.where(right, np.minimum(hi + width, 1.0), np.where(left, lo, hi)))  # fmt: skip
+        s_lo, s_hi = slope(lo), slope(hi)
+    ok = (s_lo < 0.0) & (s_hi > 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        ok = (s_lo < 0.0) & (s_hi > 0.0)
-        root = lo - s_lo * (hi - lo) / np.where(ok, s_hi - s_lo, 1.0)
-    return np.where(ok, root, best)
+        for _ in range(ROOT_STEPS):  # regula falsi, keeping the root bracketed
+            w = lo - s_lo * (hi - lo) / np.where(ok, s_hi - s_lo, 1.0)
+            s_w = slope(np.where(ok, w, best))
+            below = s_w < 0.0
+            lo, s_lo = np.where(below, w, lo), np.where(below, s_w, s_lo)
+            hi, s_hi = np.where(below, hi, w), np.where(below, s_hi, s_w)
+    return np.where(ok, w, best)
 
 
 def ici_slope(w: np.ndarray, A: np.ndarray, R: np.ndarray) -> np.ndarray:

@@ -65,6 +65,8 @@ from coopfg.estimators.fusion import (  # compile-time constants here
     GRID_LEVELS,
     GRID_POINTS,
     OMEGA_FLOOR,
+    ROOT_STEPS,
+    ROOT_WALKS,
 )
 
 COINCIDENT_EPS = 1e-9
@@ -690,7 +692,7 @@ def _ici_update(x, P, y, Py, K, W):
     D = Py^-1 - Gamma^-1 and M = (I + D A)^-1 D (2 x 2), the push-through form of
     C = (P^-1 + H' D H)^-1 that inverts no n x n matrix:
 
-        C = P - P H' M H P,    K = C H' E = P H' (I - M A) E,   E = Py^-1 - (1 - w) Gamma^-1.
+        C = P - P H' M H P,    K = C H' E = P H' (I + D A)^-1 E,   E = Py^-1 - (1 - w) Gamma^-1.
     """
     n = x.shape[0]
     a00, a01, a10, a11 = P[0, 0], P[0, 1], P[1, 0], P[1, 1]
@@ -707,11 +709,31 @@ def _ici_update(x, P, y, Py, K, W):
                 f0, best = f, w
         step = span / (GRID_POINTS - 1)
         lo, hi = max(best - step, 0.0), min(best + step, 1.0)
-    # the slope's root in the finest bracket, one step of regula falsi (grid_omega)
+    # the slope's root near the finest bracket (grid_omega): the bracket moved towards it
+    # where both ends have one sign, then regula falsi
     s_lo = _ici_slope(lo, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11)
     s_hi = _ici_slope(hi, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11)
+    for _ in range(ROOT_WALKS):
+        right = s_lo < 0.0 and s_hi < 0.0 and hi < 1.0
+        left = s_lo > 0.0 and s_hi > 0.0 and lo > 0.0
+        if not (right or left):
+            break
+        width = hi - lo
+        if right:
+            lo, hi = hi, min(hi + width, 1.0)
+        else:
+            lo, hi = max(lo - width, 0.0), lo
+        s_lo = _ici_slope(lo, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11)
+        s_hi = _ici_slope(hi, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11)
     if s_lo < 0.0 and s_hi > 0.0:
-        best = lo - s_lo * (hi - lo) / (s_hi - s_lo)
+        for _ in range(ROOT_STEPS):
+            w = lo - s_lo * (hi - lo) / (s_hi - s_lo)
+            s_w = _ici_slope(w, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11)
+            if s_w < 0.0:
+                lo, s_lo = w, s_w
+            else:
+                hi, s_hi = w, s_w
+        best = w
     w, v = best, 1.0 - best
     g00, g11 = w * a00 + v * r00, w * a11 + v * r11
     g01, g10 = w * a01 + v * r01, w * a10 + v * r10
@@ -727,11 +749,9 @@ def _ici_update(x, P, y, Py, K, W):
     m01 = (b11 * d01 - b01 * d11) / det_b
     m10 = (b00 * d10 - b10 * d00) / det_b
     m11 = (b00 * d11 - b10 * d01) / det_b
-    # T = I - M A, then T E
-    t00 = 1.0 - (m00 * a00 + m01 * a10)
-    t01 = -(m00 * a01 + m01 * a11)
-    t10 = -(m10 * a00 + m11 * a10)
-    t11 = 1.0 - (m10 * a01 + m11 * a11)
+    # T = I - M A = (I + D A)^-1, then T E (the inverse, not the difference, which cancels
+    # where Py is ill-conditioned: the state 0.04 m off at cond(Py) = 1e7, a review found)
+    t00, t01, t10, t11 = b11 / det_b, -b01 / det_b, -b10 / det_b, b00 / det_b
     e00, e01, e10, e11 = i00 - v * j00, i01 - v * j01, i10 - v * j10, i11 - v * j11
     q00, q01 = t00 * e00 + t01 * e10, t00 * e01 + t01 * e11
     q10, q11 = t10 * e00 + t11 * e10, t10 * e01 + t11 * e11

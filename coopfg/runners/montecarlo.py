@@ -164,6 +164,10 @@ class MonteCarloResult:
     #: epochs (1-based) at which a new segment of the recording starts (every estimator
     #: restarts there, e.g. the second half of a cross-fitted window): no block straddles one
     segments: tuple[int, ...] = ()
+    #: the epochs each run was timed over, where they are not the judged ones (a
+    #: cross-fitted recording's second half runs from the window's start): the divisor of
+    #: :meth:`timings`' per agent-update figure; None: the judged epochs
+    epochs_timed: int | None = None
 
     @classmethod
     def merge(
@@ -278,11 +282,13 @@ class MonteCarloResult:
         """Compute time per estimator (``timings.csv``): kept apart from the results, which
         are byte-identical for the same inputs and code while timings never are. With the
         seconds per run, the microseconds per agent-update, seconds / (runs x ``agents`` x
-        epochs) (the pair is a team of two; a team passes its size), as ``coopfg bench``
-        reports it."""
+        epochs) (the pair is a team of two, so an estimator that filters A2 alone shows half
+        its cost per agent; a team passes its size; the epochs it was timed over,
+        :attr:`epochs_timed`), as ``coopfg bench`` reports it; loading a compiled kernel is
+        not in the seconds (:func:`coopfg.runners.rows.estimate_compiled_last`)."""
         runs = [self.n_runs(n) for n in self.estimators]
         seconds = [self.seconds[n] for n in self.estimators]
-        updates = [r * agents * (len(self.epoch_sums[n]["sq_error_sum"]) - 1)
+        updates = [r * agents * (self.epochs_timed or len(self.epoch_sums[n]["sq_error_sum"]) - 1)
                    for r, n in zip(runs, self.estimators, strict=True)]  # fmt: skip
         return pd.DataFrame(
             {

@@ -397,7 +397,14 @@ def run_pair(parts: Sequence[Part], estimators: Sequence[str], filters: FilterCo
     sc = TeamScenario.concatenate([p.judged for p in parts])
     result = MonteCarloResult.merge(estimators, chunks, recording=True,
                                     segments=sc.segments[1:])  # fmt: skip
+    result.epochs_timed = _timed_epochs(parts)
     return RecordedResult(result, sc, list(parts), sc.segments, filters)
+
+
+def _timed_epochs(parts: Sequence[Part]) -> int:
+    """The epochs a run of the parts is timed over: each part's whole run (its lead-in,
+    run for the counts only, is not timed)."""
+    return int(sum(p.run.epochs for p in parts))
 
 
 @dataclass(frozen=True)
@@ -472,4 +479,6 @@ def run_team(parts: Sequence[Part], estimators: Sequence[str], filters: FilterCo
              for e, lk in enumerate(team.spec["links"])]  # fmt: skip
     team = replace(team, spec={**team.spec, "links": links})
     result = TeamResult.merge(estimators, chunks, recording=True, segments=team.segments[1:])
+    for group in result.by_group.values():
+        group.epochs_timed = _timed_epochs(parts)
     return RecordedResult(result, team, list(parts), team.segments, filters)

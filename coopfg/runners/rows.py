@@ -191,9 +191,26 @@ def estimate_compiled_last(estimators: Sequence, data,
     them (or compiles them itself), the others' work is already done."""
     done = {}
     for i in sorted(range(len(estimators)), key=lambda i: estimators[i].compiles()):
+        _warm_up(estimators[i], data, method)
         t0 = time.perf_counter()
         done[i] = (getattr(estimators[i], method)(data), time.perf_counter() - t0)
     return [done[i] for i in range(len(estimators))]
+
+
+#: the kernels this process has run once, outside any timing (:func:`_warm_up`)
+_WARM: set[str] = set()
+
+
+def _warm_up(estimator, data, method: str) -> None:
+    """A compiled estimator's kernel loaded (from numba's cache, or compiled) before it is
+    timed, by one run of its last three epochs, once per process and kernel: the seconds
+    of ``timings.csv`` are then its compute alone (loading a kernel costs ~0.8 s, which
+    made the first estimator of a short comparison look 200 times slower per update)."""
+    kernel = estimator.kernel() if estimator.compiles() else None
+    if kernel is None or kernel in _WARM:
+        return
+    getattr(estimator, method)(data.subset([0]).from_epoch(max(data.epochs - 2, 0)))
+    _WARM.add(kernel)
 
 
 def estimate_all(names: Sequence[str], made: Sequence, data, bound=None,

@@ -8,8 +8,8 @@ included), the odometry and the fix schedule; each of the ``runs`` runs keeps on
 fix noise and initial errors, drawn exactly as the simulator draws them. A verdict on such
 runs is a verdict on one recording, and its claim can be checked over many recordings
 (``tests/test_recording_inference.py``, ``experiments/consistency_report.py``).
-:func:`frozen_team` does the same for any team: one run's truth, ranges, odometry, fix
-schedule and delivered broadcasts, each run's own fix noise and initial errors.
+:func:`frozen_team` does the same for any team: one run's truth, ranges, odometry and fix
+schedule, each run's own fix noise, initial errors and lost broadcasts.
 """
 
 from __future__ import annotations
@@ -69,12 +69,15 @@ def frozen_recording(config: ScenarioConfig, seed: int, runs: int,
 def frozen_team(spec: TeamSpec, config: ScenarioConfig, seed: int, runs: int,
                 recording: int = 0) -> TeamScenario:  # fmt: skip
     """``runs`` runs of the team ``spec`` sharing run ``recording`` of ``seed``: its truth,
-    ranges (their noise included), odometry, fix schedule and the broadcasts that got
-    through, as a recorded team's runs share them; each run's initial errors are those
-    of run ``2**40 + recording * runs + i`` of ``seed`` (drawn as the simulator draws
-    them), its fix noise at the recording's fix epochs each agent's fix std times
-    N(0, 1) from a stream of its own per recording. The pool's per-run factors are the
-    recording's."""
+    ranges (their noise included), odometry and fix schedule, as a recorded team's runs
+    share them; each run's initial errors and lost broadcasts are those of run
+    ``2**40 + recording * runs + i`` of ``seed`` (drawn as the simulator draws them: on a
+    recording ``--comm-drop`` is synthetic, drawn per run,
+    :func:`coopfg.datasets.recorded_team.recorded_team`), its fix noise at the recording's
+    fix epochs each agent's fix std times N(0, 1) from a stream of its own per recording.
+    Of the pool's factors, those of the recording's noise (ranges, fixes) and paths are
+    the recording's, those of the initial errors (velocity and position offsets) each
+    run's."""
     if runs < 1:
         raise ValueError("frozen_team: runs must be >= 1")
     rec = generate_team(spec, config, seed, [recording])
@@ -93,10 +96,10 @@ def frozen_team(spec: TeamSpec, config: ScenarioConfig, seed: int, runs: int,
     x0 = truth[:, :, 0] + (own.x0 - own.truth[:, :, 0])
     heading0 = None if rec.heading is None else \
         rec.heading[:, :, 0] + (own.heading0 - own.heading[:, :, 0])  # fmt: skip
-    pool = {f: shared(getattr(rec, f)) for f in TeamScenario.POOL_FIELDS}
+    pool = {f: shared(getattr(rec, f)) for f in ("z_range", "z_pos", "path")}
     return dataclasses.replace(
         own, truth=truth, ranges=shared(rec.ranges), range_mask=shared(rec.range_mask),
-        range_std=shared(rec.range_std), delivered=shared(rec.delivered), fix=fix,
+        range_std=shared(rec.range_std), fix=fix,
         fix_mask=fix_mask, fix_std=fix_std, x0=x0, odom=shared(rec.odom),
         heading=shared(rec.heading), heading0=heading0, **pool,
     )  # fmt: skip
