@@ -155,6 +155,27 @@ def _interval(lo: float, hi: float, digits: int = 2) -> str:
     return "" if pd.isna(lo) or pd.isna(hi) else f" ({lo:.{digits}f}-{hi:.{digits}f})"
 
 
+#: the centralized references and bounds, apart from the decentralized estimators
+CENTRAL = ("central-ekf", "isam2", "isam2-smoother", "isam2-matched", "central-ekf-matched")
+
+
+def findings(d: dict) -> str:
+    """One sentence of a case: its most accurate decentralized estimator, what the
+    verdicts found optimistic, and how many could not tell."""
+    s = d["summary"]
+    dec = [e for e in s.index if e not in CENTRAL and not e.startswith("pcrlb")]
+    top = min(dec, key=lambda e: s.loc[e, "rmse_pooled"])
+    ref = s.loc[d["best"], "rmse_pooled"] if d["best"] else np.nan
+    told = s.loc[[e for e in s.index if not e.startswith("pcrlb")], "verdict"]
+    optimistic = [e for e, v in told.items() if v == "optimistic"]
+    unknown = int(told.isin([TOO_FEW, TOO_SHORT]).sum())
+    return (f"Most accurate decentralized estimator: `{top}`, {s.loc[top, 'rmse_pooled']:.3f} m "
+            f"({s.loc[top, 'rmse_pooled'] / ref:.2f}x the best causal reference, "
+            f"{s.loc[top, 'numbers_sent']:.1f} numbers per agent and epoch). Optimistic: "
+            + (", ".join(f"`{e}`" for e in optimistic) or "none")
+            + f". No verdict (too few time blocks in the window) for {unknown} of {len(told)}.")
+
+
 def table(d: dict) -> pd.DataFrame:
     s, best = d["summary"], d["best"]
     rows = []
@@ -172,8 +193,8 @@ def table(d: dict) -> pd.DataFrame:
             "verdict": r.get("verdict", "-") if not pd.isna(r["anees_pos"]) else "-",
             "inference": r.get("inference", "-"),
             "sent": "-" if pd.isna(r.get("numbers_sent")) else f"{r['numbers_sent']:.1f}",
-            "rejected": "-" if pd.isna(r.get("skipped_ranges")) else
-                        f"{int(r['skipped_ranges'])}",
+            "rejected": "-" if pd.isna(r.get("ranges_rejected", np.nan)) else
+                        f"{int(r['ranges_rejected'])}",
             "claim": agreement(e, str(r.get("verdict", ""))),
         })  # fmt: skip
     return pd.DataFrame(rows)
@@ -200,8 +221,7 @@ def figure(done: list[dict], path: Path, title: str) -> None:
     axes[0].set_xscale("log")
     axes[1].axvline(2.0, color="grey", lw=0.8)
     axes[1].set_xscale("log")
-    axes[1].set_xlabel("ANEES of the non-anchors (2 ideal; bars: its recording-level 95% "
-                       "interval)")
+    axes[1].set_xlabel("ANEES of the non-anchors (2 ideal; bars: 95% interval)")
     axes[0].legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
@@ -234,7 +254,7 @@ def write_report(data: str, done: list[dict], args, report: Path) -> None:
         lines += [f"## {d['name'].replace('_', ' ')} (robot{'s' if ',' in anchors else ''} "
                   f"{anchors.replace(',', ' and ')})", "",
                   f"Best causal reference: `{d['best']}`. {d['seconds']:.0f} s "
-                  f"(`coopfg {' '.join(d['argv'])}`).", "",
+                  f"(`coopfg {' '.join(d['argv'])}`).", "", findings(d), "",
                   table(d).to_markdown(index=False), ""]  # fmt: skip
     shown = [e for e in done[0]["summary"].index if claims(e) is not None]
     lines += ["## The estimators that claim no consistency, and why", "",

@@ -203,13 +203,15 @@ _WARM: set[str] = set()
 
 def _warm_up(estimator, data, method: str) -> None:
     """A compiled estimator's kernel loaded (from numba's cache, or compiled) before it is
-    timed, by one run of its last three epochs, once per process and kernel: the seconds
-    of ``timings.csv`` are then its compute alone (loading a kernel costs ~0.8 s, which
-    made the first estimator of a short comparison look 200 times slower per update)."""
+    timed, by one run of the data, once per process and kernel: the seconds of
+    ``timings.csv`` are then its compute alone (loading a kernel costs ~0.8 s, which made
+    the first estimator of a short comparison look 200 times slower per update). The
+    whole run, not a slice of its epochs: a slice's arrays are views, for which numba
+    loads another specialization than the one the timed call needs."""
     kernel = estimator.kernel() if estimator.compiles() else None
     if kernel is None or kernel in _WARM:
         return
-    getattr(estimator, method)(data.subset([0]).from_epoch(max(data.epochs - 2, 0)))
+    getattr(estimator, method)(data.subset([0]))
     _WARM.add(kernel)
 
 
