@@ -625,6 +625,14 @@ def _dci_range_update(x, P, hx, hy, innovation, P1, vr, w, K, W):
 
 
 @njit(cache=True, inline="always")
+def _ici_m(d00, d01, d10, d11, a00, a01, a10, a11):
+    """The entries of I + D A (2 x 2), D = R^-1 - Gamma^-1: the matrix whose determinant
+    ICI's weight maximises and whose inverse its gain takes."""
+    return (1.0 + d00 * a00 + d01 * a10, d00 * a01 + d01 * a11, d10 * a00 + d11 * a10,
+            1.0 + d10 * a01 + d11 * a11)  # fmt: skip
+
+
+@njit(cache=True, inline="always")
 def _ici_shrink(w, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11):
     """-log det(I + (R^-1 - Gamma^-1) A), Gamma = w A + (1 - w) R, of 2 x 2 A and R (R^-1 =
     [[i00, i01], [i10, i11]]): the objective of ICI's weight, written as
@@ -641,10 +649,7 @@ def _ici_shrink(w, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11):
     d11 = i11 - g00 / det_g
     d01 = i01 + g01 / det_g
     d10 = i10 + g10 / det_g
-    m00 = 1.0 + d00 * a00 + d01 * a10
-    m01 = d00 * a01 + d01 * a11
-    m10 = d10 * a00 + d11 * a10
-    m11 = 1.0 + d10 * a01 + d11 * a11
+    m00, m01, m10, m11 = _ici_m(d00, d01, d10, d11, a00, a01, a10, a11)
     det_m = m00 * m11 - m01 * m10
     if det_m > 0.0:
         return -math.log(det_m)
@@ -664,10 +669,7 @@ def _ici_slope(w, a00, a01, a10, a11, r00, r01, r10, r11, i00, i01, i10, i11):
         return 0.0
     j00, j11, j01, j10 = g11 / det_g, g00 / det_g, -g01 / det_g, -g10 / det_g
     d00, d01, d10, d11 = i00 - j00, i01 - j01, i10 - j10, i11 - j11
-    m00 = 1.0 + d00 * a00 + d01 * a10
-    m01 = d00 * a01 + d01 * a11
-    m10 = d10 * a00 + d11 * a10
-    m11 = 1.0 + d10 * a01 + d11 * a11
+    m00, m01, m10, m11 = _ici_m(d00, d01, d10, d11, a00, a01, a10, a11)
     det_m = m00 * m11 - m01 * m10
     if det_m == 0.0:
         return 0.0
@@ -740,10 +742,7 @@ def _ici_update(x, P, y, Py, K, W):
     det_g = g00 * g11 - g01 * g10
     j00, j11, j01, j10 = g11 / det_g, g00 / det_g, -g01 / det_g, -g10 / det_g  # Gamma^-1
     d00, d01, d10, d11 = i00 - j00, i01 - j01, i10 - j10, i11 - j11
-    b00 = 1.0 + d00 * a00 + d01 * a10
-    b01 = d00 * a01 + d01 * a11
-    b10 = d10 * a00 + d11 * a10
-    b11 = 1.0 + d10 * a01 + d11 * a11
+    b00, b01, b10, b11 = _ici_m(d00, d01, d10, d11, a00, a01, a10, a11)
     det_b = b00 * b11 - b01 * b10
     m00 = (b11 * d00 - b01 * d10) / det_b
     m01 = (b11 * d01 - b01 * d11) / det_b

@@ -40,6 +40,16 @@ from coopfg.estimators.kernels import (
 
 
 @njit(cache=True, inline="always")
+def _store_agents(xs, Ps, r, k, x, S):
+    """Every agent's estimate x (N, n) and covariance S (N, n, n) as run r's epoch k."""
+    for a in range(x.shape[0]):
+        for p in range(x.shape[1]):
+            xs[r, a, k, p] = x[a, p]
+            for q in range(x.shape[1]):
+                Ps[r, a, k, p, q] = S[a, p, q]
+
+
+@njit(cache=True, inline="always")
 def _shear_rows(A, nb, b00, b01, b10, b11):
     """A <- F A in place, F the motion Jacobian of :func:`_shear_block` (identity but for
     F[0:2, 2:] = B): rows 0 and 1 gain B A[2:, :]."""
@@ -196,11 +206,7 @@ def _bda_run(r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, mu
     for e in range(links.shape[0]):  # the target's factor is I, the source's zero
         for p in range(n):
             sig[links[e, 1], links[e, 0], p, p] = 1.0
-    for a in range(N):
-        for p in range(n):
-            xs[r, a, 0, p] = x[a, p]
-            for q in range(n):
-                Ps[r, a, 0, p, q] = S[a, p, q]
+    _store_agents(xs, Ps, r, 0, x, S)
     for k in range(1, K1):
         for a in range(N):
             b00, b01, b10, b11 = _predict(x[a], S[a], 0, n, r, a, k, motion, F, Q, odom,
@@ -236,11 +242,7 @@ def _bda_run(r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, mu
             if mutual[e]:
                 nis_sum[r, t, k] += nis
                 nis_count[r, t, k] += 1
-        for a in range(N):
-            for p in range(n):
-                xs[r, a, k, p] = x[a, p]
-                for q in range(n):
-                    Ps[r, a, k, p, q] = S[a, p, q]
+        _store_agents(xs, Ps, r, k, x, S)
 
 
 @njit(cache=True, nogil=True)
@@ -321,9 +323,7 @@ def _dmv_run(r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, mu
             M[a, p, p] = 1.0
             for q in range(n):
                 P[a, p, q] = P0[r, a, p, q]
-            xs[r, a, 0, p] = x[a, p]
-            for q in range(n):
-                Ps[r, a, 0, p, q] = P[a, p, q]
+    _store_agents(xs, Ps, r, 0, x, P)
     for k in range(1, K1):
         for a in range(N):
             b00, b01, b10, b11 = _predict(x[a], P[a], 0, n, r, a, k, motion, F, Q, odom,
@@ -400,10 +400,7 @@ def _dmv_run(r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, mu
         for a in range(N):
             if broadcast[a]:
                 sent[r, a] += small
-            for p in range(n):
-                xs[r, a, k, p] = x[a, p]
-                for q in range(n):
-                    Ps[r, a, k, p, q] = P[a, p, q]
+        _store_agents(xs, Ps, r, k, x, P)
 
 
 @njit(cache=True, nogil=True)
