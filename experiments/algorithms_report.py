@@ -25,6 +25,7 @@ import argparse
 import json
 import shutil
 import time
+from collections import Counter
 from pathlib import Path
 
 import matplotlib
@@ -82,10 +83,24 @@ def case_name(key: dict) -> str:
     return f"{key['motion']}_n{key['agents']}_{key['topology']}_loss{key['loss']:g}"
 
 
+def holds_the_case(out: Path, argv: list[str]) -> bool:
+    """Whether ``out`` holds this case's results: its run_info.json records the runs,
+    epochs and estimators ``argv`` asks for (else the case is rerun, never read back
+    under another request's header)."""
+    try:
+        info = json.loads((out / "run_info.json").read_text())
+    except (OSError, ValueError):
+        return False
+    want = {argv[i]: argv[i + 1] for i in range(1, len(argv) - 1) if argv[i].startswith("--")}
+    return ((out / "summary.csv").exists() and str(info.get("runs")) == want["--runs"]
+            and str(info.get("scenario", {}).get("epochs")) == want["--epochs"]
+            and ",".join(info.get("estimators", [])) == want["--estimators"])  # fmt: skip
+
+
 def run_case(key: dict, argv: list[str], force: bool) -> dict:
     name = case_name(key)
     out = OUT / name
-    if force or not (out / "summary.csv").exists():
+    if force or not holds_the_case(out, argv):
         t0 = time.perf_counter()
         if main([*argv, "--out", str(out), "--no-progress"]) != 0:
             raise SystemExit(f"{name} failed")
@@ -166,6 +181,12 @@ def write_report(done: list[dict], table: pd.DataFrame, args) -> None:
              "the numbers an estimator's messages carried per agent and epoch "
              "(`coopfg/estimators/messages.py`). Each case's files are in "
              "`reports/algorithms/<case>/`.", ""]  # fmt: skip
+    made_at = Counter(str(d["info"].get("git_commit"))[:7] for d in done)
+    lines += ["The cases were computed at " + ", ".join(f"{c} ({n} cases)" for c, n in
+                                                     made_at.most_common())
+              + " (each case's `run_info.json` has its commit and code digest; a case "
+              "whose results exist for the same runs, epochs and estimators is read "
+              "back).", ""]  # fmt: skip
     order = [*DECENTRALIZED, *REFERENCES]
     for motion in MOTIONS:
         tm = table[table["motion"] == motion]
