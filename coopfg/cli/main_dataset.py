@@ -393,7 +393,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     args.estimators = _pair_estimators(args)
     with _plan_errors(args):
         parts = pair_scenarios(runs, a1, a2, args.runs, args.seed, args.duration)
-    _resolve_workers(args, _epochs(parts))
+    _resolve_workers(args, _epochs(parts), reach=False)
     _say(said)
     _write_calibration(args, choice, runs)
     t0 = time.perf_counter()
@@ -624,7 +624,7 @@ def _dataset_team(args, runs, agents, anchors, filter_cfg, said, choice) -> int:
         parts = team_scenarios(runs, agents, anchors, args.runs, args.seed,
                                (args.direction or "mutual") == "mutual", args.comm_drop or 0.0,
                                args.duration)  # fmt: skip
-    _resolve_workers(args, _epochs(parts))
+    _resolve_workers(args, _epochs(parts), reach=False)
     _say(said)
     _write_calibration(args, choice, runs)
     t0 = time.perf_counter()

@@ -411,7 +411,7 @@ def recording_chunk_size(runs: int) -> int:
     return max(1, -(-runs // RECORDING_TASKS))
 
 
-def _resolve_workers(args: argparse.Namespace, epochs: int) -> None:
+def _resolve_workers(args: argparse.Namespace, epochs: int, reach: bool = True) -> None:
     """--workers / --scheduler, checked before any work: a well-formed scheduler address
     that answers, local workers capped at the chunk count, chunks that fit in memory."""
     from coopfg.runners.validation import reach_scheduler, scheduler_address, sweep_size
@@ -428,7 +428,7 @@ def _resolve_workers(args: argparse.Namespace, epochs: int) -> None:
     chunks = -(-args.runs // args.chunk_size)
     args.workers = min(args.workers, chunks)
     sweep_size(args.runs, epochs, args.chunk_size, args.workers)
-    if args.scheduler is not None:
+    if args.scheduler is not None and reach:  # (dataset reached it before the recording)
         reach_scheduler(args.scheduler)
 
 

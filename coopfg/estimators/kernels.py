@@ -82,6 +82,23 @@ KEEP_ALL, KEEP_RANGE, KEEP_NONE = 0, 1, 2
 
 
 @njit(cache=True, inline="always")
+def _line_of_sight(dx, dy):
+    """The length of the difference (dx, dy) of two positions and its unit vector; +x where
+    they coincide (within COINCIDENT_EPS), as
+    :func:`coopfg.estimators.ranging.range_and_direction`."""
+    d = math.sqrt(dx * dx + dy * dy)
+    if d > COINCIDENT_EPS:
+        return d, dx / d, dy / d
+    return d, 1.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def _along(A, hx, hy):
+    """h' A h for h = (hx, hy) and the 2 x 2 block A[:2, :2]: a variance along a line of sight."""
+    return hx * (A[0, 0] * hx + A[0, 1] * hy) + hy * (A[1, 0] * hx + A[1, 1] * hy)
+
+
+@njit(cache=True, inline="always")
 def _joseph_pos(P, K, R, out, W):
     """out = sym((I - K H) P (I - K H)' + K R K'), H = [I2 0], K (n, 2), R (2, 2)
     (:func:`coopfg.estimators.fusion.joseph`); W (>= 2, n, n) is scratch; ``out`` may be
@@ -427,22 +444,22 @@ def _sci_radial_update(x, P, Pi, Pk, Ps, keep, carry_sent, y, Py, hx, hy, vr, P1
             Pd[i, j] = P[i, j] - Pi[i, j]
             Pu[i, j] = Pi[i, j]
     z = hx * y[0] + hy * y[1]
-    var = hx * (Py[0, 0] * hx + Py[0, 1] * hy) + hy * (Py[1, 0] * hx + Py[1, 1] * hy)
-    indep = vr + hx * (P1i[0, 0] * hx + P1i[0, 1] * hy) + hy * (P1i[1, 0] * hx + P1i[1, 1] * hy)
+    var = _along(Py, hx, hy)
+    indep = vr + _along(P1i, hx, hy)
     ri = min(indep, var)
     rd = var - ri
     _solve(Pu, Pd, N, W[7])
     e1, e2, e3, e4 = _char_coefficients(N, W[7])
     e1, e2, e3, e4 = max(e1, 0.0), max(e2, 0.0), max(e3, 0.0), max(e4, 0.0)
-    hdh = hx * (Pd[0, 0] * hx + Pd[0, 1] * hy) + hy * (Pd[1, 0] * hx + Pd[1, 1] * hy)
-    hih = hx * (Pu[0, 0] * hx + Pu[0, 1] * hy) + hy * (Pu[1, 0] * hx + Pu[1, 1] * hy)
+    hdh = _along(Pd, hx, hy)
+    hih = _along(Pu, hx, hy)
     w = _omega_root(True, iterations, (e1, e2, e3, e4, rd, ri, hdh, hih, 0.0, 0.0, 0.0, 0.0,
                                        0.0, 0.0, 0.0))  # fmt: skip
     if w < OMEGA_FLOOR and _nonzero(Pd):
         w = OMEGA_FLOOR
     _weighted_prior(Pd, Pu, w, Pa)
     pb = rd / (1.0 - w) + ri
-    S = hx * (Pa[0, 0] * hx + Pa[0, 1] * hy) + hy * (Pa[1, 0] * hx + Pa[1, 1] * hy) + pb
+    S = _along(Pa, hx, hy) + pb
     innovation = z - (hx * x[0] + hy * x[1])
     for i in range(n):
         k = (Pa[i, 0] * hx + Pa[i, 1] * hy) / S
@@ -620,7 +637,7 @@ def _dci_range_update(x, P, hx, hy, innovation, P1, vr, w, K, W):
     for i in range(n):
         for j in range(n):
             P[i, j] = P[i, j] / w
-    partner = hx * (P1[0, 0] * hx + P1[0, 1] * hy) + hy * (P1[1, 0] * hx + P1[1, 1] * hy)
+    partner = _along(P1, hx, hy)
     _ekf_range_update(x, P, hx, hy, innovation, partner / (1.0 - w) + vr, K, W)
 
 
@@ -800,12 +817,7 @@ def _range_update(x, P, Pi, Pk, Ps, keep, carry, carry_sent, p1x, p1y, P1, P1i, 
     K (n, 2), y (2,), Py, Pb (2, 2), zero2 (2, 2, zeros)."""
     S = Wm.shape[0]
     # NIS of the range against the predicted positions
-    dx, dy = x[0] - p1x, x[1] - p1y
-    dist = math.sqrt(dx * dx + dy * dy)
-    if dist > COINCIDENT_EPS:
-        hx, hy = dx / dist, dy / dist
-    else:
-        hx, hy = 1.0, 0.0
+    dist, hx, hy = _line_of_sight(x[0] - p1x, x[1] - p1y)
     s_r = (
         hx * (P[0, 0] * hx + P[0, 1] * hy)
         + hy * (P[1, 0] * hx + P[1, 1] * hy)
@@ -817,7 +829,7 @@ def _range_update(x, P, Pi, Pk, Ps, keep, carry, carry_sent, p1x, p1y, P1, P1i, 
     if nis > gate:
         return nis
     if rule == RULE_EKF:
-        R_eff = vr + hx * (P1[0, 0] * hx + P1[0, 1] * hy) + hy * (P1[1, 0] * hx + P1[1, 1] * hy)
+        R_eff = vr + _along(P1, hx, hy)
         _ekf_range_update(x, P, hx, hy, r - dist, R_eff, K, W)
         return nis
     if rule == RULE_DCI:
@@ -1140,12 +1152,7 @@ def _central_run(
                 continue
             s_, t_ = links[e, 0], links[e, 1]
             os_, ot = s_ * n, t_ * n
-            dx, dy = X[os_] - X[ot], X[os_ + 1] - X[ot + 1]
-            d = math.sqrt(dx * dx + dy * dy)
-            if d > COINCIDENT_EPS:
-                ux, uy = dx / d, dy / d
-            else:
-                ux, uy = 1.0, 0.0
+            d, ux, uy = _line_of_sight(X[os_] - X[ot], X[os_ + 1] - X[ot + 1])
             Hrow[os_], Hrow[os_ + 1], Hrow[ot], Hrow[ot + 1] = ux, uy, -ux, -uy
             innov = ranges[r, e, k] - d
             S = var_r[r, e]

@@ -27,13 +27,14 @@ import numpy as np
 from numba import njit
 
 from coopfg.estimators.kernels import (
-    COINCIDENT_EPS,
     MOTION_CV,
     _add_unicycle_noise,
+    _along,
     _cv_state_step,
     _ekf_range_update,
     _fix_update,
     _joint_update,
+    _line_of_sight,
     _shear_block,
     _unicycle_state_step,
 )
@@ -105,6 +106,15 @@ def _normalise(A):
 
 
 @njit(cache=True)
+def _pair_scratch(n):
+    """The scratch of an agent's fix and of :func:`_pair_update`, for n states: Kf (n, 2),
+    W (8, n, n), Rf (2, 2) zero, X, Hrow, Kv (2n,), P, AP (2n, 2n), nz (4,)."""
+    return (np.empty((n, 2)), np.empty((8, n, n)), np.zeros((2, 2)), np.empty(2 * n),
+            np.empty(2 * n), np.empty(2 * n), np.empty((2 * n, 2 * n)),
+            np.empty((2 * n, 2 * n)), np.empty(4, dtype=np.int64))  # fmt: skip
+
+
+@njit(cache=True)
 def _pair_update(x, S, i, j, r, vr, X, P, Hrow, nz, Kv, AP):
     """One EKF update of [x_i; x_j] with the range r = ||p_i - p_j|| + v (variance vr) into
     the scratch X (2n,), P (2n, 2n), whose cross block P[:n, n:] the caller has set
@@ -116,12 +126,7 @@ def _pair_update(x, S, i, j, r, vr, X, P, Hrow, nz, Kv, AP):
         for b in range(n):
             P[n + b, a] = P[a, n + b]
             P[a, b], P[n + a, n + b] = S[i, a, b], S[j, a, b]
-    dx, dy = X[0] - X[n], X[1] - X[n + 1]
-    d = math.sqrt(dx * dx + dy * dy)
-    if d > COINCIDENT_EPS:
-        ux, uy = dx / d, dy / d
-    else:
-        ux, uy = 1.0, 0.0
+    d, ux, uy = _line_of_sight(X[0] - X[n], X[1] - X[n + 1])
     for a in range(2 * n):
         Hrow[a] = 0.0
     Hrow[0], Hrow[1], Hrow[n], Hrow[n + 1] = ux, uy, -ux, -uy
@@ -192,12 +197,7 @@ def _bda_run(r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, mu
     S = np.empty((N, n, n))
     sig = np.zeros((N, N, n, n))
     lam = np.zeros((N, N))
-    Kf = np.empty((n, 2))
-    W = np.empty((8, n, n))
-    Rf = np.zeros((2, 2))
-    X, Hrow, Kv = np.empty(2 * n), np.empty(2 * n), np.empty(2 * n)
-    Pj, AP = np.empty((2 * n, 2 * n)), np.empty((2 * n, 2 * n))
-    nz = np.empty(4, dtype=np.int64)
+    Kf, W, Rf, X, Hrow, Kv, Pj, AP, nz = _pair_scratch(n)
     for a in range(N):
         for p in range(n):
             x[a, p] = x0[r, a, p]
@@ -272,14 +272,9 @@ def _dmv_ci(x, P, pbx, pby, Pb, r, vr, gate, K, W):
     two predictions taken independent, whether the gate passed it and whether it fused (a
     weight below 1)."""
     n = x.shape[0]
-    dx, dy = x[0] - pbx, x[1] - pby
-    d = math.sqrt(dx * dx + dy * dy)
-    if d > COINCIDENT_EPS:
-        hx, hy = dx / d, dy / d
-    else:
-        hx, hy = 1.0, 0.0
-    a = hx * (P[0, 0] * hx + P[0, 1] * hy) + hy * (P[1, 0] * hx + P[1, 1] * hy)
-    Nj = hx * (Pb[0, 0] * hx + Pb[0, 1] * hy) + hy * (Pb[1, 0] * hx + Pb[1, 1] * hy) + vr
+    d, hx, hy = _line_of_sight(x[0] - pbx, x[1] - pby)
+    a = _along(P, hx, hy)
+    Nj = _along(Pb, hx, hy) + vr
     nu = r - d
     nis = nu * nu / (a + Nj)
     if not nis <= gate:
@@ -309,12 +304,7 @@ def _dmv_run(r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, links, mu
     pristine = np.ones(N, dtype=np.bool_)
     partner = np.full(N, NONE, dtype=np.int64)
     broadcast = np.zeros(N, dtype=np.bool_)
-    Kf = np.empty((n, 2))
-    W = np.empty((8, n, n))
-    Rf = np.zeros((2, 2))
-    X, Hrow, Kv = np.empty(2 * n), np.empty(2 * n), np.empty(2 * n)
-    Pj, AP = np.empty((2 * n, 2 * n)), np.empty((2 * n, 2 * n))
-    nz = np.empty(4, dtype=np.int64)
+    Kf, W, Rf, X, Hrow, Kv, Pj, AP, nz = _pair_scratch(n)
     prior_p = np.empty((N, 2))
     prior_P = np.empty((N, 2, 2))
     for a in range(N):
@@ -473,12 +463,7 @@ def _gsci_run(r, x0, P0, fix, fix_ok, var_fix, ranges, range_ok, var_r, part_ptr
                     if not (range_ok[r, e, k] and delivered[r, a, j, k]):
                         continue
                     oj = j * n
-                    dx, dy = Xa[o] - Xa[oj], Xa[o + 1] - Xa[oj + 1]
-                    d = math.sqrt(dx * dx + dy * dy)
-                    if d > COINCIDENT_EPS:
-                        ux, uy = dx / d, dy / d
-                    else:
-                        ux, uy = 1.0, 0.0
+                    d, ux, uy = _line_of_sight(Xa[o] - Xa[oj], Xa[o + 1] - Xa[oj + 1])
                     for p in range(D):  # P H', H = u' at a, -u' at j
                         acc[p] = (Pa[p, o] * ux + Pa[p, o + 1] * uy) \
                             - (Pa[p, oj] * ux + Pa[p, oj + 1] * uy)  # fmt: skip
