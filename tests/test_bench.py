@@ -48,7 +48,7 @@ def test_targets_sit_beside_their_figures_and_can_fail():
     with each figure on the good side meets all, one bad figure fails exactly its target."""
     names = bench.FILTER_TARGETS
 
-    def result(cv_rate, uni_ratio, team_ratio, isam2, smoother, warm, first, imp):
+    def result(cv_rate, uni_ratio, team_ratio, isam2, smoother, warm, first, imp, checks=1.5):
         cv = {n: {"steps_per_s": cv_rate, "runs": 1000, "peak_mib": 100.0} for n in names}
         uni = {n: {"steps_per_s": cv_rate * uni_ratio} for n in names}
         curve = {"sizes": [2, 16], "ut-sci": {"team_over_pair": [team_ratio] * 2},
@@ -58,10 +58,11 @@ def test_targets_sit_beside_their_figures_and_can_fail():
                 "smoother": {"both_over_isam2": smoother},
                 "main_job": {"warm_s": warm, "first_minus_warm_s": first},
                 "import": {"import_coopfg_s": imp},
+                "isam2_recording": {"recording": "Plaza1", "checks_over_plain": checks},
                 "ratios": {"pool_40000x400_batched_seconds_estimate": 30.0}}  # fmt: skip
 
     good = bench.targets(result(2e6, 0.8, 1.1, 1.2, 1.2, 30.0, 10.0, 0.2))
-    assert all(row["met"] for row in good) and len(good) == 2 * len(names) + 4 + 6
+    assert all(row["met"] for row in good) and len(good) == 2 * len(names) + 4 + 7
     # the lead's decisions: the main job's 40 s withdrawn (no target, however slow), the
     # smoother's marginals at ~1.6x of the causal pass accepted
     slow_job = bench.targets(result(2e6, 0.8, 1.1, 1.2, 1.55, 90.0, 10.0, 0.2))
@@ -74,6 +75,10 @@ def test_targets_sit_beside_their_figures_and_can_fail():
     failed = [row["target"] for row in bad if not row["met"]]
     assert failed == ["ut-sci: team per agent-range-update / pair per step, 2 agents",
                       "ut-sci: team per agent-range-update / pair per step, 16 agents"]
+    # issue #31: iSAM2's recording checks at most twice plain iSAM2's time
+    costly = bench.targets(result(2e6, 0.8, 1.1, 1.2, 1.2, 30.0, 10.0, 0.2, checks=2.5))
+    assert [r["target"] for r in costly if not r["met"]] == [
+        "isam2 with the fix and descent checks / without, Plaza1"]
     slow = bench.targets(result(9e5, 0.8, 1.1, 1.2, 1.2, 30.0, 10.0, 0.2))
     assert sum(not row["met"] for row in slow) == len(names)
 
@@ -118,3 +123,13 @@ def test_import_coopfg_leaves_the_heavy_libraries_for_later():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()  # fmt: skip
     assert out == "[]", out
+
+
+def test_isam2_check_cost_compares_the_checked_pass_with_the_plain_one():
+    """Issue #31's figure: iSAM2 as coopfg dataset runs it (fix and descent checks) over the
+    same pass without them, on one short window of Plaza1; the plain pass never restarts,
+    the checked one does there."""
+    rec = bench.bench_isam2_recording(60.0)
+    plain, checked = rec["partial_relinearization_check"], rec["with_fix_and_descent_checks"]
+    assert plain["restarts"] == 0 < checked["restarts"]
+    assert rec["checks_over_plain"] == checked["seconds"] / plain["seconds"]

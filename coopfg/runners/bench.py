@@ -235,6 +235,9 @@ def bench_isam2_recording(duration: float | None) -> dict:
         seconds = g.epoch_seconds
         out[name] = {**_halves(seconds), "seconds": float(seconds.sum()), "restarts": g.restarts}
     out["bare_gtsam_chain"] = _halves(bare_chain_epoch_seconds(2 * (sc.epochs + 1)))
+    # issue #31's target: the checks coopfg dataset runs, over iSAM2 without them
+    out["checks_over_plain"] = (out["with_fix_and_descent_checks"]["seconds"]
+                                / out["partial_relinearization_check"]["seconds"])  # fmt: skip
     return out
 
 
@@ -500,6 +503,8 @@ TARGETS = (
      "max"),
     ("isam2_over_bare", "isam2 / bare GTSAM loop with the same marginals", 1.3, "max"),
     ("smoother_over_isam2", "isam2 + isam2-smoother / isam2 alone (one pass)", 1.6, "max"),
+    ("isam2_checks_over_plain", "isam2 with the fix and descent checks / without, {name}",
+     2.0, "max"),
     ("first_minus_warm_s", "README main job, first run after install - warm [s]", 15.0, "max"),
     ("import_s", "import coopfg [s]", 0.5, "max"),
     ("pool_s", "paper pool 40,000 x 400, every batched estimator [s] (from the rates)", 60.0,
@@ -532,6 +537,9 @@ def targets(result: dict) -> list[dict]:
             add("team_over_pair", ratio, name=name, n=n)
     add("isam2_over_bare", result["isam2"]["estimator_over_bare_with_marginals"])
     add("smoother_over_isam2", result["smoother"]["both_over_isam2"])
+    if "isam2_recording" in result:
+        rec = result["isam2_recording"]
+        add("isam2_checks_over_plain", rec["checks_over_plain"], name=rec["recording"])
     if "main_job" in result:
         add("first_minus_warm_s", result["main_job"]["first_minus_warm_s"])
     add("import_s", result["import"]["import_coopfg_s"])
