@@ -452,6 +452,26 @@ class FilterConfig(_Validated):
             hi=200,
         ),
     )
+    pf_particles: int = field(
+        default=8000,
+        metadata=_spec(
+            # pf (coopfg.baselines.pf): particles per run; the default's check (pooled RMSE
+            # moves < 1% when they double) is in the module's docstring
+            "pf: particles per run",
+            lo=100,
+            hi=1_000_000,
+        ),
+    )
+    pf_outlier_share: float = field(
+        default=0.0,
+        metadata=_spec(
+            # pf: the share of ranges from the broad component of its range likelihood (a
+            # mixture in place of a gate); 0, the exact model of a simulation
+            "pf: share of outlier ranges in its range likelihood (0: none)",
+            lo=0,
+            hi=0.5,
+        ),
+    )
     split_rule: str = field(
         default="private",
         metadata=_spec(

@@ -90,7 +90,11 @@ _CENTRALIZED = {
     "isam2-smoother": "coopfg.baselines.isam2:ISAM2Smoother",
     "isam2-matched": "coopfg.baselines.isam2:ISAM2Matched",
     "central-ekf-matched": "coopfg.baselines.central_ekf:CentralEKFMatched",
+    "pf": "coopfg.baselines.pf:ParticleFilter",
 }
+#: built-ins run only where named: not in the default lists nor in ``all`` (``pf``: a
+#: reference for teams of at most three moving agents, whose cost grows with its particles)
+OPT_IN = ("pf",)
 #: every built-in estimator, name -> "module:Class", imported on first use so that the
 #: registry costs nothing: the decentralized ones, then the centralized
 REGISTRY: dict[str, str] = {**_DECENTRALIZED, **_CENTRALIZED}
@@ -111,7 +115,7 @@ def pair_estimators() -> list[str]:
     (:data:`~coopfg.estimators.pair.PAIR_NAMES`), in the pair's report order: the agent
     alone, ``a2-only``, last, as the paper's tables have it."""
     alone = [PAIR_NAMES[n] for n in REGISTRY if n in PAIR_NAMES]
-    return [n for n in REGISTRY if n not in PAIR_NAMES] + alone
+    return [n for n in REGISTRY if n not in PAIR_NAMES and n not in OPT_IN] + alone
 
 
 def available_estimators() -> list[str]:
@@ -122,8 +126,8 @@ def available_estimators() -> list[str]:
 
 def team_estimators() -> list[str]:
     """Every built-in estimator's name as a team knows it: the decentralized ones, then the
-    centralized."""
-    return list(REGISTRY)
+    centralized (without the :data:`OPT_IN` ones)."""
+    return [n for n in REGISTRY if n not in OPT_IN]
 
 
 def make_estimator(name: str, filter_config: FilterConfig | None = None) -> Estimator:

@@ -1,0 +1,364 @@
+"""``pf``: a bootstrap particle filter over the joint state of the team, the Bayesian
+reference of the causal estimators: its estimate is the posterior mean under the model,
+also where the posterior is a ring or has two modes and the MAP (iSAM2) or a Gaussian
+filter is not the best causal estimate (issue #31).
+
+Sequential importance resampling (Gordon, Salmond & Smith, "Novel approach to
+nonlinear/non-Gaussian Bayesian state estimation", IEE Proc. F 140(2), 1993; Doucet &
+Johansen, "A tutorial on particle filtering and smoothing", 2009, sec. 3.5), with the
+motion model as the proposal. Per run, M particles X^i of the joint state
+X = [x_0, ..., x_{N-1}] with log-weights l^i; per epoch k:
+
+1. propagate: CV x_a <- F_k x_a + L_k e, L_k L_k' = Q_k; unicycle
+   x_a <- x_a * u_k * Exp(S_k e) with S_k = sqrt(dt_k diag(q_fwd, q_lat, q_turn)) (the
+   model of :mod:`coopfg.simulation.motion`, exactly what GTSAM's ``BetweenFactorPose2``
+   means), e ~ N(0, I);
+2. weight by every usable fix, l^i += -|z_a - p_a^i|^2 / (2 sigma_a^2), and every usable
+   range of link (s, t), l^i += log p(r | d^i), d^i = |p_s^i - p_t^i|, with
+
+       p(r | d) = (1 - eps) N(r; d, sigma^2) + eps N(r; d, (c sigma)^2),   c = 10,
+
+   the share eps of ranges from a broad component (``pf_outlier_share``; 0, the exact model
+   of a simulation, is the plain Gaussian): a mixture where the filters have a hard gate,
+   so no range is lost to an estimate that a wrong mode drives;
+3. normalise, w^i = exp(l^i) / sum exp(l^j); the estimate is the weighted mean
+   (the heading's circular) and the weighted covariance of each agent's block (the
+   heading's deviations wrapped);
+4. resample where the effective sample size 1 / sum (w^i)^2 is below half the particles:
+   systematic (Kitagawa 1996; Douc, Cappe & Moulines 2005), M ordered points (u + i) / M
+   with one u ~ U[0, 1) per run and epoch, the weights reset to equal.
+
+It is centralized (it sees every measurement, whatever the communication graph delivered,
+as ``central-ekf`` and ``isam2`` do) and joint over every agent; a team beyond
+:data:`MAX_MOVING` moving agents is refused (the particles a good approximation needs grow
+exponentially with the dimension). Epoch 0 is the prior (x0, P0), as for every estimator.
+
+Reproducible wherever it runs: each run's draws come from a generator seeded by the
+run's own data (its initial estimates, epoch times and measurements:
+:func:`run_seed`), so a run gives the same numbers in any chunk, on any worker.
+
+The draws are made here, per epoch (numpy's PCG64), and both engines run on them: the
+compiled epoch (:func:`coopfg.estimators.kernels_pf.pf_epoch`) and the numpy path
+(:func:`numpy_epoch`), tested equal.
+
+The particle count (``pf_particles``, default 4000): the pooled RMSE of the default scenario's
+A2 moves by less than 1% from 4000 to 8000 particles (measured in the note of issue #31;
+``tests/test_pf.py`` runs the same check on a short scenario).
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from coopfg.config import ConfigError
+from coopfg.estimators.base import Estimates, Estimator
+from coopfg.estimators.engine import use_kernel
+from coopfg.estimators.kernels import MOTION_CV, MOTION_UNICYCLE
+from coopfg.estimators.messages import raw_measurement_numbers
+from coopfg.simulation import se2
+from coopfg.simulation.motion import MotionModel, motion_model
+from coopfg.simulation.team import TeamScenario
+
+#: the most moving agents (not static) it runs on
+MAX_MOVING = 3
+#: the broad component's standard deviation over the range's
+OUTLIER_SCALE = 10.0
+#: resample where the effective sample size falls below this share of the particles
+RESAMPLE_BELOW = 0.5
+#: the move's step b in noise space (:func:`move`): a proposal that keeps 87% of the
+#: particle's noise and replaces the rest
+PCN_STEP = 0.5
+#: the compiled epoch's name (:meth:`ParticleFilter.kernel`)
+PF_KERNEL = "pf_epoch"
+
+
+def run_seed(team: TeamScenario, r: int) -> int:
+    """The seed of run r's draws: a digest of what the run gives the estimator before its
+    first epoch (its initial estimates and their covariances), so the same run draws the
+    same numbers in any batch of runs, and no later measurement changes an earlier
+    estimate (the filter stays causal)."""
+    h = hashlib.blake2b(digest_size=8)
+    for a in (team.x0[r], team.P0[r]):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return int.from_bytes(h.digest(), "little")
+
+
+def range_log_likelihood(q: np.ndarray, std, share: float, scale: float = OUTLIER_SCALE):
+    """log p(r | d) up to a constant (module docstring), q = (r - d)^2 / std^2."""
+    if share == 0.0:
+        return -0.5 * q
+    a = np.log1p(-share) - 0.5 * q - np.log(std)
+    b = np.log(share) - 0.5 * q / scale**2 - np.log(scale * std)
+    return np.logaddexp(a, b)
+
+
+def _root(C: np.ndarray) -> np.ndarray:
+    """L with L L' = C for stacked symmetric positive semi-definite C (..., m, m)."""
+    lam, V = np.linalg.eigh(0.5 * (C + np.swapaxes(C, -1, -2)))
+    return V * np.sqrt(np.clip(lam, 0.0, None))[..., None, :]
+
+
+def cv_step(F: np.ndarray, Q: np.ndarray, Sigma: np.ndarray, fix_var: np.ndarray,
+            fix_ok: np.ndarray) -> dict:  # fmt: skip
+    """The CV model's step for velocities marginalized (module docstring), every run and
+    agent at once: with Sigma (R, N, 2, 2) the velocity's conditional covariance before
+    it, the joint predictive covariance C = F_v Sigma F_v' + Q, F_v = F[:, 2:]; the
+    position's proposal root Lc (of C_pp, or with a fix, of C_pp - K C_pp, K = C_pp S^-1,
+    S = C_pp + var I), K, S^-1, the gain G = C_vp C_pp^-1 of the velocity on the sampled
+    position, and Sigma after it, C_vv - G C_pv."""
+    Fv = F[:, 2:]
+    C = Fv @ Sigma @ Fv.T + Q
+    Cpp, Cpv, Cvv = C[..., :2, :2], C[..., :2, 2:], C[..., 2:, 2:]
+    S = Cpp + fix_var[..., None, None] * np.eye(2)
+    Sinv = np.linalg.inv(S)
+    K = Cpp @ Sinv
+    Lc = np.where(fix_ok[..., None, None], _root(Cpp - K @ Cpp), _root(Cpp))
+    G = np.swapaxes(np.linalg.solve(Cpp, Cpv), -1, -2)
+    return {"K": K, "Lc": Lc, "Sinv": Sinv, "G": G, "Sigma": Cvv - G @ Cpv}
+
+
+def propagate(X: np.ndarray, eps: np.ndarray, model: MotionModel, k: int, motion: dict,
+              meas: dict, lw: np.ndarray):  # fmt: skip
+    """Every particle (R, M, D) through step k-1 -> k with noise eps (R, M, D); with the CV
+    model (particles [p, v-hat] per agent) an agent's fix enters the position's proposal,
+    its weight -d' S^-1 d / 2 added to the log-weights ``lw`` (R, M) in place (module
+    docstring)."""
+    n = model.dim
+    out = np.empty_like(X)
+    for a in range(X.shape[-1] // n):
+        s = slice(a * n, (a + 1) * n)
+        if model.name == "cv":
+            m = X[..., s] @ motion["F"].T
+            K, Lc, Sinv, G = (motion[q][:, a] for q in ("K", "Lc", "Sinv", "G"))
+            ok = meas["fix_ok"][:, a, None]
+            d = meas["fix"][:, a, None, :] - m[..., :2]
+            p = m[..., :2] + np.where(ok[..., None], np.einsum("rij,rmj->rmi", K, d), 0.0)
+            p = p + np.einsum("rij,rmj->rmi", Lc, eps[..., a * n: a * n + 2])
+            lw += np.where(ok, -0.5 * np.einsum("rmi,rij,rmj->rm", d, Sinv, d), 0.0)
+            out[..., a * n: a * n + 2] = p
+            out[..., a * n + 2: a * n + 4] = m[..., 2:] + np.einsum("rij,rmj->rmi", G,
+                                                                    p - m[..., :2])
+        else:
+            u = motion["odom"][:, a][:, None, :]
+            moved = se2.compose(X[..., s], np.broadcast_to(u, X[..., s].shape))
+            out[..., s] = se2.compose(moved, se2.expmap(motion["sd"][a] * eps[..., s]))
+    return out
+
+
+def numpy_epoch(X, logw, eps, u, model, k, motion, meas, share):
+    """The readable form of one epoch (module docstring), on every run: the particles and
+    log-weights after it, each agent's weighted mean (R, N, n) and covariance, and whether
+    each run resampled. ``meas``: the epoch's fix, fix_ok, fix_var, ranges, rng_ok,
+    range_std and the links."""
+    n = model.dim
+    R, M, D = X.shape
+    lw = logw.copy()
+    X = propagate(X, eps, model, k, motion, meas, lw)
+    lw += measurement_log_likelihood(X, model, meas, share)
+    w = np.exp(lw - lw.max(axis=1, keepdims=True))
+    c = np.cumsum(w, axis=1)
+    w, c = w / c[:, -1:], c / c[:, -1:]
+    mean, cov = weighted_moments(X, w, n)
+    resample = 1.0 / (w**2).sum(axis=1) < RESAMPLE_BELOW * M
+    new_logw = np.log(w)
+    ancestors = np.broadcast_to(np.arange(M), (R, M)).copy()
+    for r in np.flatnonzero(resample):
+        pos = (u[r] + np.arange(M)) / M
+        ancestors[r] = np.minimum(np.searchsorted(c[r], pos, side="left"), M - 1)
+        X[r] = X[r, ancestors[r]]
+        new_logw[r] = 0.0
+    return X, new_logw, mean, cov, resample, ancestors
+
+
+def measurement_log_likelihood(X: np.ndarray, model: MotionModel, meas: dict,
+                               share: float) -> np.ndarray:  # fmt: skip
+    """Each particle's log-likelihood (R, M) of the epoch's measurements that the proposal
+    leaves to the weights: every usable range, and with the unicycle every usable fix
+    (module docstring; the CV model's fixes are in its proposal)."""
+    n = model.dim
+    R, M, D = X.shape
+    lw = np.zeros((R, M))
+    for a in range(D // n if model.name == "unicycle" else 0):
+        ok = meas["fix_ok"][:, a]
+        d2 = ((meas["fix"][:, a, None, :] - X[..., a * n: a * n + 2]) ** 2).sum(-1)
+        lw += np.where(ok[:, None], -0.5 * d2 / meas["fix_var"][:, a, None], 0.0)
+    for e, (s, t) in enumerate(meas["links"]):
+        ok = meas["rng_ok"][:, e]
+        d = np.hypot(*np.moveaxis(X[..., s * n: s * n + 2] - X[..., t * n: t * n + 2], -1, 0))
+        std = meas["range_std"][:, e, None]
+        with np.errstate(invalid="ignore"):
+            q = (np.where(ok, meas["ranges"][:, e], 0.0)[:, None] - d) ** 2 / std**2
+        lw += np.where(ok[:, None], range_log_likelihood(q, std, share), 0.0)
+    return lw
+
+
+#: the per-run arrays of a step's motion and measurement dictionaries (first axis: runs)
+_PER_RUN = ("K", "Lc", "Sinv", "G", "odom", "fix", "fix_ok", "fix_var", "ranges", "rng_ok",
+            "range_std")  # fmt: skip
+
+
+def _runs_of(d: dict, rows: np.ndarray) -> dict:
+    return {key: v[rows] if key in _PER_RUN else v for key, v in d.items()}
+
+
+def move(X: np.ndarray, before: np.ndarray, eps: np.ndarray, ancestors: np.ndarray,
+         runs: np.ndarray, model: MotionModel, k: int, motion: dict, meas: dict, share: float,
+         xi: np.ndarray, v: np.ndarray) -> np.ndarray:  # fmt: skip
+    """The resampled ``runs``' particles after one Metropolis-Hastings move each (module
+    docstring): each particle is its ancestor's state before the epoch (``before``) carried
+    by the noise e it was drawn with; the move proposes e' = sqrt(1 - b^2) e + b xi (the
+    preconditioned Crank-Nicolson step, which leaves the noise's N(0, I) invariant) and
+    takes it with probability min(1, L(x(e')) / L(x(e))), L the likelihood the weights
+    carry (:func:`measurement_log_likelihood`), v (R, M) the uniform draws. The move leaves
+    the filtering distribution invariant and keeps each particle near its own mode; it
+    breaks up the copies resampling made."""
+    if runs.size == 0:
+        return X
+    rows = runs[:, None]
+    start, e = before[rows, ancestors[runs]], eps[rows, ancestors[runs]]
+    mo, me = _runs_of(motion, runs), _runs_of(meas, runs)
+    current = X[runs]
+    ll = measurement_log_likelihood(current, model, me, share)
+    b = PCN_STEP
+    e_new = np.sqrt(1.0 - b * b) * e + b * xi[runs]
+    proposed = propagate(start, e_new, model, k, mo, me, np.zeros(ll.shape))
+    ll_new = measurement_log_likelihood(proposed, model, me, share)
+    with np.errstate(invalid="ignore"):
+        take = np.log(v[runs]) < ll_new - ll
+    out = X.copy()
+    out[runs] = np.where(take[..., None], proposed, current)
+    return out
+
+
+def weighted_moments(X: np.ndarray, w: np.ndarray, n: int):
+    """Each agent's weighted mean (R, N, n) and covariance (R, N, n, n) from particles
+    (R, M, D) with normalised weights (R, M); a heading (n = 3) circularly."""
+    R, M, D = X.shape
+    Xa = X.reshape(R, M, D // n, n)
+    mean = np.einsum("rm,rmad->rad", w, Xa)
+    if n == 3:
+        mean[..., 2] = np.arctan2(np.einsum("rm,rma->ra", w, np.sin(Xa[..., 2])),
+                                  np.einsum("rm,rma->ra", w, np.cos(Xa[..., 2])))  # fmt: skip
+    dev = Xa - mean[:, None]
+    if n == 3:
+        dev[..., 2] = se2.wrap(dev[..., 2])
+    return mean, np.einsum("rm,rmap,rmaq->rapq", w, dev, dev)
+
+
+def initial_particles(model: MotionModel, rngs, M: int):
+    """Every run's M initial particles (R, M, D) from the prior N(x0, P0) and, with the CV
+    model, the velocities' conditional covariance (R, N, 2, 2): positions drawn, each
+    velocity its conditional mean x0_v + P0_vp P0_pp^-1 (p - x0_p), Sigma_0 = P0_vv -
+    P0_vp P0_pp^-1 P0_pv; None for the unicycle (every component drawn)."""
+    X0, P0 = model.joint_initial()
+    n, N = model.dim, len(model.agents)
+    R, D = X0.shape
+    eps = np.stack([g.standard_normal((M, D)) for g in rngs])
+    if model.name != "cv":
+        return X0[:, None] + np.einsum("rij,rmj->rmi", _root(P0), eps), None
+    X = np.empty((R, M, D))
+    Sigma = np.empty((R, N, 2, 2))
+    for a in range(N):
+        o = a * n
+        Pa = P0[:, o: o + n, o: o + n]
+        Ppp, Ppv = Pa[:, :2, :2], Pa[:, :2, 2:]
+        G = np.swapaxes(np.linalg.solve(Ppp, Ppv), -1, -2)
+        p = X0[:, None, o: o + 2] + np.einsum("rij,rmj->rmi", _root(Ppp), eps[..., o: o + 2])
+        X[..., o: o + 2] = p
+        X[..., o + 2: o + 4] = X0[:, None, o + 2: o + 4] + np.einsum(
+            "rij,rmj->rmi", G, p - X0[:, None, o: o + 2])
+        Sigma[:, a] = Pa[:, 2:, 2:] - G @ Ppv
+    return X, Sigma
+
+
+class ParticleFilter(Estimator):
+    name = "pf"
+    summary = "particle filter on the joint state (the posterior mean; <= 3 moving agents)"
+    consistency_caveat = (
+        "a particle approximation: where one agent's precise fixes resample the joint cloud"
+        " every epoch (the simulated pair's A1), its covariance is too small at the default"
+        " particle count (more particles: --pf-particles)"
+    )
+
+    def estimate(self, team: TeamScenario) -> Estimates:
+        moving = team.agents - len(team.static_agents)
+        if moving > MAX_MOVING:
+            raise ConfigError("estimators", f"pf runs on teams of at most {MAX_MOVING} moving "
+                              f"agents (the joint state's particles); this team has {moving}",
+                              "pf")  # fmt: skip
+        fc = self.filter_config
+        model = motion_model(team, fc.motion)
+        n, N, R, K, M = model.dim, team.agents, team.runs, team.epochs, fc.pf_particles
+        D = N * n
+        rngs = [np.random.default_rng(run_seed(team, r)) for r in range(R)]
+        X, Sigma = initial_particles(model, rngs, M)
+        X0, P0 = model.joint_initial()
+        logw = np.zeros((R, M))
+        xs, Ps = np.empty((R, N, K + 1, n)), np.empty((R, N, K + 1, n, n))
+        for a in range(N):
+            xs[:, a, 0] = X0[:, a * n: (a + 1) * n]
+            Ps[:, a, 0] = P0[:, a * n: (a + 1) * n, a * n: (a + 1) * n]
+        fix_ok, rng_ok = team.usable_fix(), team.usable_ranges()
+        fix_var = team.model_fix_std**2
+        links = np.asarray(team.links, dtype=np.int64).reshape(-1, 2)
+        compiled = self.kernel() is not None
+        if compiled:
+            from coopfg.estimators.kernels_pf import pf_epoch
+        F, Q = team.transitions() if model.name == "cv" else (None, None)
+        resamples = 0
+        for k in range(1, K + 1):
+            eps = np.stack([g.standard_normal((M, D)) for g in rngs])
+            u = np.array([g.random() for g in rngs])
+            meas = {"fix": np.nan_to_num(team.fix[:, :, k]), "fix_ok": fix_ok[:, :, k],
+                    "fix_var": fix_var, "ranges": np.nan_to_num(team.ranges[:, :, k]),
+                    "rng_ok": rng_ok[:, :, k], "range_std": team.model_range_std,
+                    "links": links}  # fmt: skip
+            xi = np.stack([g.standard_normal((M, D)) for g in rngs])
+            v = np.stack([g.random(M) for g in rngs])
+            motion = self._motion(model, k, F, Q, Sigma, meas)
+            before = X.copy()
+            if compiled:
+                mean, cov = np.empty((R, N, n)), np.empty((R, N, n, n))
+                done = np.zeros(R, dtype=bool)
+                ancestors = np.empty((R, M), dtype=np.int64)
+                pf_epoch(X, logw, eps, u, MOTION_CV if model.name == "cv" else MOTION_UNICYCLE,
+                         motion["F"], motion["odom"], motion["sd"], motion["K"], motion["Lc"],
+                         motion["Sinv"], motion["G"], n, meas["fix"], meas["fix_ok"], fix_var,
+                         meas["ranges"], meas["rng_ok"], meas["range_std"], links,
+                         fc.pf_outlier_share, OUTLIER_SCALE, RESAMPLE_BELOW, mean, cov,
+                         done, ancestors)  # fmt: skip
+            else:
+                X, logw, mean, cov, done, ancestors = numpy_epoch(
+                    X, logw, eps, u, model, k, motion, meas, fc.pf_outlier_share)
+            X = move(X, before, eps, ancestors, np.flatnonzero(done), model, k, motion, meas,
+                     fc.pf_outlier_share, xi, v)  # fmt: skip
+            if model.name == "cv":  # each particle's velocity is N(v-hat, Sigma)
+                Sigma = motion["Sigma"]
+                cov[..., 2:, 2:] += Sigma
+            resamples += int(done.sum())
+            xs[:, :, k], Ps[:, :, k] = mean, cov
+        skipped = {**team.skipped_counts(), "pf_resamples": resamples}
+        return Estimates(self.name, xs, Ps, skipped, motion=model.name,
+                         sent=raw_measurement_numbers(team, model.name))  # fmt: skip
+
+    @staticmethod
+    def _motion(model: MotionModel, k: int, F, Q, Sigma, meas) -> dict:
+        """Step k's motion arrays, as both engines take them."""
+        R, N = model.sc.runs, model.sc.agents
+        if model.name == "cv":
+            return {"F": np.ascontiguousarray(F[k]), "odom": np.zeros((R, N, 3)),
+                    "sd": np.zeros((N, 3)),
+                    **cv_step(F[k], Q[k], Sigma, meas["fix_var"], meas["fix_ok"])}  # fmt: skip
+        odom = np.stack([model.sc.odom[:, a, k] for a in range(N)], axis=1)
+        sd = np.stack([np.sqrt(np.diag(model.noise(k, a))) for a in range(N)])
+        none = np.zeros((R, N, 2, 2))
+        return {"F": np.eye(4), "odom": np.ascontiguousarray(odom), "sd": sd,
+                **{q: none for q in ("K", "Lc", "Sinv", "G")}}  # fmt: skip
+
+    def kernel(self) -> str | None:
+        """The compiled epoch, for this class only (a subclass runs the numpy path it may
+        change)."""
+        return PF_KERNEL if type(self) is ParticleFilter and use_kernel(
+            self.filter_config.engine) else None  # fmt: skip
