@@ -133,3 +133,11 @@ def test_isam2_check_cost_compares_the_checked_pass_with_the_plain_one():
     plain, checked = rec["partial_relinearization_check"], rec["with_fix_and_descent_checks"]
     assert plain["restarts"] == 0 < checked["restarts"]
     assert rec["checks_over_plain"] == checked["seconds"] / plain["seconds"]
+
+
+def test_pf_rate_counts_the_run_epochs_and_particles_it_timed():
+    out = bench.bench_pf(2, 30, particles=200)
+    for motion in ("cv", "unicycle"):
+        row = out[motion]
+        assert row["steps_per_s"] == 2 * 30 / row["seconds"]
+        assert row["particle_steps_per_s"] == 2 * 30 * 200 / row["seconds"]

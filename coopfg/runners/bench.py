@@ -95,6 +95,27 @@ def bench_reference(runs: int, epochs: int) -> dict:
     }
 
 
+def bench_pf(runs: int, epochs: int, particles: int | None = None) -> dict:
+    """``pf`` on the default pair, both motion models, its default particle count: steps
+    (run-epochs) per second and particle-steps per second, its kernel loaded before it is
+    timed (issue #31)."""
+    from coopfg.config import ScenarioConfig
+    from coopfg.estimators.registry import make_estimator
+
+    sc = generate(ScenarioConfig(epochs=epochs), 0, range(runs))
+    out = {}
+    for motion in ("cv", "unicycle"):
+        fc = FilterConfig(motion=motion) if particles is None else FilterConfig(
+            motion=motion, pf_particles=particles)  # fmt: skip
+        pf = make_estimator("pf", fc)
+        pf.estimate(sc.subset([0]))  # the kernel loaded (a whole run: the same types)
+        _, dt = _timed(pf.estimate, sc)
+        out[motion] = {"steps_per_s": runs * epochs / dt, "particles": fc.pf_particles,
+                       "particle_steps_per_s": runs * epochs * fc.pf_particles / dt,
+                       "runs": runs, "epochs": epochs, "seconds": dt}  # fmt: skip
+    return out
+
+
 def bench_isam2(runs: int, epochs: int, repeats: int = 3) -> dict:
     """The estimator (graph building, updates, causal marginals) against bare GTSAM loops
     over the same factors and initial values, prebuilt: updates and the newest A2 estimate
@@ -571,6 +592,8 @@ def run_bench(quick: bool = False) -> dict:
     _say("iSAM2 against a bare GTSAM loop; the smoother's share")
     isam2 = bench_isam2(max(1, 4 // scale), 400)
     smoother = bench_smoother(max(1, 4 // scale), 400)
+    _say("the particle filter reference")
+    pf = bench_pf(max(1, 4 // scale), 400)
     _say("teams")
     teams = {
         "decentralized": bench_team_filters(200 // scale, 400),
@@ -604,6 +627,7 @@ def run_bench(quick: bool = False) -> dict:
         "reference": reference,
         "isam2": isam2,
         "smoother": smoother,
+        "pf": pf,
         "isam2_recording": recording,
         "teams": teams,
         "sweep": workers,
