@@ -1,20 +1,32 @@
-"""``pf``: a bootstrap particle filter over the joint state of the team, the Bayesian
-reference of the causal estimators: its estimate is the posterior mean under the model,
-also where the posterior is a ring or has two modes and the MAP (iSAM2) or a Gaussian
-filter is not the best causal estimate (issue #31).
+"""``pf``: a particle filter over the joint state of the team, the Bayesian reference of
+the causal estimators: its estimate is the posterior mean under the model, also where the
+posterior is a ring or has two modes and the MAP (iSAM2) or a Gaussian filter is not the
+best causal estimate (issue #31).
 
 Sequential importance resampling (Gordon, Salmond & Smith, "Novel approach to
 nonlinear/non-Gaussian Bayesian state estimation", IEE Proc. F 140(2), 1993; Doucet &
-Johansen, "A tutorial on particle filtering and smoothing", 2009, sec. 3.5), with the
-motion model as the proposal. Per run, M particles X^i of the joint state
-X = [x_0, ..., x_{N-1}] with log-weights l^i; per epoch k:
+Johansen, "A tutorial on particle filtering and smoothing", 2009). Per run, M particles
+of the joint state X = [x_0, ..., x_{N-1}] with log-weights l^i; per epoch k:
 
-1. propagate: CV x_a <- F_k x_a + L_k e, L_k L_k' = Q_k; unicycle
-   x_a <- x_a * u_k * Exp(S_k e) with S_k = sqrt(dt_k diag(q_fwd, q_lat, q_turn)) (the
-   model of :mod:`coopfg.simulation.motion`, exactly what GTSAM's ``BetweenFactorPose2``
-   means), e ~ N(0, I);
-2. weight by every usable fix, l^i += -|z_a - p_a^i|^2 / (2 sigma_a^2), and every usable
-   range of link (s, t), l^i += log p(r | d^i), d^i = |p_s^i - p_t^i|, with
+1. propagate each agent, a fix z (isotropic variance s^2) entering the proposal (the
+   locally optimal proposal where the fix is linear in the noise; Doucet, Godsill &
+   Andrieu 2000) and its predictive density added to l^i:
+
+   - CV, velocities marginalized (the mixed linear/nonlinear filter of Schon, Gustafsson
+     & Nordlund, IEEE TSP 53(7), 2005): a particle holds its position p and its
+     velocity's conditional mean v-hat, the run one conditional covariance Sigma per
+     agent (:func:`cv_step`). With C = F_v Sigma F_v' + Q (F_v = F[:, 2:]) the joint
+     predictive covariance and m = F [p; v-hat] its mean, p <- m_p + L e with L L' = C_pp,
+     or with a fix p <- m_p + K d + L e, d = z - m_p, S = C_pp + s^2 I, K = C_pp S^-1,
+     L L' = C_pp - K C_pp, l^i += -d' S^-1 d / 2; then v-hat <- m_v + G (p - m_p),
+     G = C_vp C_pp^-1, and Sigma <- C_vv - G C_pv;
+   - unicycle, x <- x * u_k * Exp(n), n = [n_xy, phi] ~ N(0, dt_k diag(q_fwd, q_lat,
+     q_turn)) (the model of :mod:`coopfg.simulation.motion`, exactly GTSAM's
+     ``BetweenFactorPose2``): phi from its prior, n_xy from its prior or, with a fix, from
+     its exact posterior given phi (:func:`unicycle_proposal`), l^i += log N(z; p', S);
+
+2. weight by every usable range of link (s, t), l^i += log p(r | d^i),
+   d^i = |p_s^i - p_t^i|, with
 
        p(r | d) = (1 - eps) N(r; d, sigma^2) + eps N(r; d, (c sigma)^2),   c = 10,
 
@@ -23,27 +35,31 @@ X = [x_0, ..., x_{N-1}] with log-weights l^i; per epoch k:
    so no range is lost to an estimate that a wrong mode drives;
 3. normalise, w^i = exp(l^i) / sum exp(l^j); the estimate is the weighted mean
    (the heading's circular) and the weighted covariance of each agent's block (the
-   heading's deviations wrapped);
+   heading's deviations wrapped; with CV, Sigma added to the velocity's: the law of total
+   covariance);
 4. resample where the effective sample size 1 / sum (w^i)^2 is below half the particles:
    systematic (Kitagawa 1996; Douc, Cappe & Moulines 2005), M ordered points (u + i) / M
-   with one u ~ U[0, 1) per run and epoch, the weights reset to equal.
+   with one u ~ U[0, 1) per run and epoch, the weights reset to equal; then one
+   Metropolis-Hastings move of each particle in its newest noise (:func:`move`).
 
 It is centralized (it sees every measurement, whatever the communication graph delivered,
 as ``central-ekf`` and ``isam2`` do) and joint over every agent; a team beyond
 :data:`MAX_MOVING` moving agents is refused (the particles a good approximation needs grow
 exponentially with the dimension). Epoch 0 is the prior (x0, P0), as for every estimator.
 
-Reproducible wherever it runs: each run's draws come from a generator seeded by the
-run's own data (its initial estimates, epoch times and measurements:
-:func:`run_seed`), so a run gives the same numbers in any chunk, on any worker.
+Reproducible wherever it runs: each run's draws come from a generator seeded by the run's
+initial estimates (:func:`run_seed`), so a run gives the same numbers in any chunk, on any
+worker, and no later measurement changes an earlier estimate.
 
 The draws are made here, per epoch (numpy's PCG64), and both engines run on them: the
 compiled epoch (:func:`coopfg.estimators.kernels_pf.pf_epoch`) and the numpy path
-(:func:`numpy_epoch`), tested equal.
+(:func:`numpy_epoch`), tested equal; the move runs in numpy for both.
 
-The particle count (``pf_particles``, default 4000): the pooled RMSE of the default scenario's
-A2 moves by less than 1% from 4000 to 8000 particles (measured in the note of issue #31;
-``tests/test_pf.py`` runs the same check on a short scenario).
+What it is not yet: the whole joint cloud is resampled on every agent's weights, and the
+move refreshes only the newest step's noise, so one agent's precise fixes (the simulated
+pair's A1, 0.5 m every second) or precise ranges that leave a handful of particles make
+the others' clouds copies of a few ancestors; its covariance is then too small (the
+particle counts measured: ``docs/estimators.md``).
 """
 
 from __future__ import annotations
@@ -141,10 +157,60 @@ def propagate(X: np.ndarray, eps: np.ndarray, model: MotionModel, k: int, motion
             out[..., a * n + 2: a * n + 4] = m[..., 2:] + np.einsum("rij,rmj->rmi", G,
                                                                     p - m[..., :2])
         else:
-            u = motion["odom"][:, a][:, None, :]
-            moved = se2.compose(X[..., s], np.broadcast_to(u, X[..., s].shape))
-            out[..., s] = se2.compose(moved, se2.expmap(motion["sd"][a] * eps[..., s]))
+            out[..., s] = unicycle_proposal(X[..., s], eps[..., s], motion["odom"][:, a],
+                                            motion["sd"][a], meas["fix"][:, a],
+                                            meas["fix_var"][:, a], meas["fix_ok"][:, a], lw)
     return out
+
+
+def unicycle_proposal(x, e, odom, sd, z, var, ok, lw):
+    """One agent's poses x (R, M, 3) through x * u * Exp(n), n = [n_xy, phi], with the
+    noise e (R, M, 3): phi = sd_theta e_theta from its prior, and n_xy from its prior
+    N(0, Dg), Dg = diag(sd_u^2, sd_v^2), or where the agent has a fix z (variance ``var``,
+    runs where ``ok``) from its posterior given the fix. Given phi the new position is
+    affine in n_xy, p = p' + A n_xy with p' the pose x * u's and A = R(theta') V(phi) (V the
+    SE(2) exponential's, :func:`coopfg.simulation.se2.expmap`), so that posterior is exact:
+    S = A Dg A' + var I, K = Dg A' S^-1, n_xy = K (z - p') + L e_xy with L L' = Dg - K A Dg,
+    and the weight N(z; p', S) (its log-determinant included: it depends on phi) is added
+    to ``lw`` (R, M) in place. The returned poses are (R, M, 3)."""
+    moved = se2.compose(x, np.broadcast_to(odom[:, None, :], x.shape))
+    phi = sd[2] * e[..., 2]
+    small = np.abs(phi) < 1e-6
+    safe = np.where(small, 1.0, phi)
+    va = np.where(small, 1.0 - phi**2 / 6, np.sin(safe) / safe)
+    vb = np.where(small, phi / 2, (1.0 - np.cos(safe)) / safe)
+    c, s_ = np.cos(moved[..., 2]), np.sin(moved[..., 2])
+    # A = R(theta') V(phi), V = [[va, -vb], [vb, va]]
+    A = np.stack([np.stack([c * va - s_ * vb, -c * vb - s_ * va], -1),
+                  np.stack([s_ * va + c * vb, -s_ * vb + c * va], -1)], -2)  # fmt: skip
+    Dg = np.array([sd[0] ** 2, sd[1] ** 2])
+    n_xy = sd[:2] * e[..., :2]
+    if ok.any():
+        d = z[:, None, :] - moved[..., :2]
+        S = np.einsum("rmij,j,rmkj->rmik", A, Dg, A) + var[:, None, None, None] * np.eye(2)
+        Sinv = np.linalg.inv(S)
+        K = Dg[:, None] * np.einsum("rmji,rmjk->rmik", A, Sinv)
+        C = np.diag(Dg) - np.einsum("rmij,rmjk->rmik", K, A) * Dg
+        post = np.einsum("rmij,rmj->rmi", K, d) + np.einsum("rmij,rmj->rmi", _root2(C),
+                                                             e[..., :2])  # fmt: skip
+        n_xy = np.where(ok[:, None, None], post, n_xy)
+        logw = -0.5 * np.einsum("rmi,rmij,rmj->rm", d, Sinv, d) - 0.5 * np.log(
+            np.linalg.det(S))  # fmt: skip
+        lw += np.where(ok[:, None], logw, 0.0)
+    out = np.empty_like(x)
+    out[..., :2] = moved[..., :2] + np.einsum("rmij,rmj->rmi", A, n_xy)
+    out[..., 2] = moved[..., 2] + phi
+    return out
+
+
+def _root2(C: np.ndarray) -> np.ndarray:
+    """The lower Cholesky factor of stacked symmetric positive definite 2 x 2 matrices, in
+    closed form (as the kernel computes it)."""
+    L = np.zeros_like(C)
+    L[..., 0, 0] = np.sqrt(C[..., 0, 0])
+    L[..., 1, 0] = C[..., 1, 0] / L[..., 0, 0]
+    L[..., 1, 1] = np.sqrt(C[..., 1, 1] - L[..., 1, 0] ** 2)
+    return L
 
 
 def numpy_epoch(X, logw, eps, u, model, k, motion, meas, share):
@@ -175,15 +241,11 @@ def numpy_epoch(X, logw, eps, u, model, k, motion, meas, share):
 def measurement_log_likelihood(X: np.ndarray, model: MotionModel, meas: dict,
                                share: float) -> np.ndarray:  # fmt: skip
     """Each particle's log-likelihood (R, M) of the epoch's measurements that the proposal
-    leaves to the weights: every usable range, and with the unicycle every usable fix
-    (module docstring; the CV model's fixes are in its proposal)."""
+    leaves to the weights: every usable range (the fixes are in the proposal, module
+    docstring)."""
     n = model.dim
     R, M, D = X.shape
     lw = np.zeros((R, M))
-    for a in range(D // n if model.name == "unicycle" else 0):
-        ok = meas["fix_ok"][:, a]
-        d2 = ((meas["fix"][:, a, None, :] - X[..., a * n: a * n + 2]) ** 2).sum(-1)
-        lw += np.where(ok[:, None], -0.5 * d2 / meas["fix_var"][:, a, None], 0.0)
     for e, (s, t) in enumerate(meas["links"]):
         ok = meas["rng_ok"][:, e]
         d = np.hypot(*np.moveaxis(X[..., s * n: s * n + 2] - X[..., t * n: t * n + 2], -1, 0))
@@ -210,8 +272,10 @@ def move(X: np.ndarray, before: np.ndarray, eps: np.ndarray, ancestors: np.ndarr
     docstring): each particle is its ancestor's state before the epoch (``before``) carried
     by the noise e it was drawn with; the move proposes e' = sqrt(1 - b^2) e + b xi (the
     preconditioned Crank-Nicolson step, which leaves the noise's N(0, I) invariant) and
-    takes it with probability min(1, L(x(e')) / L(x(e))), L the likelihood the weights
-    carry (:func:`measurement_log_likelihood`), v (R, M) the uniform draws. The move leaves
+    takes it with probability min(1, L(e') / L(e)), L what the weights carry of the noise:
+    the proposal's fix weight (:func:`unicycle_proposal`'s depends on the heading noise; the
+    CV model's on the ancestor only, where it cancels) and the ranges'
+    (:func:`measurement_log_likelihood`); v (R, M) the uniform draws. The move leaves
     the filtering distribution invariant and keeps each particle near its own mode; it
     breaks up the copies resampling made."""
     if runs.size == 0:
@@ -219,12 +283,13 @@ def move(X: np.ndarray, before: np.ndarray, eps: np.ndarray, ancestors: np.ndarr
     rows = runs[:, None]
     start, e = before[rows, ancestors[runs]], eps[rows, ancestors[runs]]
     mo, me = _runs_of(motion, runs), _runs_of(meas, runs)
-    current = X[runs]
-    ll = measurement_log_likelihood(current, model, me, share)
+    ll, ll_new = np.zeros((runs.size, X.shape[1])), np.zeros((runs.size, X.shape[1]))
+    current = propagate(start, e, model, k, mo, me, ll)  # the resampled particles again
+    ll += measurement_log_likelihood(current, model, me, share)
     b = PCN_STEP
     e_new = np.sqrt(1.0 - b * b) * e + b * xi[runs]
-    proposed = propagate(start, e_new, model, k, mo, me, np.zeros(ll.shape))
-    ll_new = measurement_log_likelihood(proposed, model, me, share)
+    proposed = propagate(start, e_new, model, k, mo, me, ll_new)
+    ll_new += measurement_log_likelihood(proposed, model, me, share)
     with np.errstate(invalid="ignore"):
         take = np.log(v[runs]) < ll_new - ll
     out = X.copy()

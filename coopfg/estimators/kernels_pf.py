@@ -19,7 +19,7 @@ from coopfg.estimators.kernels import MOTION_CV
 
 
 @njit(cache=True, nogil=True)
-def _propagate(x, eps, motion, F, odom, sd, K, Lc, Sinv, G, fix, fix_ok, n):
+def _propagate(x, eps, motion, F, odom, sd, K, Lc, Sinv, G, fix, fix_ok, fix_var, n):
     """One particle x (D,) of one run through one step of the motion model, in place;
     returns the log-weight of the CV model's fixes, which enter its proposal (the numpy
     path's :func:`coopfg.baselines.pf.propagate`)."""
@@ -46,24 +46,49 @@ def _propagate(x, eps, motion, F, odom, sd, K, Lc, Sinv, G, fix, fix_ok, n):
             x[o + 2] = mv0 + G[a, 0, 0] * e0 + G[a, 0, 1] * e1
             x[o + 3] = mv1 + G[a, 1, 0] * e0 + G[a, 1, 1] * e1
         else:
-            # x * u * Exp(n), n = sd * eps (body frame at the new pose)
+            # x * u * Exp(n): phi from its prior, n_xy from its prior or, with a fix, its
+            # exact posterior given phi (numpy path: coopfg.baselines.pf.unicycle_proposal)
             th = x[o + 2]
             c, s = math.cos(th), math.sin(th)
             ux, uy = odom[a, 0], odom[a, 1]
             px = x[o] + (c * ux - s * uy)
             py = x[o + 1] + (s * ux + c * uy)
             th = th + odom[a, 2]
-            nu = sd[a, 0] * eps[o]
-            nv = sd[a, 1] * eps[o + 1]
             phi = sd[a, 2] * eps[o + 2]
             if abs(phi) < 1e-6:
-                ca, cb = 1.0 - phi * phi / 6, phi / 2
+                va, vb = 1.0 - phi * phi / 6, phi / 2
             else:
-                ca, cb = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
-            ex, ey = ca * nu - cb * nv, cb * nu + ca * nv
+                va, vb = math.sin(phi) / phi, (1.0 - math.cos(phi)) / phi
             c, s = math.cos(th), math.sin(th)
-            x[o] = px + (c * ex - s * ey)
-            x[o + 1] = py + (s * ex + c * ey)
+            a00, a01 = c * va - s * vb, -c * vb - s * va
+            a10, a11 = s * va + c * vb, -s * vb + c * va
+            g0, g1 = sd[a, 0] * sd[a, 0], sd[a, 1] * sd[a, 1]
+            nu, nv = sd[a, 0] * eps[o], sd[a, 1] * eps[o + 1]
+            if fix_ok[a]:
+                d0, d1 = fix[a, 0] - px, fix[a, 1] - py
+                s00 = a00 * g0 * a00 + a01 * g1 * a01 + fix_var[a]
+                s01 = a00 * g0 * a10 + a01 * g1 * a11
+                s11 = a10 * g0 * a10 + a11 * g1 * a11 + fix_var[a]
+                det = s00 * s11 - s01 * s01
+                i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+                lw += -0.5 * (d0 * (i00 * d0 + i01 * d1) + d1 * (i01 * d0 + i11 * d1)) \
+                    - 0.5 * math.log(det)
+                # K = Dg A' S^-1
+                k00 = g0 * (a00 * i00 + a10 * i01)
+                k01 = g0 * (a00 * i01 + a10 * i11)
+                k10 = g1 * (a01 * i00 + a11 * i01)
+                k11 = g1 * (a01 * i01 + a11 * i11)
+                # C = Dg - K A Dg, its Cholesky factor
+                c00 = g0 - (k00 * a00 + k01 * a10) * g0
+                c10 = -(k10 * a00 + k11 * a10) * g0
+                c11 = g1 - (k10 * a01 + k11 * a11) * g1
+                l00 = math.sqrt(c00)
+                l10 = c10 / l00
+                l11 = math.sqrt(c11 - l10 * l10)
+                nu = k00 * d0 + k01 * d1 + l00 * eps[o]
+                nv = k10 * d0 + k11 * d1 + (l10 * eps[o] + l11 * eps[o + 1])
+            x[o] = px + (a00 * nu + a01 * nv)
+            x[o + 1] = py + (a10 * nu + a11 * nv)
             x[o + 2] = th + phi
     return lw
 
@@ -88,7 +113,6 @@ def pf_epoch(X, logw, eps, u, motion, F, odom, sd, K, Lc, Sinv, G, n, fix, fix_o
     out_x (R, N, n), out_P (R, N, n, n) the weighted moments, resampled (R,) whether each
     run resampled."""
     R, M, D = X.shape
-    N = D // n
     E = links.shape[0]
     w = np.empty(M)
     c = np.empty(M)
@@ -97,12 +121,8 @@ def pf_epoch(X, logw, eps, u, motion, F, odom, sd, K, Lc, Sinv, G, n, fix, fix_o
     for r in range(R):
         for i in range(M):
             lw = logw[r, i] + _propagate(X[r, i], eps[r, i], motion, F, odom[r], sd, K[r],
-                                         Lc[r], Sinv[r], G[r], fix[r], fix_ok[r], n)
-            for a in range(N if motion != MOTION_CV else 0):  # CV: in the proposal
-                if fix_ok[r, a]:
-                    dx = fix[r, a, 0] - X[r, i, a * n]
-                    dy = fix[r, a, 1] - X[r, i, a * n + 1]
-                    lw += -0.5 * (dx * dx + dy * dy) / fix_var[r, a]
+                                         Lc[r], Sinv[r], G[r], fix[r], fix_ok[r], fix_var[r],
+                                         n)  # fmt: skip
             for e in range(E):
                 if rng_ok[r, e]:
                     s, t = links[e, 0], links[e, 1]
