@@ -133,3 +133,63 @@ def test_the_unicycle_fix_proposal_is_the_posterior_of_one_step_given_the_fix():
     m0, s0, e0, se0 = weighted(False)
     assert np.all(np.abs(m1 - m0) < 5 * np.hypot(s1, s0))
     assert abs(e1 - e0) < 5 * np.hypot(se1, se0)
+
+
+def test_the_move_leaves_the_filtering_distribution_invariant():
+    """The Metropolis-Hastings move (pCN in the newest noise) must keep particles that
+    follow its target where they are in distribution. One CV step of the pair from a fixed
+    state with a precise range (0.1 m against ~0.25 m of one step's spread): particles
+    drawn from the target by resampling 400,000 prior draws by their range likelihood, then
+    moved ten times. The range's residual, the direction the likelihood acts on, keeps the
+    target's mean (within 15 standard errors of 20,000 independent draws: the resampled,
+    moved particles are correlated; measured 1.0) and spread (5%; measured 0.5%). A move
+    that tempers its target (half the log-ratio) widens it by a third and fails."""
+    from coopfg.baselines.pf import ParticleFilter, move, propagate
+
+    from coopfg.simulation.motion import motion_model
+
+    sc = generate(ScenarioConfig(epochs=3, truth_motion="cv"), 0, range(1))
+    model = motion_model(sc, "cv")
+    x0 = np.concatenate([sc.truth[0, 0, 0], sc.truth[0, 1, 0]])
+    d = np.hypot(*(sc.truth[0, 1, 1, :2] - sc.truth[0, 0, 1, :2]))
+    meas = {"fix": np.zeros((1, 2, 2)), "fix_ok": np.zeros((1, 2), bool),
+            "fix_var": np.ones((1, 2)), "ranges": np.array([[d + 0.1]]),
+            "rng_ok": np.ones((1, 1), bool), "range_std": np.array([[0.1]]),
+            "links": np.asarray(sc.links, dtype=np.int64).reshape(-1, 2)}  # fmt: skip
+    F, Q = sc.transitions()
+    motion = ParticleFilter._motion(model, 1, F, Q, np.zeros((1, 2, 2, 2)) + 0.01 * np.eye(2),
+                                    meas)  # fmt: skip
+    rng = np.random.default_rng(3)
+    big = 400_000
+    e = rng.standard_normal((1, big, 8))
+    start = np.broadcast_to(x0, (1, big, 8)).copy()
+    x = propagate(start, e, model, 1, motion, meas, np.zeros((1, big)))
+    from coopfg.baselines.pf import measurement_log_likelihood
+
+    lw = measurement_log_likelihood(x, model, meas, 0.0)[0]
+    w = np.exp(lw - lw.max())
+    w /= w.sum()
+
+    def residual(states):  # the range's residual, the direction its likelihood acts on
+        return meas["ranges"][0, 0] - np.hypot(*(states[..., 4:6] - states[..., 0:2]).T)
+
+    res = residual(x[0])
+    target = (w * res).sum()
+    target_sd = np.sqrt((w * (res - target) ** 2).sum())
+    M, MOVES = 20_000, 10
+    pick = rng.choice(big, size=M, p=w)
+    X, eps = x[:, pick], e[:, pick]
+    before = start[:, :M]
+    for _ in range(MOVES):
+        X = move(X, before, eps, np.arange(M)[None], np.array([0]), model, 1, motion, meas,
+                 0.0, rng.standard_normal((1, M, 8)), rng.random((1, M)))  # fmt: skip
+        # the moved particles' noise, for the next move: recovered from their positions
+        eps = eps.copy()
+        L = motion["Lc"][0]
+        for a in range(2):
+            p = X[0, :, 4 * a: 4 * a + 2] - (start[0, :M, 4 * a: 4 * a + 4] @ F[1].T)[:, :2]
+            eps[0, :, 4 * a: 4 * a + 2] = np.linalg.solve(L[a], p.T).T
+    moved = residual(X[0])
+    se = target_sd / np.sqrt(M)
+    assert abs(moved.mean() - target) < 5 * 3 * se  # resampled, moved: correlated draws
+    assert abs(moved.std() / target_sd - 1) < 0.05
