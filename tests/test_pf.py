@@ -193,3 +193,27 @@ def test_the_move_leaves_the_filtering_distribution_invariant():
     se = target_sd / np.sqrt(M)
     assert abs(moved.mean() - target) < 5 * 3 * se  # resampled, moved: correlated draws
     assert abs(moved.std() / target_sd - 1) < 0.05
+
+
+@pytest.mark.parametrize("names", [("pf", "isam2", "ut-sci"), ("pf", "ut-sci")])
+def test_summary_rates_every_row_against_the_better_causal_reference(tmp_path, names):
+    """Issue #31's ``rmse_vs_best``: every row's RMSE over the better (by pooled RMSE) of
+    ``pf`` and ``isam2``, ``pf`` alone where ``isam2`` did not run (500 particles: here the
+    worse of the two, so the choice is tested)."""
+    import pandas as pd
+
+    from coopfg.cli import main
+
+    assert main(["compare", "--runs", "4", "--epochs", "40", "--estimators", ",".join(names),
+                 "--pf-particles", "500", "--no-progress", "--out", str(tmp_path)]) == 0
+    s = pd.read_csv(tmp_path / "summary.csv").set_index("estimator")
+    pooled = s.loc[[n for n in ("pf", "isam2") if n in names], "rmse_pooled"]
+    best = pooled.idxmin()
+    assert (s["best_reference"] == best).all()
+    assert s.loc[best, "rmse_vs_best"] == 1.0
+    # on simulated runs the paired ratio is that of the mean RMSEs over the same runs
+    rows = [n for n in names if n != best]
+    np.testing.assert_allclose(s.loc[rows, "rmse_vs_best"],
+                               s.loc[rows, "rmse_mean"] / s.loc[best, "rmse_mean"], rtol=1e-12)
+    if "isam2" in names and best == "isam2":
+        np.testing.assert_allclose(s["rmse_vs_best"], s["rmse_vs_isam2"], rtol=1e-12)

@@ -42,6 +42,9 @@ PCRLB = BOUNDS[0]
 OPTIONAL_COUNTS = ("ranges_rejected", "isam2_restarts")
 #: The centralized optimum every estimator's RMSE is compared with.
 REFERENCE = "isam2"
+#: the causal references issue #31's ``rmse_vs_best`` takes the better of (``pf`` first:
+#: the columns are there where it ran)
+BEST_CANDIDATES = ("pf", "isam2")
 #: The same optimum on the decentralized filters' measurement set (no range in A2-fix epochs).
 MATCHED = "isam2-matched"
 #: A central EKF on that measurement set: filtering against the optimum, on the same data.
@@ -200,6 +203,19 @@ class MonteCarloResult:
     def per_run(self, name: str) -> pd.DataFrame:
         return self.runs[self.runs["estimator"] == name].set_index("run").sort_index()
 
+    def best_causal_reference(self) -> str | None:
+        """Issue #31's best causal reference, where ``pf`` ran: the better by pooled RMSE of
+        ``pf`` and ``isam2`` (``pf`` alone without ``isam2``); None without ``pf``, where
+        ``rmse_vs_isam2`` says it (the MAP is then the only causal reference)."""
+        if BEST_CANDIDATES[0] not in self.estimators:
+            return None
+        ran = [n for n in BEST_CANDIDATES if n in self.estimators]
+
+        def pooled(n):
+            return float(np.sqrt(np.mean(self.per_run(n)["rmse"].to_numpy() ** 2)))
+
+        return min(ran, key=pooled)
+
     def paired_ratio(self, a: str, b: str) -> tuple[float, float, float, int]:
         """Mean RMSE of ``a`` over that of ``b`` on their common runs, paired, with its 95%
         interval (:func:`coopfg.evaluation.metrics.paired_ratio_ci`), and the run count; on
@@ -250,6 +266,11 @@ class MonteCarloResult:
                 r, lo, hi, units = self.paired_ratio(name, REFERENCE)
                 vs = {"rmse_vs_isam2": r, "rmse_vs_isam2_lo": lo, "rmse_vs_isam2_hi": hi,
                       "rmse_vs_isam2_units": units}  # fmt: skip
+            best = self.best_causal_reference()
+            if best is not None:
+                r, lo, hi, units = self.paired_ratio(name, best)
+                vs.update({"rmse_vs_best": r, "rmse_vs_best_lo": lo, "rmse_vs_best_hi": hi,
+                           "best_reference": best})  # fmt: skip
             pooled_lo, pooled_hi = (
                 (np.nan, np.nan) if name in BOUNDS else self.pooled_rmse_interval(name)
             )
