@@ -312,12 +312,12 @@ def weighted_moments(X: np.ndarray, w: np.ndarray, n: int):
     return mean, np.einsum("rm,rmap,rmaq->rapq", w, dev, dev)
 
 
-def initial_particles(model: MotionModel, rngs, M: int):
+def initial_particles(model: MotionModel, X0: np.ndarray, P0: np.ndarray, rngs, M: int):
     """Every run's M initial particles (R, M, D) from the prior N(x0, P0) and, with the CV
     model, the velocities' conditional covariance (R, N, 2, 2): positions drawn, each
     velocity its conditional mean x0_v + P0_vp P0_pp^-1 (p - x0_p), Sigma_0 = P0_vv -
-    P0_vp P0_pp^-1 P0_pv; None for the unicycle (every component drawn)."""
-    X0, P0 = model.joint_initial()
+    P0_vp P0_pp^-1 P0_pv; None for the unicycle (every component drawn). X0 (R, D), P0
+    (R, D, D): the model's joint prior."""
     n, N = model.dim, len(model.agents)
     R, D = X0.shape
     eps = np.stack([g.standard_normal((M, D)) for g in rngs])
@@ -358,8 +358,8 @@ class ParticleFilter(Estimator):
         n, N, R, K, M = model.dim, team.agents, team.runs, team.epochs, fc.pf_particles
         D = N * n
         rngs = [np.random.default_rng(run_seed(team, r)) for r in range(R)]
-        X, Sigma = initial_particles(model, rngs, M)
         X0, P0 = model.joint_initial()
+        X, Sigma = initial_particles(model, X0, P0, rngs, M)
         logw = np.zeros((R, M))
         xs, Ps = np.empty((R, N, K + 1, n)), np.empty((R, N, K + 1, n, n))
         for a in range(N):

@@ -209,12 +209,12 @@ class MonteCarloResult:
         ``rmse_vs_isam2`` says it (the MAP is then the only causal reference)."""
         if BEST_CANDIDATES[0] not in self.estimators:
             return None
-        ran = [n for n in BEST_CANDIDATES if n in self.estimators]
+        return min((n for n in BEST_CANDIDATES if n in self.estimators), key=self.pooled_rmse)
 
-        def pooled(n):
-            return float(np.sqrt(np.mean(self.per_run(n)["rmse"].to_numpy() ** 2)))
-
-        return min(ran, key=pooled)
+    def pooled_rmse(self, name: str) -> float:
+        """``name``'s pooled RMSE: every run has the same epochs, so the pooled mean square
+        is the mean of the runs' mean squares."""
+        return float(np.sqrt(np.mean(self.per_run(name)["rmse"].to_numpy() ** 2)))
 
     def paired_ratio(self, a: str, b: str) -> tuple[float, float, float, int]:
         """Mean RMSE of ``a`` over that of ``b`` on their common runs, paired, with its 95%
@@ -255,6 +255,7 @@ class MonteCarloResult:
         (:mod:`coopfg.baselines.isam2_restart`; 0 for the filters, which never restart)."""
         rows = []
         counted = [c for c in OPTIONAL_COUNTS if any(c in s for s in self.skipped.values())]
+        best = self.best_causal_reference()
         for name in self.estimators:
             d = self.per_run(name)
             N = len(d)
@@ -266,7 +267,6 @@ class MonteCarloResult:
                 r, lo, hi, units = self.paired_ratio(name, REFERENCE)
                 vs = {"rmse_vs_isam2": r, "rmse_vs_isam2_lo": lo, "rmse_vs_isam2_hi": hi,
                       "rmse_vs_isam2_units": units}  # fmt: skip
-            best = self.best_causal_reference()
             if best is not None:
                 r, lo, hi, units = self.paired_ratio(name, best)
                 vs.update({"rmse_vs_best": r, "rmse_vs_best_lo": lo, "rmse_vs_best_hi": hi,
@@ -280,8 +280,7 @@ class MonteCarloResult:
                 "rmse_mean": mean,
                 "rmse_ci95": half,
                 "rmse_median": float(d["rmse"].median()),
-                # every run has the same epochs: the pooled MSE is the mean of the runs' MSEs
-                "rmse_pooled": float(np.sqrt(np.mean(d["rmse"].to_numpy() ** 2))),
+                "rmse_pooled": self.pooled_rmse(name),
                 "rmse_pooled_ci_lo": pooled_lo,
                 "rmse_pooled_ci_hi": pooled_hi,
                 "inference": "time blocks" if self.recording else "runs",
