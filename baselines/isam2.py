@@ -90,6 +90,17 @@ class ISAM2Settings:
     #: estimate until the largest step is below this:
     #: ``isam2-smoother`` is then the batch optimum (:func:`smoothed`).
     smoother_tolerance: float = 1e-10
+    #: GTSAM's wildfire threshold (``ISAM2GaussNewtonParams``): back-substitution stops
+    #: where a clique's delta changed by less than this, so ``calculateEstimate`` returns
+    #: a delta that is stale by up to it. GTSAM's default 0.001 left iSAM2's estimate
+    #: far above its own linear system's solution wherever a factor is stiff (a static
+    #: agent's odometry, precise fixes): on the events example (one run, 90 s) the error
+    #: at iSAM2's estimate rose over 600 of 1012 epochs (median 10, up to 1500) and the
+    #: descent check re-solved 600 times, 42 s a run; at 0 the same run rose 8 times,
+    #: 3.8 s a run (2.1 s without the checks), the team's RMSE 0.085 m both. MR.CLAM's
+    #: five robots (120 s): 166 -> 24 restarts, 46 -> 18 s; Plaza1: 145 -> 1 restarts.
+    #: 0 propagates every change: iSAM2's estimate is then its linear system's solution.
+    wildfire_threshold: float = 0.0
 
     #: 'cholesky' (fast), 'qr' (robust to poor conditioning), or 'auto': Cholesky, and a run
     #: whose Cholesky meets an "indeterminate" (numerically indefinite) system is solved
@@ -139,6 +150,7 @@ class ISAM2Settings:
                 per_character.insert((character, np.full(dim, threshold if nonlinear else np.inf)))
             p.setRelinearizeThreshold(per_character)
         p.relinearizeSkip = self.relinearize_skip
+        p.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.wildfire_threshold))
         p.enablePartialRelinearizationCheck = self.partial_relinearization_check
         kind = factorization or self.factorization
         p.setFactorization("QR" if kind == "qr" else "CHOLESKY")

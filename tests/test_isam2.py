@@ -312,3 +312,38 @@ def test_each_cv_graph_names_its_own_key_characters_and_the_ranges_as_nonlinear(
     nonlinear = {c for c, (_, is_nonlinear) in model.variables.items() if is_nonlinear}
     assert {character(j) for j in range_keys} == nonlinear
     assert all(dim == 2 for dim, _ in model.variables.values())
+
+
+def test_isam2s_estimate_is_the_solution_of_its_own_linear_system():
+    # iSAM2's estimate is theta (+) delta with delta solved on its linearization theta. With
+    # a wildfire threshold, back-substitution stops where a clique's delta changed by less
+    # than it and the delta goes stale (GTSAM's default 0.001: 1.5e-3 rad here): the
+    # project's settings propagate every change, so the estimate is the retraction of the
+    # whole linearized graph's solution at iSAM2's own linearization point, solved apart by
+    # GTSAM's batch elimination. A turning chain of poses with stiff odometry whose fixes,
+    # every third pose, move the old poses a little at each update.
+    from gtsam.symbol_shorthand import X
+
+    odometry = gtsam.noiseModel.Isotropic.Sigma(3, 0.01)
+    fix = gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
+    isam = gtsam.ISAM2(ISAM2Settings(motion="unicycle").params())
+    rng = np.random.default_rng(3)
+    step, truth, n = gtsam.Pose2(0.1, 0, 0.05), gtsam.Pose2(), 150
+    for k in range(n):
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        if k == 0:
+            graph.add(gtsam.PriorFactorPose2(X(0), truth, gtsam.noiseModel.Isotropic.Sigma(3, 0.1)))
+        else:
+            truth = truth.compose(step)
+            graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), step, odometry))
+        values.insert(X(k), truth.compose(gtsam.Pose2(*(0.05 * rng.standard_normal(3)))))
+        if k % 3 == 0:
+            z = truth.translation() + 0.1 * rng.standard_normal(2)
+            graph.add(gtsam.PoseTranslationPrior2D(X(k), gtsam.Point2(*z), fix))
+        isam.update(graph, values)
+    theta = isam.getLinearizationPoint()
+    solved = theta.retract(isam.getFactorsUnsafe().linearize(theta).optimize())
+    estimate = isam.calculateEstimate()
+    gap = max(np.abs(gtsam.Pose2.Logmap(solved.atPose2(X(k)).between(estimate.atPose2(X(k))))).max()
+              for k in range(n))  # fmt: skip
+    assert gap < 1e-9
