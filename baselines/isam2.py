@@ -101,6 +101,9 @@ class ISAM2Settings:
     #: five robots (120 s): 166 -> 24 restarts, 46 -> 18 s; Plaza1: 145 -> 1 restarts.
     #: 0 propagates every change: iSAM2's estimate is then its linear system's solution.
     wildfire_threshold: float = 0.0
+    #: iSAM2's step: 'gauss-newton' (one Gauss-Newton step per update) or 'dogleg' (Powell's
+    #: dogleg with an adaptive trust region: RISE, Rosen, Kaess & Leonard, IEEE T-RO 2014)
+    optimizer: str = "gauss-newton"
 
     #: 'cholesky' (fast), 'qr' (robust to poor conditioning), or 'auto': Cholesky, and a run
     #: whose Cholesky meets an "indeterminate" (numerically indefinite) system is solved
@@ -108,10 +111,10 @@ class ISAM2Settings:
     factorization: str = "auto"
     #: the motion model (``FilterConfig.motion``): 'cv' or 'unicycle' (Pose2 graph)
     motion: str = "cv"
-    #: the outlier gate (``FilterConfig.range_gate``, :mod:`coopfg.estimators.gate`): a
-    #: range whose NIS against iSAM2's estimate and joint marginal of the two poses, before
-    #: it is added, exceeds the chi-square(1) quantile of this probability stays out of the
-    #: graph (0: every range goes in)
+    #: the graph's outlier gate (``FilterConfig.isam2_range_gate``,
+    #: :mod:`coopfg.estimators.gate`): a range whose NIS against iSAM2's estimate and joint
+    #: marginal of the two poses, before it is added, exceeds the chi-square(1) quantile of
+    #: this probability stays out of the graph (0, the default: every range goes in)
     range_gate: float = 0.0
     #: check only the top of the Bayes tree for variables to relinearize, descending only
     #: into cliques that have one (GTSAM's enablePartialRelinearizationCheck), instead of
@@ -126,6 +129,9 @@ class ISAM2Settings:
     #: error by more than half the chi-square(1) quantile of this probability, the same
     #: re-solve from iSAM2's estimate (0: never; coopfg dataset 0.999)
     descent_check: float = 0.0
+    #: the descent check reads the whole graph's error every this many epochs
+    #: (:class:`~coopfg.baselines.isam2_restart.DescentCheck`)
+    descent_period: int = 1
 
     def params(
         self,
@@ -150,7 +156,12 @@ class ISAM2Settings:
                 per_character.insert((character, np.full(dim, threshold if nonlinear else np.inf)))
             p.setRelinearizeThreshold(per_character)
         p.relinearizeSkip = self.relinearize_skip
-        p.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.wildfire_threshold))
+        if self.optimizer == "dogleg":
+            step = gtsam.ISAM2DoglegParams()
+            step.setWildfireThreshold(self.wildfire_threshold)
+        else:
+            step = gtsam.ISAM2GaussNewtonParams(self.wildfire_threshold)
+        p.setOptimizationParams(step)
         p.enablePartialRelinearizationCheck = self.partial_relinearization_check
         kind = factorization or self.factorization
         p.setFactorization("QR" if kind == "qr" else "CHOLESKY")
@@ -197,7 +208,8 @@ def solve_run(team: TeamScenario, r: int, settings: ISAM2Settings, want_smoothed
     params = settings.params(team=settings.update_rule == "settle", variables=m.variables)
     isam = gtsam.ISAM2(params)
     check = FixCheck(settings.restart_check)
-    descent = DescentCheck(FixCheck(settings.descent_check))
+    descent = DescentCheck(FixCheck(settings.descent_check), settings.descent_period)
+    previous = None  # the agents' newest states after the last epoch (the descent check)
     # the sparsely fixed agents' fixes are checked: between them iSAM2 can wander into a
     # wrong basin; an anchor's (every second on recordings) cost 50% more time on MR.CLAM
     # 1 -> 2 for a marginal read per fix, with no restart
@@ -210,7 +222,7 @@ def solve_run(team: TeamScenario, r: int, settings: ISAM2Settings, want_smoothed
     for k in range(K + 1):
         t0 = time.perf_counter()
         graph, values = g.epoch(k, guess)
-        descent.begin(values)
+        descent.begin(values, previous)
         if g.gated:  # the epoch without its ranges, then those that pass the gate
             descent.add(graph)
             isam.update(graph, values)
@@ -228,6 +240,11 @@ def solve_run(team: TeamScenario, r: int, settings: ISAM2Settings, want_smoothed
         if fresh is not None:
             isam, g.restarts = fresh, g.restarts + 1
         newest = {a: m.newest(isam, a, k) for a in report}
+        if descent.on:  # where the next epoch's factors enter: every agent's newest state
+            previous = gtsam.Values()
+            for a in range(N):
+                newest.setdefault(a, m.newest(isam, a, k))
+                m.insert(previous, a, k, newest[a])
         if k < K:
             # initial values of epoch k+1: the prediction of the newest estimate; for an
             # anchor with a fix there, the fix (the range factors see positions only),
@@ -447,10 +464,11 @@ def settings_from(fc) -> ISAM2Settings:
         team_pose_relinearize_threshold=fc.isam2_team_pose_relinearize_threshold,
         huber_k=fc.isam2_huber_k or None,
         motion=fc.motion,
-        range_gate=fc.range_gate,
+        range_gate=fc.isam2_range_gate,
         partial_relinearization_check=fc.isam2_relinearization_check == "partial",
         restart_check=fc.isam2_restart_check,
         descent_check=fc.isam2_descent_check,
+        optimizer=fc.isam2_optimizer,
     )
 
 
@@ -496,7 +514,8 @@ class ISAM2Causal(Estimator):
         return Estimates(
             self.name, getattr(sol, f"{self.part}_x")[:, rows].copy(),
             getattr(sol, f"{self.part}_P")[:, rows].copy(),
-            {**team.skipped_counts(), **rejected_entry(nis_threshold(fc.range_gate), sol.rejected),
+            {**team.skipped_counts(),
+             **rejected_entry(nis_threshold(fc.isam2_range_gate), sol.rejected),
              **restarts_entry(graph_checks(fc), sol.restarts)},
             seconds=sol.update_seconds + getattr(sol, f"{self.part}_seconds"), motion=fc.motion,
             sent=raw_measurement_numbers(seen, fc.motion),

@@ -177,70 +177,86 @@ class FixCheck:
 
 class DescentCheck:
     """The descent check of one run (module docstring): the rise of the graph's error over
-    an epoch's updates, and a batch re-solve where it exceeds the margin of ``check``.
+    the updates of the last ``period`` epochs, and a batch re-solve where it exceeds the
+    margin of ``check``.
 
     With x+_k iSAM2's estimate after epoch k's updates, x0_k the initial values of the
     variables new at k, G_k the graph after epoch k and F_k the factors new at k, the rise
-    is the change of the negative log-likelihood that the epoch's updates caused, the new
-    factors counted on both sides:
+    of epoch k is the change of the negative log-likelihood that its updates caused, the
+    new factors counted on both sides:
 
         rise_k = G_k(x+_k) - [ G_{k-1}(x+_{k-1}) + F_k(x+_{k-1} u x0_k) ].
 
-    G_{k-1}(x+_{k-1}) is kept from the epoch before, so each epoch costs one estimate and
-    one error of the graph in C++. It equals iSAM2's own ``errorAfter - errorBefore`` with
-    ``evaluateNonlinearError`` (tested), which evaluates both before and after every update.
+    Over the epochs j+1..k since the graph's error was last read (at j), the rises add up
+    to G_k(x+_k) - [ G_j(x+_j) + sum_i F_i(x+_{i-1} u x0_i) ]: each F_i is evaluated as it
+    enters, on the caller's ``previous`` (x+_{i-1} on the older variables F_i involves: the
+    agents' newest states) and x0_i, a few factors; the whole graph's error, which costs
+    time proportional to the graph, is read every ``period`` epochs and after a restart.
+    ``period`` 1 is the rise of every epoch; it equals iSAM2's own ``errorAfter -
+    errorBefore`` with ``evaluateNonlinearError`` (tested), which evaluates the whole graph
+    both before and after every update. A longer period reads the whole graph that much
+    less often (Plaza1, 5605 epochs: 46 s a run at 1, against 71 s of updates) and sees an
+    uphill step up to ``period - 1`` epochs later; a rise the next updates undo is not
+    counted.
     """
 
-    def __init__(self, check: FixCheck):
-        self.check = check
-        #: this epoch's factors and the new variables' initial values
-        self._epoch = gtsam.NonlinearFactorGraph()
-        self._new = gtsam.Values()
-        #: iSAM2's estimate after the last epoch and the graph's error there
-        self._estimate = gtsam.Values()
-        self._error = 0.0
+    def __init__(self, check: FixCheck, period: int = 1):
+        if period < 1:
+            raise ValueError(f"the descent check's period is at least 1 epoch, not {period}")
+        self.check, self.period = check, int(period)
+        #: where this epoch's new factors are evaluated: x+_{k-1} u x0_k
+        self._point = gtsam.Values()
+        #: the graph's error at the last reading plus the new factors' since
+        self._before = 0.0
+        self._epochs = 0
 
     @property
     def on(self) -> bool:
         return self.check.on
 
-    def begin(self, values: gtsam.Values) -> None:
-        """A new epoch, whose new variables start at ``values``."""
+    def begin(self, values: gtsam.Values, previous: gtsam.Values | None = None) -> None:
+        """A new epoch, whose new variables start at ``values``; ``previous`` holds iSAM2's
+        estimate of the older variables the epoch's factors involve (None: none do)."""
         if self.on:
-            self._new, self._epoch = values, gtsam.NonlinearFactorGraph()
+            self._point = gtsam.Values() if previous is None else gtsam.Values(previous)
+            self._point.insert(values)
 
     def add(self, graph: gtsam.NonlinearFactorGraph) -> None:
-        """Factors that enter iSAM2 in this epoch."""
+        """Factors that enter iSAM2 in this epoch, evaluated where they enter."""
         if self.on:
-            self._epoch.push_back(graph)
+            self._before += graph.error(self._point)
 
     def rise(self, isam: gtsam.ISAM2) -> float:
-        """After the epoch's updates: the graph's error after them minus before (class
-        docstring)."""
+        """After the epoch's updates: on every ``period``-th epoch, the graph's error after
+        the updates since the last reading minus before them (class docstring); 0 on the
+        epochs between."""
         if not self.on:
             return 0.0
-        self._estimate.insert(self._new)
-        before = self._error + self._epoch.error(self._estimate)
+        self._epochs += 1
+        if self._epochs < self.period:
+            return 0.0
+        before = self._before
         self._take(isam)
-        return self._error - before
+        return self._before - before
 
     def _take(self, isam: gtsam.ISAM2) -> None:
         # iSAM2's own graph (getFactorsUnsafe hands over a reference: 2 us on 10^4 factors)
-        self._estimate = isam.calculateEstimate()
-        self._error = float(isam.getFactorsUnsafe().error(self._estimate))
+        self._before = float(isam.getFactorsUnsafe().error(isam.calculateEstimate()))
+        self._epochs = 0
 
     def restarted(self, isam: gtsam.ISAM2, rise: float,
                   params: gtsam.ISAM2Params) -> gtsam.ISAM2 | None:  # fmt: skip
-        """A restarted ISAM2 at LM's optimum from iSAM2's estimate if ``rise`` exceeds the
+        """A restarted ISAM2 at the batch optimum from iSAM2's estimate if ``rise`` exceeds the
         margin and the optimum is clearly lower; None otherwise."""
         if not self.check.went_uphill(rise):
             return None
         return self.check.restart(isam, params, [])
 
     def moved_to(self, isam: gtsam.ISAM2) -> None:
-        """iSAM2 was restarted as ``isam``: the next epoch starts from its estimate."""
+        """iSAM2 was restarted as ``isam``: the next rise starts from its estimate."""
         if self.on:
             self._take(isam)
+
 
 def epoch_checks(isam: gtsam.ISAM2, model, k: int, agents, fixes, fix_ok, fix_std,
                  fix_check: FixCheck, descent: DescentCheck,

@@ -430,6 +430,26 @@ class FilterConfig(_Validated):
             hi=0.999999,
         ),
     )
+    isam2_optimizer: str = field(
+        default="gauss-newton",
+        metadata=_spec(
+            # GTSAM's ISAM2GaussNewtonParams or ISAM2DoglegParams (RISE's trust region)
+            "iSAM2's step: one Gauss-Newton step, or Powell's dogleg (RISE)",
+            choices=("gauss-newton", "dogleg"),
+        ),
+    )
+    isam2_range_gate: float = field(
+        default=0.0,
+        metadata=_spec(
+            # the graph's own gate: a range whose NIS against iSAM2's estimate and joint
+            # marginal exceeds the chi-square(1) quantile stays out of the graph for good;
+            # off by default, since a gate that a wrong mode drives throws away the ranges
+            # that would correct it (issue #31); the robust kernel bounds outliers instead
+            "the graph leaves out a range past this chi2(1) quantile (0: every range in)",
+            lo=0,
+            hi=0.999999,
+        ),
+    )
     isam2_huber_k: float = field(
         default=0.0,
         metadata=_spec("Huber threshold of the range factors [sigmas] (0: Gaussian)", lo=0, hi=100),
@@ -437,9 +457,10 @@ class FilterConfig(_Validated):
     range_gate: float = field(
         default=0.0,
         metadata=_spec(
-            # every estimator and the graph: a range whose NIS against the prediction exceeds
-            # the chi-square(1) quantile of this probability is rejected and counted
-            "reject a range past this chi2(1) quantile of its NIS (0: off)",
+            # every filter (the graph has its own, --isam2-range-gate): a range whose NIS
+            # against the prediction exceeds the chi-square(1) quantile of this probability
+            # is rejected and counted
+            "a filter rejects a range past this chi2(1) quantile of its NIS (0: off)",
             lo=0,
             hi=0.999999,
         ),

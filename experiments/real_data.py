@@ -33,28 +33,31 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from coopfg.estimators import registry
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "mrclam7"
 OUT = ROOT / "reports" / "real_data"
 MODELS = OUT / "models"
 ROBOTS = (1, 2, 3, 4, 5)
-DECENTRALIZED = ("ut-sci", "ut-sci-radial", "ut-ci", "naive-ut-kf", "naive-ekf")
-CAUSAL = (*DECENTRALIZED, "central-ekf", "isam2", "isam2-matched", "a2-only")
+#: the cooperative decentralized estimators (the registry's, without the agent alone)
+DECENTRALIZED = tuple(n for n in registry.DECENTRALIZED if n != "solo")
+#: the causal references (issue #31's best causal reference: the better of pf and isam2)
+REFERENCES = ("pf", "isam2")
+CAUSAL = (*DECENTRALIZED, "central-ekf", "isam2", "isam2-matched", "pf", "a2-only")
 ANEES_LIMIT = 5.0
-#: the estimators whose consistency is claimed, held to ANEES <= 5 on recordings; the others
-#: with the reason they are not
-CLAIM = ("ut-sci", "ut-sci-radial", "ut-ci", "a2-only", "isam2", "isam2-matched",
-         "isam2-smoother")  # fmt: skip
-NO_CLAIM = {
-    "naive-ut-kf": "fuses its own prior again inside the pseudo-measurement (naive fusion)",
-    "naive-ekf": "takes the partner's broadcast as independent of its own estimate (naive "
-                 "fusion)",
-    "central-ekf": "the EKF's known linearization inconsistency (one linearization, never "
-                   "revisited, of a range-only problem)",
-    "central-ekf-matched": "as central-ekf",
-}
+
+
+def caveat(name: str) -> str | None:
+    """Why ``name`` does not claim consistency (its ``consistency_caveat``), None where it
+    claims it: the estimators held to ANEES <= 5 on recordings are those with none."""
+    return registry.make_pair_estimator(name).consistency_caveat
+
+
 #: the in-sample diagnostic runs the filters only (what the models do; no benchmark)
 FILTERS = ",".join((*DECENTRALIZED, "central-ekf", "a2-only"))
+#: the cross-fitted pair cases add the particle filter (opt-in) to every built-in
+WITH_PF = "all,pf"
 
 
 def _others(a: int, b: int) -> str:
@@ -93,7 +96,7 @@ def cases() -> list[dict]:
             base = ["dataset", "mrclam", "--root", str(DATA), "--a1", str(a), "--a2", str(b)]
             lo, hi = min(a, b), max(a, b)
             out.append({"name": f"mrclam_{a}-{b}", "group": "mrclam", "models": CROSS,
-                        "argv": base})  # fmt: skip
+                        "argv": [*base, "--estimators", WITH_PF]})  # fmt: skip
             out.append({"name": f"mrclam_{a}-{b}_in", "group": "mrclam", "models": IN,
                         "argv": [*base, "--sensor-models", IN, "--estimators", FILTERS]})
             out.append({"name": f"mrclam_{a}-{b}_lro", "group": "mrclam",
@@ -101,7 +104,8 @@ def cases() -> list[dict]:
                         "argv": [*base, "--sensor-models", str(_saved(f"without_{lo}{hi}"))]})
     for name, other in (("Plaza1", "Plaza2"), ("Plaza2", "Plaza1")):
         base = ["dataset", "plaza", "--name", name]
-        out.append({"name": name.lower(), "group": "plaza", "models": CROSS, "argv": base})
+        out.append({"name": name.lower(), "group": "plaza", "models": CROSS,
+                    "argv": [*base, "--estimators", WITH_PF]})
         out.append({"name": f"{name.lower()}_in", "group": "plaza", "models": IN,
                     "argv": [*base, "--sensor-models", IN, "--estimators", FILTERS]})
         out.append({"name": f"{name.lower()}_with_{other.lower()}", "group": "plaza",
@@ -232,22 +236,30 @@ def _table(done: dict, column: str, group: str, agent: str | None = None) -> pd.
 
 
 def acceptance(rmse: pd.DataFrame, anees: pd.DataFrame) -> pd.DataFrame:
-    """The acceptance per case: isam2 at or below a2-only and within 1.05x of the best causal
-    decentralized estimator; isam2-smoother below every causal estimator; the estimators
-    that claim consistency (:data:`CLAIM`) with position ANEES above 5."""
+    """The acceptance per case (issue #31's done-when): the best causal reference (the
+    better of :data:`REFERENCES` by pooled RMSE, those that ran) at or below every
+    cooperative decentralized estimator, and ``isam2-smoother`` below every causal
+    estimator (``ok``); ``isam2 / pf`` above 1 where the causal MAP is not the best causal
+    estimate; the estimators that claim consistency (no :func:`caveat`) with position ANEES
+    above 5."""
     out = []
     for case in rmse.index:
-        r, a = rmse.loc[case], anees.loc[case]
-        best = min(DECENTRALIZED, key=lambda e: r[e])
+        r, a = rmse.loc[case].dropna(), anees.loc[case]
+        decentralized = [e for e in DECENTRALIZED if e in r]
+        best = min(decentralized, key=lambda e: r[e])
+        reference = min((e for e in REFERENCES if e in r), key=lambda e: r[e])
         causal = [e for e in CAUSAL if e in r]
-        over = [e for e in CLAIM if e in a.index and pd.notna(a[e]) and a[e] > ANEES_LIMIT]
+        over = [e for e in a.index if pd.notna(a[e]) and a[e] > ANEES_LIMIT
+                and caveat(e) is None]  # fmt: skip
         out.append({
             "case": case,
-            "isam2 / a2-only": r["isam2"] / r["a2-only"],
-            "isam2 / best decentralized": r["isam2"] / r[best],
+            "best causal reference": reference,
+            "best causal / best decentralized": r[reference] / r[best],
             "best decentralized": best,
+            "isam2 / pf": r["isam2"] / r["pf"] if "pf" in r else np.nan,
+            "isam2 / a2-only": r["isam2"] / r["a2-only"],
             "smoother / best causal": r["isam2-smoother"] / min(r[e] for e in causal),
-            "ok": (r["isam2"] <= r["a2-only"] and r["isam2"] <= 1.05 * r[best]
+            "ok": (r[reference] <= r[best]
                    and r["isam2-smoother"] < min(r[e] for e in causal)),
             "ANEES > 5 (claiming consistency)": ", ".join(over) or "none",
         })  # fmt: skip
@@ -376,11 +388,15 @@ def report(done: dict) -> list[str]:
             "ones (the default) and models fitted elsewhere, and on how many cases the "
             "in-sample models put it nearer 2:", "",
             models_comparison(done, group, est).to_markdown(floatfmt=".2f"), "",
-            "Acceptance: `isam2` at or below `a2-only` and within 1.05x of the best causal "
-            "decentralized estimator, `isam2-smoother` below every causal estimator (`ok`); "
-            f"the estimators that claim consistency ({', '.join(f'`{e}`' for e in CLAIM)}) "
-            "with ANEES above 5. Not held to it: "
-            + "; ".join(f"`{e}`: {why}" for e, why in NO_CLAIM.items()) + ".", "",
+            "Acceptance: the best causal reference (the better of "
+            f"{' and '.join(f'`{e}`' for e in REFERENCES)} by pooled RMSE, where they ran) "
+            "at or below every cooperative decentralized estimator, `isam2-smoother` below "
+            "every causal estimator (`ok`); `isam2 / pf` above 1 where the causal MAP is not "
+            "the best causal estimate; the estimators that claim consistency "
+            f"({', '.join(f'`{e}`' for e in est if caveat(e) is None)}) with ANEES above 5. "
+            "Not held to it, each with its stated reason: "
+            + "; ".join(f"`{e}`: {caveat(e)}" for e in est if caveat(e) is not None) + ".",
+            "",
             acc.to_markdown(floatfmt=".3f"), "",
             f"Passed: {int(acc.loc[crossed, 'ok'].sum())} of {len(crossed)} cases with "
             f"cross-fitted models, {int(acc.loc[held, 'ok'].sum())} of {len(held)} with models "

@@ -135,6 +135,31 @@ def test_isam2_check_cost_compares_the_checked_pass_with_the_plain_one():
     assert rec["checks_over_plain"] == checked["seconds"] / plain["seconds"]
 
 
+def test_isam2_check_cost_on_the_events_example_is_a_target():
+    """The same figure on the events example (a team: three robots and a post): the plain
+    pass never restarts, the checked one does; the ratio is the checked pass's seconds over
+    the plain one's, and it is judged as a target of its own."""
+    row = bench.bench_isam2_checks(None)["events example"]
+    assert row["agents"] == 4 and row["plain"]["restarts"] == 0 < row["checks"]["restarts"]
+    assert row["checks_over_plain"] == row["checks"]["seconds"] / row["plain"]["seconds"]
+    result = {"isam2_checks": {"events example": {"checks_over_plain": 2.5}}}
+    rows = [r for r in bench.targets(_minimal_result(result))
+            if r["target"].endswith("events example")]  # fmt: skip
+    assert [(r["measured"], r["met"]) for r in rows] == [(2.5, False)]
+
+
+def _minimal_result(extra: dict) -> dict:
+    """A bench result with every figure :func:`bench.targets` reads, plus ``extra``."""
+    names = bench.FILTER_TARGETS
+    cv = {n: {"steps_per_s": 2e6, "runs": 1000, "peak_mib": 100.0} for n in names}
+    return {"estimators": cv, "estimators_unicycle": cv,
+            "teams": {"curve": {"sizes": [2], "ut-sci": {"team_over_pair": [1.0]},
+                                "naive-ekf": {"team_over_pair": [1.0]}}},
+            "isam2": {"estimator_over_bare_with_marginals": 1.0},
+            "smoother": {"both_over_isam2": 1.0}, "import": {"import_coopfg_s": 0.1},
+            "ratios": {"pool_40000x400_batched_seconds_estimate": 30.0}, **extra}  # fmt: skip
+
+
 def test_pf_rate_counts_the_run_epochs_and_particles_it_timed():
     out = bench.bench_pf(2, 30, particles=200)
     for motion in ("cv", "unicycle"):

@@ -74,7 +74,8 @@ def test_every_estimator_rejects_planted_outliers_on_a_recording(name, mrclam_sl
     prior's across the ray, and the fusion weights it out; measured equal to 1e-11)."""
     sc, planted = mrclam_slice
     fc = {"motion": "unicycle"}
-    on = make_pair_estimator(name, FilterConfig(range_gate=0.999, **fc)).estimate(sc)
+    gate = {"range_gate": 0.999, "isam2_range_gate": 0.999}  # the filters' and the graph's
+    on = make_pair_estimator(name, FilterConfig(**gate, **fc)).estimate(sc)
     rejected = on.skipped["ranges_rejected"]
     # the decentralized filters never fuse a range in an epoch with an A2 fix
     fused = sc.range_mask if name in CENTRAL else sc.decentralized_measurements().range_mask
@@ -101,7 +102,8 @@ def test_clean_ranges_are_rejected_at_about_one_minus_p(name):
     estimators, whose predictions are consistent there, reject 5% of the ranges (binomial
     test, alpha 1e-3); the SCI/CI filters, conservative by construction, at most that."""
     sc = generate(ScenarioConfig(epochs=120, truth_motion="cv"), 4, range(24))
-    est = make_pair_estimator(name, FilterConfig(range_gate=0.95)).estimate(sc)
+    est = make_pair_estimator(name, FilterConfig(range_gate=0.95, isam2_range_gate=0.95)
+                              ).estimate(sc)  # fmt: skip
     if name == "a2-only":  # fuses no range, so rejects none
         assert "ranges_rejected" not in est.skipped
         return
@@ -171,3 +173,17 @@ def test_the_graph_keeps_rejected_ranges_out():
     assert len(kept & planted_epochs) <= 0.2 * len(planted_epochs)
     assert len(clean - kept) <= 0.01 * len(clean) + 2
     assert graph.rejected == len(set(np.flatnonzero(sc.range_mask[0, 0])) - kept)
+
+
+def test_the_filters_gate_leaves_the_graph_whole():
+    """Issue #31 point 3: ``--range-gate`` gates the filters only; the graph takes every
+    range unless asked for its own gate (``--isam2-range-gate``), which then keeps the
+    planted outliers out."""
+    sc, planted = _with_outliers(runs=2)
+    filters_only = make_pair_estimator("isam2", FilterConfig(range_gate=0.999)).estimate(sc)
+    ungated = make_pair_estimator("isam2", FilterConfig()).estimate(sc)
+    assert filters_only.skipped.get("ranges_rejected", 0) == 0
+    np.testing.assert_array_equal(filters_only.x, ungated.x)
+    both = FilterConfig(range_gate=0.999, isam2_range_gate=0.999)
+    gated = make_pair_estimator("isam2", both).estimate(sc)
+    assert gated.skipped["ranges_rejected"] >= 0.8 * int(planted.sum())

@@ -269,10 +269,10 @@ def test_the_rise_epoch_by_epoch_is_gtsams_own_error_change():
     twin.params().evaluateNonlinearError = True
     descent = DescentCheck(FixCheck(0.999))
     rises, whole, gtsam_rises, moved = [], [], [], []
-    for graph, values in _chain_epochs():
+    for k, (graph, values) in enumerate(_chain_epochs()):
         before = isam.calculateEstimate() if isam.size() else gtsam.Values()
+        descent.begin(values, _newest(isam, k - 1))
         before.insert(values)
-        descent.begin(values)
         descent.add(graph)
         isam.update(graph, values)
         result = twin.update(graph, values)
@@ -286,6 +286,44 @@ def test_the_rise_epoch_by_epoch_is_gtsams_own_error_change():
     np.testing.assert_allclose(rises, whole, rtol=1e-9, atol=1e-8)
     assert max(abs(r) for r in rises) > 1.0 and max(rises) > 0  # the error did move, both ways
     assert max(moved) > 5  # updates moved old poses, not just the newest
+
+
+def _newest(isam, k):
+    """iSAM2's estimate of the chain's pose k alone (the older variable that epoch k+1's
+    factors involve), None before the first epoch."""
+    from gtsam.symbol_shorthand import X
+
+    if k < 0:
+        return None
+    values = gtsam.Values()
+    values.insert(X(k), isam.calculateEstimatePose2(X(k)))
+    return values
+
+
+def test_a_period_of_epochs_rises_by_the_sum_of_its_epochs_rises():
+    # the descent check read every 5th epoch (the whole graph's error at those epochs only,
+    # the new factors evaluated where they enter): its rise on each 5th epoch against the sum
+    # of GTSAM's own errorAfter - errorBefore over those 5 epochs, on an identical twin;
+    # nothing in between
+    params = ISAM2Settings(motion="unicycle").params()
+    isam, twin = gtsam.ISAM2(params), gtsam.ISAM2(params)
+    twin.params().evaluateNonlinearError = True
+    descent = DescentCheck(FixCheck(0.999), period=5)
+    rises, gtsam_rises = [], []
+    for k, (graph, values) in enumerate(_chain_epochs(39)):
+        descent.begin(values, _newest(isam, k - 1))
+        descent.add(graph)
+        isam.update(graph, values)
+        result = twin.update(graph, values)
+        rises.append(descent.rise(isam))
+        gtsam_rises.append(result.getErrorAfter() - result.getErrorBefore())
+    rises, gtsam_rises = np.array(rises), np.array(gtsam_rises)
+    assert not rises[np.arange(40) % 5 != 4].any()
+    np.testing.assert_allclose(rises[4::5], gtsam_rises.reshape(8, 5).sum(axis=1),
+                               rtol=1e-9, atol=1e-8)  # fmt: skip
+    assert np.abs(rises[4::5]).max() > 1.0
+    with pytest.raises(ValueError, match="period"):
+        DescentCheck(FixCheck(0.999), period=0)
 
 
 def _uphill_epoch():
@@ -393,8 +431,8 @@ def test_a_team_takes_the_descent_check_after_each_epoch(monkeypatch):
     class Spy(Real):
         isam = None  # the previous epoch's, unchanged until this epoch's updates
 
-        def begin(self, values):
-            super().begin(values)
+        def begin(self, values, previous=None):
+            super().begin(values, previous)
             self.before = self.isam.calculateEstimate() if self.isam else gtsam.Values()
             self.before.insert(values)
 

@@ -211,8 +211,9 @@ def add_parser(sub) -> None:
             "cross-fitted: each half of the window is judged with models measured on the rest "
             "of the recording, the second as it continues from the window's start "
             "(--sensor-models); each run starts from a synthetic fix, velocity "
-            "zero and a heading prior (--init-heading-std); the outlier gate is on "
-            f"(--range-gate {RECORDING_RANGE_GATE:g}; 0 turns it off), iSAM2 checks for "
+            "zero and a heading prior (--init-heading-std); the filters gate their ranges "
+            f"(--range-gate {RECORDING_RANGE_GATE:g}; 0 turns it off) and the graph takes "
+            "every range (--isam2-range-gate), iSAM2 checks for "
             "relinearization from the top of its tree "
             "(--isam2-relinearization-check partial) and re-solves in batch after an A2 fix "
             f"that disagrees with it (--isam2-restart-check {RECORDING_RESTART_CHECK:g}) and "
@@ -280,7 +281,7 @@ def _team_mode(args: argparse.Namespace) -> bool:
 def _recording(args: argparse.Namespace):
     """The recording ``coopfg dataset`` asks for, and the team's agents and anchors (None for
     the pair: then the pair's A1 and A2 names)."""
-    from coopfg.datasets.events import read_events
+    from coopfg.datasets.events import default_anchors, read_events
     from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team, robot_name
     from coopfg.datasets.plaza import ROBOT, beacon_name, load_plaza
 
@@ -319,13 +320,7 @@ def _recording(args: argparse.Namespace):
     if args.anchors is not None:
         return rec, agents, args.anchors
 
-    import numpy as np
-
-    def fixed_often(a: str) -> bool:  # recorded fixes, on median at least one a period
-        f = rec.fixes.get(a)
-        return f is not None and f.t.size > 1 and np.median(np.diff(f.t)) <= args.a1_fix_period
-    anchors = [a for a in agents if a in rec.static or fixed_often(a)]
-    return rec, agents, anchors or agents[:1]
+    return rec, agents, default_anchors(rec, agents, args.a1_fix_period)
 
 
 def _dataset_motion(args: argparse.Namespace, rec, agents) -> list[str]:

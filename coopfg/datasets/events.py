@@ -274,6 +274,18 @@ def read_events(root: str | Path) -> Recording:
                      ranges=ranges, static=static, notes=notes, fixes=fixes)  # fmt: skip
 
 
+def default_anchors(rec: Recording, agents: list[str], period: float) -> list[str]:
+    """The anchors ``coopfg dataset events`` takes without ``--anchors``: the static agents
+    and those whose recorded fixes come, on median, at least once a ``period`` [s]; the
+    first agent where none is."""
+
+    def fixed_often(a: str) -> bool:
+        f = rec.fixes.get(a)
+        return f is not None and f.t.size > 1 and np.median(np.diff(f.t)) <= period
+
+    return [a for a in agents if a in rec.static or fixed_often(a)] or agents[:1]
+
+
 def _number(v: float) -> str:
     """The shortest text that reads back as exactly ``v``."""
     return repr(float(v))

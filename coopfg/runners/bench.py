@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import platform
 import time
+from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -259,6 +260,71 @@ def bench_isam2_recording(duration: float | None) -> dict:
     # issue #31's target: the checks coopfg dataset runs, over iSAM2 without them
     out["checks_over_plain"] = (out["with_fix_and_descent_checks"]["seconds"]
                                 / out["partial_relinearization_check"]["seconds"])  # fmt: skip
+    return out
+
+
+#: the events example the repository ships (absent from an installed wheel: then skipped)
+EVENTS_EXAMPLE = Path(__file__).resolve().parents[2] / "tests" / "data" / "events_example"
+
+
+def _recorded_cases(mrclam_root: Path | None, quick: bool) -> list[tuple[str, object]]:
+    """(name, scenario) of the recordings whose check cost ``coopfg bench`` measures beside
+    Plaza1: the events example (three robots and a post, 90 s) and, given MR.CLAM dataset
+    7's folder, its hardest pair for the checks (4 -> 3, the whole recording; 300 s
+    ``quick``) and its five robots as a team (the first 120 s). Sensor models measured on
+    each recording, the pair's fixes and starts, one run."""
+    import warnings
+
+    from coopfg.datasets.calibration import align_headings, calibrate
+    from coopfg.datasets.events import default_anchors, read_events
+    from coopfg.datasets.mrclam import load_mrclam, load_mrclam_team
+    from coopfg.datasets.recorded_team import recorded_scenario, recorded_team
+    from coopfg.datasets.scenario import FixPlan
+
+    def models(rec, agents):
+        rec, _, _ = align_headings(rec, agents)
+        return rec, FixPlan(sensors=calibrate(rec, agents))
+
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if EVENTS_EXAMPLE.is_dir():
+            rec = read_events(EVENTS_EXAMPLE)
+            names = list(rec.tracks)
+            rec, plan = models(rec, names)
+            anchors = default_anchors(rec, names, FixPlan().a1_period)
+            out.append(("events example", recorded_team(rec, names, anchors, 1, 0, plan)))
+        if mrclam_root is not None:
+            rec, plan = models(load_mrclam(mrclam_root, 4, 3), ["robot4", "robot3"])
+            out.append(("MR.CLAM 4 -> 3", recorded_scenario(
+                rec, "robot4", "robot3", 1, 0, plan, duration=300.0 if quick else None)))
+            rec = load_mrclam_team(mrclam_root)
+            names = list(rec.tracks)
+            rec, plan = models(rec, names)
+            out.append(("MR.CLAM five robots, 120 s",
+                        recorded_team(rec, names, names[:1], 1, 0, plan, duration=120.0)))
+    return out  # fmt: skip
+
+
+def bench_isam2_checks(mrclam_root: Path | None, quick: bool = False) -> dict:
+    """Issue #31's check cost on each recording of :func:`_recorded_cases`: causal iSAM2 as
+    ``coopfg dataset`` runs it (the fix and descent checks) over the same without them, in
+    seconds of iSAM2's epochs, with each pass's restarts."""
+    from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run, solve_run
+    from coopfg.datasets.scenario import RECORDING_RANGE_GATE, RECORDING_RESTART_CHECK
+
+    out = {}
+    for name, sc in _recorded_cases(mrclam_root, quick):
+        row = {"epochs": sc.epochs, "agents": sc.agents}
+        for label, check in (("plain", 0.0), ("checks", RECORDING_RESTART_CHECK)):
+            s = ISAM2Settings(motion="unicycle", range_gate=RECORDING_RANGE_GATE,
+                              partial_relinearization_check=True, restart_check=check,
+                              descent_check=check)  # fmt: skip
+            solve = solve_pair_run if sc.pair else solve_run
+            _, g, _ = solve(sc, 0, s, want_smoothed=False, keep_history=False)
+            row[label] = {"seconds": float(g.epoch_seconds.sum()), "restarts": g.restarts}
+        row["checks_over_plain"] = row["checks"]["seconds"] / row["plain"]["seconds"]
+        out[name] = row
     return out
 
 
@@ -561,6 +627,8 @@ def targets(result: dict) -> list[dict]:
     if "isam2_recording" in result:
         rec = result["isam2_recording"]
         add("isam2_checks_over_plain", rec["checks_over_plain"], name=rec["recording"])
+    for name, row in result.get("isam2_checks", {}).items():
+        add("isam2_checks_over_plain", row["checks_over_plain"], name=name)
     if "main_job" in result:
         add("first_minus_warm_s", result["main_job"]["first_minus_warm_s"])
     add("import_s", result["import"]["import_coopfg_s"])
@@ -580,9 +648,10 @@ def _say(what: str) -> None:
     print(f"coopfg bench: {what}", file=sys.stderr, flush=True)
 
 
-def run_bench(quick: bool = False) -> dict:
+def run_bench(quick: bool = False, mrclam_root: Path | None = None) -> dict:
     """Every measurement (``quick``: a quarter of the work, and not the main job), then the
-    targets beside the figures."""
+    targets beside the figures; ``mrclam_root``, MR.CLAM dataset 7's folder, adds its
+    recordings to iSAM2's check cost."""
     scale = 4 if quick else 1
     _say("batched estimators, CV and unicycle")
     both = bench_batched(1000 // scale, 400)
@@ -604,6 +673,8 @@ def run_bench(quick: bool = False) -> dict:
     teams["algorithms"] = bench_algorithms(200, 20 // scale)
     _say("iSAM2 on a recording")
     recording = bench_isam2_recording(None if scale == 1 else 600.0)
+    _say("iSAM2's checks against plain iSAM2 on the other recordings")
+    checks = bench_isam2_checks(mrclam_root, quick)
     _say("local workers")
     # big enough that process start-up (imports, loading the compiled kernel) is amortised
     workers = bench_workers(8000 // scale, 400, 1000 // scale)
@@ -629,6 +700,7 @@ def run_bench(quick: bool = False) -> dict:
         "smoother": smoother,
         "pf": pf,
         "isam2_recording": recording,
+        "isam2_checks": checks,
         "teams": teams,
         "sweep": workers,
         "import": imports,
