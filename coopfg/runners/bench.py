@@ -221,7 +221,7 @@ def _halves(seconds: np.ndarray) -> dict:
 
 def bench_isam2_recording(duration: float | None) -> dict:
     """Causal iSAM2's cost per epoch on a recording (Plaza1, in the gtsam wheel: the robot
-    and its busiest beacon, the unicycle model, measured sensor models, the outlier gate):
+    and its busiest beacon, the unicycle model, measured sensor models, every range in the graph):
     the second half's time per epoch over the first half's, with the partial relinearization
     check (the recording default) and the full check, then with the fix check and as
     ``coopfg dataset`` runs it, with the descent check too
@@ -234,7 +234,7 @@ def bench_isam2_recording(duration: float | None) -> dict:
     from coopfg.datasets.calibration import calibrate
     from coopfg.datasets.plaza import load_plaza
     from coopfg.datasets.recorded_team import recorded_scenario
-    from coopfg.datasets.scenario import RECORDING_RANGE_GATE, RECORDING_RESTART_CHECK, FixPlan
+    from coopfg.datasets.scenario import RECORDING_RESTART_CHECK, FixPlan
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -251,7 +251,7 @@ def bench_isam2_recording(duration: float | None) -> dict:
                                          "descent_check": RECORDING_RESTART_CHECK}),
     )  # fmt: skip
     for name, changes in variants:
-        s = ISAM2Settings(**{"motion": "unicycle", "range_gate": RECORDING_RANGE_GATE,
+        s = ISAM2Settings(**{"motion": "unicycle",
                              "partial_relinearization_check": True, **changes})  # fmt: skip
         _, g, _ = solve_pair_run(sc, 0, s, want_smoothed=False, keep_history=False)
         seconds = g.epoch_seconds
@@ -311,14 +311,14 @@ def bench_isam2_checks(mrclam_root: Path | None, quick: bool = False) -> dict:
     ``coopfg dataset`` runs it (the fix and descent checks) over the same without them, in
     seconds of iSAM2's epochs, with each pass's restarts."""
     from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run, solve_run
-    from coopfg.datasets.scenario import RECORDING_RANGE_GATE, RECORDING_RESTART_CHECK
+    from coopfg.datasets.scenario import RECORDING_RESTART_CHECK
 
     out = {}
     for name, sc in _recorded_cases(mrclam_root, quick):
         row = {"epochs": sc.epochs, "agents": sc.agents}
         for label, check in (("plain", 0.0), ("checks", RECORDING_RESTART_CHECK)):
-            s = ISAM2Settings(motion="unicycle", range_gate=RECORDING_RANGE_GATE,
-                              partial_relinearization_check=True, restart_check=check,
+            s = ISAM2Settings(motion="unicycle", partial_relinearization_check=True,
+                              restart_check=check,
                               descent_check=check)  # fmt: skip
             solve = solve_pair_run if sc.pair else solve_run
             _, g, _ = solve(sc, 0, s, want_smoothed=False, keep_history=False)
