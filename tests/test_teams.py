@@ -299,6 +299,27 @@ def test_the_decentralized_measurement_set_is_what_the_filters_fuse(mutual, topo
         assert np.isfinite(est.x).all()
 
 
+def test_where_the_filters_fuse_every_range_the_matched_graph_is_the_graphs_own_pass(
+    monkeypatch,
+):
+    """A team whose every range some end fuses (mutual, no fixes to skip ranges for):
+    ``decentralized_measurements`` is the same runs, so ``isam2-matched`` reuses
+    ``isam2``'s pass (one solve, not two) and equals it. (Where the set differs, the test
+    above checks the matched estimators against the full ones on it.)"""
+    import coopfg.baselines.isam2 as isam2
+
+    cfg = ScenarioConfig(epochs=30, truth_motion="cv", range_std=2.0, a2_fix_interval=1000)
+    team = generate_team(team_from_options(cfg, 3, 1, "all", True), cfg, 3, range(2))
+    assert team.decentralized_measurements() is team
+    calls = []
+    real = isam2.solve
+    monkeypatch.setattr(isam2, "solve", lambda *a, **k: calls.append(1) or real(*a, **k))
+    full = make_estimator("isam2", NUMPY).estimate(team)
+    matched = make_estimator("isam2-matched", NUMPY).estimate(team)
+    assert len(calls) == 1
+    np.testing.assert_array_equal(matched.x, full.x)
+
+
 def test_the_pairs_decentralized_measurement_set_is_the_papers_rule():
     """On the pair the team's rule (the ranges some end fuses) is the paper's: no range in
     an epoch where A2 has a usable fix, unless ``fuse_range_with_fix``."""

@@ -415,6 +415,9 @@ class TeamScenario:
         takes it that a range that exists may have been fused:
         :func:`~coopfg.estimators.split_schedule.broadcast_fused`.)"""
         mask = self.range_mask & (self.fused_ranges(fuse_range_with_fix) | ~self.usable_ranges())
+        if np.array_equal(mask, self.range_mask):
+            # the same runs: an estimator's pass over them is reused (iSAM2's cached solve)
+            return self
         return dataclasses.replace(self, range_mask=mask)
 
     def subset(self, idx) -> TeamScenario:
