@@ -100,7 +100,10 @@ class ISAM2Settings:
     #: 3.8 s a run (2.1 s without the checks), the team's RMSE 0.085 m both. MR.CLAM's
     #: five robots (120 s): 166 -> 24 restarts, 46 -> 18 s; Plaza1: 145 -> 1 restarts.
     #: 0 propagates every change: iSAM2's estimate is then its linear system's solution.
-    wildfire_threshold: float = 0.0
+    #: ``coopfg dataset`` takes 0 (``RECORDING_WILDFIRE_THRESHOLD``); simulations keep
+    #: GTSAM's 0.001, where 0 cost 30% more time on the default scenario's pair (20 runs:
+    #: 8.9-9.8 s against 6.8 s) for a causal RMSE equal to 1e-5 m.
+    wildfire_threshold: float = 0.001
     #: iSAM2's step: 'gauss-newton' (one Gauss-Newton step per update) or 'dogleg' (Powell's
     #: dogleg with an adaptive trust region: RISE, Rosen, Kaess & Leonard, IEEE T-RO 2014)
     optimizer: str = "gauss-newton"
@@ -469,6 +472,7 @@ def settings_from(fc) -> ISAM2Settings:
         restart_check=fc.isam2_restart_check,
         descent_check=fc.isam2_descent_check,
         optimizer=fc.isam2_optimizer,
+        wildfire_threshold=fc.isam2_wildfire_threshold,
     )
 
 

@@ -54,6 +54,13 @@ epochs, as ``reports/real_data.md`` checks it), without -> with it:
   36.6 -> 24.8 s, where Gauss-Newton had wandered off and relinearized much of the graph
   at every update). ``reports/real_data.md`` has causal iSAM2's seconds per run per case.
 
+Those figures were measured with GTSAM's default wildfire threshold (0.001), under which
+iSAM2's estimate was stale by up to it wherever a factor is stiff, and much of what the
+descent check saw as uphill steps was that staleness: with every change back-substituted
+(``ISAM2Settings.wildfire_threshold`` 0) the events example's restarts went 600 -> 8 a run,
+Plaza1's 145 -> 1, and the checks cost 1.4-1.7x plain iSAM2 on Plaza1, MR.CLAM 4 -> 3, the
+five robots and the events example (``coopfg bench``, ``isam2_checks``).
+
 How the rise is read. GTSAM evaluates it when asked (``evaluateNonlinearError``): the whole
 graph's error before and after every update, two evaluations per update. That cost a median
 3.6x the time per run on MR.CLAM, 3.6x even on 5 -> 2, where nothing restarts. The check

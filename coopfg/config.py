@@ -430,6 +430,16 @@ class FilterConfig(_Validated):
             hi=0.999999,
         ),
     )
+    isam2_wildfire_threshold: float = field(
+        default=0.001,
+        metadata=_spec(
+            # GTSAM's default; back-substitution stops where a delta changed by less, so
+            # the estimate can be stale by up to it (coopfg dataset: 0, every change)
+            "iSAM2 back-substitutes changes above this (0: every change)",
+            lo=0,
+            hi=1,
+        ),
+    )
     isam2_optimizer: str = field(
         default="gauss-newton",
         metadata=_spec(

@@ -288,8 +288,8 @@ def test_run_help_is_short(monkeypatch):
     lines = text.splitlines()
     assert lines[0] == "usage: coopfg run [options]"  # not every option over 38 lines
     # was 208 (218 with the split rule); the team group adds 8, pf's two options 4,
-    # --isam2-optimizer 3, --isam2-range-gate 4
-    assert len(lines) <= 146, len(lines)
+    # --isam2-optimizer 3, --isam2-range-gate 4, --isam2-wildfire-threshold 3
+    assert len(lines) <= 149, len(lines)
     assert "naive-ut-\n" not in text  # a name is never cut at its hyphen
 
 

@@ -317,8 +317,8 @@ def test_each_cv_graph_names_its_own_key_characters_and_the_ranges_as_nonlinear(
 def test_isam2s_estimate_is_the_solution_of_its_own_linear_system():
     # iSAM2's estimate is theta (+) delta with delta solved on its linearization theta. With
     # a wildfire threshold, back-substitution stops where a clique's delta changed by less
-    # than it and the delta goes stale (GTSAM's default 0.001: 1.5e-3 rad here): the
-    # project's settings propagate every change, so the estimate is the retraction of the
+    # than it and the delta goes stale (GTSAM's default 0.001: 1.5e-3 rad here): on
+    # recordings every change is propagated, so the estimate is the retraction of the
     # whole linearized graph's solution at iSAM2's own linearization point, solved apart by
     # GTSAM's batch elimination. A turning chain of poses with stiff odometry whose fixes,
     # every third pose, move the old poses a little at each update.
@@ -326,7 +326,10 @@ def test_isam2s_estimate_is_the_solution_of_its_own_linear_system():
 
     odometry = gtsam.noiseModel.Isotropic.Sigma(3, 0.01)
     fix = gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
-    isam = gtsam.ISAM2(ISAM2Settings(motion="unicycle").params())
+    from coopfg.datasets.scenario import RECORDING_WILDFIRE_THRESHOLD
+
+    settings = ISAM2Settings(motion="unicycle", wildfire_threshold=RECORDING_WILDFIRE_THRESHOLD)
+    isam = gtsam.ISAM2(settings.params())
     rng = np.random.default_rng(3)
     step, truth, n = gtsam.Pose2(0.1, 0, 0.05), gtsam.Pose2(), 150
     for k in range(n):

@@ -145,6 +145,9 @@ def test_dataset_command_on_plaza(tmp_path):
     assert info["filters"]["range_gate"] == 0.999
     assert info["filters"]["isam2_restart_check"] == 0.999
     assert info["filters"]["isam2_descent_check"] == 0.999
+    # the graph takes every range and back-substitutes every change (issue #31)
+    assert info["filters"]["isam2_range_gate"] == 0.0
+    assert info["filters"]["isam2_wildfire_threshold"] == 0.0
     # Plaza's UWB ranges read 7% long: the measured scale of every beacon, in both halves
     assert info["sensor_models"] == "cross-fitted" and info["fix_plan"]["sensors"] is None
     for half in info["segments"]:

@@ -40,6 +40,7 @@ def add_parser(sub) -> None:
         RECORDING_INIT_HEADING_STD,
         RECORDING_RANGE_GATE,
         RECORDING_RESTART_CHECK,
+        RECORDING_WILDFIRE_THRESHOLD,
     )
     from coopfg.datasets.scenario import SAME_EPOCH as MIN_EVENT_GAP
     ds = sub.add_parser(
@@ -201,7 +202,8 @@ def add_parser(sub) -> None:
         d.set_defaults(cfg_range_gate=RECORDING_RANGE_GATE,
                        cfg_isam2_relinearization_check="partial",
                        cfg_isam2_restart_check=RECORDING_RESTART_CHECK,
-                       cfg_isam2_descent_check=RECORDING_RESTART_CHECK)
+                       cfg_isam2_descent_check=RECORDING_RESTART_CHECK,
+                       cfg_isam2_wildfire_threshold=RECORDING_WILDFIRE_THRESHOLD)
         if d is not ev:
             d.set_defaults(cfg_motion="unicycle")
         d.description = (
@@ -213,7 +215,8 @@ def add_parser(sub) -> None:
             "(--sensor-models); each run starts from a synthetic fix, velocity "
             "zero and a heading prior (--init-heading-std); the filters gate their ranges "
             f"(--range-gate {RECORDING_RANGE_GATE:g}; 0 turns it off) and the graph takes "
-            "every range (--isam2-range-gate), iSAM2 checks for "
+            "every range (--isam2-range-gate), iSAM2 back-substitutes every change "
+            f"(--isam2-wildfire-threshold {RECORDING_WILDFIRE_THRESHOLD:g}), checks for "
             "relinearization from the top of its tree "
             "(--isam2-relinearization-check partial) and re-solves in batch after an A2 fix "
             f"that disagrees with it (--isam2-restart-check {RECORDING_RESTART_CHECK:g}) and "

@@ -144,6 +144,11 @@ RECORDING_RANGE_GATE = 0.999
 RECORDING_RESTART_CHECK = 0.999
 
 
+#: iSAM2's wildfire threshold on recordings (``FilterConfig.isam2_wildfire_threshold``, the
+#: ``coopfg dataset`` default): every change back-substituted, so that the checks read
+#: iSAM2's own solution, not a stale one (``ISAM2Settings.wildfire_threshold``).
+RECORDING_WILDFIRE_THRESHOLD = 0.0
+
 #: Most event epochs one recorded window may have (ScenarioConfig's epoch limit).
 MAX_EPOCHS = 1_000_000
 

@@ -234,7 +234,11 @@ def bench_isam2_recording(duration: float | None) -> dict:
     from coopfg.datasets.calibration import calibrate
     from coopfg.datasets.plaza import load_plaza
     from coopfg.datasets.recorded_team import recorded_scenario
-    from coopfg.datasets.scenario import RECORDING_RESTART_CHECK, FixPlan
+    from coopfg.datasets.scenario import (
+        RECORDING_RESTART_CHECK,
+        RECORDING_WILDFIRE_THRESHOLD,
+        FixPlan,
+    )
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -251,8 +255,9 @@ def bench_isam2_recording(duration: float | None) -> dict:
                                          "descent_check": RECORDING_RESTART_CHECK}),
     )  # fmt: skip
     for name, changes in variants:
-        s = ISAM2Settings(**{"motion": "unicycle",
-                             "partial_relinearization_check": True, **changes})  # fmt: skip
+        s = ISAM2Settings(**{"motion": "unicycle", "partial_relinearization_check": True,
+                             "wildfire_threshold": RECORDING_WILDFIRE_THRESHOLD,
+                             **changes})  # fmt: skip
         _, g, _ = solve_pair_run(sc, 0, s, want_smoothed=False, keep_history=False)
         seconds = g.epoch_seconds
         out[name] = {**_halves(seconds), "seconds": float(seconds.sum()), "restarts": g.restarts}
@@ -311,15 +316,15 @@ def bench_isam2_checks(mrclam_root: Path | None, quick: bool = False) -> dict:
     ``coopfg dataset`` runs it (the fix and descent checks) over the same without them, in
     seconds of iSAM2's epochs, with each pass's restarts."""
     from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run, solve_run
-    from coopfg.datasets.scenario import RECORDING_RESTART_CHECK
+    from coopfg.datasets.scenario import RECORDING_RESTART_CHECK, RECORDING_WILDFIRE_THRESHOLD
 
     out = {}
     for name, sc in _recorded_cases(mrclam_root, quick):
         row = {"epochs": sc.epochs, "agents": sc.agents}
         for label, check in (("plain", 0.0), ("checks", RECORDING_RESTART_CHECK)):
             s = ISAM2Settings(motion="unicycle", partial_relinearization_check=True,
-                              restart_check=check,
-                              descent_check=check)  # fmt: skip
+                              wildfire_threshold=RECORDING_WILDFIRE_THRESHOLD,
+                              restart_check=check, descent_check=check)  # fmt: skip
             solve = solve_pair_run if sc.pair else solve_run
             _, g, _ = solve(sc, 0, s, want_smoothed=False, keep_history=False)
             row[label] = {"seconds": float(g.epoch_seconds.sum()), "restarts": g.restarts}
