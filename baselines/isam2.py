@@ -101,8 +101,9 @@ class ISAM2Settings:
     #: five robots (120 s): 166 -> 24 restarts, 46 -> 18 s; Plaza1: 145 -> 1 restarts.
     #: 0 propagates every change: iSAM2's estimate is then its linear system's solution.
     #: ``coopfg dataset`` takes 0 (``RECORDING_WILDFIRE_THRESHOLD``); simulations keep
-    #: GTSAM's 0.001, where 0 cost 30% more time on the default scenario's pair (20 runs:
-    #: 8.9-9.8 s against 6.8 s) for a causal RMSE equal to 1e-5 m.
+    #: GTSAM's 0.001, where 0 cost 30-80% more time on the default scenario's pair (20 runs
+    #: alone: 8.9-9.8 s against 6.8 s; the README's main job: isam2 0.38 against 0.21 s a
+    #: run, 159 against 87 s in all) for a causal RMSE equal to 1e-5 m.
     wildfire_threshold: float = 0.001
     #: iSAM2's step: 'gauss-newton' (one Gauss-Newton step per update) or 'dogleg' (Powell's
     #: dogleg with an adaptive trust region: RISE, Rosen, Kaess & Leonard, IEEE T-RO 2014)
