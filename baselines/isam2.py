@@ -134,7 +134,11 @@ class ISAM2Settings:
     #: re-solve from iSAM2's estimate (0: never; coopfg dataset 0.999)
     descent_check: float = 0.0
     #: the descent check reads the whole graph's error every this many epochs
-    #: (:class:`~coopfg.baselines.isam2_restart.DescentCheck`)
+    #: (:class:`~coopfg.baselines.isam2_restart.DescentCheck`; Python only, no option).
+    #: 1: at 10, on MR.CLAM 4 -> 3 (180 s, run 29) the rises that the next updates partly
+    #: undid went unseen, no restart, and iSAM2 ended 1538 above LM from its own estimate;
+    #: at 1 one restart brought it below a tenth of that. (With a longer period the epochs
+    #: after a run's last reading go unchecked.)
     descent_period: int = 1
 
     def params(
@@ -160,6 +164,9 @@ class ISAM2Settings:
                 per_character.insert((character, np.full(dim, threshold if nonlinear else np.inf)))
             p.setRelinearizeThreshold(per_character)
         p.relinearizeSkip = self.relinearize_skip
+        if self.optimizer not in ("gauss-newton", "dogleg"):
+            raise ValueError(f"iSAM2's optimizer is 'gauss-newton' or 'dogleg', not "
+                             f"{self.optimizer!r}")  # fmt: skip
         if self.optimizer == "dogleg":
             step = gtsam.ISAM2DoglegParams()
             step.setWildfireThreshold(self.wildfire_threshold)
@@ -247,7 +254,8 @@ def solve_run(team: TeamScenario, r: int, settings: ISAM2Settings, want_smoothed
         if descent.on:  # where the next epoch's factors enter: every agent's newest state
             previous = gtsam.Values()
             for a in range(N):
-                newest.setdefault(a, m.newest(isam, a, k))
+                if a not in newest:
+                    newest[a] = m.newest(isam, a, k)
                 m.insert(previous, a, k, newest[a])
         if k < K:
             # initial values of epoch k+1: the prediction of the newest estimate; for an

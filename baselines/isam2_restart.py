@@ -201,10 +201,12 @@ class DescentCheck:
     time proportional to the graph, is read every ``period`` epochs and after a restart.
     ``period`` 1 is the rise of every epoch; it equals iSAM2's own ``errorAfter -
     errorBefore`` with ``evaluateNonlinearError`` (tested), which evaluates the whole graph
-    both before and after every update. A longer period reads the whole graph that much
-    less often (Plaza1, 5605 epochs: 46 s a run at 1, against 71 s of updates) and sees an
-    uphill step up to ``period - 1`` epochs later; a rise the next updates undo is not
-    counted.
+    both before and after every update, except with the graph's gate on: the ranges it
+    admits enter after the epoch's first update but are scored, as the formula has them, at
+    x+_{k-1} u x0_k, not where that second update starts. A longer period reads the whole
+    graph that much less often (Plaza1, 5605 epochs: 46 s a run at 1, against 71 s of
+    updates) and sees an uphill step up to ``period - 1`` epochs later; a rise the next
+    updates undo is not counted.
     """
 
     def __init__(self, check: FixCheck, period: int = 1):

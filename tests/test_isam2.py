@@ -350,3 +350,21 @@ def test_isam2s_estimate_is_the_solution_of_its_own_linear_system():
     gap = max(np.abs(gtsam.Pose2.Logmap(solved.atPose2(X(k)).between(estimate.atPose2(X(k))))).max()
               for k in range(n))  # fmt: skip
     assert gap < 1e-9
+
+
+def test_the_dogleg_optimizer_is_taken_and_refuses_the_uphill_step():
+    # --isam2-optimizer dogleg: GTSAM's ISAM2DoglegParams instead of one Gauss-Newton step.
+    # On a graph whose Gauss-Newton step raises the error (a heading far off, the restart
+    # tests' uphill graph: 260012 -> 352467), dogleg's trust region takes a step that
+    # lowers it; a name that is neither optimizer is refused
+    from test_isam2_restart import _uphill_graph
+
+    graph, values = _uphill_graph()
+    after = {}
+    for optimizer in ("gauss-newton", "dogleg"):
+        isam = gtsam.ISAM2(ISAM2Settings(motion="unicycle", optimizer=optimizer).params())
+        isam.update(graph, values)
+        after[optimizer] = graph.error(isam.calculateEstimate())
+    assert after["gauss-newton"] > graph.error(values) > after["dogleg"]
+    with pytest.raises(ValueError, match="optimizer"):
+        ISAM2Settings(optimizer="Dogleg").params()
