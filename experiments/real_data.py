@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from coopfg.estimators import registry
+from coopfg.runners.montecarlo import BEST_CANDIDATES
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "mrclam7"
@@ -42,8 +43,9 @@ MODELS = OUT / "models"
 ROBOTS = (1, 2, 3, 4, 5)
 #: the cooperative decentralized estimators (the registry's, without the agent alone)
 DECENTRALIZED = tuple(n for n in registry.DECENTRALIZED if n != "solo")
-#: the causal references (issue #31's best causal reference: the better of pf and isam2)
-REFERENCES = ("pf", "isam2")
+#: the causal references (issue #31's best causal reference: the better of them, as
+#: ``summary.csv``'s ``best_reference`` takes it)
+REFERENCES = BEST_CANDIDATES
 CAUSAL = (*DECENTRALIZED, "central-ekf", "isam2", "isam2-matched", "pf", "a2-only")
 ANEES_LIMIT = 5.0
 

@@ -37,6 +37,7 @@ from coopfg.config import FilterConfig
 def add_parser(sub) -> None:
     """The ``dataset`` command's options, on the command line's subparsers ``sub``."""
     from coopfg.datasets.scenario import (
+        RECORDING_FILTERS,
         RECORDING_INIT_HEADING_STD,
         RECORDING_RANGE_GATE,
         RECORDING_RESTART_CHECK,
@@ -199,11 +200,7 @@ def add_parser(sub) -> None:
                        "they judge nothing; write calibration.json/.md to --out (to apply to "
                        "another recording with --sensor-models FILE) and run no "
                        "estimator")  # fmt: skip
-        d.set_defaults(cfg_range_gate=RECORDING_RANGE_GATE,
-                       cfg_isam2_relinearization_check="partial",
-                       cfg_isam2_restart_check=RECORDING_RESTART_CHECK,
-                       cfg_isam2_descent_check=RECORDING_RESTART_CHECK,
-                       cfg_isam2_wildfire_threshold=RECORDING_WILDFIRE_THRESHOLD)
+        d.set_defaults(**{f"cfg_{name}": v for name, v in RECORDING_FILTERS.items()})
         if d is not ev:
             d.set_defaults(cfg_motion="unicycle")
         d.description = (

@@ -149,6 +149,17 @@ RECORDING_RESTART_CHECK = 0.999
 #: iSAM2's own solution, not a stale one (``ISAM2Settings.wildfire_threshold``).
 RECORDING_WILDFIRE_THRESHOLD = 0.0
 
+#: ``coopfg dataset``'s FilterConfig defaults beside ``--motion``, one place for the command
+#: and for ``coopfg bench``'s recording passes: the filters' gate, iSAM2's partial
+#: relinearization check, both checks, every change back-substituted.
+RECORDING_FILTERS = {
+    "range_gate": RECORDING_RANGE_GATE,
+    "isam2_relinearization_check": "partial",
+    "isam2_restart_check": RECORDING_RESTART_CHECK,
+    "isam2_descent_check": RECORDING_RESTART_CHECK,
+    "isam2_wildfire_threshold": RECORDING_WILDFIRE_THRESHOLD,
+}
+
 #: Most event epochs one recorded window may have (ScenarioConfig's epoch limit).
 MAX_EPOCHS = 1_000_000
 

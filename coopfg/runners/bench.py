@@ -219,6 +219,18 @@ def _halves(seconds: np.ndarray) -> dict:
             "second_over_first": second / first}  # fmt: skip
 
 
+def recording_isam2(**changes):
+    """iSAM2's settings as ``coopfg dataset`` runs it (the unicycle model and
+    :data:`~coopfg.datasets.scenario.RECORDING_FILTERS`), with ``changes``."""
+    from dataclasses import replace
+
+    from coopfg.baselines.isam2 import settings_from
+    from coopfg.datasets.scenario import RECORDING_FILTERS
+
+    return replace(settings_from(FilterConfig(motion="unicycle", **RECORDING_FILTERS)),
+                   **changes)  # fmt: skip
+
+
 def bench_isam2_recording(duration: float | None) -> dict:
     """Causal iSAM2's cost per epoch on a recording (Plaza1, in the gtsam wheel: the robot
     and its busiest beacon, the unicycle model, measured sensor models, every range in the graph):
@@ -230,15 +242,11 @@ def bench_isam2_recording(duration: float | None) -> dict:
     can reach)."""
     import warnings
 
-    from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run
+    from coopfg.baselines.isam2 import solve_pair_run
     from coopfg.datasets.calibration import calibrate
     from coopfg.datasets.plaza import load_plaza
     from coopfg.datasets.recorded_team import recorded_scenario
-    from coopfg.datasets.scenario import (
-        RECORDING_RESTART_CHECK,
-        RECORDING_WILDFIRE_THRESHOLD,
-        FixPlan,
-    )
+    from coopfg.datasets.scenario import FixPlan
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -246,18 +254,16 @@ def bench_isam2_recording(duration: float | None) -> dict:
     plan = FixPlan(sensors=calibrate(rec, ["beacon0", "robot"]))
     sc = recorded_scenario(rec, "beacon0", "robot", 1, 0, plan, duration=duration)
     out = {"recording": rec.name, "epochs": sc.epochs, "window_s": float(sc.t[-1] - sc.t[0])}
+    plain = {"restart_check": 0.0, "descent_check": 0.0}
     variants = (
-        ("partial_relinearization_check", {}),
-        ("full_relinearization_check", {"partial_relinearization_check": False}),
+        ("partial_relinearization_check", plain),
+        ("full_relinearization_check", {**plain, "partial_relinearization_check": False}),
         # the fix check alone, then both checks, as coopfg dataset runs it
-        ("with_fix_check", {"restart_check": RECORDING_RESTART_CHECK}),
-        ("with_fix_and_descent_checks", {"restart_check": RECORDING_RESTART_CHECK,
-                                         "descent_check": RECORDING_RESTART_CHECK}),
+        ("with_fix_check", {"descent_check": 0.0}),
+        ("with_fix_and_descent_checks", {}),
     )  # fmt: skip
     for name, changes in variants:
-        s = ISAM2Settings(**{"motion": "unicycle", "partial_relinearization_check": True,
-                             "wildfire_threshold": RECORDING_WILDFIRE_THRESHOLD,
-                             **changes})  # fmt: skip
+        s = recording_isam2(**changes)
         _, g, _ = solve_pair_run(sc, 0, s, want_smoothed=False, keep_history=False)
         seconds = g.epoch_seconds
         out[name] = {**_halves(seconds), "seconds": float(seconds.sum()), "restarts": g.restarts}
@@ -315,16 +321,13 @@ def bench_isam2_checks(mrclam_root: Path | None, quick: bool = False) -> dict:
     """Issue #31's check cost on each recording of :func:`_recorded_cases`: causal iSAM2 as
     ``coopfg dataset`` runs it (the fix and descent checks) over the same without them, in
     seconds of iSAM2's epochs, with each pass's restarts."""
-    from coopfg.baselines.isam2 import ISAM2Settings, solve_pair_run, solve_run
-    from coopfg.datasets.scenario import RECORDING_RESTART_CHECK, RECORDING_WILDFIRE_THRESHOLD
+    from coopfg.baselines.isam2 import solve_pair_run, solve_run
 
     out = {}
     for name, sc in _recorded_cases(mrclam_root, quick):
         row = {"epochs": sc.epochs, "agents": sc.agents}
-        for label, check in (("plain", 0.0), ("checks", RECORDING_RESTART_CHECK)):
-            s = ISAM2Settings(motion="unicycle", partial_relinearization_check=True,
-                              wildfire_threshold=RECORDING_WILDFIRE_THRESHOLD,
-                              restart_check=check, descent_check=check)  # fmt: skip
+        for label, s in (("plain", recording_isam2(restart_check=0.0, descent_check=0.0)),
+                         ("checks", recording_isam2())):  # fmt: skip
             solve = solve_pair_run if sc.pair else solve_run
             _, g, _ = solve(sc, 0, s, want_smoothed=False, keep_history=False)
             row[label] = {"seconds": float(g.epoch_seconds.sum()), "restarts": g.restarts}
