@@ -30,9 +30,15 @@ of the joint state X = [x_0, ..., x_{N-1}] with log-weights l^i; per epoch k:
 
        p(r | d) = (1 - eps) N(r; d, sigma^2) + eps N(r; d, (c sigma)^2),   c = 10,
 
-   the share eps of ranges from a broad component (``pf_outlier_share``; 0, the exact model
-   of a simulation, is the plain Gaussian): a mixture where the filters have a hard gate,
-   so no range is lost to an estimate that a wrong mode drives;
+   the share eps of ranges from a broad component: a mixture where the filters have a
+   hard gate, so no range is lost to an estimate that a wrong mode drives. eps is each
+   link's measured share (:func:`outlier_shares`: on a recording the fitted sensor
+   models' count of outliers by the rule of succession, measured outside the judged
+   window when cross-fitted; 0, the plain Gaussian, in a simulation's exact model), or
+   ``pf_outlier_share`` where that is larger. Without it a recording's gross ranges
+   collapse the cloud: on MR.CLAM 2 -> 1 (whole, 1 run; 10 of the fit's 115 ranges
+   outliers, std 0.037 m) ANEES 2e28 with eps = 0, 6.3 with the measured share (RMSE
+   0.983 -> 0.962 m);
 3. normalise, w^i = exp(l^i) / sum exp(l^j); the estimate is the weighted mean
    (the heading's circular) and the weighted covariance of each agent's block (the
    heading's deviations wrapped; with CV, Sigma added to the velocity's: the law of total
@@ -57,9 +63,9 @@ compiled epoch (:func:`coopfg.estimators.kernels_pf.pf_epoch`) and the numpy pat
 
 What it is not yet: the whole joint cloud is resampled on every agent's weights, and the
 move refreshes only the newest step's noise, so one agent's precise fixes (the simulated
-pair's A1, 0.5 m every second) or precise ranges that leave a handful of particles make
-the others' clouds copies of a few ancestors; its covariance is then too small (the
-particle counts measured: ``docs/estimators.md``).
+pair's A1, 0.5 m every second) or precise ranges against a broad prior that leave a
+handful of particles make the others' clouds copies of a few ancestors; its covariance is
+then too small (the particle counts measured: ``docs/estimators.md``).
 """
 
 from __future__ import annotations
@@ -101,13 +107,24 @@ def run_seed(team: TeamScenario, r: int) -> int:
     return int.from_bytes(h.digest(), "little")
 
 
-def range_log_likelihood(q: np.ndarray, std, share: float, scale: float = OUTLIER_SCALE):
-    """log p(r | d) up to a constant (module docstring), q = (r - d)^2 / std^2."""
-    if share == 0.0:
-        return -0.5 * q
-    a = np.log1p(-share) - 0.5 * q - np.log(std)
-    b = np.log(share) - 0.5 * q / scale**2 - np.log(scale * std)
-    return np.logaddexp(a, b)
+def range_log_likelihood(q: np.ndarray, std, share, scale: float = OUTLIER_SCALE):
+    """log p(r | d) up to a constant (module docstring), q = (r - d)^2 / std^2, with the
+    outlier share ``share`` (a number, or per run broadcasting as ``std``); where it is 0,
+    the plain Gaussian -q / 2."""
+    share = np.asarray(share, dtype=float)
+    with np.errstate(divide="ignore"):
+        a = np.log1p(-share) - 0.5 * q - np.log(std)
+        b = np.log(share) - 0.5 * q / scale**2 - np.log(scale * std)
+    return np.where(share == 0.0, -0.5 * q, np.logaddexp(a, b))
+
+
+def outlier_shares(team: TeamScenario, least: float) -> np.ndarray:
+    """The outlier share of each run's links (R, E) that ``pf`` weighs ranges with: the
+    team's measured one (a recording's fitted sensor models, ``range_outlier_share``; 0 in
+    a simulation), or ``least`` (``FilterConfig.pf_outlier_share``) where that is more."""
+    measured = (np.zeros(team.range_std.shape) if team.range_outlier_share is None
+                else team.range_outlier_share)  # fmt: skip
+    return np.ascontiguousarray(np.maximum(measured, least), dtype=float)
 
 
 def _root(C: np.ndarray) -> np.ndarray:
@@ -239,20 +256,21 @@ def numpy_epoch(X, logw, eps, u, model, k, motion, meas, share):
 
 
 def measurement_log_likelihood(X: np.ndarray, model: MotionModel, meas: dict,
-                               share: float) -> np.ndarray:  # fmt: skip
+                               share) -> np.ndarray:  # fmt: skip
     """Each particle's log-likelihood (R, M) of the epoch's measurements that the proposal
     leaves to the weights: every usable range (the fixes are in the proposal, module
-    docstring)."""
+    docstring); ``share`` the outlier share, one number or per run and link (R, E)."""
     n = model.dim
     R, M, D = X.shape
+    share = np.broadcast_to(share, meas["range_std"].shape)
     lw = np.zeros((R, M))
     for e, (s, t) in enumerate(meas["links"]):
         ok = meas["rng_ok"][:, e]
         d = np.hypot(*np.moveaxis(X[..., s * n: s * n + 2] - X[..., t * n: t * n + 2], -1, 0))
-        std = meas["range_std"][:, e, None]
+        std, eps = meas["range_std"][:, e, None], share[:, e, None]
         with np.errstate(invalid="ignore"):
             q = (np.where(ok, meas["ranges"][:, e], 0.0)[:, None] - d) ** 2 / std**2
-        lw += np.where(ok[:, None], range_log_likelihood(q, std, share), 0.0)
+        lw += np.where(ok[:, None], range_log_likelihood(q, std, eps), 0.0)
     return lw
 
 
@@ -266,7 +284,7 @@ def _runs_of(d: dict, rows: np.ndarray) -> dict:
 
 
 def move(X: np.ndarray, before: np.ndarray, eps: np.ndarray, ancestors: np.ndarray,
-         runs: np.ndarray, model: MotionModel, k: int, motion: dict, meas: dict, share: float,
+         runs: np.ndarray, model: MotionModel, k: int, motion: dict, meas: dict, share,
          xi: np.ndarray, v: np.ndarray) -> np.ndarray:  # fmt: skip
     """The resampled ``runs``' particles after one Metropolis-Hastings move each (module
     docstring): each particle is its ancestor's state before the epoch (``before``) carried
@@ -283,6 +301,7 @@ def move(X: np.ndarray, before: np.ndarray, eps: np.ndarray, ancestors: np.ndarr
     rows = runs[:, None]
     start, e = before[rows, ancestors[runs]], eps[rows, ancestors[runs]]
     mo, me = _runs_of(motion, runs), _runs_of(meas, runs)
+    share = np.broadcast_to(share, meas["range_std"].shape)[runs]
     ll, ll_new = np.zeros((runs.size, X.shape[1])), np.zeros((runs.size, X.shape[1]))
     current = propagate(start, e, model, k, mo, me, ll)  # the resampled particles again
     ll += measurement_log_likelihood(current, model, me, share)
@@ -372,6 +391,7 @@ class ParticleFilter(Estimator):
         if compiled:
             from coopfg.estimators.kernels_pf import pf_epoch
         F, Q = team.transitions() if model.name == "cv" else (None, None)
+        share = outlier_shares(team, fc.pf_outlier_share)
         resamples = 0
         for k in range(1, K + 1):
             eps = np.stack([g.standard_normal((M, D)) for g in rngs])
@@ -392,13 +412,13 @@ class ParticleFilter(Estimator):
                          motion["F"], motion["odom"], motion["sd"], motion["K"], motion["Lc"],
                          motion["Sinv"], motion["G"], n, meas["fix"], meas["fix_ok"], fix_var,
                          meas["ranges"], meas["rng_ok"], meas["range_std"], links,
-                         fc.pf_outlier_share, OUTLIER_SCALE, RESAMPLE_BELOW, mean, cov,
+                         share, OUTLIER_SCALE, RESAMPLE_BELOW, mean, cov,
                          done, ancestors)  # fmt: skip
             else:
                 X, logw, mean, cov, done, ancestors = numpy_epoch(
-                    X, logw, eps, u, model, k, motion, meas, fc.pf_outlier_share)
+                    X, logw, eps, u, model, k, motion, meas, share)
             X = move(X, before, eps, ancestors, np.flatnonzero(done), model, k, motion, meas,
-                     fc.pf_outlier_share, xi, v)  # fmt: skip
+                     share, xi, v)  # fmt: skip
             if model.name == "cv":  # each particle's velocity is N(v-hat, Sigma)
                 Sigma = motion["Sigma"]
                 cov[..., 2:, 2:] += Sigma

@@ -496,9 +496,12 @@ class FilterConfig(_Validated):
     pf_outlier_share: float = field(
         default=0.0,
         metadata=_spec(
-            # pf: the share of ranges from the broad component of its range likelihood (a
-            # mixture in place of a gate); 0, the exact model of a simulation
-            "pf: share of outlier ranges in its range likelihood (0: none)",
+            # pf: the least share of ranges from the broad component of its range
+            # likelihood (a mixture in place of a gate); a recording's measured share
+            # (its fitted sensor models) where larger; 0 and no measured share: the exact
+            # model of a simulation
+            "pf: least share of outlier ranges in its range likelihood (a recording's "
+            "measured share where larger; 0: that alone)",
             lo=0,
             hi=0.5,
         ),

@@ -237,32 +237,93 @@ def _table(done: dict, column: str, group: str, agent: str | None = None) -> pd.
     return pd.DataFrame(rows).T
 
 
-def acceptance(rmse: pd.DataFrame, anees: pd.DataFrame) -> pd.DataFrame:
+#: a collapsed particle cloud: pf's position ANEES above this (all particles one point)
+COLLAPSED_ANEES = 1e3
+#: causal iSAM2 off the causal MAP: its newest A2 this far [m] from batch LM's (run 0)
+OFF_MAP_M = 0.3
+
+
+def _vs_reference(row: pd.Series, reference: str) -> tuple[float, float, float, int]:
+    """An estimator's pooled RMSE over the reference's with its 95% interval from the
+    recording's time blocks and the block count (``summary.csv``'s ``rmse_vs_best`` where
+    the reference is its ``best_reference``, ``rmse_vs_isam2`` where it is ``isam2``)."""
+    for prefix, ok in (("rmse_vs_isam2", reference == "isam2"),
+                       ("rmse_vs_best", row.get("best_reference") == reference)):  # fmt: skip
+        if ok and prefix in row and pd.notna(row[prefix]):
+            units = row.get(f"{prefix}_units", np.nan)  # the block count, where recorded
+            return (float(row[prefix]), float(row[f"{prefix}_lo"]), float(row[f"{prefix}_hi"]),
+                    int(units) if pd.notna(units) else 0)  # fmt: skip
+    return np.nan, np.nan, np.nan, 0
+
+
+def why_not(case: dict, reference: str, best: str, gap: tuple, smoother_over: float,
+            causal_best: str) -> str:
+    """The stated reason where a case fails the acceptance, from what was measured in it:
+    whether the best decentralized estimator's lead over the best causal reference is
+    outside the recording's own 95% interval (time blocks), and where it is, what the
+    reference's diagnostics show (``pf``'s cloud collapsed; causal iSAM2 off the causal MAP
+    in the LM check); and the smoother's ratio where it is not below every causal
+    estimator. Empty where the case passes."""
+    s = case["summary"].set_index("estimator")
+    r, lo, hi, blocks = gap
+    over = f" over {blocks} time blocks" if blocks else ""
+    out = []
+    if r < 1:
+        lead = f"`{best}` {1 - r:.1%} below `{reference}`"
+        if not np.isfinite(hi):
+            out.append(f"{lead}; too few time blocks{f' ({blocks})' if blocks else ''} for "
+                       "an interval")
+        elif hi >= 1:
+            out.append(f"{lead}, within the recording's 95% interval ({lo:.2f}-{hi:.2f}"
+                       f"{over}): no significant difference")
+        else:
+            seen = []
+            if "pf" in s.index and s.loc["pf", "anees_pos"] > COLLAPSED_ANEES:
+                seen.append(f"`pf`'s cloud collapsed (ANEES {s.loc['pf', 'anees_pos']:.3g})")
+            lm = case.get("lm") or {}
+            if lm.get("max_gap_m", 0.0) > OFF_MAP_M:
+                seen.append(f"causal iSAM2 {lm['max_gap_m']:.2f} m off batch LM (run 0)")
+            out.append(f"{lead} ({lo:.2f}-{hi:.2f}{over}, significant)"
+                       + (f": {'; '.join(seen)}" if seen else ""))
+    if smoother_over >= 1:
+        out.append(f"`isam2-smoother` {smoother_over:.2f}x `{causal_best}`")
+    return "; ".join(out)
+
+
+def acceptance(done: dict, cases: list[str], est: list[str]) -> pd.DataFrame:
     """The acceptance per case (issue #31's done-when): the best causal reference (the
     better of :data:`REFERENCES` by pooled RMSE, those that ran) at or below every
     cooperative decentralized estimator, and ``isam2-smoother`` below every causal
-    estimator (``ok``); ``isam2 / pf`` above 1 where the causal MAP is not the best causal
-    estimate; the estimators that claim consistency (no :func:`caveat`) with position ANEES
-    above 5."""
+    estimator (``ok``), with the best decentralized estimator's RMSE over the reference's
+    and its interval, and where a case fails the reason measured in it (:func:`why_not`);
+    ``isam2 / pf`` above 1 where the causal MAP is not the best causal estimate; the
+    estimators that claim consistency (no :func:`caveat`) with position ANEES above 5."""
     out = []
-    for case in rmse.index:
-        r, a = rmse.loc[case].dropna(), anees.loc[case]
+    for case in cases:
+        s = done[case]["summary"].set_index("estimator")
+        r, a = s["rmse_pooled"].reindex(est).dropna(), s["anees_pos"].reindex(est)
         decentralized = [e for e in DECENTRALIZED if e in r]
         best = min(decentralized, key=lambda e: r[e])
         reference = min((e for e in REFERENCES if e in r), key=lambda e: r[e])
         causal = [e for e in CAUSAL if e in r]
+        causal_best = min(causal, key=lambda e: r[e])
+        gap = _vs_reference(s.loc[best], reference)
+        smoother_over = r["isam2-smoother"] / r[causal_best]
         over = [e for e in a.index if pd.notna(a[e]) and a[e] > ANEES_LIMIT
                 and caveat(e) is None]  # fmt: skip
+        ok = bool(r[reference] <= r[best] and smoother_over < 1)
         out.append({
             "case": case,
             "best causal reference": reference,
-            "best causal / best decentralized": r[reference] / r[best],
             "best decentralized": best,
+            "best decentralized / best causal": gap[0],
+            "95% interval": "-" if not np.isfinite(gap[2]) else f"{gap[1]:.2f}-{gap[2]:.2f}",
             "isam2 / pf": r["isam2"] / r["pf"] if "pf" in r else np.nan,
             "isam2 / a2-only": r["isam2"] / r["a2-only"],
-            "smoother / best causal": r["isam2-smoother"] / min(r[e] for e in causal),
-            "ok": (r[reference] <= r[best]
-                   and r["isam2-smoother"] < min(r[e] for e in causal)),
+            "smoother / best causal": smoother_over,
+            "ok": ok,
+            "where not, why": "" if ok else why_not(done[case], reference, best, gap,
+                                                    smoother_over, causal_best),
             "ANEES > 5 (claiming consistency)": ", ".join(over) or "none",
         })  # fmt: skip
     return pd.DataFrame(out).set_index("case")
@@ -349,6 +410,18 @@ def main() -> None:
     print("wrote reports/real_data.md")
 
 
+def _graph_gate(info: dict) -> str:
+    gate = info["filters"].get("isam2_range_gate", 0.0)
+    return "off" if not gate else f"p = {gate:g}"
+
+
+def _outlier_share(done: dict) -> str:
+    """pf's outlier share as the cross-fitted cases ran it (its run_info.json)."""
+    shares = sorted({d["info"]["filters"]["pf_outlier_share"] for d in done.values()
+                     if d["models"] == CROSS and d["group"] != "team"})  # fmt: skip
+    return ", ".join(f"{x:g}" for x in shares)
+
+
 def report(done: dict) -> list[str]:
     from coopfg.datasets.scenario import RECORDING_RANGE_GATE, RECORDING_RESTART_CHECK
 
@@ -361,8 +434,7 @@ def report(done: dict) -> list[str]:
         crossed = [n for n in names if done[n]["models"] == CROSS]
         held = [n for n in bench if done[n]["models"] != CROSS]
         rmse = _table(done, "rmse_pooled", group).loc[bench, est]
-        anees = _table(done, "anees_pos", group).loc[bench, est]
-        acc = acceptance(rmse, anees)
+        acc = acceptance(done, bench, est)
         lm = pd.DataFrame({n: done[n]["lm"] for n in bench}).T
         lm["isam2 restarts (every run)"] = _table(done, "isam2_restarts", group).loc[bench,
                                                                                      "isam2"]
@@ -450,8 +522,13 @@ def report(done: dict) -> list[str]:
         "relinearization check, the fix check (a batch re-solve after an A2 fix that "
         f"disagrees with it, p = {RECORDING_RESTART_CHECK:g}) and the descent check (the "
         "same after an epoch whose updates raised the graph's error, p = "
-        f"{RECORDING_RESTART_CHECK:g}); the outlier gate at "
-        f"p = {RECORDING_RANGE_GATE:g} in every estimator. Sensor models: the cases without "
+        f"{RECORDING_RESTART_CHECK:g}), full back-substitution (GTSAM's wildfire threshold "
+        f"{info['filters']['isam2_wildfire_threshold']:g}) and every range in the graph "
+        f"(its own gate {_graph_gate(info)}); the outlier gate at p = {RECORDING_RANGE_GATE:g} "
+        "in every filter (a filter cannot revisit a range it took). `pf` (in the "
+        f"cross-fitted cases, {info['filters']['pf_particles']} particles) weighs every "
+        f"range with a broad component for the outlier share ({_outlier_share(done)}). "
+        "Sensor models: the cases without "
         "a suffix are cross-fitted on the recording at hand (the pair's own robots; each half "
         "of the window is judged with models measured on the rest of the recording, the "
         "second as the run continues from the window's start; `calibration.md` in each "

@@ -19,7 +19,7 @@ from coopfg.datasets.calibration import (
     range_fit,
 )
 from coopfg.datasets.io import DatasetError, Odometry, RangeEvents, Recording, Track
-from coopfg.datasets.recorded_team import recorded_scenario
+from coopfg.datasets.recorded_team import recorded_scenario, recorded_team
 from coopfg.datasets.scenario import FixPlan
 from coopfg.simulation import se2
 
@@ -143,6 +143,25 @@ def test_the_filters_are_told_the_measured_models():
     from coopfg.simulation.motion import UnicycleModel
 
     np.testing.assert_allclose(UnicycleModel(sc).density[1], m.density("robot"))
+
+
+def test_the_scenario_carries_each_links_measured_outlier_share():
+    """The planted 5% of gross ranges, counted by the fit, reach the scenario as each link's
+    share by the rule of succession; a told model (no fit) and a simulation carry none."""
+    rec = _recording(range_std=0.25, outliers=0.05)
+    m = calibrate(rec)
+    sc = recorded_team(rec, ["b0", "b1", "robot"], ["b0", "b1"], 2, 0, FixPlan(sensors=m),
+                       duration=600.0)  # fmt: skip
+    names = sc.names
+    for e, (s, t) in enumerate(sc.links):
+        model = m.range_model(names[s], names[t])
+        assert model.outliers > 0
+        np.testing.assert_allclose(sc.range_outlier_share[:, e],
+                                   (model.outliers + 1) / (model.count + 2))  # fmt: skip
+        assert 0.02 < sc.range_outlier_share[0, e] < 0.08
+    told = SensorModels.uniform(0.25, 1.0, (2e-3, 1e-5, 1e-3), "told")
+    sc = recorded_scenario(rec, "b1", "robot", 2, 0, FixPlan(sensors=told), duration=300.0)
+    assert (sc.range_outlier_share == 0).all()
 
 
 def test_saved_models_read_back_and_fall_back_to_the_pooled_entry(tmp_path):

@@ -43,6 +43,47 @@ def test_the_compiled_epoch_is_the_numpy_path_on_a_team_with_mutual_ranges():
     np.testing.assert_allclose(compiled.P, numpy.P, rtol=1e-9, atol=1e-9)
 
 
+def test_the_compiled_epoch_is_the_numpy_path_with_each_links_own_outlier_share():
+    """A recording's measured shares differ by run and link (0 for some: the plain
+    Gaussian there): the kernel reads each link's own share as the numpy path does."""
+    config = ScenarioConfig(epochs=30)
+    team = generate_team(team_from_options(config, 3, topology="all"), config, 1, range(2))
+    shares = np.zeros(team.range_std.shape)
+    shares[0, 0], shares[1, 1:] = 0.2, 0.05
+    team = dataclasses.replace(team, range_outlier_share=shares)
+    compiled, numpy = _both(team, pf_particles=300)
+    np.testing.assert_allclose(compiled.x, numpy.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(compiled.P, numpy.P, rtol=1e-9, atol=1e-9)
+    plain = make_estimator("pf", FilterConfig(pf_particles=300)).estimate(
+        dataclasses.replace(team, range_outlier_share=None))
+    assert np.abs(plain.x - compiled.x).max() > 1e-3  # the shares were read
+
+
+def _rmse_of_a2(team, M=2000):
+    est = make_estimator("pf", FilterConfig(pf_particles=M)).estimate(team)
+    return float(np.sqrt(((est.x[:, 1, 1:, :2] - team.truth[:, 1, 1:, :2]) ** 2)
+                         .sum(-1).mean()))  # fmt: skip
+
+
+def test_the_measured_outlier_share_keeps_gross_ranges_from_collapsing_the_cloud():
+    """Planted gross ranges (5% of them, 8-20 range stds long) on the pair with CV truth:
+    with the scenario's measured share (what a recording's fitted models give) the
+    mixture likelihood keeps A2's RMSE near its RMSE on the clean ranges (measured 9.01
+    against 8.53 m, 6 runs of 100 epochs); with the share ignored (the plain Gaussian, a
+    gross range picks the few particles nearest it) it is 16.1 m."""
+    config = ScenarioConfig(epochs=100, truth_motion="cv")
+    clean = generate(config, 0, range(6))
+    rng = np.random.default_rng(5)
+    bad = clean.range_mask & (rng.random(clean.range_mask.shape) < 0.05)
+    ranges = clean.ranges.copy()
+    ranges[bad] += rng.uniform(8, 20, bad.sum()) * config.range_std
+    dirty = dataclasses.replace(clean, ranges=ranges,
+                                range_outlier_share=np.full(clean.range_std.shape, 0.05))
+    base = _rmse_of_a2(clean)
+    assert _rmse_of_a2(dirty) < 1.15 * base
+    assert _rmse_of_a2(dataclasses.replace(dirty, range_outlier_share=None)) > 1.5 * base
+
+
 def _linear(fixes_of_a1: bool, fixes_of_a2: bool):
     """The pair with CV truth and no ranges: both agents' models are linear and Gaussian,
     and the central EKF is the exact Kalman filter."""

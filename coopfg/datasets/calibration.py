@@ -113,6 +113,15 @@ class RangeModel:
         """The std of the corrected ranges, what the filters are told."""
         return self.std / self.scale
 
+    @property
+    def outlier_share(self) -> float:
+        """The share of ranges outside the fit's Gaussian (residual beyond
+        :data:`OUTLIER_SIGMAS` robust stds), estimated by the rule of succession
+        (outliers + 1) / (count + 2): the posterior mean under a uniform prior, never 0 from
+        a finite fit (none of 300 ranges is not a share of none); 0 for a model that was told,
+        not fitted (count 0)."""
+        return 0.0 if self.count == 0 else (self.outliers + 1) / (self.count + 2)
+
 
 @dataclass(frozen=True)
 class OdometryModel:

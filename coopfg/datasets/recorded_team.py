@@ -241,6 +241,8 @@ def recorded_team(
         fix_std=np.broadcast_to(fix_std, (R, N)).copy(), ranges=per_run(ranges),
         range_mask=per_run(range_mask), range_std=np.broadcast_to([m.told_std for m in link_models],
                                                       (R, E)).copy(),
+        range_outlier_share=np.broadcast_to([m.outlier_share for m in link_models],
+                                            (R, E)).copy(),
         delivered=delivered, x0=x0, P0=P0, odom=per_run(odom), heading=per_run(heading),
         heading0=heading0, source=rec.name, spec=spec,
         odom_density=tuple(models.density(n) for n in names), pair=draws == "paper",

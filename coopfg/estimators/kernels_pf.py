@@ -130,7 +130,7 @@ def pf_epoch(X, logw, eps, u, motion, F, odom, sd, K, Lc, Sinv, G, n, fix, fix_o
                     dy = X[r, i, s * n + 1] - X[r, i, t * n + 1]
                     v = ranges[r, e] - math.sqrt(dx * dx + dy * dy)
                     std = range_std[r, e]
-                    lw += _range_log_likelihood(v * v / (std * std), std, share, scale)
+                    lw += _range_log_likelihood(v * v / (std * std), std, share[r, e], scale)
             w[i] = lw
         m = w[0]
         for i in range(1, M):

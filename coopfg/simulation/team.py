@@ -318,6 +318,10 @@ class TeamScenario:
     z_vel: np.ndarray | None = None
     pos_offset: np.ndarray | None = None
     path: np.ndarray | None = None
+    #: each link's measured share of outlier ranges (R, E), from a recording's fitted sensor
+    #: models (:attr:`coopfg.datasets.calibration.RangeModel.outlier_share`); None: the
+    #: exact model of a simulation, no outliers
+    range_outlier_share: np.ndarray | None = None
     #: the paper's pair (:func:`pair_spec`'s team of two, simulated or recorded: A1 agent 0,
     #: A2 agent 1): its reports speak of A1 and A2, and an estimator with a rule of the
     #: pair's own (iSAM2's update rule) keeps the pair's numbers on it; a team of two made
@@ -424,8 +428,8 @@ class TeamScenario:
         """The runs ``idx`` as a team scenario of their own."""
         values = {}
         per_run = {"run_index", "truth", "fix", "fix_mask", "fix_std", "ranges", "range_mask",
-                   "range_std", "delivered", "x0", "P0", "odom", "heading", "heading0",
-                   *self.POOL_FIELDS}  # fmt: skip
+                   "range_std", "range_outlier_share", "delivered", "x0", "P0", "odom",
+                   "heading", "heading0", *self.POOL_FIELDS}  # fmt: skip
         for f in fields(self):
             v = getattr(self, f.name)
             values[f.name] = v[idx] if f.name in per_run and v is not None else v
