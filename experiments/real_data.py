@@ -1,7 +1,7 @@
 """The validation protocol on recorded data, into ``reports/real_data.md`` and
 ``reports/real_data/``.
 
-    python experiments/real_data.py [--runs 10] [--force] [--workers 2]
+    python experiments/real_data.py [--runs 10] [--force] [--workers 2] [--report-only]
 
 Every ordered pair of MR.CLAM dataset 7's five robots (20), each run three times: with the
 sensor models cross-fitted on that recording (``--sensor-models cross-fitted``, the default:
@@ -175,6 +175,8 @@ def _lm_check(case: dict) -> dict:
 
 
 def run_all(runs: int, force: bool, workers: int) -> dict[str, dict]:
+    """Every case computed (those already in ``reports/`` kept unless ``force``), then the
+    LM checks, then :func:`collect`."""
     MODELS.mkdir(parents=True, exist_ok=True)
     for name, argv in calibrations():
         if force or not (MODELS / name / "calibration.json").exists():
@@ -186,11 +188,22 @@ def run_all(runs: int, force: bool, workers: int) -> dict[str, dict]:
         for i, f in enumerate(futures):
             f.result()
             print(f"[{i + 1}/{len(todo)}] {todo[i]['name']}", flush=True)
-    done = {}
     pairs = [c for c in cases() if c["group"] != "team" and c["models"] != IN]
     with ProcessPoolExecutor(workers) as pool:
         checks = dict(zip([c["name"] for c in pairs], pool.map(_lm_check, pairs), strict=True))
     (OUT / "lm_checks.json").write_text(json.dumps(checks, indent=1) + "\n")
+    return collect()
+
+
+def collect() -> dict[str, dict]:
+    """Every case's results as saved in ``reports/real_data/`` with the saved LM checks
+    (``--report-only`` rewrites the page from them, computing nothing)."""
+    missing = [c["name"] for c in cases() if not (OUT / c["name"] / "summary.csv").exists()]
+    if missing or not (OUT / "lm_checks.json").exists():
+        raise SystemExit("real_data: no saved results to report for "
+                         f"{', '.join(missing) or 'lm_checks.json'}; run without --report-only")
+    checks = json.loads((OUT / "lm_checks.json").read_text())
+    done = {}
     for c in cases():
         d = OUT / c["name"]
         summary = pd.read_csv(d / "summary.csv")
@@ -403,8 +416,10 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--force", action="store_true", help="recompute cases already in reports/")
+    ap.add_argument("--report-only", action="store_true",
+                    help="rewrite the page from the saved results, computing nothing")
     a = ap.parse_args()
-    done = run_all(a.runs, a.force, a.workers)
+    done = collect() if a.report_only else run_all(a.runs, a.force, a.workers)
     text = report(done)
     (ROOT / "reports" / "real_data.md").write_text("\n".join(text))
     print("wrote reports/real_data.md")
@@ -420,6 +435,18 @@ def _outlier_share(done: dict) -> str:
     shares = sorted({d["info"]["filters"]["pf_outlier_share"] for d in done.values()
                      if d["models"] == CROSS and d["group"] != "team"})  # fmt: skip
     return ", ".join(f"{x:g}" for x in shares)
+
+
+def _commits(done: dict) -> str:
+    """The code the cases were made with (each run_info.json's ``git_commit``): one commit,
+    or the cases of each where they differ."""
+    by: dict[str, list[str]] = {}
+    for name, d in done.items():
+        by.setdefault(str(d["info"].get("git_commit", "unknown"))[:7], []).append(name)
+    if len(by) == 1:
+        return f"Every case was made by the code of commit {next(iter(by))}."
+    return "The cases come from more than one commit: " + "; ".join(
+        f"{c}: {', '.join(names)}" for c, names in by.items()) + "."
 
 
 def report(done: dict) -> list[str]:
@@ -527,7 +554,9 @@ def report(done: dict) -> list[str]:
         f"(its own gate {_graph_gate(info)}); the outlier gate at p = {RECORDING_RANGE_GATE:g} "
         "in every filter (a filter cannot revisit a range it took). `pf` (in the "
         f"cross-fitted cases, {info['filters']['pf_particles']} particles) weighs every "
-        f"range with a broad component for the outlier share ({_outlier_share(done)}). "
+        "range with a broad component whose share is the link's measured outlier share (the "
+        "fitted models' outliers by the rule of succession, (outliers + 1) / (count + 2); "
+        f"the least share asked for: {_outlier_share(done)}). {_commits(done)} "
         "Sensor models: the cases without "
         "a suffix are cross-fitted on the recording at hand (the pair's own robots; each half "
         "of the window is judged with models measured on the rest of the recording, the "
@@ -545,7 +574,8 @@ def report(done: dict) -> list[str]:
         *sections,
         "## Commands", "",
         *(d["line"] for d in done.values()), "",
-        "`python experiments/real_data.py --force` reruns every case and rewrites this page; "
+        "`python experiments/real_data.py --force` reruns every case and rewrites this page "
+        "(`--report-only` rewrites it from the saved results); "
         "`python experiments/calibrate_recordings.py` the calibration page.", "",
     ]  # fmt: skip
     return text
