@@ -500,8 +500,7 @@ class FilterConfig(_Validated):
             # likelihood (a mixture in place of a gate); a recording's measured share
             # (its fitted sensor models) where larger; 0 and no measured share: the exact
             # model of a simulation
-            "pf: least share of outlier ranges in its range likelihood (a recording's "
-            "measured share where larger; 0: that alone)",
+            "pf: least outlier share of its range likelihood (more where measured)",
             lo=0,
             hi=0.5,
         ),
