@@ -5,7 +5,7 @@ and the recording-level verdicts; into ``reports/mrclam/<dataset>.md`` and
 ``reports/mrclam/<dataset>/<case>/``.
 
     python experiments/mrclam_benchmark.py --root DIR [--runs 20] [--start S] [--duration S]
-        [--workers N | --scheduler ADDR] [--chunk-size N] [--force]
+        [--workers N | --scheduler ADDR] [--chunk-size N] [--cases NAMES] [--force]
 
 ``DIR`` is any MR.CLAM dataset folder (Datasets 1-9 share the format: ``Robot<i>_*.dat``,
 ``Barcodes.dat``). Each case is one ``coopfg dataset mrclam`` command, listed in the
@@ -14,7 +14,9 @@ on the sporadic fixes of the pair's A2) or ``--anchors 1,2``; mutual ranging, no
 broadcasts (the peers' published setting). A case whose ``summary.csv`` exists is read
 back unless ``--force``. ``--workers``, ``--scheduler`` and ``--chunk-size`` are passed to
 every case as ``coopfg dataset`` takes them (the same tasks give the same numbers wherever
-they run).
+they run). ``--cases one_anchor`` (or ``two_anchors``) computes that case alone, so two
+processes or machines can share the benchmark; the report lists the cases that are done,
+and a last call without ``--cases`` reads every case back and writes the whole report.
 
 Per case the non-anchors' figures (group ``others``): pooled RMSE with its interval,
 RMSE over the best causal centralized reference (the better of ``isam2`` and
@@ -284,7 +286,15 @@ def main_benchmark(argv: list[str] | None = None) -> int:
     p.add_argument("--chunk-size", type=int, default=None)
     p.add_argument("--out", type=Path, default=REPORTS, help="reports folder")
     p.add_argument("--force", action="store_true", help="rerun every case")
+    p.add_argument("--cases", default=",".join(CASES),
+                   help=f"the cases to compute (default {','.join(CASES)})")
     args = p.parse_args(argv)
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    unknown = [c for c in cases if c not in CASES]
+    if unknown or not cases:
+        print(f"mrclam_benchmark: error: --cases: {','.join(unknown) or 'none'} is not one of "
+              f"{','.join(CASES)}", file=sys.stderr)
+        return 2
     if not args.root.is_dir():
         print(f"mrclam_benchmark: error: --root: no folder {args.root}", file=sys.stderr)
         return 2
@@ -296,10 +306,10 @@ def main_benchmark(argv: list[str] | None = None) -> int:
     data = dataset_name(args.root)
     done = []
     t0 = time.perf_counter()
-    for i, (name, anchors) in enumerate(CASES.items(), 1):
-        argv_case = case_argv(args, anchors)
+    for i, name in enumerate(cases, 1):
+        argv_case = case_argv(args, CASES[name])
         done.append(run_case(name, argv_case, args.out / data / name, args))
-        print(f"{i}/{len(CASES)} {name}: {done[-1]['seconds']:.0f} s (elapsed "
+        print(f"{i}/{len(cases)} {name}: {done[-1]['seconds']:.0f} s (elapsed "
               f"{(time.perf_counter() - t0) / 60:.1f} min)", flush=True)  # fmt: skip
     report = args.out / f"{data}.md"
     write_report(data, done, args, report)
