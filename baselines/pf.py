@@ -61,11 +61,17 @@ The draws are made here, per epoch (numpy's PCG64), and both engines run on them
 compiled epoch (:func:`coopfg.estimators.kernels_pf.pf_epoch`) and the numpy path
 (:func:`numpy_epoch`), tested equal; the move runs in numpy for both.
 
-What it is not yet: the whole joint cloud is resampled on every agent's weights, and the
-move refreshes only the newest step's noise, so one agent's precise fixes (the simulated
-pair's A1, 0.5 m every second) or precise ranges against a broad prior that leave a
-handful of particles make the others' clouds copies of a few ancestors; its covariance is
-then too small (the particle counts measured: ``docs/estimators.md``).
+The anchors (fixed every epoch) are not sampled: each particle carries a Gaussian of their
+states, predicted, fixed and ranged in closed form (a Rao-Blackwellized filter,
+:mod:`coopfg.baselines.pf_anchors`); the particles sample the other agents. Sampling an
+anchor too, its precise fixes resampled the joint cloud at every fix and made the others'
+clouds copies of a few ancestors: on the default scenario (10 runs x 200 epochs, 2000
+particles) A2's RMSE was 1.17x iSAM2's with ANEES 7.8; marginalized, 1.008x with 2.37
+(iSAM2 2.30; :attr:`ParticleFilter.marginalize_anchors` turns it off).
+
+What it is not yet: precise ranges between sampled agents against a broad prior still
+leave a handful of particles at an epoch, and the move refreshes only the newest step's
+noise (the particle counts measured: ``docs/estimators.md``).
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ from __future__ import annotations
 import hashlib
 
 import numpy as np
+from coopfg.baselines import pf_anchors
 
 from coopfg.config import ConfigError
 from coopfg.estimators.base import Estimates, Estimator
@@ -153,14 +160,14 @@ def cv_step(F: np.ndarray, Q: np.ndarray, Sigma: np.ndarray, fix_var: np.ndarray
 
 
 def propagate(X: np.ndarray, eps: np.ndarray, model: MotionModel, k: int, motion: dict,
-              meas: dict, lw: np.ndarray):  # fmt: skip
+              meas: dict, lw: np.ndarray, agents=None):  # fmt: skip
     """Every particle (R, M, D) through step k-1 -> k with noise eps (R, M, D); with the CV
     model (particles [p, v-hat] per agent) an agent's fix enters the position's proposal,
     its weight -d' S^-1 d / 2 added to the log-weights ``lw`` (R, M) in place (module
-    docstring)."""
+    docstring). ``agents``: the sampled ones (default all); the others' slots are copied."""
     n = model.dim
-    out = np.empty_like(X)
-    for a in range(X.shape[-1] // n):
+    out = X.copy()
+    for a in range(X.shape[-1] // n) if agents is None else agents:
         s = slice(a * n, (a + 1) * n)
         if model.name == "cv":
             m = X[..., s] @ motion["F"].T
@@ -230,20 +237,40 @@ def _root2(C: np.ndarray) -> np.ndarray:
     return L
 
 
-def numpy_epoch(X, logw, eps, u, model, k, motion, meas, share):
-    """The readable form of one epoch (module docstring), on every run: the particles and
-    log-weights after it, each agent's weighted mean (R, N, n) and covariance, and whether
-    each run resampled. ``meas``: the epoch's fix, fix_ok, fix_var, ranges, rng_ok,
-    range_std and the links."""
+def advance(X: np.ndarray, PA, eps: np.ndarray, model: MotionModel, k: int, motion: dict,
+            meas: dict, share, anchors=(), Q_cv=None):  # fmt: skip
+    """Every particle through epoch k's step and measurements (steps 1-2 of the module
+    docstring, without the normalisation): the particles, the anchors' covariances (None
+    without anchors) and the log-likelihood (R, M) the epoch adds to each weight. The
+    sampled agents are propagated with the noise eps; the marginalized anchors predicted,
+    fixed and ranged in closed form (:mod:`coopfg.baselines.pf_anchors`)."""
+    lw = np.zeros(X.shape[:2])
+    others = [a for a in range(X.shape[-1] // model.dim) if a not in anchors]
+    X = propagate(X, eps, model, k, motion, meas, lw, others)
+    if len(anchors):
+        PA = PA.copy()
+        pf_anchors.predict(X, PA, anchors, model.name, model.dim, motion, Q_cv)
+        pf_anchors.fix_update(X, PA, anchors, model.dim, meas, lw)
+    lw += measurement_log_likelihood(X, model, meas, share, anchors, PA)
+    return X, PA, lw
+
+
+def numpy_epoch(X, logw, eps, u, model, k, motion, meas, share, anchors=(), PA=None,
+                Q_cv=None):  # fmt: skip
+    """The readable form of one epoch (module docstring), on every run: the particles,
+    the anchors' covariances and log-weights after it, each agent's weighted mean (R, N, n)
+    and covariance, whether each run resampled and each particle's ancestor. ``meas``: the
+    epoch's fix, fix_ok, fix_var, ranges, rng_ok, range_std and the links."""
     n = model.dim
     R, M, D = X.shape
-    lw = logw.copy()
-    X = propagate(X, eps, model, k, motion, meas, lw)
-    lw += measurement_log_likelihood(X, model, meas, share)
+    X, PA, ll = advance(X, PA, eps, model, k, motion, meas, share, anchors, Q_cv)
+    lw = logw + ll
     w = np.exp(lw - lw.max(axis=1, keepdims=True))
     c = np.cumsum(w, axis=1)
     w, c = w / c[:, -1:], c / c[:, -1:]
     mean, cov = weighted_moments(X, w, n)
+    for j, a in enumerate(anchors):
+        cov[:, a] += pf_anchors.covariance(PA, w, j, n)
     resample = 1.0 / (w**2).sum(axis=1) < RESAMPLE_BELOW * M
     new_logw = np.log(w)
     ancestors = np.broadcast_to(np.arange(M), (R, M)).copy()
@@ -251,21 +278,31 @@ def numpy_epoch(X, logw, eps, u, model, k, motion, meas, share):
         pos = (u[r] + np.arange(M)) / M
         ancestors[r] = np.minimum(np.searchsorted(c[r], pos, side="left"), M - 1)
         X[r] = X[r, ancestors[r]]
+        if PA is not None:
+            PA[r] = PA[r, ancestors[r]]
         new_logw[r] = 0.0
-    return X, new_logw, mean, cov, resample, ancestors
+    return X, PA, new_logw, mean, cov, resample, ancestors
 
 
-def measurement_log_likelihood(X: np.ndarray, model: MotionModel, meas: dict,
-                               share) -> np.ndarray:  # fmt: skip
+def measurement_log_likelihood(X: np.ndarray, model: MotionModel, meas: dict, share,
+                               anchors=(), PA=None) -> np.ndarray:  # fmt: skip
     """Each particle's log-likelihood (R, M) of the epoch's measurements that the proposal
     leaves to the weights: every usable range (the fixes are in the proposal, module
-    docstring); ``share`` the outlier share, one number or per run and link (R, E)."""
+    docstring); ``share`` the outlier share, one number or per run and link (R, E). A
+    link with a marginalized anchor updates that anchor's Gaussian (X's anchor slots and
+    PA in place) and adds its predictive density
+    (:func:`coopfg.baselines.pf_anchors.range_update`)."""
     n = model.dim
     R, M, D = X.shape
     share = np.broadcast_to(share, meas["range_std"].shape)
     lw = np.zeros((R, M))
     for e, (s, t) in enumerate(meas["links"]):
         ok = meas["rng_ok"][:, e]
+        if s in anchors or t in anchors:
+            pf_anchors.range_update(X, PA, anchors, n, int(s), int(t), meas["ranges"][:, e],
+                                    ok, meas["range_std"][:, e], share[:, e], OUTLIER_SCALE,
+                                    lw)  # fmt: skip
+            continue
         d = np.hypot(*np.moveaxis(X[..., s * n: s * n + 2] - X[..., t * n: t * n + 2], -1, 0))
         std, eps = meas["range_std"][:, e, None], share[:, e, None]
         with np.errstate(invalid="ignore"):
@@ -285,7 +322,8 @@ def _runs_of(d: dict, rows: np.ndarray) -> dict:
 
 def move(X: np.ndarray, before: np.ndarray, eps: np.ndarray, ancestors: np.ndarray,
          runs: np.ndarray, model: MotionModel, k: int, motion: dict, meas: dict, share,
-         xi: np.ndarray, v: np.ndarray) -> np.ndarray:  # fmt: skip
+         xi: np.ndarray, v: np.ndarray, anchors=(), PA=None, PA_before=None,
+         Q_cv=None):  # fmt: skip
     """The resampled ``runs``' particles after one Metropolis-Hastings move each (module
     docstring): each particle is its ancestor's state before the epoch (``before``) carried
     by the noise e it was drawn with; the move proposes e' = sqrt(1 - b^2) e + b xi (the
@@ -295,25 +333,31 @@ def move(X: np.ndarray, before: np.ndarray, eps: np.ndarray, ancestors: np.ndarr
     CV model's on the ancestor only, where it cancels) and the ranges'
     (:func:`measurement_log_likelihood`); v (R, M) the uniform draws. The move leaves
     the filtering distribution invariant and keeps each particle near its own mode; it
-    breaks up the copies resampling made."""
+    breaks up the copies resampling made. With marginalized anchors (the sampled agents'
+    noise moves; the anchors' Gaussians follow in closed form) it returns the anchors'
+    covariances too: (X, PA)."""
     if runs.size == 0:
-        return X
+        return X, PA
     rows = runs[:, None]
     start, e = before[rows, ancestors[runs]], eps[rows, ancestors[runs]]
+    start_PA = None if PA is None else PA_before[rows, ancestors[runs]]
     mo, me = _runs_of(motion, runs), _runs_of(meas, runs)
     share = np.broadcast_to(share, meas["range_std"].shape)[runs]
-    ll, ll_new = np.zeros((runs.size, X.shape[1])), np.zeros((runs.size, X.shape[1]))
-    current = propagate(start, e, model, k, mo, me, ll)  # the resampled particles again
-    ll += measurement_log_likelihood(current, model, me, share)
+    # the resampled particles again, then the proposal
+    current, PA_cur, ll = advance(start, start_PA, e, model, k, mo, me, share, anchors, Q_cv)
     b = PCN_STEP
     e_new = np.sqrt(1.0 - b * b) * e + b * xi[runs]
-    proposed = propagate(start, e_new, model, k, mo, me, ll_new)
-    ll_new += measurement_log_likelihood(proposed, model, me, share)
+    proposed, PA_new, ll_new = advance(start, start_PA, e_new, model, k, mo, me, share,
+                                       anchors, Q_cv)  # fmt: skip
     with np.errstate(invalid="ignore"):
         take = np.log(v[runs]) < ll_new - ll
     out = X.copy()
     out[runs] = np.where(take[..., None], proposed, current)
-    return out
+    if PA is None:
+        return out, None
+    out_PA = PA.copy()
+    out_PA[runs] = np.where(take[..., None, None], PA_new, PA_cur)
+    return out, out_PA
 
 
 def weighted_moments(X: np.ndarray, w: np.ndarray, n: int):
@@ -366,6 +410,18 @@ class ParticleFilter(Estimator):
         " particle count (more particles: --pf-particles)"
     )
 
+    #: sample only the non-anchors and keep each moving anchor's state in closed form, a
+    #: Gaussian per particle (:mod:`coopfg.baselines.pf_anchors`); False samples every agent
+    marginalize_anchors = True
+
+    def anchors_of(self, team: TeamScenario) -> tuple[int, ...]:
+        """The agents whose states are marginalized: the moving anchors, fixed every epoch
+        (none where :attr:`marginalize_anchors` is off)."""
+        if not self.marginalize_anchors:
+            return ()
+        static = set(team.static_agents)
+        return tuple(a for a in range(team.agents) if team.anchors[a] and a not in static)
+
     def estimate(self, team: TeamScenario) -> Estimates:
         moving = team.agents - len(team.static_agents)
         if moving > MAX_MOVING:
@@ -379,6 +435,8 @@ class ParticleFilter(Estimator):
         rngs = [np.random.default_rng(run_seed(team, r)) for r in range(R)]
         X0, P0 = model.joint_initial()
         X, Sigma = initial_particles(model, X0, P0, rngs, M)
+        anchors = self.anchors_of(team)
+        PA = pf_anchors.initial(X, X0, P0, anchors, n) if anchors else None
         logw = np.zeros((R, M))
         xs, Ps = np.empty((R, N, K + 1, n)), np.empty((R, N, K + 1, n, n))
         for a in range(N):
@@ -392,6 +450,8 @@ class ParticleFilter(Estimator):
             from coopfg.estimators.kernels_pf import pf_epoch
         F, Q = team.transitions() if model.name == "cv" else (None, None)
         share = outlier_shares(team, fc.pf_outlier_share)
+        sampled = np.array([a not in anchors for a in range(N)])
+        anchor_ids = np.asarray(anchors, dtype=np.int64)
         resamples = 0
         for k in range(1, K + 1):
             eps = np.stack([g.standard_normal((M, D)) for g in rngs])
@@ -403,7 +463,9 @@ class ParticleFilter(Estimator):
             xi = np.stack([g.standard_normal((M, D)) for g in rngs])
             v = np.stack([g.random(M) for g in rngs])
             motion = self._motion(model, k, F, Q, Sigma, meas)
+            Q_cv = Q[k] if model.name == "cv" else None
             before = X.copy()
+            PA_before = None if PA is None else PA.copy()
             if compiled:
                 mean, cov = np.empty((R, N, n)), np.empty((R, N, n, n))
                 done = np.zeros(R, dtype=bool)
@@ -412,16 +474,18 @@ class ParticleFilter(Estimator):
                          motion["F"], motion["odom"], motion["sd"], motion["K"], motion["Lc"],
                          motion["Sinv"], motion["G"], n, meas["fix"], meas["fix_ok"], fix_var,
                          meas["ranges"], meas["rng_ok"], meas["range_std"], links,
-                         share, OUTLIER_SCALE, RESAMPLE_BELOW, mean, cov,
-                         done, ancestors)  # fmt: skip
+                         share, OUTLIER_SCALE, RESAMPLE_BELOW, sampled, anchor_ids,
+                         np.zeros((1, 1, 1, 1)) if PA is None else PA,
+                         np.zeros((n, n)) if Q_cv is None else np.ascontiguousarray(Q_cv),
+                         mean, cov, done, ancestors)  # fmt: skip
             else:
-                X, logw, mean, cov, done, ancestors = numpy_epoch(
-                    X, logw, eps, u, model, k, motion, meas, share)
-            X = move(X, before, eps, ancestors, np.flatnonzero(done), model, k, motion, meas,
-                     share, xi, v)  # fmt: skip
-            if model.name == "cv":  # each particle's velocity is N(v-hat, Sigma)
+                X, PA, logw, mean, cov, done, ancestors = numpy_epoch(
+                    X, logw, eps, u, model, k, motion, meas, share, anchors, PA, Q_cv)
+            X, PA = move(X, before, eps, ancestors, np.flatnonzero(done), model, k, motion,
+                         meas, share, xi, v, anchors, PA, PA_before, Q_cv)  # fmt: skip
+            if model.name == "cv":  # each sampled particle's velocity is N(v-hat, Sigma)
                 Sigma = motion["Sigma"]
-                cov[..., 2:, 2:] += Sigma
+                cov[:, sampled, 2:, 2:] += Sigma[:, sampled]
             resamples += int(done.sum())
             xs[:, :, k], Ps[:, :, k] = mean, cov
         skipped = {**team.skipped_counts(), "pf_resamples": resamples}

@@ -112,9 +112,9 @@ def test_on_a_linear_gaussian_case_it_is_the_kalman_filter_within_its_monte_carl
 
     With A2's fixes (std 3 m every 10 s against a prior of ~9 m) the ESS at a fix is 0.2-30%
     of M (a review's measurement), sigma / sqrt(ESS) 0.01-0.16 sigma: A2's root mean square
-    held to 0.1 (measured 0.034), its variances to 10% (1.003). A1, unobserved there, is
-    resampled on A2's weights with the joint cloud and is not held to it (rms 0.22 measured:
-    the weakness docs/estimators.md states)."""
+    held to 0.1 (measured 0.034), its variances to 10% (1.003). A1, the anchor, is
+    marginalized (a Kalman filter per particle): without ranges it is the Kalman filter
+    itself (:func:`test_a_marginalized_anchor_without_ranges_is_the_kalman_filter`)."""
     z, ratio = _against_kf(_linear(False, False), 20000)
     assert np.sqrt((z**2).mean()) < 0.03
     assert abs(ratio.mean() - 1.0) < 0.05
@@ -222,8 +222,8 @@ def test_the_move_leaves_the_filtering_distribution_invariant():
     X, eps = x[:, pick], e[:, pick]
     before = start[:, :M]
     for _ in range(MOVES):
-        X = move(X, before, eps, np.arange(M)[None], np.array([0]), model, 1, motion, meas,
-                 0.0, rng.standard_normal((1, M, 8)), rng.random((1, M)))  # fmt: skip
+        X, _ = move(X, before, eps, np.arange(M)[None], np.array([0]), model, 1, motion, meas,
+                    0.0, rng.standard_normal((1, M, 8)), rng.random((1, M)))  # fmt: skip
         # the moved particles' noise, for the next move: recovered from their positions
         eps = eps.copy()
         L = motion["Lc"][0]
@@ -258,3 +258,86 @@ def test_summary_rates_every_row_against_the_better_causal_reference(tmp_path, n
                                s.loc[rows, "rmse_mean"] / s.loc[best, "rmse_mean"], rtol=1e-12)
     if "isam2" in names and best == "isam2":
         np.testing.assert_allclose(s["rmse_vs_best"], s["rmse_vs_isam2"], rtol=1e-12)
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_a_marginalized_anchor_without_ranges_is_the_kalman_filter(engine):
+    """Without ranges every particle's Gaussian of the anchor A1 is the same Kalman filter
+    (CV, linear: the central EKF is exact), whatever the particles of A2: its estimate and
+    covariance equal the KF's (1e-9; measured 3e-12), with and without A2's fixes."""
+    for a2_fixes in (False, True):
+        team = _linear(True, a2_fixes)
+        kf = make_estimator("central-ekf").estimate(team)
+        pf = make_estimator("pf", FilterConfig(pf_particles=300, engine=engine)).estimate(team)
+        np.testing.assert_allclose(pf.x[:, 0], kf.x[:, 0], atol=1e-9, rtol=0)
+        np.testing.assert_allclose(pf.P[:, 0], kf.P[:, 0], atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("share", [0.0, 0.2])
+def test_the_anchors_range_update_is_the_moments_of_the_mixture_posterior(share):
+    """One range between an anchor (CV, its state Gaussian, two anchors to exercise the
+    cross-covariance) and a sampled agent, linearized at the anchor's mean: the closed
+    form of :func:`coopfg.baselines.pf_anchors.range_update` against each component's
+    Kalman update in the (I - K H) P form, the responsibilities from scipy's normal
+    density and the mixture's mean and covariance; its log-weight against the mixture's
+    predictive density (up to log 2 pi / 2)."""
+    from coopfg.baselines import pf_anchors
+
+    rng = np.random.default_rng(2)
+    n, M, std, scale = 4, 5, 0.3, OUTLIER_SCALE
+    A = rng.standard_normal((8, 8))
+    P = A @ A.T / 8 + 0.1 * np.eye(8)
+    X = np.zeros((1, M, 12))
+    X[0, :, 0:4] = rng.normal(size=4)  # anchor 0
+    X[0, :, 4:8] = rng.normal(size=4)  # anchor 1
+    X[0, :, 8:10] = rng.normal(scale=5.0, size=(M, 2)) + 6.0  # agent 2's particles
+    r = np.array([7.0])
+    PA = np.broadcast_to(P, (1, M, 8, 8)).copy()
+    Xu, PAu, lw = X.copy(), PA.copy(), np.zeros((1, M))
+    pf_anchors.range_update(Xu, PAu, (0, 1), n, 0, 2, r, np.array([True]), np.array([std]),
+                            np.array([share]), scale, lw)  # fmt: skip
+    for i in range(M):
+        mu = X[0, i, :8]
+        d = X[0, i, 0:2] - X[0, i, 8:10]
+        rho = np.linalg.norm(d)
+        H = np.zeros(8)
+        H[0:2] = d / rho
+        parts = []
+        for prior, var in ((1 - share, std**2), (share, (scale * std) ** 2)):
+            S = H @ P @ H + var
+            K = P @ H / S
+            parts.append((prior * stats.norm.pdf(r[0] - rho, scale=np.sqrt(S)),
+                          mu + K * (r[0] - rho), (np.eye(8) - np.outer(K, H)) @ P))
+        total = sum(p[0] for p in parts)
+        mean = sum(p[0] * p[1] for p in parts) / total
+        cov = sum(p[0] * (p[2] + np.outer(p[1] - mean, p[1] - mean)) for p in parts) / total
+        np.testing.assert_allclose(Xu[0, i, :8], mean, atol=1e-12)
+        np.testing.assert_allclose(PAu[0, i], cov, atol=1e-12)
+        assert lw[0, i] == pytest.approx(np.log(total) + 0.5 * np.log(2 * np.pi), abs=1e-10)
+    np.testing.assert_array_equal(Xu[0, :, 8:], X[0, :, 8:])  # the sampled agent untouched
+
+
+def test_on_the_default_scenario_it_is_within_a_few_percent_of_isam2():
+    """Issue #31 point 1: on the default scenario (unicycle, path truth; A1 an anchor with
+    0.5 m fixes every epoch, ranges of 5 m) the posterior mean is within a few percent of
+    the causal MAP, and about as consistent: 10 runs of 200 epochs at 2000 particles,
+    A2's pooled RMSE 1.008x iSAM2's (ANEES 2.37 against 2.30). Sampling the anchor too
+    (its precise fixes resample the joint cloud) gave 1.17x and ANEES 7.8: held to 1.03x
+    and within 15% of iSAM2's ANEES."""
+    from coopfg.evaluation.metrics import nees
+    from coopfg.simulation.motion import motion_model
+
+    sc = generate(ScenarioConfig(epochs=200), 7, range(10))
+    model = motion_model(sc, "unicycle")
+    truth = model.truth(1)[:, 1:]
+
+    def a2(name, **config):
+        est = make_estimator(name, FilterConfig(motion="unicycle", **config)).estimate(sc)
+        e = model.error(est.x[:, 1, 1:], truth)[..., :2]
+        return (np.sqrt((e**2).sum(-1).mean()),
+                nees(e, est.P[:, 1, 1:, :2, :2]).mean())  # fmt: skip
+
+    rmse_pf, anees_pf = a2("pf", pf_particles=2000)
+    rmse_isam2, anees_isam2 = a2("isam2")
+    assert rmse_pf < 1.03 * rmse_isam2
+    assert abs(anees_pf / anees_isam2 - 1.0) < 0.15

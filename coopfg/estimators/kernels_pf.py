@@ -4,7 +4,9 @@ path: :mod:`coopfg.baselines.pf`; tested equal to 1e-9).
 One call advances every run's particles by one epoch, given that epoch's draws: propagate
 each particle through the motion model with its noise, weight it by the fixes and the
 ranges, read the weighted moments, and resample (systematic) where the effective sample
-size fell below ``resample_below`` of the particles. The draws come from the caller, so the
+size fell below ``resample_below`` of the particles. The marginalized anchors' Gaussians
+(one per particle) are predicted, fixed and ranged in closed form (their equations and
+numpy path: :mod:`coopfg.baselines.pf_anchors`). The draws come from the caller, so the
 kernel and the numpy path run on the same random numbers.
 """
 
@@ -19,12 +21,16 @@ from coopfg.estimators.kernels import MOTION_CV
 
 
 @njit(cache=True, nogil=True)
-def _propagate(x, eps, motion, F, odom, sd, K, Lc, Sinv, G, fix, fix_ok, fix_var, n):
-    """One particle x (D,) of one run through one step of the motion model, in place;
-    returns the log-weight of the CV model's fixes, which enter its proposal (the numpy
-    path's :func:`coopfg.baselines.pf.propagate`)."""
+def _propagate(x, eps, motion, F, odom, sd, K, Lc, Sinv, G, fix, fix_ok, fix_var, n,
+               sampled):  # fmt: skip
+    """One particle x (D,) of one run through one step of the motion model, in place, its
+    ``sampled`` agents only (the marginalized anchors are left to :func:`_anchor_step`);
+    returns the log-weight of the fixes, which enter the proposal (the numpy path's
+    :func:`coopfg.baselines.pf.propagate`)."""
     lw = 0.0
     for a in range(x.shape[0] // n):
+        if not sampled[a]:
+            continue
         o = a * n
         if motion == MOTION_CV:
             # x holds [p, v-hat]: the position sampled, the velocity's conditional mean
@@ -94,6 +100,144 @@ def _propagate(x, eps, motion, F, odom, sd, K, Lc, Sinv, G, fix, fix_ok, fix_var
 
 
 @njit(cache=True, nogil=True)
+def _anchor_step(x, P, anchors, motion, F, Q_cv, odom, sd, fix, fix_ok, fix_var, n, Fb, T):
+    """Steps 1-2 of :mod:`coopfg.baselines.pf_anchors` for one particle: its anchors' means
+    (their slots of x) and joint covariance P (A n, A n) predicted and fixed, in place;
+    returns the fixes' log predictive density. Fb, T: work arrays (A n, A n)."""
+    A = anchors.shape[0]
+    m = A * n
+    for p in range(m):
+        for q in range(m):
+            Fb[p, q] = 0.0
+            T[p, q] = 0.0
+    for j in range(A):
+        o, b = anchors[j] * n, j * n
+        if motion == MOTION_CV:
+            v0 = F[0, 0] * x[o] + F[0, 1] * x[o + 1] + F[0, 2] * x[o + 2] + F[0, 3] * x[o + 3]
+            v1 = F[1, 0] * x[o] + F[1, 1] * x[o + 1] + F[1, 2] * x[o + 2] + F[1, 3] * x[o + 3]
+            v2 = F[2, 0] * x[o] + F[2, 1] * x[o + 1] + F[2, 2] * x[o + 2] + F[2, 3] * x[o + 3]
+            v3 = F[3, 0] * x[o] + F[3, 1] * x[o + 1] + F[3, 2] * x[o + 2] + F[3, 3] * x[o + 3]
+            x[o], x[o + 1], x[o + 2], x[o + 3] = v0, v1, v2, v3
+            for p in range(n):
+                for q in range(n):
+                    Fb[b + p, b + q] = F[p, q]
+                    T[b + p, b + q] = Q_cv[p, q]
+        else:
+            # x * u and its linearization (coopfg.simulation.motion.unicycle_step)
+            th = x[o + 2]
+            c, s = math.cos(th), math.sin(th)
+            w0 = c * odom[anchors[j], 0] - s * odom[anchors[j], 1]
+            w1 = s * odom[anchors[j], 0] + c * odom[anchors[j], 1]
+            x[o], x[o + 1], x[o + 2] = x[o] + w0, x[o + 1] + w1, th + odom[anchors[j], 2]
+            for p in range(n):
+                Fb[b + p, b + p] = 1.0
+            Fb[b, b + 2], Fb[b + 1, b + 2] = -w1, w0
+            c, s = math.cos(x[o + 2]), math.sin(x[o + 2])
+            g0, g1 = sd[anchors[j], 0] ** 2, sd[anchors[j], 1] ** 2
+            T[b, b] = c * c * g0 + s * s * g1
+            T[b, b + 1] = c * s * g0 - s * c * g1
+            T[b + 1, b] = T[b, b + 1]
+            T[b + 1, b + 1] = s * s * g0 + c * c * g1
+            T[b + 2, b + 2] = sd[anchors[j], 2] ** 2
+    # P <- Fb P Fb' + T, through one row at a time (T holds Q until it is added)
+    for p in range(m):
+        for q in range(m):
+            acc = 0.0
+            for a in range(m):
+                if Fb[p, a] != 0.0:
+                    for c_ in range(m):
+                        acc += Fb[p, a] * P[a, c_] * Fb[q, c_]
+            T[p, q] += acc
+    for p in range(m):
+        for q in range(m):
+            P[p, q] = T[p, q]
+    lw = 0.0
+    for j in range(A):
+        a = anchors[j]
+        if not fix_ok[a]:
+            continue
+        c = j * n
+        o = a * n
+        s00 = P[c, c] + fix_var[a]
+        s01 = P[c, c + 1]
+        s11 = P[c + 1, c + 1] + fix_var[a]
+        det = s00 * s11 - s01 * s01
+        i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+        d0, d1 = fix[a, 0] - x[o], fix[a, 1] - x[o + 1]
+        lw += -0.5 * (d0 * (i00 * d0 + i01 * d1) + d1 * (i01 * d0 + i11 * d1)) \
+            - 0.5 * math.log(det)
+        for p in range(m):  # K = P H' S^-1, row p: (k0, k1), kept in Fb's first columns
+            Fb[p, 0] = P[p, c] * i00 + P[p, c + 1] * i01
+            Fb[p, 1] = P[p, c] * i01 + P[p, c + 1] * i11
+        for jj in range(A):
+            for d in range(n):
+                p = jj * n + d
+                x[anchors[jj] * n + d] += Fb[p, 0] * d0 + Fb[p, 1] * d1
+        for p in range(m):
+            for q in range(m):
+                T[p, q] = P[p, q] - (Fb[p, 0] * P[q, c] + Fb[p, 1] * P[q, c + 1])
+        for p in range(m):
+            for q in range(m):
+                P[p, q] = 0.5 * (T[p, q] + T[q, p])
+    return lw
+
+
+@njit(cache=True, nogil=True)
+def _anchor_range(x, P, anchors, n, s, t, r, std, share, scale, h, g):
+    """Step 3 of :mod:`coopfg.baselines.pf_anchors` for one particle and one usable range
+    of the link (s, t) with an anchor: the anchors' means and P updated in place (moment
+    matched over the mixture's two components); returns the range's log predictive
+    density. h, g: work arrays (A n,)."""
+    A = anchors.shape[0]
+    m = A * n
+    dx = x[s * n] - x[t * n]
+    dy = x[s * n + 1] - x[t * n + 1]
+    rho = math.sqrt(dx * dx + dy * dy)
+    if rho <= 0.0:
+        return 0.0
+    ux, uy = dx / rho, dy / rho
+    for p in range(m):
+        h[p] = 0.0
+    for j in range(A):
+        if anchors[j] == s:
+            h[j * n] += ux
+            h[j * n + 1] += uy
+        if anchors[j] == t:
+            h[j * n] -= ux
+            h[j * n + 1] -= uy
+    S0 = 0.0
+    for p in range(m):
+        acc = 0.0
+        for q in range(m):
+            acc += P[p, q] * h[q]
+        g[p] = acc
+    for p in range(m):
+        S0 += h[p] * g[p]
+    nu = r - rho
+    var = std * std
+    S1, S2 = S0 + var, S0 + scale * scale * var
+    c1 = math.log(1.0 - share) - 0.5 * nu * nu / S1 - 0.5 * math.log(S1)
+    if share == 0.0:
+        ll, b1 = c1, 1.0
+    else:
+        c2 = math.log(share) - 0.5 * nu * nu / S2 - 0.5 * math.log(S2)
+        mx = max(c1, c2)
+        ll = mx + math.log(math.exp(c1 - mx) + math.exp(c2 - mx))
+        b1 = math.exp(c1 - ll)
+    b2 = 1.0 - b1
+    a = b1 / S1 + b2 / S2
+    b = b1 / (S1 * S1) + b2 / (S2 * S2)
+    kappa = a - nu * nu * (b - a * a)
+    for j in range(A):
+        for d in range(n):
+            x[anchors[j] * n + d] += g[j * n + d] * (nu * a)
+    for p in range(m):
+        for q in range(m):
+            P[p, q] -= g[p] * g[q] * kappa
+    return ll
+
+
+@njit(cache=True, nogil=True)
 def _range_log_likelihood(q, std, share, scale):
     """log p(r | d) up to a constant, q = (r - d)^2 / std^2 (module docstring of
     :mod:`coopfg.baselines.pf`)."""
@@ -107,37 +251,55 @@ def _range_log_likelihood(q, std, share, scale):
 
 @njit(cache=True, nogil=True)
 def pf_epoch(X, logw, eps, u, motion, F, odom, sd, K, Lc, Sinv, G, n, fix, fix_ok, fix_var,
-             ranges, rng_ok, range_std, links, share, scale, resample_below, out_x, out_P,
-             resampled, ancestors):  # fmt: skip
-    """One epoch of every run (module docstring): X (R, M, D) and logw (R, M) in place;
-    out_x (R, N, n), out_P (R, N, n, n) the weighted moments, resampled (R,) whether each
-    run resampled."""
+             ranges, rng_ok, range_std, links, share, scale, resample_below, sampled, anchors,
+             PA, Q_cv, out_x, out_P, resampled, ancestors):  # fmt: skip
+    """One epoch of every run (module docstring): X (R, M, D), logw (R, M) and the anchors'
+    covariances PA (R, M, A n, A n; unused without anchors) in place; out_x (R, N, n),
+    out_P (R, N, n, n) the weighted moments, resampled (R,) whether each run resampled,
+    ancestors (R, M) each particle's."""
     R, M, D = X.shape
     E = links.shape[0]
+    A = anchors.shape[0]
+    m = A * n
+    is_anchor = np.zeros(D // n, np.bool_)
+    for j in range(A):
+        is_anchor[anchors[j]] = True
     w = np.empty(M)
     c = np.empty(M)
     idx = np.empty(M, np.int64)
     Y = np.empty((M, D))
+    YP = np.empty((M, m, m))
+    Fb = np.empty((m, m))
+    T = np.empty((m, m))
+    h = np.empty(m)
+    g = np.empty(m)
     for r in range(R):
         for i in range(M):
             lw = logw[r, i] + _propagate(X[r, i], eps[r, i], motion, F, odom[r], sd, K[r],
                                          Lc[r], Sinv[r], G[r], fix[r], fix_ok[r], fix_var[r],
-                                         n)  # fmt: skip
+                                         n, sampled)  # fmt: skip
+            if A > 0:
+                lw += _anchor_step(X[r, i], PA[r, i], anchors, motion, F, Q_cv, odom[r], sd,
+                                   fix[r], fix_ok[r], fix_var[r], n, Fb, T)  # fmt: skip
             for e in range(E):
                 if rng_ok[r, e]:
                     s, t = links[e, 0], links[e, 1]
+                    if is_anchor[s] or is_anchor[t]:
+                        lw += _anchor_range(X[r, i], PA[r, i], anchors, n, s, t, ranges[r, e],
+                                            range_std[r, e], share[r, e], scale, h, g)
+                        continue
                     dx = X[r, i, s * n] - X[r, i, t * n]
                     dy = X[r, i, s * n + 1] - X[r, i, t * n + 1]
                     v = ranges[r, e] - math.sqrt(dx * dx + dy * dy)
                     std = range_std[r, e]
                     lw += _range_log_likelihood(v * v / (std * std), std, share[r, e], scale)
             w[i] = lw
-        m = w[0]
+        m_ = w[0]
         for i in range(1, M):
-            m = max(m, w[i])
+            m_ = max(m_, w[i])
         total = 0.0
         for i in range(M):
-            w[i] = math.exp(w[i] - m)
+            w[i] = math.exp(w[i] - m_)
             total += w[i]
             c[i] = total
         sq = 0.0
@@ -146,6 +308,12 @@ def pf_epoch(X, logw, eps, u, motion, F, odom, sd, K, Lc, Sinv, G, n, fix, fix_o
             c[i] = c[i] / total
             sq += w[i] * w[i]
         _moments(X[r], w, n, out_x[r], out_P[r])
+        for j in range(A):  # sum_i w^i P^i of each anchor's block
+            b, a = j * n, anchors[j]
+            for i in range(M):
+                for p in range(n):
+                    for q in range(n):
+                        out_P[r, a, p, q] += w[i] * PA[r, i, b + p, b + q]
         if 1.0 / sq < resample_below * M:
             j = 0
             for i in range(M):
@@ -157,9 +325,15 @@ def pf_epoch(X, logw, eps, u, motion, F, odom, sd, K, Lc, Sinv, G, n, fix, fix_o
                 ancestors[r, i] = idx[i]
                 for d in range(D):
                     Y[i, d] = X[r, idx[i], d]
+                for p in range(m):
+                    for q in range(m):
+                        YP[i, p, q] = PA[r, idx[i], p, q]
             for i in range(M):
                 for d in range(D):
                     X[r, i, d] = Y[i, d]
+                for p in range(m):
+                    for q in range(m):
+                        PA[r, i, p, q] = YP[i, p, q]
                 logw[r, i] = 0.0
             resampled[r] = True
         else:
