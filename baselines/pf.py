@@ -50,8 +50,9 @@ of the joint state X = [x_0, ..., x_{N-1}] with log-weights l^i; per epoch k:
 
 It is centralized (it sees every measurement, whatever the communication graph delivered,
 as ``central-ekf`` and ``isam2`` do) and joint over every agent; a team beyond
-:data:`MAX_MOVING` moving agents is refused (the particles a good approximation needs grow
-exponentially with the dimension). Epoch 0 is the prior (x0, P0), as for every estimator.
+:data:`MAX_MOVING` moving agents besides its anchors is refused (the particles a good
+approximation needs grow exponentially with the sampled dimension). Epoch 0 is the prior
+(x0, P0), as for every estimator.
 
 Reproducible wherever it runs: each run's draws come from a generator seeded by the run's
 initial estimates (:func:`run_seed`), so a run gives the same numbers in any chunk, on any
@@ -90,7 +91,7 @@ from coopfg.simulation import se2
 from coopfg.simulation.motion import MotionModel, motion_model
 from coopfg.simulation.team import TeamScenario
 
-#: the most moving agents (not static) it runs on
+#: the most sampled agents (moving, no anchor) it runs on
 MAX_MOVING = 3
 #: the broad component's standard deviation over the range's
 OUTLIER_SCALE = 10.0
@@ -403,31 +404,28 @@ def initial_particles(model: MotionModel, X0: np.ndarray, P0: np.ndarray, rngs, 
 
 class ParticleFilter(Estimator):
     name = "pf"
-    summary = "particle filter on the joint state (the posterior mean; <= 3 moving agents)"
-    consistency_caveat = (
-        "a particle approximation: where one agent's precise fixes resample the joint cloud"
-        " every epoch (the simulated pair's A1), its covariance is too small at the default"
-        " particle count (more particles: --pf-particles)"
-    )
+    summary = ("particle filter on the joint state (the posterior mean; <= 3 moving agents"
+               " besides the anchors)")
 
     #: sample only the non-anchors and keep each moving anchor's state in closed form, a
     #: Gaussian per particle (:mod:`coopfg.baselines.pf_anchors`); False samples every agent
     marginalize_anchors = True
 
     def anchors_of(self, team: TeamScenario) -> tuple[int, ...]:
-        """The agents whose states are marginalized: the moving anchors, fixed every epoch
-        (none where :attr:`marginalize_anchors` is off)."""
+        """The agents whose states are marginalized: the moving anchors, fixed on their own
+        schedule (none where :attr:`marginalize_anchors` is off)."""
         if not self.marginalize_anchors:
             return ()
         static = set(team.static_agents)
         return tuple(a for a in range(team.agents) if team.anchors[a] and a not in static)
 
     def estimate(self, team: TeamScenario) -> Estimates:
-        moving = team.agents - len(team.static_agents)
+        anchors = self.anchors_of(team)
+        moving = team.agents - len(team.static_agents) - len(anchors)
         if moving > MAX_MOVING:
             raise ConfigError("estimators", f"pf runs on teams of at most {MAX_MOVING} moving "
-                              f"agents (the joint state's particles); this team has {moving}",
-                              "pf")  # fmt: skip
+                              f"agents besides the anchors (the joint state's particles); "
+                              f"this team has {moving}", "pf")  # fmt: skip
         fc = self.filter_config
         model = motion_model(team, fc.motion)
         n, N, R, K, M = model.dim, team.agents, team.runs, team.epochs, fc.pf_particles
@@ -435,7 +433,6 @@ class ParticleFilter(Estimator):
         rngs = [np.random.default_rng(run_seed(team, r)) for r in range(R)]
         X0, P0 = model.joint_initial()
         X, Sigma = initial_particles(model, X0, P0, rngs, M)
-        anchors = self.anchors_of(team)
         PA = pf_anchors.initial(X, X0, P0, anchors, n) if anchors else None
         logw = np.zeros((R, M))
         xs, Ps = np.empty((R, N, K + 1, n)), np.empty((R, N, K + 1, n, n))

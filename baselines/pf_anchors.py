@@ -6,10 +6,11 @@ A Rao-Blackwellized particle filter (Doucet, de Freitas, Murphy & Russell, "Rao-
 Blackwellised particle filtering for dynamic Bayesian networks", UAI 2000; Schon,
 Gustafsson & Nordlund, IEEE TSP 53(7), 2005): the particles sample the other agents' paths
 x_O^i, and the anchors' conditional p(x_A | x_O^i, data) is kept in closed form, a Kalman
-filter per particle. An anchor (``TeamScenario.anchors``) is fixed every epoch, so its
-conditional is near-Gaussian, and sampling it made the joint cloud the copies of a few
-ancestors (its precise fixes resampled everything; issue #31 point 1). Per epoch and
-particle, in this order (the compiled epoch's too):
+filter per particle. An anchor (``TeamScenario.anchors``) is fixed on its own schedule
+(every epoch in a simulation; every ``--a1-fix-period`` seconds, 1 s by default, or as its
+``fixes.csv`` says, on a recording), so its conditional is near-Gaussian, and sampling it
+made the joint cloud the copies of a few ancestors (its precise fixes resampled everything;
+issue #31 point 1). Per epoch and particle, in this order (the compiled epoch's too):
 
 1. predict, mu <- f(mu), P <- F P F' + Q: the CV model's own F and Q (exact), or the
    unicycle's linearization at mu (:func:`coopfg.simulation.motion.unicycle_step`, the
@@ -35,8 +36,12 @@ particle, in this order (the compiled epoch's too):
 4. the estimate of an anchor is the weighted mean of mu^i and the covariance
    sum w^i (P^i + (mu^i - mu)(mu^i - mu)') (the law of total covariance).
 
-Where the anchor's covariance is small against the range (an anchor's fixes make it so),
-the range's linearization at mu costs a second-order term ~ P / rho; a range between two
+Where the anchor's covariance is small against the range's std (an anchor's fixes make it
+so), the range's linearization at mu costs little; where it is not, the weights are off
+(a review's Monte Carlo integral of the predictive density, sampled agent 2-5.5 m away:
+their spread across particles 0.002 at an anchor std of 0.05 m against a range std of
+0.5 m, 0.18 at 0.5 m against 0.5 m, 0.84 at 1.5 m against 0.3 m), and between sparse
+fixes the anchor is an EKF rather than a Bayesian reference. A range between two
 non-anchors stays a weight of the sampled states (:mod:`coopfg.baselines.pf`).
 """
 

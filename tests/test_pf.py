@@ -65,6 +65,29 @@ def _rmse_of_a2(team, M=2000):
                          .sum(-1).mean()))  # fmt: skip
 
 
+@pytest.mark.parametrize("motion", ["cv", "unicycle"])
+def test_the_compiled_epoch_is_the_numpy_path_with_two_anchors_and_dropouts(motion):
+    """Two marginalized anchors (their joint covariance's cross blocks, a range between
+    them) and one sampled agent, every link, 40% of the fixes and 30% of the ranges lost,
+    each link's own outlier share (0 on one): the kernel and the numpy path on the same
+    draws (1e-9), with the same resampling."""
+    config = ScenarioConfig(epochs=25)
+    team = generate_team(team_from_options(config, 3, anchors=2, topology="all"), config, 4,
+                         range(2))  # fmt: skip
+    rng = np.random.default_rng(8)
+    shares = np.full(team.range_std.shape, 0.05)
+    shares[:, 0] = 0.0
+    team = dataclasses.replace(
+        team, fix_mask=team.fix_mask & (rng.random(team.fix_mask.shape) > 0.4),
+        range_mask=team.range_mask & (rng.random(team.range_mask.shape) > 0.3),
+        range_outlier_share=shares)  # fmt: skip
+    assert make_estimator("pf").anchors_of(team) == (0, 1)
+    compiled, numpy = _both(team, motion=motion, pf_particles=200)
+    np.testing.assert_allclose(compiled.x, numpy.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(compiled.P, numpy.P, rtol=1e-9, atol=1e-9)
+    assert compiled.skipped == numpy.skipped
+
+
 def test_the_measured_outlier_share_keeps_gross_ranges_from_collapsing_the_cloud():
     """Planted gross ranges (5% of them, 8-20 range stds long) on the pair with CV truth:
     with the scenario's measured share (what a recording's fitted models give) the
@@ -139,7 +162,7 @@ def test_its_range_likelihood_is_the_mixture_density():
 
 def test_a_team_beyond_three_moving_agents_is_refused_in_one_line():
     config = ScenarioConfig(epochs=5)
-    spec = team_from_options(config, 5, topology="ring")  # one anchor, four moving others
+    spec = team_from_options(config, 5, anchors=0, topology="ring")  # five moving, no anchor
     team = generate_team(spec, config, 0, range(1))
     with pytest.raises(ConfigError, match="at most 3 moving agents"):
         make_estimator("pf").estimate(team)

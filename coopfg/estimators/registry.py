@@ -93,7 +93,8 @@ _CENTRALIZED = {
     "pf": "coopfg.baselines.pf:ParticleFilter",
 }
 #: built-ins run only where named: not in the default lists nor in ``all`` (``pf``: a
-#: reference for teams of at most three moving agents, whose cost grows with its particles)
+#: reference for teams of at most three moving agents besides the anchors, whose cost grows
+#: with its particles)
 OPT_IN = ("pf",)
 #: every built-in estimator, name -> "module:Class", imported on first use so that the
 #: registry costs nothing: the decentralized ones, then the centralized
