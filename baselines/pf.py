@@ -407,6 +407,12 @@ class ParticleFilter(Estimator):
     summary = ("particle filter on the joint state (the posterior mean; <= 3 moving agents"
                " besides the anchors)")
 
+    consistency_caveat = (
+        "a particle approximation: consistent on the pair, where one agent is sampled, but"
+        " optimistic at the default particle count where two or more are (teams), and where"
+        " a recording's precise ranges thin the sampled agent's cloud"
+    )
+
     #: sample only the non-anchors and keep each moving anchor's state in closed form, a
     #: Gaussian per particle (:mod:`coopfg.baselines.pf_anchors`); False samples every agent
     marginalize_anchors = True
