@@ -409,8 +409,8 @@ class ParticleFilter(Estimator):
 
     consistency_caveat = (
         "a particle approximation: consistent on the pair, where one agent is sampled, but"
-        " optimistic at the default particle count where two or more are (teams), and where"
-        " a recording's precise ranges thin the sampled agent's cloud"
+        " optimistic at the default particle count where two or more are (teams); on a"
+        " recording the posterior mean under fitted models, optimistic where they are off"
     )
 
     #: sample only the non-anchors and keep each moving anchor's state in closed form, a
