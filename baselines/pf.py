@@ -62,7 +62,7 @@ The draws are made here, per epoch (numpy's PCG64), and both engines run on them
 compiled epoch (:func:`coopfg.estimators.kernels_pf.pf_epoch`) and the numpy path
 (:func:`numpy_epoch`), tested equal; the move runs in numpy for both.
 
-The anchors (fixed every epoch) are not sampled: each particle carries a Gaussian of their
+The anchors (fixed on their own schedule) are not sampled: each particle carries a Gaussian of their
 states, predicted, fixed and ranged in closed form (a Rao-Blackwellized filter,
 :mod:`coopfg.baselines.pf_anchors`); the particles sample the other agents. Sampling an
 anchor too, its precise fixes resampled the joint cloud at every fix and made the others'

@@ -17,7 +17,13 @@ import math
 import numpy as np
 from numba import njit
 
-from coopfg.estimators.kernels import MOTION_CV
+from coopfg.estimators.kernels import (
+    MOTION_CV,
+    _add_unicycle_noise,
+    _cv_state_step,
+    _shear_block,
+    _unicycle_state_step,
+)
 
 
 @njit(cache=True, nogil=True)
@@ -100,57 +106,27 @@ def _propagate(x, eps, motion, F, odom, sd, K, Lc, Sinv, G, fix, fix_ok, fix_var
 
 
 @njit(cache=True, nogil=True)
-def _anchor_step(x, P, anchors, motion, F, Q_cv, odom, sd, fix, fix_ok, fix_var, n, Fb, T):
+def _anchor_step(x, P, anchors, motion, F, Q_cv, odom, sd, fix, fix_ok, fix_var, n, Kf, T):
     """Steps 1-2 of :mod:`coopfg.baselines.pf_anchors` for one particle: its anchors' means
     (their slots of x) and joint covariance P (A n, A n) predicted and fixed, in place;
-    returns the fixes' log predictive density. Fb, T: work arrays (A n, A n)."""
+    returns the fixes' log predictive density. Kf (A n, 2), T (A n, A n): work arrays. The
+    prediction is the central EKF's, one anchor's block of the joint P at a time
+    (:func:`coopfg.estimators.kernels._shear_block`)."""
     A = anchors.shape[0]
     m = A * n
-    for p in range(m):
-        for q in range(m):
-            Fb[p, q] = 0.0
-            T[p, q] = 0.0
     for j in range(A):
-        o, b = anchors[j] * n, j * n
+        a, b = anchors[j], j * n
+        o = a * n
         if motion == MOTION_CV:
-            v0 = F[0, 0] * x[o] + F[0, 1] * x[o + 1] + F[0, 2] * x[o + 2] + F[0, 3] * x[o + 3]
-            v1 = F[1, 0] * x[o] + F[1, 1] * x[o + 1] + F[1, 2] * x[o + 2] + F[1, 3] * x[o + 3]
-            v2 = F[2, 0] * x[o] + F[2, 1] * x[o + 1] + F[2, 2] * x[o + 2] + F[2, 3] * x[o + 3]
-            v3 = F[3, 0] * x[o] + F[3, 1] * x[o + 1] + F[3, 2] * x[o + 2] + F[3, 3] * x[o + 3]
-            x[o], x[o + 1], x[o + 2], x[o + 3] = v0, v1, v2, v3
+            b00, b01, b10, b11 = _cv_state_step(x, o, F)
+            _shear_block(P, b, n, b00, b01, b10, b11)
             for p in range(n):
                 for q in range(n):
-                    Fb[b + p, b + q] = F[p, q]
-                    T[b + p, b + q] = Q_cv[p, q]
+                    P[b + p, b + q] += Q_cv[p, q]
         else:
-            # x * u and its linearization (coopfg.simulation.motion.unicycle_step)
-            th = x[o + 2]
-            c, s = math.cos(th), math.sin(th)
-            w0 = c * odom[anchors[j], 0] - s * odom[anchors[j], 1]
-            w1 = s * odom[anchors[j], 0] + c * odom[anchors[j], 1]
-            x[o], x[o + 1], x[o + 2] = x[o] + w0, x[o + 1] + w1, th + odom[anchors[j], 2]
-            for p in range(n):
-                Fb[b + p, b + p] = 1.0
-            Fb[b, b + 2], Fb[b + 1, b + 2] = -w1, w0
-            c, s = math.cos(x[o + 2]), math.sin(x[o + 2])
-            g0, g1 = sd[anchors[j], 0] ** 2, sd[anchors[j], 1] ** 2
-            T[b, b] = c * c * g0 + s * s * g1
-            T[b, b + 1] = c * s * g0 - s * c * g1
-            T[b + 1, b] = T[b, b + 1]
-            T[b + 1, b + 1] = s * s * g0 + c * c * g1
-            T[b + 2, b + 2] = sd[anchors[j], 2] ** 2
-    # P <- Fb P Fb' + T, through one row at a time (T holds Q until it is added)
-    for p in range(m):
-        for q in range(m):
-            acc = 0.0
-            for a in range(m):
-                if Fb[p, a] != 0.0:
-                    for c_ in range(m):
-                        acc += Fb[p, a] * P[a, c_] * Fb[q, c_]
-            T[p, q] += acc
-    for p in range(m):
-        for q in range(m):
-            P[p, q] = T[p, q]
+            wx, wy = _unicycle_state_step(x, o, odom[a, 0], odom[a, 1], odom[a, 2])
+            _shear_block(P, b, n, -wy, 0.0, wx, 0.0)
+            _add_unicycle_noise(P, b, x[o + 2], sd[a, 0] ** 2, sd[a, 1] ** 2, sd[a, 2] ** 2)
     lw = 0.0
     for j in range(A):
         a = anchors[j]
@@ -166,16 +142,16 @@ def _anchor_step(x, P, anchors, motion, F, Q_cv, odom, sd, fix, fix_ok, fix_var,
         d0, d1 = fix[a, 0] - x[o], fix[a, 1] - x[o + 1]
         lw += -0.5 * (d0 * (i00 * d0 + i01 * d1) + d1 * (i01 * d0 + i11 * d1)) \
             - 0.5 * math.log(det)
-        for p in range(m):  # K = P H' S^-1, row p: (k0, k1), kept in Fb's first columns
-            Fb[p, 0] = P[p, c] * i00 + P[p, c + 1] * i01
-            Fb[p, 1] = P[p, c] * i01 + P[p, c + 1] * i11
+        for p in range(m):  # K = P H' S^-1
+            Kf[p, 0] = P[p, c] * i00 + P[p, c + 1] * i01
+            Kf[p, 1] = P[p, c] * i01 + P[p, c + 1] * i11
         for jj in range(A):
             for d in range(n):
                 p = jj * n + d
-                x[anchors[jj] * n + d] += Fb[p, 0] * d0 + Fb[p, 1] * d1
+                x[anchors[jj] * n + d] += Kf[p, 0] * d0 + Kf[p, 1] * d1
         for p in range(m):
             for q in range(m):
-                T[p, q] = P[p, q] - (Fb[p, 0] * P[q, c] + Fb[p, 1] * P[q, c + 1])
+                T[p, q] = P[p, q] - (Kf[p, 0] * P[q, c] + Kf[p, 1] * P[q, c + 1])
         for p in range(m):
             for q in range(m):
                 P[p, q] = 0.5 * (T[p, q] + T[q, p])
@@ -269,7 +245,7 @@ def pf_epoch(X, logw, eps, u, motion, F, odom, sd, K, Lc, Sinv, G, n, fix, fix_o
     idx = np.empty(M, np.int64)
     Y = np.empty((M, D))
     YP = np.empty((M, m, m))
-    Fb = np.empty((m, m))
+    Kf = np.empty((m, 2))
     T = np.empty((m, m))
     h = np.empty(m)
     g = np.empty(m)
@@ -280,7 +256,7 @@ def pf_epoch(X, logw, eps, u, motion, F, odom, sd, K, Lc, Sinv, G, n, fix, fix_o
                                          n, sampled)  # fmt: skip
             if A > 0:
                 lw += _anchor_step(X[r, i], PA[r, i], anchors, motion, F, Q_cv, odom[r], sd,
-                                   fix[r], fix_ok[r], fix_var[r], n, Fb, T)  # fmt: skip
+                                   fix[r], fix_ok[r], fix_var[r], n, Kf, T)  # fmt: skip
             for e in range(E):
                 if rng_ok[r, e]:
                     s, t = links[e, 0], links[e, 1]
